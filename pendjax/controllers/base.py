@@ -1,0 +1,86 @@
+"""The controller interface: parameters as a pytree, pure steps, internal state.
+
+A controller is a frozen pytree dataclass. The simulator calls it in one of
+two modes, chosen by its ``period``:
+
+* **continuous** (``period is None``): ``output(t, x, z)`` is evaluated at
+  every integrator stage, and an internal state ``z`` (an observer, a filter)
+  evolves by ``derivative(t, x, z, u)`` integrated together with the plant;
+* **sampled** (``period = T0``): ``update(t, x, z) -> (u, z_next)`` is called
+  at ``t = k T0`` and ``u`` is held (zero-order hold) until the next sample;
+  ``z`` is a discrete-time state (the last input, an estimate).
+
+Controllers see the full plant state ``x``; those that use only measurements
+apply their own output map to it, which keeps the interface one function.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+from typing import Any, Optional
+
+import jax
+import jax.numpy as jnp
+
+from .._pytree import pytree_dataclass, static_field
+
+__all__ = ["Controller", "Sampled"]
+
+
+class Controller:
+    """Base class of all control laws (sign convention ``u = -K x``).
+
+    Subclasses implement :meth:`output` (continuous laws) or :meth:`update`
+    (sampled laws); the defaults make every continuous, stateless law usable
+    in both modes.
+    """
+
+    #: Sampling period in s; ``None`` for a continuous-time law.
+    period: Optional[float] = None
+
+    def init(self, x0: jax.Array) -> Any:
+        """Initial internal state ``z0`` for plant state ``x0`` (default: none, ``()``)."""
+        return ()
+
+    def output(self, t, x, z) -> jax.Array:
+        """Control input ``u``, shape (m,), at time ``t`` for plant state ``x`` and internal state ``z``."""
+        raise NotImplementedError(f"{type(self).__name__} defines no continuous output")
+
+    def derivative(self, t, x, z, u) -> Any:
+        """``ż`` of a continuous-time internal state (default: constant)."""
+        return jax.tree.map(jnp.zeros_like, z)
+
+    def update(self, t, x, z):
+        """Sampled step: ``(u, z_next)`` at a sampling instant (default: ``(output, z)``)."""
+        return self.output(t, x, z), z
+
+    def replace(self, **changes):
+        """A copy with some fields changed (``dataclasses.replace``)."""
+        return dataclasses.replace(self, **changes)
+
+
+@pytree_dataclass
+class Sampled(Controller):
+    """Run a continuous law as a sampled controller with zero-order hold.
+
+    Parameters
+    ----------
+    law : Controller
+        A continuous law; it is evaluated only at ``t = k · period``.
+    period : float
+        Sampling period in s (static: it fixes the loop structure). It must be
+        a whole number of integration steps.
+    """
+
+    law: Controller
+    period: float = static_field()
+
+    def __post_init__(self):
+        if not (isinstance(self.period, (int, float)) and self.period > 0):
+            raise ValueError(f"Sampled.period must be a positive number of seconds, got {self.period!r}")
+
+    def init(self, x0):
+        return self.law.init(x0)
+
+    def output(self, t, x, z):
+        return self.law.output(t, x, z)

@@ -1,0 +1,80 @@
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pendjax import actuators as act
+from pendjax.actuators import Saturation
+
+U_MAX = 0.45
+GRID = jnp.linspace(-3 * U_MAX, 3 * U_MAX, 2001)
+
+
+def test_hard_saturation_is_clip():
+    np.testing.assert_array_equal(act.saturate(GRID, U_MAX), np.clip(np.asarray(GRID), -U_MAX, U_MAX))
+
+
+def test_tanh_with_sharpness_one_is_the_classical_law():
+    np.testing.assert_allclose(act.saturate_tanh(GRID, U_MAX, 1.0), U_MAX * np.tanh(np.asarray(GRID) / U_MAX),
+                               rtol=1e-12, atol=1e-15)
+
+
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+def test_smooth_saturations_converge_to_the_hard_one(fn):
+    hard = np.clip(np.asarray(GRID), -U_MAX, U_MAX)
+    errors = [float(np.max(np.abs(fn(GRID, U_MAX, k) - hard))) for k in (2.0, 8.0, 32.0, 128.0, 512.0)]
+    assert all(b < a for a, b in zip(errors, errors[1:]))
+    assert errors[-1] < 1e-3 * U_MAX
+    # The stated bounds at the corner.
+    assert float(act.saturate_softplus(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - np.log(2) * U_MAX / 50, rel=1e-9)
+    assert float(act.saturate_tanh(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - U_MAX / 50 * (1 - np.tanh(1.0)), rel=1e-12)
+    # Exactly linear inside the core.
+    core = jnp.linspace(-U_MAX * 0.97, U_MAX * 0.97, 101)
+    np.testing.assert_array_equal(act.saturate_tanh(core, U_MAX, 50.0), core)
+
+
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+@pytest.mark.parametrize("sharpness", [1.0, 10.0, 100.0])
+def test_smooth_saturations_have_nonzero_gradient_across_the_range(fn, sharpness):
+    grad = jax.vmap(jax.grad(lambda u: fn(u, U_MAX, sharpness)))(GRID)
+    assert np.all(np.isfinite(grad))
+    assert np.all(grad > 0)
+    slope0 = 1.0 if fn is act.saturate_tanh else 1.0 - 2.0 / (1.0 + np.exp(sharpness))
+    assert float(jax.grad(lambda u: fn(u, U_MAX, sharpness))(0.0)) == pytest.approx(slope0, rel=1e-9)
+    assert np.all(np.asarray(fn(GRID, U_MAX, sharpness)) <= U_MAX + 1e-15)
+
+
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+def test_smooth_saturations_are_finite_far_outside(fn):
+    u = jnp.array([-1e12, -1e6, 1e6, 1e12])
+    out = fn(u, U_MAX, 200.0)
+    np.testing.assert_allclose(out, np.sign(u) * U_MAX, rtol=1e-2)
+    assert np.all(np.isfinite(jax.vmap(jax.grad(lambda v: fn(v, U_MAX, 200.0)))(u)))
+
+
+def test_gradient_of_tanh_saturation_matches_finite_differences():
+    f = lambda u: act.saturate_tanh(u, U_MAX, 7.0)
+    for u in (-1.0, -0.3, 1e-4, 0.2, 0.449, 0.9):
+        h = 1e-6
+        fd = (f(u + h) - f(u - h)) / (2 * h)
+        assert float(jax.grad(f)(u)) == pytest.approx(float(fd), rel=1e-6, abs=1e-9)
+
+
+def test_smooth_sign_and_step_converge():
+    z = jnp.array([-1.0, -0.1, 0.1, 1.0])
+    np.testing.assert_allclose(act.smooth_sign(z, 1e3), np.sign(z), atol=1e-12)
+    np.testing.assert_allclose(act.smooth_step(z, 1e3), act.step(z), atol=1e-12)
+    assert float(jax.grad(lambda v: act.smooth_sign(v, 5.0))(0.0)) == pytest.approx(5.0)
+    assert float(act.blend(0.25, 4.0, 8.0)) == pytest.approx(7.0)
+
+
+def test_saturation_object():
+    s = Saturation(U_MAX)
+    assert float(s(1.0)) == U_MAX
+    assert float(s.smooth("softplus", 1e4)(1.0)) == pytest.approx(U_MAX, rel=1e-4)
+    assert s.smooth().hard() == s
+    assert float(Saturation(U_MAX, "none")(3.0)) == 3.0
+    with pytest.raises(ValueError, match="kind"):
+        Saturation(U_MAX, "cubic")
+    with pytest.raises(ValueError, match=r"Saturation\.u_max"):
+        Saturation(-1.0).check()

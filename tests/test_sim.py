@@ -1,0 +1,244 @@
+import control
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import pendjax as pj
+from pendjax.plants import cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
+
+from oracles import saturated_feedback, solve_continuous, solve_sampled
+
+# (plant, LQR weights or closed-loop poles, R, limit, initial state): saturated at
+# the start, stable, and with closed-loop poles slow enough for RK4 at 1 ms.
+CASES = {
+    "000": (cartpole_000, [-10.0, -11.0, -12.0, -13.0], None, 0.3, [0.0, 0.3, 0.0, 0.0]),
+    "002": (cartpole_002, np.diag([1.0, 10.0, 1.0, 1.0]), 0.1, 60.0, [0.2, 0.4, 0.0, 0.0]),
+    "003": (cartpole_003, np.diag([10.0, 10.0, 1.0, 1.0]), 1.0, 1.5, [0.0, 0.3, 0.0, 0.0]),
+    "004": (lambda: reaction_wheel_004(coulomb_sharpness=1.0), np.diag([100.0, 1e-3, 1.0, 1e-3]), 1.0, 15.0,
+            [0.15, 0.0, 0.0, 0.0]),
+}
+
+
+def _case(name):
+    make, Q, R, u_max, x0 = CASES[name]
+    plant = make()
+    A, B = pj.linearize(plant)
+    if R is None:
+        K = control.acker(np.asarray(A), np.asarray(B), Q)[None, :]
+    else:
+        K, _, _ = control.lqr(np.asarray(A), np.asarray(B), Q, R)
+    controller = pj.StateFeedback(K=jnp.asarray(K), saturation=pj.Saturation(u_max))
+    return plant, controller, np.asarray(K), u_max, np.asarray(x0)
+
+
+def _scaled_error(xs, ref):
+    """Largest error per state relative to that state's range (at least 1): 1e-7 means 1e-7 of the swing."""
+    scale = np.maximum(1.0, np.max(np.abs(ref), axis=0))
+    return np.max(np.abs(np.asarray(xs) - ref) / scale)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_continuous_rk4_matches_solve_ivp_with_smooth_saturation(name):
+    """The law is evaluated at every RK4 stage; scipy evaluates the same law in its vector field."""
+    plant, controller, K, u_max, x0 = _case(name)
+    controller = controller.replace(saturation=pj.Saturation(u_max, "tanh", 1.0))
+    traj = pj.simulate(plant, controller, x0, duration=2.0, dt=1e-3)
+    Kx = lambda x: float((K @ x)[0])
+    ref = solve_continuous(plant, lambda x: -u_max * np.tanh(Kx(x) / u_max), x0, 2.0, 1e-3)
+    assert np.max(np.abs(np.asarray(traj.us))) > 0.5 * u_max  # well into the saturation
+    assert _scaled_error(traj.xs, ref) < 1e-7
+
+
+@pytest.mark.parametrize("name", ["000", "002"])
+def test_continuous_rk4_with_hard_saturation_converges_across_the_kinks(name):
+    """A hard clip makes the vector field non-smooth: RK4 loses its order in the steps that
+    straddle a kink, so 1 ms is accurate to ~1e-5, not 1e-7, and the error shrinks with dt."""
+    plant, controller, K, u_max, x0 = _case(name)
+    ref = solve_continuous(plant, saturated_feedback(K, u_max), x0, 2.0, 1e-3)
+    errors = []
+    for dt in (1e-3, 2.5e-4):
+        traj = pj.simulate(plant, controller, x0, duration=2.0, dt=dt)
+        assert np.max(np.abs(np.asarray(traj.us))) == pytest.approx(u_max)
+        errors.append(_scaled_error(traj.xs[:: int(round(1e-3 / dt))], ref))
+    assert errors[0] < 1e-4
+    assert errors[1] < errors[0] / 3
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_sampled_rk4_matches_solve_ivp_per_hold_interval(name):
+    plant, controller, K, u_max, x0 = _case(name)
+    period = 0.01
+    traj = pj.simulate(plant, pj.Sampled(controller, period), x0, duration=2.0, dt=1e-3)
+    ref = solve_sampled(plant, saturated_feedback(K, u_max), x0, 2.0, period)
+    assert np.max(np.abs(np.asarray(traj.us))) == pytest.approx(u_max)
+    assert _scaled_error(traj.xs[::10], ref) < 1e-7
+    # The input is held: constant within each period.
+    us = np.asarray(traj.us).reshape(-1, 10)
+    np.testing.assert_array_equal(us, us[:, :1].repeat(10, axis=1))
+
+
+def test_sampled_horizon_not_a_multiple_of_the_period_is_trimmed():
+    plant, controller, *_ = _case("002")
+    traj = pj.simulate(plant, pj.Sampled(controller, 0.01), jnp.array([0.0, 0.2, 0, 0]), n_steps=25, dt=1e-3)
+    assert traj.xs.shape == (26, 4) and traj.us.shape == (25, 1)
+
+
+def test_batch_equals_a_python_loop():
+    plant, controller, *_ = _case("000")
+    x0s = jnp.stack([jnp.array([0.0, th, 0.0, 0.0]) for th in (-0.3, -0.1, 0.05, 0.2, 0.4)])
+    batch = pj.simulate_batch(plant, controller, x0s, duration=1.0)
+    for i, x0 in enumerate(x0s):
+        single = pj.simulate(plant, controller, x0, duration=1.0)
+        np.testing.assert_allclose(batch.xs[i], single.xs, rtol=1e-12, atol=1e-14)
+        np.testing.assert_allclose(batch.us[i], single.us, rtol=1e-12, atol=1e-14)
+
+
+def test_batch_over_plants_and_controllers_equals_a_loop():
+    plant, controller, *_ = _case("002")
+    masses = [1.5, 2.0, 2.5]
+    plants = pj.stack([plant.replace(m=m) for m in masses])
+    gains = pj.stack([controller.replace(K=controller.K * s) for s in (0.9, 1.0, 1.1)])
+    x0 = jnp.array([0.0, 0.3, 0.0, 0.0])
+    batch = pj.simulate_batch(plants, gains, x0, plant_axis=0, controller_axis=0, x0_axis=None, duration=1.0)
+    for i, (m, s) in enumerate(zip(masses, (0.9, 1.0, 1.1))):
+        single = pj.simulate(plant.replace(m=m), controller.replace(K=controller.K * s), x0, duration=1.0)
+        np.testing.assert_allclose(batch.xs[i], single.xs, rtol=1e-12, atol=1e-14)
+
+
+def test_batch_over_disturbances():
+    plant, controller, *_ = _case("000")
+    pushes = pj.stack([pj.Pulse(f, 0.1, 0.05) for f in (0.0, 0.1, 0.2)])
+    batch = pj.simulate_batch(plant, controller, plant.upright(), x0_axis=None, disturbance=pushes,
+                              disturbance_axis=0, duration=0.5)
+    single = pj.simulate(plant, controller, plant.upright(), disturbance=pj.Pulse(0.2, 0.1, 0.05), duration=0.5)
+    np.testing.assert_allclose(batch.xs[2], single.xs, rtol=1e-12, atol=1e-14)
+    np.testing.assert_array_equal(batch.xs[0], 0.0)
+
+
+def test_jit_equals_no_jit():
+    plant, controller, *_ = _case("004")
+    x0 = jnp.array([0.1, 0.0, 0.0, 0.0])
+    jitted = pj.simulate(plant, controller, x0, n_steps=300)
+    with jax.disable_jit():
+        eager = pj.simulate(plant, controller, x0, n_steps=300)
+    np.testing.assert_allclose(jitted.xs, eager.xs, rtol=1e-12, atol=1e-13)
+
+
+@pytest.mark.parametrize("name", sorted(CASES))
+def test_float32_agrees_with_float64(name):
+    plant, controller, _, _, x0 = _case(name)
+    t64 = pj.simulate(plant, controller, x0, duration=2.0)
+    t32 = pj.simulate(plant, controller, x0, duration=2.0, dtype=jnp.float32)
+    assert t32.xs.dtype == jnp.float32 and t64.xs.dtype == jnp.float64
+    scale = np.max(np.abs(np.asarray(t64.xs)), axis=0)
+    err = np.max(np.abs(np.asarray(t32.xs, dtype=float) - np.asarray(t64.xs)), axis=0)
+    assert np.all(err <= 1e-4 * scale + 1e-6), err / scale
+
+
+def _cost(plant, controller, x0):
+    traj = pj.simulate(plant, controller, x0, duration=1.0)
+    return jnp.sum(traj.xs**2) * 1e-3 + jnp.sum(traj.us**2) * 1e-3
+
+
+@pytest.mark.parametrize("checkpoint", [False, True])
+def test_gradients_match_central_differences(checkpoint):
+    plant, controller, _, _, x0 = _case("002")
+    controller = controller.replace(saturation=pj.Saturation(60.0, "softplus", 20.0))
+    x0 = jnp.asarray(x0)
+
+    def cost(K, m):
+        traj = pj.simulate(plant.replace(m=m), controller.replace(K=K), x0, duration=1.0, checkpoint=checkpoint)
+        return jnp.sum(traj.xs**2) * 1e-3 + jnp.sum(traj.us**2) * 1e-3
+
+    K0, m0 = controller.K, plant.m
+    gK, gm = jax.grad(cost, argnums=(0, 1))(K0, m0)
+    for idx in [(0, 0), (0, 1), (0, 3)]:
+        h = 1e-6 * max(1.0, abs(float(K0[idx])))
+        e = jnp.zeros_like(K0).at[idx].set(h)
+        fd = (cost(K0 + e, m0) - cost(K0 - e, m0)) / (2 * h)
+        assert float(gK[idx]) == pytest.approx(float(fd), rel=1e-6)
+    h = 1e-6
+    fd = (cost(K0, m0 + h) - cost(K0, m0 - h)) / (2 * h)
+    assert float(gm) == pytest.approx(float(fd), rel=1e-6)
+
+
+def test_pulse_changes_momentum_by_its_area():
+    """Frictionless, unforced: horizontal momentum changes only by ∫ d dt."""
+    plant = cartpole_002()
+    zero = pj.StateFeedback(K=jnp.zeros((1, 4)))
+    x0 = jnp.array([0.0, 2.0, 0.1, 0.5])
+
+    def momentum(x):
+        return plant.total_mass * x[2] + plant.m * plant.l * jnp.cos(x[1]) * x[3]
+
+    for disturbance, area in [(pj.Pulse(3.0, 0.1, 0.25), 0.75), (pj.Impulse(0.4, 0.2, 1e-3), 0.4),
+                              (pj.Step(2.0, 0.5), 2.0 * 0.5)]:
+        traj = pj.simulate(plant, zero, x0, duration=1.0, disturbance=disturbance)
+        assert float(momentum(traj.xs[-1]) - momentum(x0)) == pytest.approx(area, rel=1e-9)
+
+
+def test_controller_with_internal_state_is_integrated_with_the_plant():
+    """A continuous integrator state z with ż = θ must equal ∫θ dt of the trajectory."""
+
+    @pj._pytree.pytree_dataclass
+    class IntegralProbe(pj.Controller):
+        K: jax.Array
+
+        def init(self, x0):
+            return jnp.zeros(())
+
+        def output(self, t, x, z):
+            return -self.K @ x - 0.1 * z[None]
+
+        def derivative(self, t, x, z, u):
+            return x[1]
+
+    plant, controller, K, *_ = _case("002")
+    probe = IntegralProbe(K=jnp.asarray(K))
+    x0 = jnp.array([0.0, 0.2, 0.0, 0.0])
+    traj = pj.simulate(plant, probe, x0, duration=1.0)
+    # Reconstruct z from the recorded input and check it against a quadrature of θ.
+    z = -(traj.us[:, 0] + (jnp.asarray(K) @ traj.xs[:-1].T)[0]) / 0.1
+    theta = np.asarray(traj.xs[:, 1])
+    quad = np.concatenate([[0.0], np.cumsum(0.5 * (theta[1:] + theta[:-1]) * 1e-3)])[:-1]
+    np.testing.assert_allclose(z, quad, atol=1e-6)
+
+
+def test_nonfinite_result_warns():
+    plant = cartpole_002()
+    broken = pj.StateFeedback(K=jnp.array([[jnp.nan, 0.0, 0.0, 0.0]]))
+    with pytest.warns(RuntimeWarning, match="NaN or Inf"):
+        traj = pj.simulate(plant, broken, jnp.array([0.0, 0.5, 0.0, 0.0]), duration=0.1)
+    assert not bool(traj.is_finite())
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(x0=jnp.zeros(3)), r"x0 must have shape \(4,\)"),
+        (dict(x0=jnp.array([0.0, jnp.nan, 0, 0])), "x0 must be finite"),
+        (dict(dt=0.0), "dt must be a positive"),
+        (dict(dt=-1e-3), "dt must be a positive"),
+        (dict(duration=-1.0), "duration must be a positive"),
+        (dict(duration=1.0, n_steps=10), "exactly one of duration"),
+        (dict(n_steps=0, duration=None), "n_steps must be a positive integer"),
+        (dict(method="rk45"), "method must be one of"),
+        (dict(plant=cartpole_000().replace(m=-1.0)), r"CartPole\.m"),
+        (dict(controller=pj.Sampled(pj.StateFeedback(K=jnp.zeros((1, 4))), 0.0105)), "whole multiple of dt"),
+        (dict(controller="lqr"), "controller must be a pendjax Controller"),
+        (dict(disturbance=lambda t: 0.0), "disturbance must be a pendjax Disturbance"),
+    ],
+)
+def test_bad_inputs_raise_clear_errors(kwargs, match):
+    args = dict(plant=cartpole_000(), controller=pj.StateFeedback(K=jnp.zeros((1, 4))), x0=jnp.zeros(4),
+                duration=1.0)
+    args.update(kwargs)
+    plant, controller, x0 = args.pop("plant"), args.pop("controller"), args.pop("x0")
+    with pytest.raises(ValueError, match=match):
+        pj.simulate(plant, controller, x0, **args)
+
+
+def test_sampled_period_must_be_positive():
+    with pytest.raises(ValueError, match="Sampled.period"):
+        pj.Sampled(pj.StateFeedback(K=jnp.zeros((1, 4))), -0.01)
