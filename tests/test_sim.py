@@ -242,3 +242,24 @@ def test_bad_inputs_raise_clear_errors(kwargs, match):
 def test_sampled_period_must_be_positive():
     with pytest.raises(ValueError, match="Sampled.period"):
         pj.Sampled(pj.StateFeedback(K=jnp.zeros((1, 4))), -0.01)
+
+
+@pytest.mark.parametrize("sampled", [False, True])
+def test_save_every_records_a_subsample_of_the_same_trajectory(sampled):
+    plant, controller, *_ = _case("002")
+    if sampled:
+        controller = pj.Sampled(controller, 0.01)
+    x0 = jnp.array([0.0, 0.3, 0.0, 0.0])
+    full = pj.simulate(plant, controller, x0, n_steps=1000)
+    sparse = pj.simulate(plant, controller, x0, n_steps=1000, save_every=50)
+    assert sparse.xs.shape == (21, 4) and sparse.us.shape == (20, 1)
+    np.testing.assert_allclose(sparse.xs, full.xs[::50], rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(sparse.us, full.us[::50], rtol=1e-13, atol=1e-14)
+    np.testing.assert_allclose(sparse.ts, full.ts[::50], rtol=1e-13)
+    final = pj.simulate(plant, controller, x0, n_steps=1000, save_every=1000)
+    np.testing.assert_allclose(final.final_state, full.final_state, rtol=1e-13, atol=1e-14)
+
+
+def test_save_every_must_divide_the_horizon():
+    with pytest.raises(ValueError, match="save_every"):
+        pj.simulate(cartpole_000(), pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.zeros(4), n_steps=100, save_every=7)

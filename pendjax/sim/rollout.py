@@ -92,66 +92,54 @@ def _check_inputs(plant, controller, x0, dt, n_steps, method, disturbance):
             )
 
 
-def _rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint):
+def _rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1):
     """The scan itself; no checks, traceable and vmappable."""
     step = INTEGRATORS[method]
     z0 = controller.init(x0)
-    steps = jnp.arange(n_steps)
+    sampled = controller.period is not None
+    hold = int(round(controller.period / dt)) if sampled else 1
 
-    def d_over(t):
+    def advance(carry, k):
+        """One integration step; returns the new carry and the input applied over it."""
+        x, z, u_held = carry
+        t = t0 + k * dt
         # Disturbances are held over each step at their midpoint value, so a
         # pulse covering whole steps has exactly its nominal area.
-        return disturbance(t + 0.5 * dt)
+        d = disturbance(t + 0.5 * dt)
+        if sampled:
+            u, z = jax.lax.cond(k % hold == 0, lambda: controller.update(t, x, z), lambda: (u_held, z))
+            x, _ = step(lambda tt, xx: (plant.dynamics(xx, u, d), None), t, x, dt)
+            return (x, z, u), u
 
-    if controller.period is None:
+        def f(tt, y):
+            xx, zz = y
+            u = controller.output(tt, xx, zz)
+            return (plant.dynamics(xx, u, d), controller.derivative(tt, xx, zz, u)), u
 
-        def body(carry, k):
-            x, z = carry
-            t = t0 + k * dt
-            d = d_over(t)
+        (x, z), u = step(f, t, (x, z), dt)
+        return (x, z, u), u
 
-            def f(tt, y):
-                xx, zz = y
-                u = controller.output(tt, xx, zz)
-                return (plant.dynamics(xx, u, d), controller.derivative(tt, xx, zz, u)), u
+    def chunk(carry, j):
+        """``save_every`` steps; records the state at the end and the input of the first step."""
+        carry, u_first = advance(carry, j * save_every)
+        if save_every > 1:
+            carry, _ = jax.lax.scan(lambda c, k: (advance(c, k)[0], None), carry,
+                                    j * save_every + jnp.arange(1, save_every))
+        return carry, (carry[0], u_first)
 
-            (x, z), u = step(f, t, (x, z), dt)
-            return (x, z), (x, u)
-
-        if checkpoint:
-            body = jax.checkpoint(body)
-        _, (xs, us) = jax.lax.scan(body, (x0, z0), steps)
-    else:
-        hold = int(round(controller.period / dt))
-        n_samples = -(-n_steps // hold)
-
-        def sample(carry, k):
-            x, z = carry
-            t_k = t0 + k * hold * dt
-            u, z = controller.update(t_k, x, z)
-
-            def substep(x, j):
-                t = t_k + j * dt
-                d = d_over(t)
-                x, _ = step(lambda tt, xx: (plant.dynamics(xx, u, d), None), t, x, dt)
-                return x, x
-
-            x, xs = jax.lax.scan(substep, x, jnp.arange(hold))
-            return (x, z), (xs, jnp.broadcast_to(u, (hold,) + jnp.shape(u)))
-
-        if checkpoint:
-            sample = jax.checkpoint(sample)
-        _, (xs, us) = jax.lax.scan(sample, (x0, z0), jnp.arange(n_samples))
-        xs = xs.reshape((-1,) + xs.shape[2:])[:n_steps]
-        us = us.reshape((-1,) + us.shape[2:])[:n_steps]
-
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
+    u_shape = jax.eval_shape(lambda: controller.update(t0, x0, z0)[0] if sampled else controller.output(t0, x0, z0))
+    u0 = jnp.zeros(u_shape.shape, u_shape.dtype)
+    n_records = n_steps // save_every
+    _, (xs, us) = jax.lax.scan(chunk, (x0, z0, u0), jnp.arange(n_records))
     xs = jnp.concatenate([x0[None], xs], axis=0)
-    us = jnp.reshape(us, (n_steps, -1))
-    ts = t0 + jnp.arange(n_steps + 1, dtype=xs.dtype) * dt
+    us = jnp.reshape(us, (n_records, -1))
+    ts = t0 + jnp.arange(n_records + 1, dtype=xs.dtype) * (dt * save_every)
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-_rollout_jit = jax.jit(_rollout, static_argnames=("dt", "n_steps", "method", "checkpoint"))
+_rollout_jit = jax.jit(_rollout, static_argnames=("dt", "n_steps", "method", "checkpoint", "save_every"))
 
 
 def _prepare(plant, controller, x0, duration, n_steps, dt, disturbance, dtype):
@@ -191,6 +179,7 @@ def simulate(
     t0: float = 0.0,
     method: str = "rk4",
     checkpoint: bool = False,
+    save_every: int = 1,
     dtype: Any = None,
 ) -> Trajectory:
     """Simulate one closed loop ``ẋ = f(x, u, d(t))``.
@@ -218,8 +207,14 @@ def simulate(
     method : {"rk4", "euler"}
         Integrator.
     checkpoint : bool
-        Rematerialise each step in reverse mode (``jax.checkpoint``): less
-        memory for gradients of long rollouts, slightly more compute.
+        Rematerialise each recorded interval in reverse mode
+        (``jax.checkpoint``): less memory for gradients of long rollouts,
+        slightly more compute.
+    save_every : int
+        Record every ``save_every``-th state (it must divide the number of
+        steps); ``us`` then holds the input of the first step of each
+        recorded interval. ``save_every = n_steps`` keeps only the initial and
+        final states: large batches then need no memory for the trajectory.
     dtype : dtype, optional
         Floating dtype of the rollout; parameters and ``x0`` are cast to it.
         Default: ``x0``'s dtype (float64 when x64 is enabled).
@@ -227,7 +222,16 @@ def simulate(
     Returns
     -------
     Trajectory
-        ``ts`` (T+1,), ``xs`` (T+1, n), ``us`` (T, m).
+        ``ts`` (T+1,), ``xs`` (T+1, n), ``us`` (T, m), with
+        ``T = n_steps / save_every``.
+
+    Notes
+    -----
+    A hard saturation or switch makes the closed-loop vector field
+    non-smooth; in the steps that straddle a kink RK4 loses its fourth order
+    (about 1e-5 relative at 1 ms on the fast 000 rod, against 1e-7 and better
+    on smooth loops). Sampled controllers do not suffer from it: their input
+    is constant over every step.
 
     Raises
     ------
@@ -240,8 +244,10 @@ def simulate(
     n_steps, disturbance, dtype = _prepare(plant, controller, x0, duration, n_steps, dt, disturbance, dtype)
     _check_inputs(plant, controller, x0, dt, n_steps, method, disturbance)
     plant, controller, disturbance, x0, t0 = _cast((plant, controller, disturbance, x0, t0), dtype)
+    _check_save_every(save_every, n_steps)
     traj = _rollout_jit(
-        plant, controller, x0, disturbance, t0, dt=float(dt), n_steps=int(n_steps), method=method, checkpoint=checkpoint
+        plant, controller, x0, disturbance, t0, dt=float(dt), n_steps=int(n_steps), method=method,
+        checkpoint=checkpoint, save_every=int(save_every),
     )
     _warn_if_not_finite(traj)
     return traj
@@ -263,6 +269,7 @@ def simulate_batch(
     t0: float = 0.0,
     method: str = "rk4",
     checkpoint: bool = False,
+    save_every: int = 1,
     dtype: Any = None,
 ) -> Trajectory:
     """Simulate a batch of closed loops in one vectorised call (``vmap``).
@@ -270,8 +277,11 @@ def simulate_batch(
     Each of ``plant``, ``controller``, ``x0`` and ``disturbance`` is either
     shared (axis ``None``) or batched along the given axis, as for
     ``jax.vmap``'s ``in_axes``; build batched pytrees with
-    :func:`pendjax.stack`. All batched arguments must have the same batch
-    size ``B``. Other parameters as in :func:`simulate`.
+    :func:`pendjax.stack`. For the plant and the disturbance, whose
+    parameters are scalars, a 0-d field is shared by the whole batch, so
+    ``plant.replace(m=masses)`` batches the mass alone; a batched controller
+    must be batched in every leaf. All batched arguments must have the same
+    batch size ``B``. Other parameters as in :func:`simulate`.
 
     Returns
     -------
@@ -285,20 +295,38 @@ def simulate_batch(
     x0 = jnp.asarray(x0)
     single_x0 = x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis)
     _check_inputs(plant, controller, single_x0, dt, n_steps, method, disturbance)
+    _check_save_every(save_every, n_steps)
     plant, controller, disturbance, x0, t0 = _cast((plant, controller, disturbance, x0, t0), dtype)
     traj = _batch_jit(
         plant, controller, x0, disturbance, t0, axes=axes, dt=float(dt), n_steps=int(n_steps), method=method,
-        checkpoint=checkpoint,
+        checkpoint=checkpoint, save_every=int(save_every),
     )
     _warn_if_not_finite(traj)
     return traj
 
 
-def _batch(plant, controller, x0, disturbance, t0, *, axes, dt, n_steps, method, checkpoint):
+def _check_save_every(save_every, n_steps):
+    if not (isinstance(save_every, (int, np.integer)) and save_every >= 1 and n_steps % save_every == 0):
+        raise ValueError(f"save_every must be a positive integer dividing n_steps = {n_steps}, got {save_every!r}")
+
+
+def _batch(plant, controller, x0, disturbance, t0, *, axes, dt, n_steps, method, checkpoint, save_every):
     def one(p, c, x, d):
-        return _rollout(p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint)
+        return _rollout(p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
+                        save_every=save_every)
 
-    return jax.vmap(one, in_axes=axes)(plant, controller, x0, disturbance)
+    plant_axis, controller_axis, x0_axis, disturbance_axis = axes
+
+    def scalar_leaves_shared(tree, axis):
+        # Plant and disturbance parameters are scalars: a 0-d leaf is shared
+        # by the batch, so one can batch just the masses, say.
+        if axis is None:
+            return None
+        return jax.tree.map(lambda leaf: None if jnp.ndim(leaf) == 0 else axis, tree)
+
+    in_axes = (scalar_leaves_shared(plant, plant_axis), controller_axis, x0_axis,
+               scalar_leaves_shared(disturbance, disturbance_axis))
+    return jax.vmap(one, in_axes=in_axes)(plant, controller, x0, disturbance)
 
 
-_batch_jit = jax.jit(_batch, static_argnames=("axes", "dt", "n_steps", "method", "checkpoint"))
+_batch_jit = jax.jit(_batch, static_argnames=("axes", "dt", "n_steps", "method", "checkpoint", "save_every"))

@@ -1,0 +1,103 @@
+"""Matplotlib figures (Agg-safe: functions return figures and never call ``show``)."""
+
+from __future__ import annotations
+
+from typing import Optional, Sequence
+
+import numpy as np
+
+__all__ = ["plot_rollouts", "save_figure"]
+
+_UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
+          "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s"}
+
+
+def _figure(nrows, ncols, size):
+    from matplotlib.figure import Figure
+
+    fig = Figure(figsize=size, layout="constrained")
+    axes = fig.subplots(nrows, ncols, squeeze=False)
+    return fig, axes
+
+
+def plot_rollouts(
+    traj,
+    plant,
+    labels: Sequence[str],
+    *,
+    title: Optional[str] = None,
+    input_label: str = "u",
+    input_limit: Optional[float] = None,
+    second_state: Optional[int] = None,
+    angle_range_deg: Optional[tuple[float, float]] = None,
+    second_range: Optional[tuple[float, float]] = None,
+):
+    """Pendulum angle, one more state and the input against time for a batch of rollouts.
+
+    Parameters
+    ----------
+    traj : Trajectory
+        Batched: ``xs`` (B, T+1, n), ``us`` (B, T, m), ``ts`` (B, T+1) or (T+1,).
+    plant : Plant
+        For state names and the angle index.
+    labels : sequence of str
+        One legend entry per rollout.
+    title : str, optional
+    input_label : str
+        Axis label of the input, with its unit (e.g. ``"F [N]"``).
+    input_limit : float, optional
+        Draw the actuator limit ``±input_limit``.
+    second_state : int, optional
+        Index of the state in the middle panel (default: the first position
+        that is not the angle).
+    angle_range_deg, second_range : (float, float), optional
+        Fix the vertical range of the angle and middle panels, so that a few
+        diverging rollouts do not flatten the others (they leave the axes).
+
+    Returns
+    -------
+    matplotlib.figure.Figure
+    """
+    xs, us = np.asarray(traj.xs), np.asarray(traj.us)
+    ts = np.asarray(traj.ts)
+    if xs.ndim == 2:
+        xs, us, ts = xs[None], us[None], ts[None]
+    ts = np.broadcast_to(ts, xs.shape[:2])
+    if len(labels) != xs.shape[0]:
+        raise ValueError(f"labels: need {xs.shape[0]} labels, got {len(labels)}")
+    ia = plant.angle_index
+    other = second_state if second_state is not None else (1 - ia if ia in (0, 1) else 0)
+    names = plant.state_names
+    fig, axes = _figure(3, 1, (7.0, 7.5))
+    ax_th, ax_x, ax_u = axes[:, 0]
+    for i, label in enumerate(labels):
+        ax_th.plot(ts[i], np.rad2deg(xs[i, :, ia]), label=label, lw=1.2)
+        ax_x.plot(ts[i], xs[i, :, other], lw=1.2)
+        ax_u.plot(ts[i, :-1], us[i, :, 0], lw=1.0)
+    ax_th.set_ylabel(f"{names[ia]} [deg]")
+    ax_x.set_ylabel(f"{names[other]} [{_UNITS.get(names[other], '')}]")
+    ax_u.set_ylabel(input_label)
+    ax_u.set_xlabel("t [s]")
+    if input_limit is not None:
+        for s in (-1, 1):
+            ax_u.axhline(s * input_limit, color="0.4", ls="--", lw=0.8)
+    if angle_range_deg is not None:
+        ax_th.set_ylim(*angle_range_deg)
+    if second_range is not None:
+        ax_x.set_ylim(*second_range)
+    for ax in (ax_th, ax_x, ax_u):
+        ax.grid(True, alpha=0.3)
+    ax_th.legend(fontsize=8, ncol=min(4, len(labels)))
+    if title:
+        fig.suptitle(title)
+    return fig
+
+
+def save_figure(fig, path, dpi: int = 110):
+    """Save a figure as PNG, creating the folder."""
+    from pathlib import Path
+
+    path = Path(path)
+    path.parent.mkdir(parents=True, exist_ok=True)
+    fig.savefig(path, dpi=dpi)
+    return path

@@ -1,0 +1,254 @@
+"""Rollout benchmark: state-steps per second of the batched closed loop, and its gradient.
+
+The closed loop is the 000 cart-rod under pole placement (all poles at -10)
+saturated at 0.45 N, RK4 at dt = 1 ms for 2000 steps (2 s), initial angles
+drawn in ±0.3 rad. Measured in one process, side by side:
+
+* pendjax ``simulate`` / ``simulate_batch`` (final state only, ``save_every = n_steps``);
+* the same loop hand-written as plain ``jit(vmap(scan))`` (the baseline a JAX
+  user would write; its final states are compared with pendjax's);
+* the same loop hand-vectorised in numpy (RK4 over a (B,) batch);
+* scipy ``solve_ivp`` (RK45 defaults, and DOP853 at rtol 1e-10) and
+  python-control ``input_output_response``, one trajectory each;
+* reverse-mode gradients of a batch-mean quadratic cost w.r.t. K, with and
+  without ``jax.checkpoint``: time and XLA's temporary memory.
+
+Times are medians over repeats, compilation timed separately. Writes JSON
+(default ``results/bench_rollout.json``) and prints a table.
+"""
+
+from __future__ import annotations
+
+import argparse
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+U_MAX = 0.45
+DT = 1e-3
+
+
+def _median_time(fn, repeats, warmup=False):
+    if warmup:
+        jax.block_until_ready(fn())
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        jax.block_until_ready(fn())
+        times.append(time.perf_counter() - t)
+    return float(np.median(times)), times
+
+
+def _setup(dtype, batch, seed=0):
+    import pendjax as pj
+    from pendjax.design import place
+    from pendjax.plants import cartpole_000
+
+    plant = cartpole_000()
+    A, B = pj.linearize(plant)
+    K = place(A, B, [-10.0] * 4)
+    controller = pj.StateFeedback(K=K, saturation=pj.Saturation(U_MAX))
+    theta = jax.random.uniform(jax.random.PRNGKey(seed), (batch,), minval=-0.3, maxval=0.3)
+    x0 = jnp.zeros((batch, 4)).at[:, 1].set(theta).astype(dtype)
+    return plant, controller, x0
+
+
+def _plain_rollout(plant, K, n_steps):
+    """The hand-written baseline: the cart-pole equations inline, jit(vmap(scan))."""
+    M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
+    K = jnp.asarray(K)[0]
+
+    def f(x):
+        u = jnp.clip(-(K @ x), -U_MAX, U_MAX)
+        s, c = jnp.sin(x[1]), jnp.cos(x[1])
+        ml, Jp, mt = m * l, J + m * l * l, M + m
+        r1 = u + ml * s * x[3] ** 2
+        r2 = ml * g * s
+        det = mt * Jp - (ml * c) ** 2
+        return jnp.stack([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
+
+    def step(x, _):
+        k1 = f(x)
+        k2 = f(x + 0.5 * DT * k1)
+        k3 = f(x + 0.5 * DT * k2)
+        k4 = f(x + DT * k3)
+        return x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+    return jax.jit(jax.vmap(lambda x0: jax.lax.scan(step, x0, None, length=n_steps)[0]))
+
+
+def _numpy_rollout(plant, K, x0, n_steps):
+    M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
+    K = np.asarray(K)[0]
+    x = np.asarray(x0, dtype=float).T.copy()
+
+    def f(x):
+        u = np.clip(-(K @ x), -U_MAX, U_MAX)
+        s, c = np.sin(x[1]), np.cos(x[1])
+        ml, Jp, mt = m * l, J + m * l * l, M + m
+        r1 = u + ml * s * x[3] ** 2
+        r2 = ml * g * s
+        det = mt * Jp - (ml * c) ** 2
+        return np.stack([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
+
+    for _ in range(n_steps):
+        k1 = f(x)
+        k2 = f(x + 0.5 * DT * k1)
+        k3 = f(x + 0.5 * DT * k2)
+        k4 = f(x + DT * k3)
+        x = x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4)
+    return x.T
+
+
+def _scipy_one(plant, K, x0, n_steps, **kw):
+    from scipy.integrate import solve_ivp
+
+    K = np.asarray(K)[0]
+    f = _numpy_rhs(plant, K)
+    sol = solve_ivp(lambda t, x: f(x), (0.0, n_steps * DT), np.asarray(x0, float), **kw)
+    return sol.y[:, -1]
+
+
+def _numpy_rhs(plant, K):
+    M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
+
+    def f(x):
+        u = min(max(-(K @ x), -U_MAX), U_MAX)
+        s, c = np.sin(x[1]), np.cos(x[1])
+        ml, Jp, mt = m * l, J + m * l * l, M + m
+        r1 = u + ml * s * x[3] ** 2
+        r2 = ml * g * s
+        det = mt * Jp - (ml * c) ** 2
+        return np.array([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
+
+    return f
+
+
+def _control_one(plant, K, x0, n_steps):
+    import control
+
+    f = _numpy_rhs(plant, np.asarray(K)[0])
+    sys_ = control.nlsys(lambda t, x, u, params: f(x), None, inputs=0, states=4, outputs=4, name="closed_loop")
+    T = np.arange(n_steps + 1) * DT
+    return control.input_output_response(sys_, T, 0, X0=np.asarray(x0, float)).states[:, -1]
+
+
+def run(batches, n_steps, repeats, grad_batches):
+    import pendjax as pj
+
+    rows, checks = [], {}
+    for dtype in (jnp.float64, jnp.float32):
+        name = jnp.dtype(dtype).name
+        for batch in batches:
+            plant, controller, x0 = _setup(dtype, batch)
+
+            def ours():
+                if batch == 1:
+                    return pj.simulate(plant, controller, x0[0], n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
+                return pj.simulate_batch(plant, controller, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
+
+            t0 = time.perf_counter()
+            out = jax.block_until_ready(ours())
+            compile_ours = time.perf_counter() - t0
+            t_ours, _ = _median_time(ours, repeats)
+            plain = _plain_rollout(plant, controller.K.astype(dtype), n_steps)
+            t0 = time.perf_counter()
+            ref = jax.block_until_ready(plain(x0))
+            compile_plain = time.perf_counter() - t0
+            t_plain, _ = _median_time(lambda: plain(x0), repeats)
+            final = np.asarray(out[..., -1, :], dtype=float).reshape(batch, 4)
+            diff = float(np.max(np.abs(final - np.asarray(ref, dtype=float)) / (1.0 + np.abs(np.asarray(ref, float)))))
+            checks[f"{name}_b{batch}_max_rel_diff_vs_plain"] = diff
+            work = batch * n_steps
+            rows.append({"impl": "pendjax", "dtype": name, "batch": batch, "seconds": t_ours,
+                         "compile_s": compile_ours, "state_steps_per_s": work / t_ours})
+            rows.append({"impl": "plain jit+vmap", "dtype": name, "batch": batch, "seconds": t_plain,
+                         "compile_s": compile_plain, "state_steps_per_s": work / t_plain})
+
+    # numpy, scipy and python-control in float64, as a user would run them.
+    plant, controller, x0 = _setup(jnp.float64, max(b for b in batches if b <= 1024))
+    b_np = x0.shape[0]
+    t_np, _ = _median_time(lambda: _numpy_rollout(plant, controller.K, x0, n_steps), max(1, repeats // 2), warmup=True)
+    rows.append({"impl": "numpy vectorised", "dtype": "float64", "batch": b_np, "seconds": t_np,
+                 "state_steps_per_s": b_np * n_steps / t_np})
+    for label, kw in [("scipy solve_ivp RK45 (defaults)", {}),
+                      ("scipy solve_ivp DOP853 rtol 1e-10", dict(method="DOP853", rtol=1e-10, atol=1e-12))]:
+        t, _ = _median_time(lambda: _scipy_one(plant, controller.K, x0[0], n_steps, **kw), max(1, repeats // 2), warmup=True)
+        rows.append({"impl": label, "dtype": "float64", "batch": 1, "seconds": t, "state_steps_per_s": n_steps / t})
+    t, _ = _median_time(lambda: _control_one(plant, controller.K, x0[0], n_steps), 1, warmup=True)
+    rows.append({"impl": "python-control input_output_response", "dtype": "float64", "batch": 1, "seconds": t,
+                 "state_steps_per_s": n_steps / t})
+
+    grads = []
+    for batch in grad_batches:
+        for ckpt in (False, True):
+            plant, controller, x0 = _setup(jnp.float64, batch)
+
+            def cost(K):
+                traj = pj.simulate_batch(plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt)
+                return jnp.mean(jnp.sum(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2, axis=-1) * DT)
+
+            grad_fn = jax.jit(jax.grad(cost))
+            fwd_fn = jax.jit(cost)
+            t0 = time.perf_counter()
+            compiled = grad_fn.lower(controller.K).compile()
+            compile_s = time.perf_counter() - t0
+            mem = compiled.memory_analysis()
+            fwd_mem = fwd_fn.lower(controller.K).compile().memory_analysis()
+            jax.block_until_ready(grad_fn(controller.K))
+            jax.block_until_ready(fwd_fn(controller.K))
+            t_grad, _ = _median_time(lambda: grad_fn(controller.K), repeats)
+            t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
+            grads.append({"batch": batch, "checkpoint": ckpt, "grad_s": t_grad, "forward_s": t_fwd,
+                          "grad_over_forward": t_grad / t_fwd, "compile_s": compile_s,
+                          "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
+                          "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None})
+    return rows, grads, checks
+
+
+def _print(rows, grads, checks):
+    by_key = {(r["impl"], r["dtype"], r["batch"]): r for r in rows}
+    print(f"{'implementation':<40} {'dtype':<8} {'batch':>7} {'state-steps/s':>14} {'pendjax ×':>10}")
+    for r in rows:
+        ours = by_key.get(("pendjax", r["dtype"], r["batch"])) or by_key.get(("pendjax", "float64", 1))
+        ratio = ours["state_steps_per_s"] / r["state_steps_per_s"]
+        print(f"{r['impl']:<40} {r['dtype']:<8} {r['batch']:>7} {r['state_steps_per_s']:>14.3e} {ratio:>10.2f}")
+    print("\n(pendjax × = how many times faster pendjax is at the same dtype and batch; for scipy and "
+          "python-control, against pendjax at batch 1)\n")
+    print(f"{'gradient':<10} {'batch':>6} {'checkpoint':>10} {'grad [s]':>10} {'grad/fwd':>9} {'temp MB':>9}")
+    for g in grads:
+        mb = g["grad_temp_bytes"] / 2**20 if g["grad_temp_bytes"] is not None else float("nan")
+        print(f"{'':<10} {g['batch']:>6} {str(g['checkpoint']):>10} {g['grad_s']:>10.4f} "
+              f"{g['grad_over_forward']:>9.2f} {mb:>9.1f}")
+    print("\nfinal states, pendjax vs plain (max relative difference):")
+    for k, v in checks.items():
+        print(f"  {k}: {v:.2e}")
+
+
+def main(argv=None):
+    from pendjax import io
+
+    p = argparse.ArgumentParser(prog="pendjax bench", description=__doc__.splitlines()[0])
+    p.add_argument("--out", type=Path, default=Path("results") / "bench_rollout.json")
+    p.add_argument("--quick", action="store_true", help="small batches and few steps (a smoke run)")
+    p.add_argument("--repeats", type=int, default=None)
+    args = p.parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    if args.quick:
+        batches, n_steps, repeats, grad_batches = (1, 256), 200, args.repeats or 2, (64,)
+    else:
+        batches, n_steps, repeats, grad_batches = (1, 1024, 65536), 2000, args.repeats or 5, (1, 1024)
+    rows, grads, checks = run(batches, n_steps, repeats, grad_batches)
+    _print(rows, grads, checks)
+    io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "rows": rows, "gradients": grads,
+                            "checks": checks, "metadata": io.run_metadata()})
+    print(f"\nwrote {args.out}")
+    return {"rows": rows, "gradients": grads, "checks": checks}
+
+
+if __name__ == "__main__":
+    main(sys.argv[1:])

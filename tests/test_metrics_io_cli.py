@@ -1,0 +1,63 @@
+import contextlib
+import io
+import json
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pendjax import io as pio
+from pendjax import metrics
+from pendjax.cli import main
+
+
+def test_integral_metrics_against_closed_forms():
+    ts = jnp.linspace(0.0, 2.0, 20001)
+    e = jnp.exp(-ts)
+    assert float(metrics.ise(ts, e)) == pytest.approx((1 - np.exp(-4)) / 2, rel=1e-7)
+    assert float(metrics.iae(ts, -e)) == pytest.approx(1 - np.exp(-2), rel=1e-7)
+    # ∫ t e^{-t} dt over [0, 2] = 1 - 3 e^{-2}
+    assert float(metrics.itae(ts, e)) == pytest.approx(1 - 3 * np.exp(-2), rel=1e-7)
+
+
+def test_total_variation_and_settling():
+    u = jnp.array([[0.0], [1.0], [-1.0], [-1.0]])
+    assert float(metrics.total_variation(u)) == 3.0
+    ts = jnp.arange(6.0)
+    assert float(metrics.settling_time(ts, jnp.array([5.0, 3.0, 0.5, 2.0, 0.1, 0.0]), 1.0)) == 4.0
+    assert float(metrics.settling_time(ts, jnp.zeros(6), 1.0)) == 0.0
+    assert float(metrics.settling_time(ts, jnp.array([0.0, 0, 0, 0, 0, 2.0]), 1.0)) == np.inf
+    batch = jnp.stack([jnp.array([5.0, 3.0, 0.5, 2.0, 0.1, 0.0]), jnp.zeros(6)])
+    np.testing.assert_array_equal(metrics.settling_time(ts, batch, 1.0), [4.0, 0.0])
+
+
+def test_wrap_angle():
+    np.testing.assert_allclose(metrics.wrap_angle(jnp.array([0.1, 2 * np.pi + 0.1, -2 * np.pi - 0.1])),
+                               [0.1, 0.1, -0.1], atol=1e-12)
+
+
+def test_atomic_json_round_trip_and_errors(tmp_path):
+    path = pio.save_json(tmp_path / "a" / "r.json", {"x": np.arange(3), "nan": float("nan"), "t": (1, 2)})
+    assert pio.load_json(path) == {"x": [0, 1, 2], "nan": None, "t": [1, 2]}
+    assert not list((tmp_path / "a").glob(".*tmp"))
+    (tmp_path / "bad.json").write_text("{not json")
+    with pytest.raises(ValueError, match="bad.json: not valid JSON"):
+        pio.load_json(tmp_path / "bad.json")
+    with pytest.raises(ValueError, match="no such file"):
+        pio.load_json(tmp_path / "missing.json")
+
+
+def test_cli_info_and_study_list():
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out):
+        assert main(["info"]) == 0
+        assert main(["study", "list"]) == 0
+    text = out.getvalue()
+    assert "jax:" in text and "x64:" in text and "pole_sweep_000" in text
+
+
+def test_cli_unknown_study_is_an_error():
+    err = io.StringIO()
+    with contextlib.redirect_stderr(err):
+        assert main(["study", "run", "nope"]) == 2
+    assert "unknown study 'nope'" in err.getvalue()
