@@ -139,7 +139,18 @@ def _rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, che
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-_rollout_jit = jax.jit(_rollout, static_argnames=("dt", "n_steps", "method", "checkpoint", "save_every"))
+def _cast_and_run(run, dtype, args, **kw):
+    """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results."""
+    traj = run(*_cast(args, dtype), **kw)
+    return traj, jnp.all(traj.is_finite())
+
+
+_STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every")
+_simulate_jit = jax.jit(
+    lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: _cast_and_run(
+        _rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
+    static_argnames=_STATIC,
+)
 
 
 def _prepare(plant, controller, x0, duration, n_steps, dt, disturbance, dtype):
@@ -157,8 +168,8 @@ def _prepare(plant, controller, x0, duration, n_steps, dt, disturbance, dtype):
     return n_steps, disturbance, jnp.dtype(dtype)
 
 
-def _warn_if_not_finite(traj):
-    if not is_traced(traj.xs) and not bool(jnp.all(traj.is_finite())):
+def _warn_if_not_finite(finite):
+    if not is_traced(finite) and not bool(finite):
         warnings.warn(
             "simulate: the trajectory contains NaN or Inf (the closed loop diverged, or a "
             "parameter is out of range); check Trajectory.is_finite()",
@@ -243,13 +254,12 @@ def simulate(
     """
     n_steps, disturbance, dtype = _prepare(plant, controller, x0, duration, n_steps, dt, disturbance, dtype)
     _check_inputs(plant, controller, x0, dt, n_steps, method, disturbance)
-    plant, controller, disturbance, x0, t0 = _cast((plant, controller, disturbance, x0, t0), dtype)
     _check_save_every(save_every, n_steps)
-    traj = _rollout_jit(
-        plant, controller, x0, disturbance, t0, dt=float(dt), n_steps=int(n_steps), method=method,
+    traj, finite = _simulate_jit(
+        plant, controller, x0, disturbance, t0, dtype=dtype, dt=float(dt), n_steps=int(n_steps), method=method,
         checkpoint=checkpoint, save_every=int(save_every),
     )
-    _warn_if_not_finite(traj)
+    _warn_if_not_finite(finite)
     return traj
 
 
@@ -296,12 +306,11 @@ def simulate_batch(
     single_x0 = x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis)
     _check_inputs(plant, controller, single_x0, dt, n_steps, method, disturbance)
     _check_save_every(save_every, n_steps)
-    plant, controller, disturbance, x0, t0 = _cast((plant, controller, disturbance, x0, t0), dtype)
-    traj = _batch_jit(
-        plant, controller, x0, disturbance, t0, axes=axes, dt=float(dt), n_steps=int(n_steps), method=method,
-        checkpoint=checkpoint, save_every=int(save_every),
+    traj, finite = _batch_jit(
+        plant, controller, x0, disturbance, t0, axes=axes, dtype=dtype, dt=float(dt), n_steps=int(n_steps),
+        method=method, checkpoint=checkpoint, save_every=int(save_every),
     )
-    _warn_if_not_finite(traj)
+    _warn_if_not_finite(finite)
     return traj
 
 
@@ -329,4 +338,8 @@ def _batch(plant, controller, x0, disturbance, t0, *, axes, dt, n_steps, method,
     return jax.vmap(one, in_axes=in_axes)(plant, controller, x0, disturbance)
 
 
-_batch_jit = jax.jit(_batch, static_argnames=("axes", "dt", "n_steps", "method", "checkpoint", "save_every"))
+_batch_jit = jax.jit(
+    lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: _cast_and_run(
+        _batch, dtype, (plant, controller, x0, disturbance, t0), **kw),
+    static_argnames=("axes",) + _STATIC,
+)
