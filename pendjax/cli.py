@@ -3,7 +3,7 @@
 ``pendjax info``                      versions, devices, x64 state
 ``pendjax study list``                the studies
 ``pendjax study run NAME [...]``      run a study (``--quick``, ``--out DIR``)
-``pendjax bench [...]``               the rollout benchmark (JSON + table)
+``pendjax bench [rollout|design] [...]``  benchmarks (JSON + table)
 """
 
 from __future__ import annotations
@@ -44,9 +44,12 @@ def _study(args, rest) -> int:
 
 
 def _bench(rest) -> int:
-    from .studies import bench_rollout
+    from .studies import bench_design, bench_rollout
 
-    bench_rollout.main(rest)
+    which = rest[0] if rest and rest[0] in ("rollout", "design") else "rollout"
+    if rest and rest[0] in ("rollout", "design"):
+        rest = rest[1:]
+    (bench_design if which == "design" else bench_rollout).main(rest)
     return 0
 
 
@@ -59,7 +62,8 @@ def main(argv=None) -> int:
     p_study = sub.add_parser("study", help="list or run the studies")
     p_study.add_argument("action", choices=["list", "run"])
     p_study.add_argument("name", nargs="?")
-    sub.add_parser("bench", help="rollout benchmark (all options: pendjax bench -- --help)", add_help=False)
+    sub.add_parser("bench", help="benchmarks: rollout (default) or design; options: pendjax bench rollout --help",
+                   add_help=False)
     args, rest = parser.parse_known_args(argv)
     if args.command == "info":
         if rest:

@@ -43,3 +43,13 @@ def test_bench_quick_runs_and_agrees_with_the_plain_baseline(tmp_path):
     mem = {g["checkpoint"]: g["grad_temp_bytes"] for g in result["gradients"]}
     assert mem[True] < mem[False]  # checkpointing trades compute for memory
     assert pio.load_json(tmp_path / "b.json")["benchmark"] == "rollout"
+
+
+def test_bench_design_quick_agrees_with_python_control(tmp_path):
+    from pendjax.studies import bench_design
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        res = bench_design.main(["--quick", "--out", str(tmp_path / "d.json")])
+    assert res["max_rel_diff_K_vs_control"] < 1e-8
+    assert res["max_rel_diff_grad_vs_fd"] < 1e-5
+    assert pio.load_json(tmp_path / "d.json")["benchmark"] == "design"

@@ -131,4 +131,7 @@ def place(A, B, poles, *, cond_warning: float = 1e12) -> jax.Array:
                 RuntimeWarning,
                 stacklevel=2,
             )
-    return acker(A, B, poles)
+    return _acker_jit(A, B, jnp.asarray(poles))
+
+
+_acker_jit = jax.jit(acker)
