@@ -22,7 +22,7 @@ from typing import Any, Optional
 import jax
 import jax.numpy as jnp
 
-from .._pytree import pytree_dataclass, static_field
+from .._pytree import check_fields, pytree_dataclass, static_field
 
 __all__ = ["Controller", "Sampled"]
 
@@ -53,6 +53,20 @@ class Controller:
     def update(self, t, x, z):
         """Sampled step: ``(u, z_next)`` at a sampling instant (default: ``(output, z)``)."""
         return self.output(t, x, z), z
+
+    def check(self):
+        """Validate the parameters at the Python boundary; return ``self``.
+
+        Checks every constrained field (:func:`~pendjax._pytree.param`) and,
+        recursively, every field that has a ``check`` (models, saturations,
+        inner controllers). Traced values are skipped.
+        """
+        check_fields(self)
+        for f in dataclasses.fields(self):
+            value = getattr(self, f.name)
+            if callable(getattr(value, "check", None)):
+                value.check()
+        return self
 
     def replace(self, **changes):
         """A copy with some fields changed (``dataclasses.replace``)."""

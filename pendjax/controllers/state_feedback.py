@@ -1,4 +1,4 @@
-"""Linear state feedback ``u = sat(-K (x - x_ref))``."""
+"""Linear state feedback ``u = sat(-K (x - x_ref(t)))``."""
 
 from __future__ import annotations
 
@@ -10,30 +10,44 @@ import jax.numpy as jnp
 from .._pytree import pytree_dataclass
 from ..actuators import Saturation
 from .base import Controller
+from .references import Reference
 
 __all__ = ["StateFeedback"]
 
 
 @pytree_dataclass
 class StateFeedback(Controller):
-    """State feedback ``u = sat(-K (x - x_ref))``, python-control's sign.
+    """State feedback ``u = sat(-K (x - x_ref(t)))``, python-control's sign.
 
     Parameters
     ----------
     K : array, shape (m, n) or (n,)
         Gain; a vector is a single-input gain.
-    x_ref : array, shape (n,), optional
-        Constant set point (default: the origin, upright at rest).
+    x_ref : array (n,) or Reference, optional
+        Set point, constant or a function of time such as
+        :class:`~pendjax.controllers.Step` (default: the origin, upright at rest).
     saturation : Saturation, optional
         Actuator limit applied to ``u`` (default: none).
     """
 
     K: jax.Array
-    x_ref: Optional[jax.Array] = None
+    x_ref: Optional[object] = None
     saturation: Optional[Saturation] = None
 
     def output(self, t, x, z):
         K = jnp.atleast_2d(self.K)
-        e = x if self.x_ref is None else x - self.x_ref
+        if self.x_ref is None:
+            e = x
+        elif isinstance(self.x_ref, Reference):
+            e = x - self.x_ref(t)
+        else:
+            e = x - self.x_ref
         u = -K @ e
         return u if self.saturation is None else self.saturation(u)
+
+    def check(self):
+        """Validate shapes and values at the Python boundary; return ``self``."""
+        K = jnp.atleast_2d(jnp.asarray(self.K))
+        if K.ndim != 2:
+            raise ValueError(f"StateFeedback.K must be (m, n), got shape {K.shape}")
+        return super().check()

@@ -84,12 +84,36 @@ def _check_inputs(plant, controller, x0, dt, n_steps, method, disturbance):
     if not is_traced(x0) and not np.all(np.isfinite(np.asarray(x0))):
         raise ValueError(f"x0 must be finite, got {np.asarray(x0)}")
     plant.check()
+    controller.check()
+    _check_controller_fits(plant, controller, x0)
     if controller.period is not None:
         ratio = controller.period / dt
         if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
             raise ValueError(
                 f"controller period {controller.period} s must be a whole multiple of dt = {dt} s"
             )
+
+
+def _check_controller_fits(plant, controller, x0):
+    """Trace the controller once on the plant's state shape: a mismatch is a clear error here, not deep in a scan."""
+    x = jax.ShapeDtypeStruct((plant.state_dim,), jnp.result_type(float))
+
+    def first_input(x):
+        z = controller.init(x)
+        return controller.update(0.0, x, z)[0] if controller.period is not None else controller.output(0.0, x, z)
+
+    try:
+        u = jax.eval_shape(first_input, x)
+    except (TypeError, ValueError, IndexError) as e:
+        raise ValueError(
+            f"controller {type(controller).__name__} does not fit {type(plant).__name__} "
+            f"(state of shape ({plant.state_dim},)): {e}"
+        ) from None
+    if u.shape not in ((plant.input_dim,), ()):
+        raise ValueError(
+            f"controller {type(controller).__name__} returns an input of shape {u.shape}; "
+            f"{type(plant).__name__} takes ({plant.input_dim},)"
+        )
 
 
 def _rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1):
@@ -303,8 +327,13 @@ def simulate_batch(
     if all(a is None for a in axes):
         raise ValueError("simulate_batch: at least one of plant_axis, controller_axis, x0_axis, disturbance_axis must be set")
     x0 = jnp.asarray(x0)
-    single_x0 = x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis)
-    _check_inputs(plant, controller, single_x0, dt, n_steps, method, disturbance)
+    _check_inputs(
+        _first_of_batch(plant, plant_axis, scalars_shared=True),
+        _first_of_batch(controller, controller_axis),
+        x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis),
+        dt, n_steps, method,
+        _first_of_batch(disturbance, disturbance_axis, scalars_shared=True),
+    )
     _check_save_every(save_every, n_steps)
     traj, finite = _batch_jit(
         plant, controller, x0, disturbance, t0, axes=axes, dtype=dtype, dt=float(dt), n_steps=int(n_steps),
@@ -312,6 +341,19 @@ def simulate_batch(
     )
     _warn_if_not_finite(finite)
     return traj
+
+
+def _first_of_batch(tree, axis, scalars_shared=False):
+    """One member of a batched pytree, for the boundary checks."""
+    if axis is None:
+        return tree
+
+    def first(leaf):
+        if scalars_shared and jnp.ndim(leaf) == 0:
+            return leaf
+        return jnp.take(jnp.asarray(leaf), 0, axis=axis)
+
+    return jax.tree.map(first, tree)
 
 
 def _check_save_every(save_every, n_steps):

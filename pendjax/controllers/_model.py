@@ -1,0 +1,42 @@
+"""Helpers shared by the model-based laws."""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+
+from ..actuators import smooth_sign, saturate
+
+
+def affine_split(model, x):
+    """``ẋ = f(x) + g(x) u`` of a single-input plant model, from two evaluations (exact: the models are affine in u)."""
+    f0 = model.dynamics(x, jnp.zeros(1))
+    return f0, model.dynamics(x, jnp.ones(1)) - f0
+
+
+def guarded(gain, floor):
+    """``gain`` kept away from 0 (same sign, magnitude at least ``floor``): the guard of 1/g near cos θ = 0."""
+    sign = jnp.where(gain >= 0, 1.0, -1.0)
+    return sign * jnp.maximum(jnp.abs(gain), floor)
+
+
+def switch(s, eps, kind, sharpness):
+    """The switching function of a sliding-mode law.
+
+    ``"sign"``: ``sign(s)`` (hard); ``"sat"``: ``sat(s/ε)`` (boundary layer);
+    ``"tanh"``: ``tanh(s/ε)``; ``"smooth_sign"``: ``tanh(sharpness · s)``
+    (the smooth surrogate of ``"sign"``).
+    """
+    if kind == "sign":
+        return jnp.sign(s)
+    if kind == "sat":
+        return saturate(s / eps, 1.0)
+    if kind == "tanh":
+        return jnp.tanh(s / eps)
+    if kind == "smooth_sign":
+        return smooth_sign(s, sharpness)
+    raise ValueError(f"switching must be 'sign', 'sat', 'tanh' or 'smooth_sign', got {kind!r}")
+
+
+def sign_nonzero(z):
+    """``sign(z)`` with ``sign(0) = 1``: a swing-up law must push even from rest."""
+    return jnp.where(z >= 0, 1.0, -1.0)

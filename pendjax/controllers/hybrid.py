@@ -1,0 +1,111 @@
+"""Supervisors that hand over between swing-up and stabilisation: hard switches for truth, smooth blends for gradients."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import jax.numpy as jnp
+
+from .._pytree import check_fields, param, pytree_dataclass, static_field
+from ..actuators import Saturation, blend, smooth_step, step
+from .base import Controller
+
+__all__ = ["AngleSwitch", "EnergySupervisor"]
+
+
+@pytree_dataclass
+class AngleSwitch(Controller):
+    r"""Stabiliser inside ``|θ| < θ_s`` (wrapped), swing-up outside (000: θ_s = 30°).
+
+    The test is ``cos θ > cos θ_s``, which wraps by itself. Hard: a switch;
+    smooth: the weight ``σ(sharpness (cos θ - cos θ_s))`` blends the two
+    laws. The saturation, if any, acts on the result (the 0.45 N limit of 000
+    applies to both laws).
+
+    Parameters
+    ----------
+    stabilizer, swing_up : Controller
+        Stateless continuous laws.
+    theta_s : float
+        Capture half-angle in rad.
+    angle_index : int
+        Static: where θ is in the state.
+    """
+
+    stabilizer: Controller
+    swing_up: Controller
+    theta_s: float = param(0.5235987755982988, unit="rad", constraint="positive")
+    angle_index: int = static_field(1)
+    smooth: bool = static_field(False)
+    sharpness: float = param(50.0, constraint="positive")
+    saturation: Optional[Saturation] = None
+
+
+    def weight(self, x):
+        """1 where the stabiliser acts, 0 where the swing-up does (in between when smooth)."""
+        margin = jnp.cos(x[self.angle_index]) - jnp.cos(self.theta_s)
+        return smooth_step(margin, self.sharpness) if self.smooth else step(margin)
+
+    def output(self, t, x, z):
+        w = self.weight(x)
+        u = blend(w, self.stabilizer.output(t, x, ()), self.swing_up.output(t, x, ()))
+        return u if self.saturation is None else self.saturation(u)
+
+
+@pytree_dataclass
+class EnergySupervisor(Controller):
+    r"""003's supervisor: stabilise near upright, coast when the energy suffices, else pump.
+
+    1. ``|θ| < Δθ`` (as ``cos θ > cos Δθ``): the stabiliser;
+    2. else, if the pendulum energy ``E ≥ E_coast`` (default 0, the
+       upright's): ``u = 0``, let it rise;
+    3. else the pumping law (a swing-up controller).
+
+    Smooth: the two decisions become sigmoid weights with ``sharpness`` (per
+    unit of ``cos`` and per ``energy_scale`` of energy).
+
+    Parameters
+    ----------
+    model : Plant
+        Nominal model, for ``pendulum_energy``.
+    stabilizer, pump : Controller
+    capture_angle : float
+        Δθ in rad.
+    E_coast : float
+        Energy above which the supervisor coasts, J.
+    energy_scale : float
+        Energy unit of the smooth coast decision (J).
+    """
+
+    model: object
+    stabilizer: Controller
+    pump: Controller
+    capture_angle: float = param(0.35, unit="rad", constraint="positive")
+    E_coast: float = param(0.0, unit="J")
+    energy_scale: float = param(0.01, unit="J", constraint="positive")
+    angle_index: int = static_field(1)
+    smooth: bool = static_field(False)
+    sharpness: float = param(50.0, constraint="positive")
+    saturation: Optional[Saturation] = None
+
+
+    def weights(self, x):
+        """``(w_stabilise, w_coast)`` in [0, 1]."""
+        near = jnp.cos(x[self.angle_index]) - jnp.cos(self.capture_angle)
+        enough = (self.model.pendulum_energy(x) - self.E_coast) / self.energy_scale
+        if self.smooth:
+            return smooth_step(near, self.sharpness), smooth_step(enough, self.sharpness / 50.0)
+        return step(near), step(enough)
+
+    def mode(self, x):
+        """0 pump, 1 coast, 2 stabilise: the hard decision, for reporting."""
+        near = jnp.cos(x[self.angle_index]) > jnp.cos(self.capture_angle)
+        enough = self.model.pendulum_energy(x) >= self.E_coast
+        return jnp.where(near, 2, jnp.where(enough, 1, 0))
+
+    def output(self, t, x, z):
+        w_stab, w_coast = self.weights(x)
+        pump = self.pump.output(t, x, ())
+        swing = blend(w_coast, jnp.zeros_like(pump), pump)
+        u = blend(w_stab, self.stabilizer.output(t, x, ()), swing)
+        return u if self.saturation is None else self.saturation(u)

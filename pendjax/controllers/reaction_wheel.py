@@ -1,0 +1,77 @@
+"""004 reaction-wheel controllers: up/down switching on cos θ_p, swing-up by an unstable down controller."""
+
+from __future__ import annotations
+
+from typing import Optional
+
+import jax
+import jax.numpy as jnp
+
+from .._pytree import param, pytree_dataclass, static_field
+from ..actuators import Saturation, blend, smooth_sign, smooth_step, step
+from ..plants.reaction_wheel import THETA_P, THETA_P_DOT, THETA_R_DOT, ReactionWheel
+from .base import Controller
+
+__all__ = ["UpDownSwitch", "friction_compensation"]
+
+
+def _wrap(a):
+    return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
+
+
+def friction_compensation(model: ReactionWheel, x, smooth: bool = False, sharpness: float = 100.0):
+    """The command that cancels the model's bearing friction: ``(b_v ω + τ_c sign ω) / k_m``, ``ω = θ̇_r - θ̇_p``.
+
+    004 identifies the friction with the pendulum locked and adds it to the
+    command ("u = -F(θ̇_r) + u_cl", with its sign convention); physically it
+    acts on the relative speed, as in the plant model.
+    """
+    omega = x[THETA_R_DOT] - x[THETA_P_DOT]
+    s = smooth_sign(omega, sharpness) if smooth else jnp.sign(omega)
+    return (model.viscous * omega + model.coulomb * s) / model.motor_gain
+
+
+@pytree_dataclass
+class UpDownSwitch(Controller):
+    r"""Two state-feedback laws switched on ``cos θ_p`` (004).
+
+    ``cos θ_p > 0`` (upper half): ``u = -K_up (θ_p, θ_r, θ̇_p, θ̇_r)`` with θ_p
+    wrapped about 0; lower half: ``u = -K_down (θ_p - π, ...)`` wrapped about
+    π. With ``K_down`` placed at the document's stable poles this holds the
+    pendulum at whichever equilibrium is nearer; placed with right-half-plane
+    poles (the document's "make the down controller unstable") it pumps the
+    pendulum up from hanging until the up controller takes it. The wheel
+    angle has a pole at 0 in the document's designs, so its gain is 0 and
+    the wheel may keep turning.
+
+    Parameters
+    ----------
+    K_up, K_down : (1, 4)
+        Gains in our state order.
+    model : ReactionWheel, optional
+        For friction compensation (added when ``compensate_friction``).
+    compensate_friction : bool
+        Static.
+    smooth : bool
+        Static: blend with ``σ(sharpness cos θ_p)`` instead of switching.
+    """
+
+    K_up: jax.Array
+    K_down: jax.Array
+    model: Optional[ReactionWheel] = None
+    compensate_friction: bool = static_field(False)
+    smooth: bool = static_field(False)
+    sharpness: float = param(20.0, constraint="positive")
+    saturation: Optional[Saturation] = None
+
+    def output(self, t, x, z):
+        x_up = x.at[THETA_P].set(_wrap(x[THETA_P]))
+        x_down = x.at[THETA_P].set(_wrap(x[THETA_P] - jnp.pi))
+        u_up = -jnp.atleast_2d(self.K_up) @ x_up
+        u_down = -jnp.atleast_2d(self.K_down) @ x_down
+        c = jnp.cos(x[THETA_P])
+        w = smooth_step(c, self.sharpness) if self.smooth else step(c)
+        u = blend(w, u_up, u_down)
+        if self.compensate_friction and self.model is not None:
+            u = u + friction_compensation(self.model, x, self.smooth)
+        return u if self.saturation is None else self.saturation(u)
