@@ -1,0 +1,164 @@
+import json
+import os
+import signal
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+from pendjax.cli import DEFAULT_TUNE
+from pendjax.tune import CheckpointError, ConfigError, Objective, TuneConfig, aggregate, build_problem, tune
+from pendjax.tune.engine import load_checkpoint
+
+SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkpoint_every=4)
+
+
+def test_tuning_loss_gradient_matches_central_differences():
+    for family, init in (("lqr", {}), ("poles", {"poles": [-3.0, -4.0, -5.0, -6.0]})):
+        cfg = TuneConfig.from_dict(dict(family=family, init=init, horizon=0.5))
+        problem = build_problem(cfg)
+        params = problem.family.init(**cfg.init)
+        x0 = problem.sample_x0(jax.random.PRNGKey(0), 8)
+        loss = jax.jit(problem.loss)
+        grads = jax.grad(problem.loss)(params, x0)
+        for name, value in params.items():
+            for i in range(value.shape[0]):
+                h = 1e-6
+                e = jnp.zeros_like(value).at[i].set(h)
+                fd = (loss({**params, name: value + e}, x0) - loss({**params, name: value - e}, x0)) / (2 * h)
+                assert float(grads[name][i]) == pytest.approx(float(fd), rel=1e-5, abs=1e-10), (family, name, i)
+
+
+def test_aggregations():
+    c = jnp.arange(10.0)
+    assert float(aggregate(c, "mean")) == 4.5
+    assert float(aggregate(c, "cvar", alpha=0.8)) == pytest.approx(8.5)  # the worst 2
+    assert float(c.max()) - 0.5 < float(aggregate(c, "softmax", temperature=0.01)) <= float(c.max())
+
+
+def test_000_pole_tuning_from_the_failing_minus_one_succeeds_on_every_held_out_state():
+    """The document's poles at -1 fail from 30°; tuning them over θ0 ∈ [-30°, 30°] must not."""
+    cfg = TuneConfig.from_dict(dict(family="poles", init={"poles": [-1.0, -1.002, -1.004, -1.006]}, batch=32,
+                                    test_batch=128, steps=80, eval_every=40))
+    result = tune(cfg, progress=False)
+    from pendjax.tune.report import compare
+
+    comparison = compare(result)
+    assert comparison["classical (start)"]["metrics"]["success_rate"] < 0.9
+    assert comparison["tuned"]["metrics"]["success_rate"] == 1.0
+    assert all(p.real < -1.5 for p in np.asarray(result.physical["poles"], dtype=complex))
+
+
+def test_000_lqr_tuning_beats_the_documents_best_poles(tmp_path):
+    cfg = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=64, test_batch=128, steps=100, eval_every=50))
+    result = tune(cfg, progress=False)
+    from pendjax.tune.report import write_report
+
+    report = write_report(result, tmp_path)
+    c = report["comparison"]
+    tuned, doc = c["tuned"]["metrics"], c["document poles at -10"]["metrics"]
+    assert tuned["objective_hard"] < doc["objective_hard"]
+    assert tuned["success_rate"] >= doc["success_rate"]
+    assert "tuned beats document poles at -10" in report["text"]
+    for name in ("summary.json", "table.md", "loss.png", "trajectories.png", "history.json"):
+        assert (tmp_path / name).stat().st_size > 100
+
+
+def test_injected_nan_gradient_is_rejected_and_counted():
+    cfg = TuneConfig.from_dict(dict(SMALL, nan_steps=[3, 7]))
+    result = tune(cfg, progress=False)
+    assert result.n_rejected == 2
+    assert [h["accepted"] for h in result.history].count(False) == 2
+    assert not result.history[3]["accepted"] and not result.history[7]["accepted"]
+    assert all(np.all(np.isfinite(np.asarray(v))) for v in result.params.values())
+    clean = tune(TuneConfig.from_dict(SMALL), progress=False)
+    # A rejected step leaves the parameters where they were.
+    assert result.history[3]["loss"] == pytest.approx(clean.history[3]["loss"])
+
+
+def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path):
+    cfg = TuneConfig.from_dict(SMALL)
+    full = tune(cfg, tmp_path / "full", progress=False)
+    part = tmp_path / "part"
+    tune(cfg, part, progress=False, stop_after=5)  # the checkpoint of step 4 is on disk
+    resumed = tune(cfg, part, resume=True, progress=False)
+    for k in full.params:
+        np.testing.assert_array_equal(np.asarray(resumed.params[k]), np.asarray(full.params[k]))
+    assert [h["step"] for h in resumed.history] == list(range(1, cfg.steps + 1))
+
+
+def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
+    env = dict(os.environ, JAX_PLATFORMS="cpu")
+    sets = [f"--set={k}={json.dumps(v)}" for k, v in dict(SMALL, steps=40, checkpoint_every=2).items()]
+    base = [sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", *sets]
+    full, killed = tmp_path / "full", tmp_path / "killed"
+    subprocess.run([*base, "--out", str(full)], check=True, env=env, capture_output=True)
+    proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    ckpt = killed / "checkpoint.npz"
+    deadline = time.time() + 120
+    while time.time() < deadline:
+        if ckpt.exists():
+            meta = json.loads(bytes(np.load(ckpt)["meta"]).decode())
+            if 4 <= meta["step"] < 40:
+                break
+        time.sleep(0.05)
+    proc.send_signal(signal.SIGKILL)
+    proc.wait()
+    step_at_kill = json.loads(bytes(np.load(ckpt)["meta"]).decode())["step"]
+    assert step_at_kill < 40, "the run finished before it could be killed"
+    subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
+                   check=True, env=env, capture_output=True)
+    a, b = np.load(full / "checkpoint.npz"), np.load(ckpt)
+    for key in a.files:
+        if key != "meta":
+            np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_existing_corrupt_or_mismatched_checkpoints_are_clear_errors(tmp_path):
+    cfg = TuneConfig.from_dict(dict(SMALL, steps=4))
+    tune(cfg, tmp_path, progress=False)
+    with pytest.raises(CheckpointError, match="exists: pass resume=True"):
+        tune(cfg, tmp_path, progress=False)
+    other = TuneConfig.from_dict(dict(SMALL, steps=4, lr=0.01))
+    with pytest.raises(CheckpointError, match=r"different configuration \(differs in \['lr'\]\)"):
+        tune(other, tmp_path, resume=True, progress=False)
+    ckpt = tmp_path / "checkpoint.npz"
+    before = ckpt.read_bytes()
+    ckpt.write_bytes(before[: len(before) // 2])
+    with pytest.raises(CheckpointError, match="corrupt checkpoint"):
+        tune(cfg, tmp_path, resume=True, progress=False)
+    assert len(ckpt.read_bytes()) == len(before) // 2  # left untouched
+
+
+@pytest.mark.parametrize(
+    "raw, key",
+    [
+        ({"plant": "001"}, "plant"), ({"horizon": -1.0}, "horizon"), ({"family": "pid"}, "family"),
+        ({"x0_low": [0, 1, 0, 0], "x0_high": [0, -1, 0, 0]}, "x0_low"), ({"batch": 0}, "batch"),
+        ({"steps": "many"}, "steps"), ({"lr": "fast"}, "lr"), ({"batchsize": 3}, "batchsize"),
+        ({"objective": {"kind": "h2"}}, "objective.kind"), ({"x0_low": [0, 0]}, "x0_low"),
+    ],
+)
+def test_bad_configs_are_rejected_naming_the_key(raw, key):
+    with pytest.raises(ConfigError, match=key.replace(".", r"\.")):
+        TuneConfig.from_dict(raw)
+
+
+def test_bad_init_is_a_config_error():
+    with pytest.raises(ConfigError, match="init"):
+        build_problem(TuneConfig.from_dict({"family": "poles", "init": {"poles": [1.0, -1.0, -2.0, -3.0]}}))
+    with pytest.raises(ConfigError, match="init"):
+        build_problem(TuneConfig.from_dict({"family": "lqr", "init": {"weights": [1.0]}}))
+
+
+def test_cli_rejects_a_bad_toml_config(tmp_path, capsys):
+    from pendjax.cli import main
+
+    (tmp_path / "bad.toml").write_text('plant = "000"\nhorizon = -2.0\n')
+    assert main(["tune", "--config", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o")]) == 2
+    assert "horizon" in capsys.readouterr().err
