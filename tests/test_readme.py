@@ -3,22 +3,14 @@
 import contextlib
 import io
 import re
-import shlex
 from pathlib import Path
-
-import pytest
 
 README = Path(__file__).resolve().parents[1] / "README.md"
 
 
-def _examples():
+def _blocks(tag):
     text = README.read_text()
-    found = re.findall(r"<!-- example: (\w+) -->\n```(\w+)\n(.*?)```", text, flags=re.S)
-    return {name: (lang, code) for name, lang, code in found}
-
-
-def test_readme_has_the_three_examples():
-    assert set(_examples()) == {"study", "robustness", "differentiate"}
+    return {name: code for name, code in re.findall(rf"<!-- {tag}: (\w+) -->\n```\w+\n(.*?)```", text, flags=re.S)}
 
 
 def _run_python(code):
@@ -28,29 +20,27 @@ def _run_python(code):
     return out.getvalue()
 
 
+def test_readme_has_the_three_examples():
+    assert set(_blocks("example")) == {"tuning", "robustness", "differentiate"}
+
+
+def test_tuning_example_prints_what_the_readme_says():
+    assert _run_python(_blocks("example")["tuning"]).strip() == _blocks("output")["tuning"].strip()
+
+
 def test_robustness_example_prints_what_the_readme_says():
-    _, code = _examples()["robustness"]
-    printed = _run_python(code).strip()
-    claimed = re.search(r"prints `(upright after 3 s: [^`]+)`", README.read_text()).group(1)
-    assert printed == claimed
+    assert _run_python(_blocks("example")["robustness"]).strip() == _blocks("output")["robustness"].strip()
 
 
 def test_differentiate_example_gives_finite_nonzero_gradients():
-    _, code = _examples()["differentiate"]
-    printed = _run_python(code)
+    printed = _run_python(_blocks("example")["differentiate"])
     dm = float(re.search(r"d cost/dm = ([-\d.e+]+)", printed).group(1))
     assert dm != 0.0
 
 
-def test_study_example_runs_through_the_cli(tmp_path, monkeypatch):
-    from pendjax.cli import main
-
-    lang, code = _examples()["study"]
-    assert lang == "bash"
-    argv = shlex.split(code.strip())
-    assert argv[:3] == ["pendjax", "study", "run"]
-    argv = [a if a != "results/quick_sweep" else str(tmp_path / "quick") for a in argv]
-    with contextlib.redirect_stdout(io.StringIO()):
-        assert main(argv[1:]) == 0
-    assert (tmp_path / "quick" / "table.md").exists()
-    assert (tmp_path / "quick" / "summary.json").exists()
+def test_readme_quickstart_commands():
+    text = README.read_text()
+    assert "pip install . && pendjax tune" in text
+    assert 'pip install -e ".[test]" && python -m pytest tests' in text
+    ci = (README.parent / ".ci" / "run").read_text()
+    assert 'pip install -e ".[test]" && python -m pytest tests' in ci

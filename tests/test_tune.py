@@ -162,3 +162,43 @@ def test_cli_rejects_a_bad_toml_config(tmp_path, capsys):
     (tmp_path / "bad.toml").write_text('plant = "000"\nhorizon = -2.0\n')
     assert main(["tune", "--config", str(tmp_path / "bad.toml"), "--out", str(tmp_path / "o")]) == 2
     assert "horizon" in capsys.readouterr().err
+
+
+def _held_out_itae(result, label_params, kind="itae", weights=(0.0, 1.0, 0.0, 0.0)):
+    problem = build_problem(result.config)
+    x = problem.sample_x0(jax.random.PRNGKey(result.config.test_seed + 10_000), result.config.test_batch)
+    obj = Objective(kind=kind, state_weights=weights)
+    from pendjax import metrics
+
+    out = {}
+    for label, params in label_params.items():
+        traj = problem.rollouts(problem.family.build(params, smooth=False), x)
+        out[label] = (float(jnp.mean(obj.per_trajectory(traj, smooth=False))),
+                      float(jnp.mean(metrics.total_variation(traj.us))))
+    return out
+
+
+def test_002_smc_tuning_lowers_held_out_itae_without_more_chattering():
+    cfg = TuneConfig.from_dict(dict(
+        plant="002", family="smc", x0_low=[0, -0.63, 0, 0], x0_high=[0, 0.63, 0, 0], horizon=3.0, u_max=1e9,
+        batch=16, test_batch=64, steps=40, eval_every=20, lr=0.1,
+        objective={"kind": "itae", "state_weights": [0, 1, 0, 0], "tv_weight": 1e-3}))
+    result = tune(cfg, progress=False)
+    problem = build_problem(cfg)
+    m = _held_out_itae(result, {"tuned": result.params, "classical": problem.family.init()})
+    assert m["tuned"][0] < m["classical"][0]  # ITAE of θ, hard boundary layer
+    assert m["tuned"][1] <= m["classical"][1]  # total variation of u
+
+
+def test_003_energy_tuning_shortens_the_swing_up():
+    cfg = TuneConfig.from_dict(dict(
+        plant="003", family="energy", x0_low=[0, np.pi - 0.1, 0, -0.1], x0_high=[0, np.pi + 0.1, 0, 0.1],
+        horizon=8.0, dt=2e-3, u_max=1.0, batch=8, test_batch=32, steps=30, eval_every=15, lr=0.1,
+        objective={"kind": "swing_up_time", "upright_angle": 0.35}))
+    result = tune(cfg, progress=False)
+    problem = build_problem(cfg)
+    m = _held_out_itae(result, {"tuned": result.params, "classical": problem.family.init()}, kind="swing_up_time")
+    assert m["tuned"][0] < m["classical"][0]  # mean time outside ±20°, hard switching
+    from pendjax.tune.report import compare
+
+    assert compare(result)["tuned"]["metrics"]["success_rate"] == 1.0

@@ -70,6 +70,10 @@ def _verdict(comparison: dict, ref_label: str | None) -> list[str]:
             if not no_worse:
                 why.append(f"its success rate is lower ({100 * t['success_rate']:.1f}% vs {100 * c['success_rate']:.1f}%)")
             out.append(f"tuned does NOT beat {label}: " + " and ".join(why) + ".")
+        costs = [f"{name} {t[key]:.3g} vs {c[key]:.3g}" for key, name in
+                 (("effort", "effort"), ("chattering_tv", "chattering")) if t[key] > c[key] * 1.001]
+        if costs:
+            out.append(f"it pays for it against {label} with more " + " and ".join(costs) + ".")
     return out
 
 
@@ -112,6 +116,7 @@ def write_report(result: TuneResult, out: Path) -> dict:
     span = float(np.rad2deg(np.max(np.abs(np.asarray(x_test[:, 1]))))) * 1.8 + 5
     fig = plots.plot_rollouts(batch, problem.plant, [d[0] for d in designs],
                               title=f"held-out start θ0 = {np.rad2deg(float(x0[1])):.1f}°, hard limit {cfg.u_max}",
-                              input_limit=cfg.u_max, input_label="u", angle_range_deg=(-span, span))
+                              input_limit=cfg.u_max, angle_range_deg=(-span, span),
+                              input_label="F [N]" if cfg.plant in ("000", "002") else "u (motor command)")
     plots.save_figure(fig, out / "trajectories.png")
     return {"comparison": comparison, "verdict": verdict, "text": text}
