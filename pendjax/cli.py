@@ -3,7 +3,7 @@
 ``pendjax info``                      versions, devices, x64 state
 ``pendjax study list``                the studies
 ``pendjax study run NAME [...]``      run a study (``--quick``, ``--out DIR``)
-``pendjax bench [rollout|design] [...]``  benchmarks (JSON + table)
+``pendjax bench [rollout|design|tune] [...]``  benchmarks (JSON + table)
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
 """
@@ -46,12 +46,13 @@ def _study(args, rest) -> int:
 
 
 def _bench(rest) -> int:
-    from .studies import bench_design, bench_rollout
+    from .studies import bench_design, bench_rollout, bench_tune
 
-    which = rest[0] if rest and rest[0] in ("rollout", "design") else "rollout"
-    if rest and rest[0] in ("rollout", "design"):
+    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune}
+    which = rest[0] if rest and rest[0] in benches else "rollout"
+    if rest and rest[0] in benches:
         rest = rest[1:]
-    (bench_design if which == "design" else bench_rollout).main(rest)
+    benches[which].main(rest)
     return 0
 
 
@@ -144,7 +145,7 @@ def main(argv=None) -> int:
     p_study = sub.add_parser("study", help="list or run the studies")
     p_study.add_argument("action", choices=["list", "run"])
     p_study.add_argument("name", nargs="?")
-    sub.add_parser("bench", help="benchmarks: rollout (default) or design; options: pendjax bench rollout --help",
+    sub.add_parser("bench", help="benchmarks: rollout (default), design or tune; options: pendjax bench rollout --help",
                    add_help=False)
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
     args, rest = parser.parse_known_args(argv)

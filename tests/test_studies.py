@@ -53,3 +53,13 @@ def test_bench_design_quick_agrees_with_python_control(tmp_path):
     assert res["max_rel_diff_K_vs_control"] < 1e-8
     assert res["max_rel_diff_grad_vs_fd"] < 1e-5
     assert pio.load_json(tmp_path / "d.json")["benchmark"] == "design"
+
+
+def test_bench_tune_smoke(tmp_path):
+    from pendjax.studies import bench_tune
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        res = bench_tune.main(["--batch", "8", "--steps", "1", "--horizon", "0.1", "--out", str(tmp_path / "t.json")])
+    rows = res["rows"]
+    assert rows["checkpoint"]["temp_bytes"] < rows["no_checkpoint"]["temp_bytes"]
+    assert pio.load_json(tmp_path / "t.json")["benchmark"] == "tune"
