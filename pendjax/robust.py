@@ -1,0 +1,303 @@
+"""Robustness at scale: Monte Carlo over plant parameters, basins of attraction, disturbance margins.
+
+Every evaluation is one vectorised computation over the whole batch, cut
+into chunks of ``chunk_size`` rollouts so memory stays bounded for any batch
+size, and, with ``shard=True``, each chunk spread over all local devices
+(``jax.sharding``; on CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
+makes N devices). Success is judged on the *hard* closed loop: the pendulum
+within ``angle_tol`` of upright, and slow, over the last ``window`` samples.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, NamedTuple, Optional
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from . import metrics
+from .sim import Impulse, Pulse, Step, simulate_batch
+from .sim.rollout import n_steps_for
+
+__all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "BasinResult", "basin",
+           "MarginResult", "disturbance_margin", "sampling_sweep"]
+
+
+class Outcome(NamedTuple):
+    """Per-rollout summary, each of shape (B,)."""
+
+    success: jax.Array
+    itae: jax.Array
+    final_state: jax.Array
+
+
+def _summarise(traj, angle_index, rate_index, angle_tol, rate_tol, window):
+    theta = metrics.wrap_angle(traj.xs[..., angle_index])
+    ok = metrics.upright_at_end(traj.xs, angle_index, rate_index, angle_tol=angle_tol, rate_tol=rate_tol,
+                                window=window)
+    return Outcome(ok, metrics.itae(traj.ts, theta), traj.xs[..., -1, :])
+
+
+def _shard(tree, axis_size):
+    devices = jax.devices()
+    if len(devices) == 1 or axis_size % len(devices):
+        return tree
+    from jax.sharding import Mesh, NamedSharding, PartitionSpec
+
+    mesh = Mesh(np.array(devices), ("batch",))
+
+    def put(leaf):
+        leaf = jnp.asarray(leaf)
+        if leaf.ndim == 0 or leaf.shape[0] != axis_size:
+            return leaf
+        return jax.device_put(leaf, NamedSharding(mesh, PartitionSpec("batch")))
+
+    return jax.tree.map(put, tree)
+
+
+def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
+                   disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
+                   shard=False, angle_tol=0.05, rate_tol=0.5, window_s=0.5, record_every=10,
+                   progress=False) -> Outcome:
+    """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
+
+    Arguments as :func:`~pendjax.sim.simulate_batch`; the batched axes must
+    be 0. The trajectory is recorded every ``record_every`` steps (the
+    success window and ITAE use that resolution) and dropped after each
+    chunk, so memory is ``O(chunk_size · steps / record_every)`` whatever the
+    batch.
+
+    Returns
+    -------
+    Outcome
+        ``success`` (B,) bool, ``itae`` (B,) of the wrapped angle, ``final_state`` (B, n).
+    """
+    axes = dict(plant=plant_axis, controller=controller_axis, x0=x0_axis, disturbance=disturbance_axis)
+    for name, a in axes.items():
+        if a not in (None, 0):
+            raise ValueError(f"{name}_axis must be None or 0, got {a}")
+    sizes = set()
+    for arg, a, scalars_shared in ((plant, plant_axis, True), (controller, controller_axis, False),
+                                   (x0, x0_axis, False), (disturbance, disturbance_axis, True)):
+        if a == 0:
+            for leaf in jax.tree.leaves(arg):
+                if not (scalars_shared and jnp.ndim(leaf) == 0):
+                    sizes.add(int(jnp.shape(leaf)[0]))
+    if len(sizes) != 1:
+        raise ValueError(f"the batched arguments must share one batch size, got sizes {sorted(sizes)}")
+    B = sizes.pop()
+    n_steps = n_steps_for(duration, dt)
+    record_every = max(1, min(record_every, n_steps))
+    while n_steps % record_every:
+        record_every -= 1
+    window = max(1, int(round(window_s / (dt * record_every))))
+    ia = plant.angle_index
+    ir = ia + plant.state_dim // 2
+
+    def take(tree, axis, lo, hi, scalars_shared):
+        if axis is None:
+            return tree
+        return jax.tree.map(lambda l: l if (scalars_shared and jnp.ndim(l) == 0) else l[lo:hi], tree)
+
+    chunk_size = max(1, int(chunk_size))
+    pieces = []
+    starts = range(0, B, chunk_size)
+    if progress:
+        from tqdm.auto import tqdm
+
+        starts = tqdm(starts, desc="rollouts", unit="chunk")
+    for lo in starts:
+        hi = min(B, lo + chunk_size)
+        args = [take(plant, plant_axis, lo, hi, True), take(controller, controller_axis, lo, hi, False),
+                take(x0, x0_axis, lo, hi, False), take(disturbance, disturbance_axis, lo, hi, True)]
+        if shard:
+            args = [_shard(a, hi - lo) if ax == 0 else a for a, ax in zip(args, (plant_axis, controller_axis, x0_axis,
+                                                                                 disturbance_axis))]
+        traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
+                              x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
+                              n_steps=n_steps, dt=dt, save_every=record_every)
+        out = _summarise(traj, ia, ir, angle_tol, rate_tol, window)
+        pieces.append(jax.tree.map(np.asarray, out))
+    return Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
+
+
+@dataclasses.dataclass
+class MonteCarloResult:
+    """Monte Carlo over plant parameters: the draws, outcomes and their summary."""
+
+    parameters: dict
+    outcome: Outcome
+    success_rate: float
+    itae_quantiles: dict
+    worst: list
+
+    def summary(self) -> dict:
+        return {"success_rate": self.success_rate, "itae_quantiles": self.itae_quantiles, "worst": self.worst,
+                "n": int(self.outcome.success.shape[0])}
+
+
+def _draws(nominal, spreads, n, key, distribution, relative):
+    params = {}
+    names = sorted(spreads)
+    if distribution == "grid":
+        per_axis = max(2, int(round(n ** (1.0 / len(names)))))
+        axes = [np.linspace(-1.0, 1.0, per_axis) for _ in names]
+        grid = np.meshgrid(*axes, indexing="ij")
+        xis = {name: jnp.asarray(g.reshape(-1)) for name, g in zip(names, grid)}
+    else:
+        keys = jax.random.split(key, len(names))
+        draw = (lambda k: jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0)) if distribution == "uniform" else \
+            (lambda k: jax.random.normal(k, (n,)))
+        xis = {name: draw(k) for name, k in zip(names, keys)}
+    for name in names:
+        base = getattr(nominal, name)
+        params[name] = base * (1.0 + spreads[name] * xis[name]) if relative else base + spreads[name] * xis[name]
+    return params
+
+
+def monte_carlo(plant, controller, x0, *, spreads: dict, n: int = 1000, key=None, distribution: str = "uniform",
+                relative: bool = True, worst_k: int = 5, **evaluate_kw) -> MonteCarloResult:
+    """Closed loops on ``n`` plants drawn around ``plant``, the controller keeping its nominal model.
+
+    Parameters
+    ----------
+    plant : Plant
+        The nominal plant.
+    controller : Controller
+        Unchanged across draws (it was designed on the nominal model).
+    x0 : array (n_states,)
+        Initial state of every draw.
+    spreads : dict
+        Field name -> spread: relative (``p (1 + s ξ)``) or absolute (``p + s ξ``).
+    distribution : {"uniform", "normal", "grid"}
+        ξ uniform in [-1, 1], standard normal, or a full grid (≈ n points).
+    worst_k : int
+        How many worst cases (highest ITAE, failures first) to return with their parameters.
+    **evaluate_kw
+        Passed to :func:`evaluate_batch` (duration, dt, chunk_size, shard, ...).
+    """
+    if not spreads:
+        raise ValueError("spreads: give at least one plant field to vary")
+    for name, s in spreads.items():
+        if not hasattr(plant, name):
+            raise ValueError(f"spreads: {type(plant).__name__} has no field {name!r}")
+        if not (isinstance(s, (int, float)) and s >= 0 and math.isfinite(s)):
+            raise ValueError(f"spreads[{name!r}] must be a finite number >= 0, got {s!r}")
+    if distribution not in ("uniform", "normal", "grid"):
+        raise ValueError(f"distribution must be 'uniform', 'normal' or 'grid', got {distribution!r}")
+    key = jax.random.PRNGKey(0) if key is None else key
+    params = _draws(plant, spreads, n, key, distribution, relative)
+    plants = plant.replace(**params)
+    out = evaluate_batch(plants, controller, jnp.asarray(x0), plant_axis=0, **evaluate_kw)
+    order = np.lexsort((-np.nan_to_num(out.itae, nan=np.inf), out.success))  # failures first, then worst ITAE
+    worst = [{"index": int(i), "success": bool(out.success[i]), "itae": float(out.itae[i]),
+              **{k: float(np.asarray(v)[i]) for k, v in params.items()}} for i in order[:worst_k]]
+    finite = out.itae[np.isfinite(out.itae)]
+    q = {f"q{int(p)}": float(np.quantile(finite, p / 100)) for p in (5, 50, 95)} if finite.size else {}
+    return MonteCarloResult({k: np.asarray(v) for k, v in params.items()}, out, float(np.mean(out.success)), q, worst)
+
+
+@dataclasses.dataclass
+class BasinResult:
+    """Success map over a grid of (θ, θ̇)."""
+
+    theta: np.ndarray
+    theta_dot: np.ndarray
+    success: np.ndarray  # (len(theta_dot), len(theta))
+
+    @property
+    def area_fraction(self) -> float:
+        return float(np.mean(self.success))
+
+    @property
+    def area(self) -> float:
+        """Area of the basin in the (θ, θ̇) plane, rad²/s."""
+        return self.area_fraction * float(np.ptp(self.theta) * np.ptp(self.theta_dot))
+
+
+def basin(plant, controller, *, theta_range=(-0.6, 0.6), theta_dot_range=(-3.0, 3.0), resolution=64,
+          base_state=None, **evaluate_kw) -> BasinResult:
+    """Basin of attraction over a (θ, θ̇) grid, all points in one chunked batch.
+
+    ``base_state`` fixes the other states (default zeros). ``resolution`` is
+    an int (square grid) or ``(n_theta, n_theta_dot)``.
+    """
+    n_t, n_w = (resolution, resolution) if isinstance(resolution, int) else resolution
+    theta = np.linspace(*theta_range, n_t)
+    theta_dot = np.linspace(*theta_dot_range, n_w)
+    T, W = np.meshgrid(theta, theta_dot)
+    base = np.zeros(plant.state_dim) if base_state is None else np.asarray(base_state, float)
+    x0 = np.tile(base, (T.size, 1))
+    ia = plant.angle_index
+    x0[:, ia] = T.reshape(-1)
+    x0[:, ia + plant.state_dim // 2] = W.reshape(-1)
+    out = evaluate_batch(plant, controller, jnp.asarray(x0), x0_axis=0, **evaluate_kw)
+    return BasinResult(theta, theta_dot, out.success.reshape(T.shape))
+
+
+@dataclasses.dataclass
+class MarginResult:
+    """Largest disturbance survived, per case, bracketed: ``survives`` < ``fails``."""
+
+    survives: np.ndarray
+    fails: np.ndarray
+    bracketed: np.ndarray
+
+
+_KINDS = {"pulse": lambda m, start, duration: Pulse(m, start, duration),
+          "impulse": lambda m, start, duration: Impulse(m, start, duration),
+          "step": lambda m, start, duration: Step(m, start)}
+
+
+def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: float = 10.0, iterations: int = 12,
+                       start: float = 0.5, width: float = 0.1, controller_axis=None, x0_axis=None,
+                       **evaluate_kw) -> MarginResult:
+    """Largest disturbance each case survives, by a bisection vectorised over all cases.
+
+    Cases are the batch of ``controller`` (``controller_axis=0``) and/or
+    ``x0`` (``x0_axis=0``). ``kind``: a ``"pulse"`` of height m for
+    ``width`` s, an ``"impulse"`` of area m, or a constant ``"step"`` m, from
+    ``start``. The bracket starts at ``[0, high]``; each iteration simulates
+    every case once at its midpoint. A case that survives ``high`` is
+    reported with ``bracketed = False``; one that fails with no disturbance
+    has ``survives = 0``.
+    """
+    if kind not in _KINDS:
+        raise ValueError(f"kind must be one of {sorted(_KINDS)}, got {kind!r}")
+    if not (high > 0 and iterations >= 1):
+        raise ValueError("high must be > 0 and iterations >= 1")
+    sizes = [int(jnp.shape(l)[0]) for a, t in ((controller_axis, controller), (x0_axis, x0)) if a == 0
+             for l in jax.tree.leaves(t)[:1]]
+    B = sizes[0] if sizes else 1
+    make = _KINDS[kind]
+
+    def survives(magnitudes):
+        d = make(jnp.asarray(magnitudes), start, width)
+        out = evaluate_batch(plant, controller, x0, controller_axis=controller_axis,
+                             x0_axis=0 if x0_axis == 0 else None, disturbance=d, disturbance_axis=0, **evaluate_kw)
+        return out.success
+
+    x0 = jnp.asarray(x0) if x0_axis == 0 else jnp.broadcast_to(jnp.asarray(x0), (B,) + jnp.shape(x0))
+    x0_axis = 0
+    lo, hi = np.zeros(B), np.full(B, float(high))
+    ok_hi = survives(hi)
+    ok_zero = survives(lo)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        ok = survives(mid)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    lo = np.where(ok_hi, high, np.where(ok_zero, lo, 0.0))
+    return MarginResult(survives=lo, fails=np.where(ok_hi, np.inf, hi), bracketed=~ok_hi & ok_zero)
+
+
+def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x0, **evaluate_kw) -> dict:
+    """Success of a sampled controller over sampling periods (one batched evaluation per period)."""
+    result = {}
+    for T0 in periods:
+        out = evaluate_batch(plant, make_controller(float(T0)), jnp.atleast_2d(jnp.asarray(x0)), x0_axis=0,
+                             **evaluate_kw)
+        result[float(T0)] = {"success_rate": float(np.mean(out.success)), "itae": float(np.mean(out.itae))}
+    return result
