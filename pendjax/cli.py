@@ -3,9 +3,10 @@
 ``pendjax info``                      versions, devices, x64 state
 ``pendjax study list``                the studies
 ``pendjax study run NAME [...]``      run a study (``--quick``, ``--out DIR``)
-``pendjax bench [rollout|design|tune] [...]``  benchmarks (JSON + table)
+``pendjax bench [rollout|design|tune|basin] [...]``  benchmarks (JSON + table)
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
+``pendjax robust basin|montecarlo|margins|sampling``  robustness at scale, JSON + PNG
 """
 
 from __future__ import annotations
@@ -46,9 +47,9 @@ def _study(args, rest) -> int:
 
 
 def _bench(rest) -> int:
-    from .studies import bench_design, bench_rollout, bench_tune
+    from .studies import bench_basin, bench_design, bench_rollout, bench_tune
 
-    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune}
+    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin}
     which = rest[0] if rest and rest[0] in benches else "rollout"
     if rest and rest[0] in benches:
         rest = rest[1:]
@@ -136,6 +137,67 @@ class np_load_meta:
         return False
 
 
+def _robust(rest) -> int:
+    from pathlib import Path
+
+    import jax
+
+    jax.config.update("jax_enable_x64", True)
+    import jax.numpy as jnp
+    import numpy as np
+
+    from . import io, plots, robust
+    from .controllers import presets
+    from .plants import cartpole_000
+
+    p = argparse.ArgumentParser(prog="pendjax robust", description="robustness of the 000 pole-placement design "
+                                "(0.45 N) at scale; margins runs the robustness study")
+    p.add_argument("what", choices=["basin", "montecarlo", "margins", "sampling"])
+    p.add_argument("--pole", type=float, default=-10.0, help="000 design: all poles at this value")
+    p.add_argument("--resolution", type=int, default=128, help="basin grid per axis")
+    p.add_argument("--n", type=int, default=10_000, help="Monte Carlo draws")
+    p.add_argument("--spread", action="append", default=[], metavar="FIELD=S",
+                   help="relative spread of a plant field (default m=0.3 and l=0.3)")
+    p.add_argument("--theta0-deg", type=float, default=30.0)
+    p.add_argument("--duration", type=float, default=3.0)
+    p.add_argument("--chunk-size", type=int, default=16_384)
+    p.add_argument("--shard", action="store_true", help="spread each chunk over all local devices")
+    p.add_argument("--out", type=Path, default=Path("results") / "robust")
+    args, extra = p.parse_known_args(rest)
+    if args.what == "margins":
+        from .studies import robustness
+
+        robustness.main(["--out", str(args.out)] + extra)
+        return 0
+    kw = dict(duration=args.duration, chunk_size=args.chunk_size, shard=args.shard, progress=True)
+    plant, ctrl = cartpole_000(), presets.pole_placement_000(args.pole)
+    if args.what == "basin":
+        res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
+                           resolution=args.resolution, **kw)
+        io.save_json(args.out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot,
+                                               "success": res.success, "area_fraction": res.area_fraction,
+                                               "area": res.area, "pole": args.pole, "metadata": io.run_metadata()})
+        plots.save_figure(plots.plot_basin(res, title=f"000, poles at {args.pole:g}, |F| ≤ 0.45 N"),
+                          args.out / "basin.png")
+        print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {args.out}")
+    elif args.what == "montecarlo":
+        spreads = {k: float(v) for k, v in (s.split("=") for s in args.spread)} or {"m": 0.3, "l": 0.3}
+        x0 = jnp.array([0.0, np.deg2rad(args.theta0_deg), 0.0, 0.0])
+        mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=args.n, **kw)
+        io.save_json(args.out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": io.run_metadata()})
+        print(f"Monte Carlo over {args.n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
+              f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0]}; wrote {args.out}")
+    else:
+        plant3 = __import__("pendjax.plants", fromlist=["cartpole_003"]).cartpole_003()
+        periods = [0.1, 0.05, 0.02, 0.01, 0.005]
+        res = robust.sampling_sweep(plant3, lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
+                                    jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=args.duration)
+        io.save_json(args.out / "sampling.json", {"periods": res, "metadata": io.run_metadata()})
+        for T0, r in res.items():
+            print(f"T0 = {T0:g} s: {'holds' if r['success_rate'] == 1 else 'falls'}")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers")
@@ -148,6 +210,8 @@ def main(argv=None) -> int:
     sub.add_parser("bench", help="benchmarks: rollout (default), design or tune; options: pendjax bench rollout --help",
                    add_help=False)
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
+    sub.add_parser("robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)",
+                   add_help=False)
     args, rest = parser.parse_known_args(argv)
     if args.command == "info":
         if rest:
@@ -157,6 +221,8 @@ def main(argv=None) -> int:
         return _study(args, rest)
     if args.command == "tune":
         return _tune(rest)
+    if args.command == "robust":
+        return _robust(rest)
     return _bench([r for r in rest if r != "--"])
 
 

@@ -6,7 +6,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["plot_rollouts", "save_figure"]
+__all__ = ["plot_rollouts", "plot_basin", "save_figure"]
 
 _UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
           "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s"}
@@ -90,6 +90,24 @@ def plot_rollouts(
     ax_th.legend(fontsize=8, ncol=min(4, len(labels)))
     if title:
         fig.suptitle(title)
+    return fig
+
+
+def plot_basin(result, *, title: Optional[str] = None, label: str = "recovers"):
+    """A basin of attraction (:class:`~pendjax.robust.BasinResult`) as a filled map over (θ, θ̇)."""
+    from matplotlib.colors import ListedColormap
+    from matplotlib.patches import Patch
+
+    fig, axes = _figure(1, 1, (6.0, 4.6))
+    ax = axes[0, 0]
+    ax.pcolormesh(np.rad2deg(result.theta), result.theta_dot, result.success.astype(float),
+                  cmap=ListedColormap(["#f2d7d5", "#2e86c1"]), vmin=0, vmax=1, shading="nearest")
+    ax.set_xlabel("initial θ [deg]")
+    ax.set_ylabel("initial θ̇ [rad/s]")
+    ax.legend(handles=[Patch(color="#2e86c1", label=label), Patch(color="#f2d7d5", label="falls")],
+              loc="upper right", fontsize=8)
+    ax.set_title(title or f"basin: {100 * result.area_fraction:.1f}% of the grid, area {result.area:.3g} rad²/s",
+                 fontsize=10)
     return fig
 
 

@@ -23,7 +23,7 @@ from .sim import Impulse, Pulse, Step, simulate_batch
 from .sim.rollout import n_steps_for
 
 __all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "BasinResult", "basin",
-           "MarginResult", "disturbance_margin", "sampling_sweep"]
+           "MarginResult", "disturbance_margin", "initial_margin", "sampling_sweep"]
 
 
 class Outcome(NamedTuple):
@@ -61,14 +61,16 @@ def _shard(tree, axis_size):
 def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
                    disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
                    shard=False, angle_tol=0.05, rate_tol=0.5, window_s=0.5, record_every=10,
-                   progress=False) -> Outcome:
+                   progress=False, dtype=None) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
     Arguments as :func:`~pendjax.sim.simulate_batch`; the batched axes must
     be 0. The trajectory is recorded every ``record_every`` steps (the
     success window and ITAE use that resolution) and dropped after each
     chunk, so memory is ``O(chunk_size · steps / record_every)`` whatever the
-    batch.
+    batch. ``dtype`` (e.g. ``jnp.float32``) sets the rollout precision;
+    ``shard`` spreads each chunk over all local devices; ``progress`` shows
+    a bar over the chunks.
 
     Returns
     -------
@@ -118,7 +120,7 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
                                                                                  disturbance_axis))]
         traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
                               x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
-                              n_steps=n_steps, dt=dt, save_every=record_every)
+                              n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype)
         out = _summarise(traj, ia, ir, angle_tol, rate_tol, window)
         pieces.append(jax.tree.map(np.asarray, out))
     return Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
@@ -291,6 +293,33 @@ def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: floa
         lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
     lo = np.where(ok_hi, high, np.where(ok_zero, lo, 0.0))
     return MarginResult(survives=lo, fails=np.where(ok_hi, np.inf, hi), bracketed=~ok_hi & ok_zero)
+
+
+def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iterations: int = 12,
+                   controller_axis=None, **evaluate_kw) -> MarginResult:
+    """Largest initial deviation ``a`` along ``direction`` (default: the angle) each controller recovers from.
+
+    Bisection on ``x0 = a · direction`` over ``[0, high]``, vectorised over
+    the batch of controllers, as :func:`disturbance_margin`.
+    """
+    d = np.zeros(plant.state_dim)
+    if direction is None:
+        d[plant.angle_index] = 1.0
+    else:
+        d = np.asarray(direction, float)
+    B = int(jnp.shape(jax.tree.leaves(controller)[0])[0]) if controller_axis == 0 else 1
+
+    def survives(a):
+        x0 = jnp.asarray(a)[:, None] * jnp.asarray(d)[None, :]
+        return evaluate_batch(plant, controller, x0, controller_axis=controller_axis, x0_axis=0, **evaluate_kw).success
+
+    lo, hi = np.zeros(B), np.full(B, float(high))
+    ok_hi = survives(hi)
+    for _ in range(iterations):
+        mid = 0.5 * (lo + hi)
+        ok = survives(mid)
+        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
+    return MarginResult(survives=np.where(ok_hi, high, lo), fails=np.where(ok_hi, np.inf, hi), bracketed=~ok_hi)
 
 
 def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x0, **evaluate_kw) -> dict:

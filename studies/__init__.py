@@ -9,6 +9,8 @@ import importlib
 STUDIES = {
     "pole_sweep_000": ("pendjax.studies.pole_sweep_000",
                        "000: the document's pole sweep from 5° and 30°, batched, under the 0.45 N hard limit"),
+    "robustness": ("pendjax.studies.robustness",
+                   "000 push margins, a 004-style robustness table and a basin map, by vectorised bisection"),
 }
 
 

@@ -61,3 +61,15 @@ def test_cli_unknown_study_is_an_error():
     with contextlib.redirect_stderr(err):
         assert main(["study", "run", "nope"]) == 2
     assert "unknown study 'nope'" in err.getvalue()
+
+
+def test_cli_robust_basin_and_montecarlo(tmp_path):
+    out = io.StringIO()
+    with contextlib.redirect_stdout(out), contextlib.redirect_stderr(io.StringIO()):
+        assert main(["robust", "basin", "--resolution", "8", "--duration", "1.0", "--out", str(tmp_path)]) == 0
+        assert main(["robust", "montecarlo", "--n", "16", "--duration", "1.0", "--out", str(tmp_path)]) == 0
+    basin = json.loads((tmp_path / "basin.json").read_text())
+    assert 0 < basin["area_fraction"] < 1 and len(basin["success"]) == 8
+    assert (tmp_path / "basin.png").stat().st_size > 5000
+    mc = json.loads((tmp_path / "montecarlo.json").read_text())
+    assert mc["n"] == 16 and 0 <= mc["success_rate"] <= 1

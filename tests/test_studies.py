@@ -63,3 +63,20 @@ def test_bench_tune_smoke(tmp_path):
     rows = res["rows"]
     assert rows["checkpoint"]["temp_bytes"] < rows["no_checkpoint"]["temp_bytes"]
     assert pio.load_json(tmp_path / "t.json")["benchmark"] == "tune"
+
+
+def test_robustness_study_quick_claims(tmp_path):
+    from pendjax.studies import robustness
+
+    with contextlib.redirect_stdout(io.StringIO()):
+        r = robustness.main(["--quick", "--out", str(tmp_path)])
+    push = r["push"]
+    poles = list(robustness.__dict__.get("POLES", [])) or [-1.0, -5.0, -10.0, -12.0, -15.0, -18.0, -20.0]
+    assert np.all(push.bracketed)
+    assert push.survives[0] < 0.1  # -1 fails the 0.1 N push
+    assert poles[int(np.argmax(push.survives))] == -10.0  # -10 is the most robust, as in the document
+    assert np.sum(push.survives >= 2.0 * 1.02) == 0  # nothing survives 2 N by more than 2 %
+    t = r["table_004"]
+    assert t["state feedback"]["constant"] > t["observer (full)"]["constant"]
+    assert 0.1 < r["basin"].area_fraction < 0.9
+    assert (tmp_path / "basin_000.png").stat().st_size > 10_000
