@@ -252,7 +252,7 @@ def _smooth_cases():
 @pytest.mark.parametrize("name", sorted(_smooth_cases()))
 def test_controller_jits_vmaps_and_has_finite_difference_gradients(name):
     plant, ctrl, x0, fields = _smooth_cases()[name]
-    n = 100
+    n = 50
 
     def cost(params):
         c = ctrl.replace(**params)

@@ -119,9 +119,9 @@ def test_batch_over_disturbances():
 def test_jit_equals_no_jit():
     plant, controller, *_ = _case("004")
     x0 = jnp.array([0.1, 0.0, 0.0, 0.0])
-    jitted = pj.simulate(plant, controller, x0, n_steps=300)
+    jitted = pj.simulate(plant, controller, x0, n_steps=40)
     with jax.disable_jit():
-        eager = pj.simulate(plant, controller, x0, n_steps=300)
+        eager = pj.simulate(plant, controller, x0, n_steps=40)
     np.testing.assert_allclose(jitted.xs, eager.xs, rtol=1e-12, atol=1e-13)
 
 

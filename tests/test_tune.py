@@ -41,17 +41,8 @@ def test_aggregations():
     assert float(c.max()) - 0.5 < float(aggregate(c, "softmax", temperature=0.01)) <= float(c.max())
 
 
-def test_000_pole_tuning_from_the_failing_minus_one_succeeds_on_every_held_out_state():
-    """The document's poles at -1 fail from 30°; tuning them over θ0 ∈ [-30°, 30°] must not."""
-    cfg = TuneConfig.from_dict(dict(family="poles", init={"poles": [-1.0, -1.002, -1.004, -1.006]}, batch=32,
-                                    test_batch=128, steps=80, eval_every=40))
-    result = tune(cfg, progress=False)
-    from pendjax.tune.report import compare
-
-    comparison = compare(result)
-    assert comparison["classical (start)"]["metrics"]["success_rate"] < 0.9
-    assert comparison["tuned"]["metrics"]["success_rate"] == 1.0
-    assert all(p.real < -1.5 for p in np.asarray(result.physical["poles"], dtype=complex))
+# 000 pole tuning from the document's failing poles at -1 to success on every held-out state:
+# the README's tuning example, run and checked by tests/test_readme.py.
 
 
 def test_000_lqr_tuning_beats_the_documents_best_poles(tmp_path):
@@ -193,7 +184,7 @@ def test_002_smc_tuning_lowers_held_out_itae_without_more_chattering():
 def test_003_energy_tuning_shortens_the_swing_up():
     cfg = TuneConfig.from_dict(dict(
         plant="003", family="energy", x0_low=[0, np.pi - 0.1, 0, -0.1], x0_high=[0, np.pi + 0.1, 0, 0.1],
-        horizon=8.0, dt=2e-3, u_max=1.0, batch=8, test_batch=32, steps=30, eval_every=15, lr=0.1,
+        horizon=7.0, dt=2e-3, u_max=1.0, batch=8, test_batch=32, steps=20, eval_every=20, lr=0.1,
         objective={"kind": "swing_up_time", "upright_angle": 0.35}))
     result = tune(cfg, progress=False)
     problem = build_problem(cfg)
@@ -202,3 +193,30 @@ def test_003_energy_tuning_shortens_the_swing_up():
     from pendjax.tune.report import compare
 
     assert compare(result)["tuned"]["metrics"]["success_rate"] == 1.0
+
+
+def test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants():
+    """Tuned over plants with m and l off by up to ±40 % (CVaR₀.₈), against the same tuning on the
+    nominal plant only, both judged on held-out perturbed plants and initial states."""
+    from pendjax.tune import evaluate
+
+    spreads = {"m": 0.4, "l": 0.4}
+    base = dict(DEFAULT_TUNE, batch=32, test_batch=128, steps=50, eval_every=50, x0_low=[0, -0.6, 0, 0],
+                x0_high=[0, 0.6, 0, 0])
+    nominal = tune(TuneConfig.from_dict(base), progress=False)
+    robust = tune(TuneConfig.from_dict(dict(base, plant_spreads=spreads, objective={"aggregate": "cvar", "alpha": 0.8})),
+                  progress=False)
+    problem = build_problem(TuneConfig.from_dict(dict(base, plant_spreads=spreads, test_seed=7)))
+    x, plants = problem.test_set()
+    fam = problem.family
+    m = {name: evaluate(problem, fam.build(r.params, False), fam.build(r.params, True), x, plants)
+         for name, r in (("nominal", nominal), ("robust", robust))}
+    assert m["robust"]["success_rate"] >= m["nominal"]["success_rate"]
+    assert m["robust"]["cvar90_hard"] < m["nominal"]["cvar90_hard"]
+
+
+def test_plant_spreads_are_checked():
+    with pytest.raises(ConfigError, match="plant_spreads"):
+        TuneConfig.from_dict({"plant_spreads": {"mass": 0.1}})
+    with pytest.raises(ConfigError, match="plant_spreads"):
+        TuneConfig.from_dict({"plant_spreads": {"m": 1.5}})

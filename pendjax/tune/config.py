@@ -53,6 +53,11 @@ class TuneConfig:
         Sharpness of the smooth surrogates.
     success_angle_deg : float
         A held-out trajectory succeeds if |θ| stays below this over the last 0.5 s.
+    plant_spreads : dict
+        Robust tuning: relative spreads of plant fields (``{"m": 0.3}``); each
+        training state, and each held-out state, comes with its own plant
+        drawn uniformly in ``p (1 ± s)``, while the controller keeps its
+        nominal model. Empty: the nominal plant only.
     nan_steps : list of int
         Fault injection for testing: the gradient at these steps is replaced by NaN.
     """
@@ -78,6 +83,7 @@ class TuneConfig:
     objective: dict = dataclasses.field(default_factory=dict)
     sharpness: float = 20.0
     success_angle_deg: float = 2.0
+    plant_spreads: dict = dataclasses.field(default_factory=dict)
     nan_steps: tuple = ()
 
     def to_dict(self) -> dict:
@@ -119,6 +125,12 @@ class TuneConfig:
         need(self.dt < self.horizon, "dt", f"must be smaller than the horizon ({self.horizon} s)")
         for key in ("batch", "test_batch", "steps", "eval_every", "checkpoint_every"):
             need(getattr(self, key) >= 1, key, f"must be a positive integer, got {getattr(self, key)}")
+        from ..plants import preset
+
+        nominal = preset(self.plant)
+        for k, v in self.plant_spreads.items():
+            need(hasattr(nominal, k), "plant_spreads", f"plant {self.plant} has no field {k!r}")
+            need(isinstance(v, (int, float)) and 0 <= v < 1, "plant_spreads", f"spread of {k!r} must be in [0, 1)")
         if self.reference is not None:
             need(isinstance(self.reference, dict) and self.reference.get("family") in _FAMILIES, "reference",
                  f"needs a 'family' in {list(_FAMILIES)}")

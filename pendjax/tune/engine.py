@@ -65,13 +65,33 @@ class Problem:
         lo, hi = jnp.asarray(self.config.x0_low), jnp.asarray(self.config.x0_high)
         return lo + (hi - lo) * jax.random.uniform(key, (n, lo.shape[0]))
 
-    def rollouts(self, controller, x0, checkpoint=False):
-        return simulate_batch(self.plant, controller, x0, n_steps=self.n_steps, dt=self.config.dt,
-                              checkpoint=checkpoint)
+    def sample_plants(self, key, n):
+        """``n`` plants with the configured relative spreads (``None`` without spreads)."""
+        spreads = self.config.plant_spreads
+        if not spreads:
+            return None
+        keys = jax.random.split(key, len(spreads))
+        return self.plant.replace(**{
+            name: getattr(self.plant, name) * (1.0 + s * jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0))
+            for (name, s), k in zip(sorted(spreads.items()), keys)})
 
-    def loss(self, params, x0):
-        """Smooth objective of the smooth controller on the batch ``x0``."""
-        return self.objective(self.rollouts(self.family.build(params, smooth=True), x0, checkpoint=True), smooth=True)
+    def rollouts(self, controller, x0, checkpoint=False, plants=None):
+        if plants is None:
+            return simulate_batch(self.plant, controller, x0, n_steps=self.n_steps, dt=self.config.dt,
+                                  checkpoint=checkpoint)
+        return simulate_batch(plants, controller, x0, plant_axis=0, x0_axis=0, n_steps=self.n_steps,
+                              dt=self.config.dt, checkpoint=checkpoint)
+
+    def test_set(self):
+        """The held-out initial states (and plants, when robust), from ``test_seed``."""
+        key = jax.random.PRNGKey(self.config.test_seed + 10_000)
+        return (self.sample_x0(key, self.config.test_batch),
+                self.sample_plants(jax.random.fold_in(key, 1), self.config.test_batch))
+
+    def loss(self, params, x0, plants=None):
+        """Smooth objective of the smooth controller on the batch ``x0`` (and ``plants``)."""
+        traj = self.rollouts(self.family.build(params, smooth=True), x0, checkpoint=True, plants=plants)
+        return self.objective(traj, smooth=True)
 
 
 def build_problem(config: TuneConfig) -> Problem:
@@ -88,11 +108,11 @@ def build_problem(config: TuneConfig) -> Problem:
     return Problem(config=config, plant=_plant(config.plant), family=family, objective=obj)
 
 
-def evaluate(problem: Problem, controller_hard, controller_smooth, x0) -> dict:
+def evaluate(problem: Problem, controller_hard, controller_smooth, x0, plants=None) -> dict:
     """Held-out metrics: hard objective, success rate, effort, chattering, saturation, and the smooth-vs-hard gap."""
     cfg = problem.config
-    hard = problem.rollouts(controller_hard, x0)
-    smooth = problem.rollouts(controller_smooth, x0)
+    hard = problem.rollouts(controller_hard, x0, plants=plants)
+    smooth = problem.rollouts(controller_smooth, x0, plants=plants)
     cost_hard = problem.objective.per_trajectory(hard, smooth=False)
     cost_smooth = problem.objective.per_trajectory(smooth, smooth=True)
     ia = problem.objective.angle_index
@@ -109,6 +129,8 @@ def evaluate(problem: Problem, controller_hard, controller_smooth, x0) -> dict:
         "chattering_tv": float(jnp.mean(metrics.total_variation(hard.us))),
         "time_saturated": float(jnp.mean(jnp.abs(hard.us) >= cfg.u_max * (1 - 1e-9))),
         "finite": bool(jnp.all(finite)),
+        "cvar90_hard": float(jnp.mean(jax.lax.top_k(jnp.where(finite, cost_hard, jnp.inf),
+                                                     max(1, cost_hard.shape[0] // 10))[0])),
     }
 
 
@@ -237,13 +259,15 @@ def tune(
         state = load_checkpoint(ckpt, config, state)
 
     train_key = jax.random.PRNGKey(config.seed)
-    x_test = problem.sample_x0(jax.random.PRNGKey(config.test_seed + 10_000), config.test_batch)
+    x_test, plants_test = problem.test_set()
     nan_steps = jnp.asarray(list(config.nan_steps) or [-1])
 
     @jax.jit
     def train_step(params, opt_state, lr_scale, step):
-        x0 = problem.sample_x0(jax.random.fold_in(train_key, step), config.batch)
-        loss, grads = jax.value_and_grad(problem.loss)(params, x0)
+        key = jax.random.fold_in(train_key, step)
+        x0 = problem.sample_x0(key, config.batch)
+        plants = problem.sample_plants(jax.random.fold_in(key, 1), config.batch)
+        loss, grads = jax.value_and_grad(problem.loss)(params, x0, plants)
         poison = jnp.any(nan_steps == step)
         grads = jax.tree.map(lambda g: jnp.where(poison, jnp.nan, g), grads)
         gnorm = optax.tree.norm(grads)
@@ -255,7 +279,7 @@ def tune(
 
     def hard_eval(params):
         fam = problem.family
-        return evaluate(problem, fam.build(params, False), fam.build(params, True), x_test)
+        return evaluate(problem, fam.build(params, False), fam.build(params, True), x_test, plants_test)
 
     bar = tqdm(total=config.steps, initial=state["step"], disable=not progress, desc=f"tune {config.family}",
                dynamic_ncols=True)

@@ -16,7 +16,8 @@ __all__ = ["compare", "write_report"]
 
 _ROWS = [("objective_hard", "held-out objective (hard)"), ("success_rate", "success rate"),
          ("effort", "effort ∫u² dt"), ("chattering_tv", "chattering Σ|Δu|"), ("time_saturated", "time saturated"),
-         ("objective_smooth", "objective (smooth)"), ("smooth_hard_gap", "smooth − hard gap")]
+         ("cvar90_hard", "worst 10 % (CVaR₀.₉, hard)"), ("objective_smooth", "objective (smooth)"),
+         ("smooth_hard_gap", "smooth − hard gap")]
 
 
 def _designs(result: TuneResult):
@@ -34,8 +35,8 @@ def _designs(result: TuneResult):
 def compare(result: TuneResult) -> dict:
     """Held-out metrics of every design, all on the same test states, hard and smooth."""
     problem, designs = _designs(result)
-    x_test = problem.sample_x0(jax.random.PRNGKey(result.config.test_seed + 10_000), result.config.test_batch)
-    return {label: {"metrics": evaluate(problem, fam.build(p, False), fam.build(p, True), x_test),
+    x_test, plants_test = problem.test_set()
+    return {label: {"metrics": evaluate(problem, fam.build(p, False), fam.build(p, True), x_test, plants_test),
                     "physical": fam.physical(p)} for label, fam, p in designs}
 
 
@@ -107,11 +108,15 @@ def write_report(result: TuneResult, out: Path) -> dict:
     plots.save_figure(fig, out / "loss.png")
     # Trajectories: the worst-case held-out state of the classical start, every design.
     problem, designs = _designs(result)
-    x_test = problem.sample_x0(jax.random.PRNGKey(cfg.test_seed + 10_000), cfg.test_batch)
+    x_test, plants_test = problem.test_set()
     start = designs[1]
-    costs = problem.objective.per_trajectory(problem.rollouts(start[1].build(start[2], False), x_test), smooth=False)
-    x0 = x_test[int(jnp.argmax(jnp.where(jnp.isfinite(costs), costs, -jnp.inf)))]
-    trajs = [problem.rollouts(fam.build(p, False), x0[None]) for _, fam, p in designs]
+    costs = problem.objective.per_trajectory(problem.rollouts(start[1].build(start[2], False), x_test,
+                                                              plants=plants_test), smooth=False)
+    worst = int(jnp.argmax(jnp.where(jnp.isfinite(costs), costs, -jnp.inf)))
+    x0 = x_test[worst]
+    one = None if plants_test is None else jax.tree.map(lambda a: a[worst:worst + 1] if jnp.ndim(a) else a,
+                                                         plants_test)
+    trajs = [problem.rollouts(fam.build(p, False), x0[None], plants=one) for _, fam, p in designs]
     batch = jax.tree.map(lambda *a: jnp.concatenate(a), *trajs)
     span = float(np.rad2deg(np.max(np.abs(np.asarray(x_test[:, 1]))))) * 1.8 + 5
     fig = plots.plot_rollouts(batch, problem.plant, [d[0] for d in designs],
