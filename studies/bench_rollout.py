@@ -81,20 +81,25 @@ def _plain_rollout(plant, K, n_steps):
     return jax.jit(jax.vmap(lambda x0: jax.lax.scan(step, x0, None, length=n_steps)[0]))
 
 
-def _numpy_rollout(plant, K, x0, n_steps):
+def _numpy_rhs(plant, K):
+    """The closed loop in numpy, for one state (4,) or a batch laid out as (4, B)."""
     M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
-    K = np.asarray(K)[0]
-    x = np.asarray(x0, dtype=float).T.copy()
+    ml, Jp, mt = m * l, J + m * l * l, M + m
 
     def f(x):
         u = np.clip(-(K @ x), -U_MAX, U_MAX)
         s, c = np.sin(x[1]), np.cos(x[1])
-        ml, Jp, mt = m * l, J + m * l * l, M + m
         r1 = u + ml * s * x[3] ** 2
         r2 = ml * g * s
         det = mt * Jp - (ml * c) ** 2
         return np.stack([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
 
+    return f
+
+
+def _numpy_rollout(plant, K, x0, n_steps):
+    f = _numpy_rhs(plant, np.asarray(K)[0])
+    x = np.asarray(x0, dtype=float).T.copy()
     for _ in range(n_steps):
         k1 = f(x)
         k2 = f(x + 0.5 * DT * k1)
@@ -107,25 +112,9 @@ def _numpy_rollout(plant, K, x0, n_steps):
 def _scipy_one(plant, K, x0, n_steps, **kw):
     from scipy.integrate import solve_ivp
 
-    K = np.asarray(K)[0]
-    f = _numpy_rhs(plant, K)
+    f = _numpy_rhs(plant, np.asarray(K)[0])
     sol = solve_ivp(lambda t, x: f(x), (0.0, n_steps * DT), np.asarray(x0, float), **kw)
     return sol.y[:, -1]
-
-
-def _numpy_rhs(plant, K):
-    M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
-
-    def f(x):
-        u = min(max(-(K @ x), -U_MAX), U_MAX)
-        s, c = np.sin(x[1]), np.cos(x[1])
-        ml, Jp, mt = m * l, J + m * l * l, M + m
-        r1 = u + ml * s * x[3] ** 2
-        r2 = ml * g * s
-        det = mt * Jp - (ml * c) ** 2
-        return np.array([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
-
-    return f
 
 
 def _control_one(plant, K, x0, n_steps):
