@@ -185,6 +185,10 @@ def _robust(rest) -> int:
         x0 = jnp.array([0.0, np.deg2rad(args.theta0_deg), 0.0, 0.0])
         mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=args.n, **kw)
         io.save_json(args.out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": io.run_metadata()})
+        plots.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
+                                                       title=f"000 poles at {args.pole:g}, θ0 = {args.theta0_deg:g}°, "
+                                                             f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
+                          args.out / "montecarlo.png")
         print(f"Monte Carlo over {args.n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
               f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0]}; wrote {args.out}")
     else:
@@ -193,6 +197,14 @@ def _robust(rest) -> int:
         res = robust.sampling_sweep(plant3, lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
                                     jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=args.duration)
         io.save_json(args.out / "sampling.json", {"periods": res, "metadata": io.run_metadata()})
+        fig = plots._figure(1, 1, (5.5, 3.4))[0]
+        ax = fig.axes[0]
+        ax.semilogx(list(res), [r["success_rate"] for r in res.values()], "o-")
+        ax.set_xlabel("sampling period T0 [s]")
+        ax.set_ylabel("holds upright (1) / falls (0)")
+        ax.set_title("003 predictive control, N = 10, λ = 0.1", fontsize=10)
+        ax.grid(True, alpha=0.3)
+        plots.save_figure(fig, args.out / "sampling.png")
         for T0, r in res.items():
             print(f"T0 = {T0:g} s: {'holds' if r['success_rate'] == 1 else 'falls'}")
     return 0

@@ -6,7 +6,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["plot_rollouts", "plot_basin", "save_figure"]
+__all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "save_figure"]
 
 _UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
           "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s"}
@@ -108,6 +108,24 @@ def plot_basin(result, *, title: Optional[str] = None, label: str = "recovers"):
               loc="upper right", fontsize=8)
     ax.set_title(title or f"basin: {100 * result.area_fraction:.1f}% of the grid, area {result.area:.3g} rad²/s",
                  fontsize=10)
+    return fig
+
+
+def plot_outcome_histogram(itae, success, *, title: Optional[str] = None):
+    """Histogram of a Monte Carlo's ITAE, recovered and failed cases stacked (log-spaced bins)."""
+    itae, success = np.asarray(itae, float), np.asarray(success, bool)
+    finite = np.isfinite(itae) & (itae > 0)
+    fig, axes = _figure(1, 1, (6.0, 3.8))
+    ax = axes[0, 0]
+    if finite.any():
+        bins = np.geomspace(itae[finite].min(), itae[finite].max() * 1.0001, 40)
+        ax.hist([itae[finite & success], itae[finite & ~success]], bins=bins, stacked=True,
+                label=[f"recovers ({success.sum()})", f"falls ({(~success).sum()})"], color=["#2e86c1", "#e74c3c"])
+        ax.set_xscale("log")
+    ax.set_xlabel("ITAE of θ [rad s²]")
+    ax.set_ylabel("plants")
+    ax.legend(fontsize=8)
+    ax.set_title(title or f"{100 * success.mean():.1f}% recover", fontsize=10)
     return fig
 
 

@@ -73,3 +73,4 @@ def test_cli_robust_basin_and_montecarlo(tmp_path):
     assert (tmp_path / "basin.png").stat().st_size > 5000
     mc = json.loads((tmp_path / "montecarlo.json").read_text())
     assert mc["n"] == 16 and 0 <= mc["success_rate"] <= 1
+    assert (tmp_path / "montecarlo.png").stat().st_size > 5000

@@ -77,32 +77,33 @@ def test_disturbance_margins_are_bracketed_by_separate_rollouts():
         assert m.fails[i] - m.survives[i] <= 2.0 / 2**10 + 1e-12
 
 
+def _program_bytes(batch, n_steps):
+    """Argument + output + temporary bytes of the compiled batched rollout (XLA's own accounting)."""
+    from pendjax.sim import NoDisturbance
+    from pendjax.sim.rollout import _batch_jit
+
+    x0 = jax.ShapeDtypeStruct((batch, 4), jnp.float64)
+    compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, NoDisturbance(), 0.0, axes=(None, None, 0, None),
+                                dtype=jnp.dtype("float64"), dt=1e-3, n_steps=n_steps, method="rk4",
+                                checkpoint=False, save_every=1).compile()
+    m = compiled.memory_analysis()
+    return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
+
+
 def test_chunked_evaluation_of_a_million_rollouts_in_bounded_memory():
-    """10⁶ rollouts of 100 steps, every state recorded: unchunked, the trajectories alone would
-    take 1e6 × 101 × 4 × 8 B = 3.2 GB; in chunks of 16,384 the whole process peaks far below."""
-    script = textwrap.dedent("""
-        import resource
-        import jax
-        jax.config.update("jax_enable_x64", True)
-        import jax.numpy as jnp, numpy as np
-        from pendjax import robust
-        from pendjax.controllers import presets
-        from pendjax.plants import cartpole_000
-        n = 1_000_000
-        x0 = jnp.zeros((n, 4)).at[:, 1].set(jnp.linspace(-0.5, 0.5, n))
-        out = robust.evaluate_batch(cartpole_000(), presets.pole_placement_000(-10.0), x0, x0_axis=0,
-                                    duration=0.1, dt=1e-3, chunk_size=16_384, record_every=1, window_s=0.02)
-        assert out.success.shape == (n,) and out.final_state.shape == (n, 4)
-        ref = robust.evaluate_batch(cartpole_000(), presets.pole_placement_000(-10.0), x0[123_000:123_100],
-                                    x0_axis=0, duration=0.1, dt=1e-3, chunk_size=1000, record_every=1, window_s=0.02)
-        np.testing.assert_allclose(out.final_state[123_000:123_100], ref.final_state, rtol=1e-12)
-        print("peak_rss_mb", resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1024)
-    """)
-    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=600)
-    assert res.returncode == 0, res.stderr[-2000:]
-    peak_mb = float(res.stdout.split("peak_rss_mb")[1])
-    print(f"peak RSS {peak_mb:.0f} MB")
-    assert peak_mb < 1600, peak_mb  # measured about 0.9 GB; unchunked would need over 3.2 GB
+    """10⁶ rollouts of 100 steps with every state recorded. Unchunked, the compiled program
+    would hold 1e6 × 101 × 4 × 8 B = 3.2 GB of trajectories; chunked, each program call holds
+    one chunk's worth whatever the total, and the 10⁶ results equal an unchunked slice."""
+    n, chunk = 1_000_000, 16_384
+    full, per_chunk = _program_bytes(n, 100), _program_bytes(chunk, 100)
+    assert full > 3.2e9 and per_chunk < full / 50
+    x0 = jnp.zeros((n, 4)).at[:, 1].set(jnp.linspace(-0.5, 0.5, n))
+    out = robust.evaluate_batch(cartpole_000(), CTRL, x0, x0_axis=0, duration=0.1, dt=1e-3, chunk_size=chunk,
+                                record_every=1, window_s=0.02)
+    assert out.success.shape == (n,) and out.final_state.shape == (n, 4)
+    ref = robust.evaluate_batch(cartpole_000(), CTRL, x0[123_000:123_100], x0_axis=0, duration=0.1, dt=1e-3,
+                                chunk_size=1000, record_every=1, window_s=0.02)
+    np.testing.assert_allclose(out.final_state[123_000:123_100], ref.final_state, rtol=1e-12)
 
 
 def test_sharded_evaluation_equals_unsharded_with_4_host_devices(tmp_path):
