@@ -74,3 +74,15 @@ def test_cli_robust_basin_and_montecarlo(tmp_path):
     mc = json.loads((tmp_path / "montecarlo.json").read_text())
     assert mc["n"] == 16 and 0 <= mc["success_rate"] <= 1
     assert (tmp_path / "montecarlo.png").stat().st_size > 5000
+
+
+def test_every_subpackage_is_declared_for_non_editable_installs():
+    """A package folder missing from pyproject's list installs fine in editable mode and breaks `pip install .`."""
+    import tomllib
+    from pathlib import Path
+
+    root = Path(__file__).resolve().parents[1]
+    declared = set(tomllib.loads((root / "pyproject.toml").read_text())["tool"]["setuptools"]["packages"])
+    found = {".".join(p.parent.relative_to(root).parts) for p in (root / "pendjax").rglob("__init__.py")}
+    assert found <= declared, sorted(found - declared)
+    assert "pendjax.studies" in declared
