@@ -87,7 +87,6 @@ def _tune(rest) -> int:
     args = p.parse_args(rest)
     try:
         if args.resume:
-            from .io import load_json
 
             out = args.resume
             with np_load_meta(out / "checkpoint.npz") as meta:

@@ -66,7 +66,6 @@ def run(quick: bool = False) -> dict:
 
 
 def main(argv=None) -> dict:
-    import pendjax as pj
     from pendjax import io, plots
     from pendjax.studies.common import markdown_table, parser
 

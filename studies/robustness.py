@@ -16,7 +16,6 @@ from __future__ import annotations
 import sys
 
 import jax
-import jax.numpy as jnp
 import numpy as np
 
 DOC_004 = {"state feedback": ("0.9", "7", "6"), "observer (full)": ("0.6-0.7", "5", "4")}

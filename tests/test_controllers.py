@@ -7,8 +7,8 @@ from jax.test_util import check_grads
 import pendjax as pj
 from pendjax import metrics
 from pendjax.controllers import (
-    AngleSwitch, BangBang, EnergySupervisor, EnergySwingUp, FeedbackLinearization, PredictiveControl, SlidingMode,
-    SmoothStep, SpeedGradient, StateFeedback, Step, UpDownSwitch, presets,
+    BangBang, EnergySwingUp, FeedbackLinearization, PredictiveControl, SlidingMode,
+    SmoothStep, SpeedGradient, StateFeedback, Step, presets,
 )
 from pendjax.plants import THETA, THETA_DOT, THETA_P, THETA_P_DOT, cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
 
@@ -277,7 +277,6 @@ def test_controller_jits_vmaps_and_has_finite_difference_gradients(name):
 
 def test_smooth_modes_converge_to_hard_modes():
     p0, p3 = cartpole_000(), cartpole_003()
-    x0 = jnp.array([0.0, 2.0, 0.0, 1.0])
     pairs = [
         (lambda k: BangBang(0.45, smooth=True, sharpness=k), BangBang(0.45), p0),
         (lambda k: EnergySwingUp(model=p3, smooth=True, sharpness=k), EnergySwingUp(model=p3), p3),

@@ -7,11 +7,10 @@ import pytest
 
 import pendjax as pj
 from pendjax.plants import (
-    FRAME_000, FRAME_002, FRAME_004, CartPole, ReactionWheel, THETA, THETA_DOT, X_DOT,
-    cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004,
+    FRAME_000, FRAME_002, FRAME_004, CartPole, cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004,
 )
 
-from oracles import cartpole_rhs, params_of, reaction_wheel_rhs
+from oracles import params_of
 
 
 def test_000_linearisation_gives_the_documents_numbers():

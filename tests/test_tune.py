@@ -4,7 +4,6 @@ import signal
 import subprocess
 import sys
 import time
-from pathlib import Path
 
 import jax
 import jax.numpy as jnp
@@ -13,7 +12,6 @@ import pytest
 
 from pendjax.cli import DEFAULT_TUNE
 from pendjax.tune import CheckpointError, ConfigError, Objective, TuneConfig, aggregate, build_problem, tune
-from pendjax.tune.engine import load_checkpoint
 
 SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkpoint_every=4)
 

@@ -10,10 +10,9 @@ from __future__ import annotations
 
 from typing import Optional
 
-import jax
 import jax.numpy as jnp
 
-from .._pytree import check_fields, param, pytree_dataclass, static_field
+from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import Saturation
 from ..plants.cartpole import THETA, THETA_DOT, X, X_DOT, CartPole
 from ._model import affine_split, guarded, switch

@@ -6,7 +6,7 @@ from typing import Optional
 
 import jax.numpy as jnp
 
-from .._pytree import check_fields, param, pytree_dataclass, static_field
+from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import Saturation, blend, smooth_step, step
 from .base import Controller
 

@@ -2,11 +2,10 @@
 
 from __future__ import annotations
 
-from typing import Optional
 
 import jax.numpy as jnp
 
-from .._pytree import check_fields, param, pytree_dataclass, static_field
+from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import saturate, saturate_softplus, smooth_sign
 from ..plants.cartpole import THETA, THETA_DOT, X_DOT, CartPole
 from ._model import affine_split, sign_nonzero

@@ -6,7 +6,6 @@ from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
-import numpy as np
 
 from .._pytree import is_traced
 from ._checks import as_matrix, check_square, check_stabilizable, check_symmetric_definite

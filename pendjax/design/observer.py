@@ -7,7 +7,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import as_matrix, check_square
-from .place import acker, place
+from .place import place
 
 __all__ = ["observer_gain", "place_dyadic", "observer_gain_dyadic", "block_observer_gain"]
 

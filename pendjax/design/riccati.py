@@ -23,7 +23,6 @@ Only the symmetric parts of ``Q`` and ``R`` enter.
 
 from __future__ import annotations
 
-from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp

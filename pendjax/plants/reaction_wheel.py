@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import ClassVar, Optional
 
-import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field

@@ -5,7 +5,7 @@ from __future__ import annotations
 import dataclasses
 import math
 from pathlib import Path
-from typing import Any, Optional
+from typing import Optional
 
 __all__ = ["TuneConfig", "load_config", "ConfigError"]
 

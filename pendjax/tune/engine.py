@@ -5,9 +5,8 @@ from __future__ import annotations
 import dataclasses
 import io as _io
 import json
-import time
 from pathlib import Path
-from typing import Any, Callable, Optional
+from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp

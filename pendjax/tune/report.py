@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import io as pio
-from .config import TuneConfig
 from .engine import TuneResult, _family, build_problem, evaluate
 
 __all__ = ["compare", "write_report"]
