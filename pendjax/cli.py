@@ -7,6 +7,7 @@
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
 ``pendjax robust basin|montecarlo|margins|sampling``  robustness at scale, JSON + PNG
+``pendjax animate FILE.npz [...] --out X.gif``  saved trajectories side by side as a GIF
 """
 
 from __future__ import annotations
@@ -209,6 +210,33 @@ def _robust(rest) -> int:
     return 0
 
 
+def _animate(rest) -> int:
+    from pathlib import Path
+
+    p = argparse.ArgumentParser(prog="pendjax animate", description="render saved trajectories (.npz, written by "
+                                "pendjax.animation.save_trajectory or any study) side by side as an animated GIF")
+    p.add_argument("files", nargs="+", type=Path, help="trajectory files, one panel each")
+    p.add_argument("--out", type=Path, default=Path("animation.gif"), help="output GIF (default animation.gif)")
+    p.add_argument("--fps", type=int, default=15)
+    p.add_argument("--speed", type=float, default=1.0, help="playback speed, 2 = twice real time")
+    p.add_argument("--duration", type=float, help="simulated seconds to show (default: the longest)")
+    p.add_argument("--title", default=None)
+    p.add_argument("--input-label", default="u", help="name and unit of the input, e.g. 'F [N]'")
+    args = p.parse_args(rest)
+    from .animation import animate, load_trajectory
+
+    try:
+        loaded = [load_trajectory(f) for f in args.files]
+        labels = [label or f.stem for (_, _, label), f in zip(loaded, args.files)]
+        path = animate([t for t, _, _ in loaded], [pl for _, pl, _ in loaded], labels, args.out, fps=args.fps,
+                       speed=args.speed, duration=args.duration, title=args.title, input_label=args.input_label)
+    except ValueError as e:
+        print(f"pendjax animate: {e}", file=sys.stderr)
+        return 2
+    print(f"wrote {path}")
+    return 0
+
+
 def main(argv=None) -> int:
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers")
@@ -223,6 +251,7 @@ def main(argv=None) -> int:
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
     sub.add_parser("robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)",
                    add_help=False)
+    sub.add_parser("animate", help="render saved trajectories as a GIF (pendjax animate --help)", add_help=False)
     args, rest = parser.parse_known_args(argv)
     if args.command == "info":
         if rest:
@@ -234,6 +263,8 @@ def main(argv=None) -> int:
         return _tune(rest)
     if args.command == "robust":
         return _robust(rest)
+    if args.command == "animate":
+        return _animate(rest)
     return _bench([r for r in rest if r != "--"])
 
 

@@ -16,7 +16,10 @@ __all__ = ["to_jsonable", "save_json", "load_json", "save_text", "run_metadata"]
 
 
 def to_jsonable(obj: Any) -> Any:
-    """Convert arrays, numpy scalars and tuples to plain JSON types; NaN/Inf become None."""
+    """Convert arrays, numpy scalars and tuples to plain JSON types; NaN/Inf become None.
+
+    Complex numbers (poles) become ``{"real": ..., "imag": ...}``.
+    """
     if isinstance(obj, dict):
         return {str(k): to_jsonable(v) for k, v in obj.items()}
     if isinstance(obj, (list, tuple)):
@@ -26,6 +29,8 @@ def to_jsonable(obj: Any) -> Any:
         if arr.ndim == 0:
             return to_jsonable(arr.item())
         return to_jsonable(arr.tolist())
+    if isinstance(obj, (complex, np.complexfloating)):
+        return {"real": to_jsonable(float(obj.real)), "imag": to_jsonable(float(obj.imag))}
     if isinstance(obj, float):
         return obj if math.isfinite(obj) else None
     if isinstance(obj, (np.integer,)):

@@ -249,28 +249,70 @@ class MarginResult:
     bracketed: np.ndarray
 
 
+def _check_margin_args(high, iterations, scan):
+    if not (high > 0 and iterations >= 1):
+        raise ValueError(f"high must be > 0 and iterations >= 1, got high={high!r}, iterations={iterations!r}")
+    if not (isinstance(scan, int) and scan >= 1):
+        raise ValueError(f"scan must be a positive integer, got {scan!r}")
+
+
+def _first_failure_margin(survives, B: int, high: float, iterations: int, scan: int) -> MarginResult:
+    """The end of the recovering interval that starts at 0, per case.
+
+    Recovery is often not monotone in the disturbance (a large initial
+    angle can land in a recovering island after a swing), so a plain
+    bisection on ``[0, high]`` can report the edge of an island. Instead a
+    grid of ``scan`` points finds each case's first failure, then
+    ``iterations`` bisection steps refine the bracket below it.
+    """
+    grid = float(high) * np.arange(1, scan + 1) / scan
+    ok_zero = np.asarray(survives(np.zeros(B)), bool)
+    lo, hi = np.zeros(B), np.full(B, np.inf)
+    open_ = ok_zero.copy()  # still recovering at every grid point so far
+    for a in grid:
+        if not open_.any():
+            break
+        ok = np.asarray(survives(np.full(B, a)), bool)
+        failed_here = open_ & ~ok
+        hi = np.where(failed_here, a, hi)
+        lo = np.where(open_ & ok, a, lo)
+        open_ = open_ & ok
+    inside = ok_zero & np.isfinite(hi)
+    if inside.any():
+        b_lo, b_hi = lo.copy(), np.where(inside, hi, lo)
+        for _ in range(iterations):
+            mid = 0.5 * (b_lo + b_hi)
+            ok = np.asarray(survives(np.where(inside, mid, 0.0)), bool)
+            b_lo, b_hi = np.where(inside & ok, mid, b_lo), np.where(inside & ~ok, mid, b_hi)
+        lo, hi = np.where(inside, b_lo, lo), np.where(inside, b_hi, hi)
+    lo = np.where(ok_zero, lo, 0.0)
+    hi = np.where(ok_zero, hi, 0.0)
+    return MarginResult(survives=lo, fails=hi, bracketed=inside)
+
+
 _KINDS = {"pulse": lambda m, start, duration: Pulse(m, start, duration),
           "impulse": lambda m, start, duration: Impulse(m, start, duration),
           "step": lambda m, start, duration: Step(m, start)}
 
 
-def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: float = 10.0, iterations: int = 12,
-                       start: float = 0.5, width: float = 0.1, controller_axis=None, x0_axis=None,
+def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: float = 10.0, iterations: int = 8,
+                       scan: int = 16, start: float = 0.5, width: float = 0.1, controller_axis=None, x0_axis=None,
                        **evaluate_kw) -> MarginResult:
-    """Largest disturbance each case survives, by a bisection vectorised over all cases.
+    """Largest disturbance each case survives with every smaller one, vectorised over all cases.
 
     Cases are the batch of ``controller`` (``controller_axis=0``) and/or
     ``x0`` (``x0_axis=0``). ``kind``: a ``"pulse"`` of height m for
     ``width`` s, an ``"impulse"`` of area m, or a constant ``"step"`` m, from
-    ``start``. The bracket starts at ``[0, high]``; each iteration simulates
-    every case once at its midpoint. A case that survives ``high`` is
-    reported with ``bracketed = False``; one that fails with no disturbance
-    has ``survives = 0``.
+    ``start``. A grid of ``scan`` magnitudes on ``(0, high]`` finds each
+    case's first failure (recovery need not be monotone in the magnitude),
+    then ``iterations`` bisection steps refine it to ``high / scan / 2^iterations``;
+    each step simulates every case once. A case that survives the whole grid
+    is reported with ``survives = high``, ``fails = inf`` and
+    ``bracketed = False``; one that fails with no disturbance has ``survives = 0``.
     """
     if kind not in _KINDS:
         raise ValueError(f"kind must be one of {sorted(_KINDS)}, got {kind!r}")
-    if not (high > 0 and iterations >= 1):
-        raise ValueError("high must be > 0 and iterations >= 1")
+    _check_margin_args(high, iterations, scan)
     sizes = [int(jnp.shape(l)[0]) for a, t in ((controller_axis, controller), (x0_axis, x0)) if a == 0
              for l in jax.tree.leaves(t)[:1]]
     B = sizes[0] if sizes else 1
@@ -284,24 +326,18 @@ def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: floa
 
     x0 = jnp.asarray(x0) if x0_axis == 0 else jnp.broadcast_to(jnp.asarray(x0), (B,) + jnp.shape(x0))
     x0_axis = 0
-    lo, hi = np.zeros(B), np.full(B, float(high))
-    ok_hi = survives(hi)
-    ok_zero = survives(lo)
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        ok = survives(mid)
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    lo = np.where(ok_hi, high, np.where(ok_zero, lo, 0.0))
-    return MarginResult(survives=lo, fails=np.where(ok_hi, np.inf, hi), bracketed=~ok_hi & ok_zero)
+    return _first_failure_margin(survives, B, high, iterations, scan)
 
 
-def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iterations: int = 12,
+def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iterations: int = 8, scan: int = 16,
                    controller_axis=None, **evaluate_kw) -> MarginResult:
-    """Largest initial deviation ``a`` along ``direction`` (default: the angle) each controller recovers from.
+    """Largest initial deviation ``a`` along ``direction`` (default: the angle) each controller recovers from,
+    with every smaller one.
 
-    Bisection on ``x0 = a · direction`` over ``[0, high]``, vectorised over
-    the batch of controllers, as :func:`disturbance_margin`.
+    Grid scan then bisection on ``x0 = a · direction`` over ``(0, high]``,
+    vectorised over the batch of controllers, as :func:`disturbance_margin`.
     """
+    _check_margin_args(high, iterations, scan)
     d = np.zeros(plant.state_dim)
     if direction is None:
         d[plant.angle_index] = 1.0
@@ -313,13 +349,7 @@ def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iter
         x0 = jnp.asarray(a)[:, None] * jnp.asarray(d)[None, :]
         return evaluate_batch(plant, controller, x0, controller_axis=controller_axis, x0_axis=0, **evaluate_kw).success
 
-    lo, hi = np.zeros(B), np.full(B, float(high))
-    ok_hi = survives(hi)
-    for _ in range(iterations):
-        mid = 0.5 * (lo + hi)
-        ok = survives(mid)
-        lo, hi = np.where(ok, mid, lo), np.where(ok, hi, mid)
-    return MarginResult(survives=np.where(ok_hi, high, lo), fails=np.where(ok_hi, np.inf, hi), bracketed=~ok_hi)
+    return _first_failure_margin(survives, B, high, iterations, scan)
 
 
 def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x0, **evaluate_kw) -> dict:

@@ -7,8 +7,16 @@ import importlib
 
 #: Study name -> (module, one-line description).
 STUDIES = {
-    "pole_sweep_000": ("pendjax.studies.pole_sweep_000",
-                       "000: the document's pole sweep from 5° and 30°, batched, under the 0.45 N hard limit"),
+    "doc_000": ("pendjax.studies.doc_000",
+                "000: the document's pole/bang-bang sweep under 0.45 N, then poles tuned per initial-angle range"),
+    "doc_002": ("pendjax.studies.doc_002",
+                "002: sliding mode vs feedback linearisation, the ε trade-off, phase portraits, tuned λ/β/K/ε"),
+    "doc_003": ("pendjax.studies.doc_003",
+                "003: energy swing-up over k and n, tuned gains, the handover, predictive control's sampling period"),
+    "doc_004": ("pendjax.studies.doc_004",
+                "004: reaction wheel gains, observers, up/down switching and swing-up, robustness, tuned poles"),
+    "lqr_plants": ("pendjax.studies.lqr_plants",
+                   "LQR weights tuned on 000, 003 and 004 against hand-picked weights and pole placement, ±30 % plants"),
     "robustness": ("pendjax.studies.robustness",
                    "000 push margins, a 004-style robustness table and a basin map, by vectorised bisection"),
 }

@@ -6,11 +6,14 @@ import argparse
 from pathlib import Path
 from typing import Sequence
 
+import numpy as np
+
 
 def parser(name: str, description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"pendjax study run {name}", description=description)
     p.add_argument("--out", type=Path, default=Path("results") / name, help="output folder (default: results/%(prog)s)")
-    p.add_argument("--quick", action="store_true", help="a small version that runs in seconds (tests, CI)")
+    p.add_argument("--quick", action="store_true", help="a small version that runs in under a minute (tests, CI)")
+    p.add_argument("--no-progress", action="store_true", help="no progress bars")
     return p
 
 
@@ -24,3 +27,123 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence]) -> str:
     lines = ["| " + " | ".join(headers) + " |", "|" + "|".join("---" for _ in headers) + "|"]
     lines += ["| " + " | ".join(fmt(v) for v in row) + " |" for row in rows]
     return "\n".join(lines) + "\n"
+
+
+# ---------------------------------------------------------------- tuned against classical
+
+
+def held_out(problem, controllers: dict, smooth: dict | None = None) -> dict:
+    """Held-out metrics (:func:`pendjax.tune.evaluate`) of each hard controller on ``problem``'s test set.
+
+    ``smooth`` optionally gives the smooth counterpart per label (for the
+    smooth-vs-hard gap); classical designs without one are evaluated hard twice.
+    """
+    from pendjax.tune import evaluate
+
+    x_test, plants_test = problem.test_set()
+    smooth = smooth or {}
+    return {label: evaluate(problem, c, smooth.get(label, c), x_test, plants_test) for label, c in controllers.items()}
+
+
+def tune_against(config, classical: dict, progress: bool = True):
+    """Tune ``config`` and evaluate the tuned design beside the ``classical`` hard controllers.
+
+    Every design is evaluated on the same held-out states (and plants), with
+    hard saturation, sign and switching.
+
+    Returns
+    -------
+    result : TuneResult
+    metrics : dict
+        label -> held-out metrics; the tuned design is ``"tuned"``.
+    """
+    from pendjax.tune import build_problem, tune
+
+    result = tune(config, progress=progress)
+    problem = build_problem(config)
+    metrics = held_out(problem, {"tuned": result.controller(smooth=False), **classical},
+                       smooth={"tuned": result.controller(smooth=True)})
+    return result, metrics
+
+
+METRIC_ROWS = (("objective_hard", "held-out objective (hard)"), ("success_rate", "success rate"),
+               ("cvar90_hard", "worst 10 % (CVaR₀.₉)"), ("effort", "effort ∫u² dt"),
+               ("chattering_tv", "input variation Σ|Δu|"), ("time_saturated", "time saturated"))
+
+
+def metrics_table(metrics: dict, rows=METRIC_ROWS) -> str:
+    """Designs as columns, metrics as rows (percent for rates)."""
+    labels = list(metrics)
+    body = []
+    for key, name in rows:
+        vals = [metrics[label][key] for label in labels]
+        body.append([name] + [f"{100 * v:.1f}%" if key in ("success_rate", "time_saturated") else
+                              (f"{v:.4g}" if v is not None and np.isfinite(v) else "—") for v in vals])
+    return markdown_table(["metric"] + labels, body)
+
+
+def verdicts(metrics: dict, tuned: str = "tuned", key: str = "objective_hard") -> list[str]:
+    """Plain statements of where the tuned design wins, and where it does not (and on what)."""
+    t = metrics[tuned]
+    out = []
+    for label, c in metrics.items():
+        if label == tuned:
+            continue
+        better = t[key] < c[key]
+        no_worse = t["success_rate"] >= c["success_rate"]
+        rel = 100 * (1 - t[key] / c[key]) if c[key] else float("nan")
+        if better and no_worse:
+            line = (f"{tuned} beats {label} on the held-out hard objective by {rel:.0f} % "
+                    f"({t[key]:.4g} vs {c[key]:.4g}), success {100 * t['success_rate']:.0f} % vs "
+                    f"{100 * c['success_rate']:.0f} %")
+        else:
+            why = []
+            if not better:
+                why.append(f"its objective is not lower ({t[key]:.4g} vs {c[key]:.4g})")
+            if not no_worse:
+                why.append(f"it succeeds less often ({100 * t['success_rate']:.0f} % vs {100 * c['success_rate']:.0f} %)")
+            line = f"{tuned} does NOT beat {label}: " + " and ".join(why)
+        costs = [f"{name} {t[k]:.3g} vs {c[k]:.3g}" for k, name in (("effort", "effort"),
+                                                                    ("chattering_tv", "input variation"))
+                 if t[k] > 1.05 * c[k]]
+        out.append(line + ("; it pays with more " + ", ".join(costs) if costs else "") + ".")
+    return out
+
+
+def beats(metrics: dict, tuned: str, other: str, key: str = "objective_hard") -> bool:
+    """``tuned`` has a lower held-out hard objective than ``other`` and succeeds at least as often."""
+    t, c = metrics[tuned], metrics[other]
+    return t[key] < c[key] and t["success_rate"] >= c["success_rate"]
+
+
+# ---------------------------------------------------------------- output
+
+
+def write_outputs(out: Path, name: str, *, config: dict, text: str, summary: dict, quick: bool) -> None:
+    """``table.md`` (the study's tables and findings) and ``summary.json`` with config, versions and x64 flag."""
+    from pendjax import io
+
+    io.save_text(out / "table.md", text)
+    io.save_json(out / "summary.json", {"study": name, "quick": quick, "config": config, **summary,
+                                        "metadata": io.run_metadata()})
+
+
+def single(traj, i: int):
+    """Rollout ``i`` of a batched trajectory."""
+    import jax
+
+    return jax.tree.map(lambda a: a[i], traj)
+
+
+def animation(out: Path, filename: str, trajs: Sequence, plants, labels: Sequence[str], *, quick: bool,
+              title: str, input_label: str, duration: float | None = None) -> Path:
+    """Side-by-side GIF of single rollouts, and each rollout saved for ``pendjax animate``."""
+    from pendjax.animation import animate, save_trajectory
+
+    plants = list(plants) if isinstance(plants, (list, tuple)) else [plants] * len(trajs)
+    for traj, plant, label in zip(trajs, plants, labels):
+        slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_").lower()
+        save_trajectory(out / "trajectories" / f"{Path(filename).stem}_{slug}.npz", traj, plant, label)
+    # Quick runs render a few frames only: they check the pipeline, not the film.
+    return animate(trajs, plants, labels, out / filename, fps=4 if quick else 15, speed=2.0 if quick else 1.0,
+                   duration=duration, title=title, input_label=input_label)

@@ -19,6 +19,31 @@ import jax
 import numpy as np
 
 DOC_004 = {"state feedback": ("0.9", "7", "6"), "observer (full)": ("0.6-0.7", "5", "4")}
+#: The command limit assumed for 004 (the document gives none).
+U_MAX_004 = 50.0
+
+
+def table_004(laws: dict, quick: bool = False) -> dict:
+    """004-style margins of each law on the wheel pendulum: initial deviation of θ_p, 0.1 s pulse, constant torque.
+
+    Each margin is the largest value the closed loop recovers from, by
+    vectorised bisection over 4 s rollouts.
+    """
+    import pendjax as pj
+    from pendjax import robust
+
+    wheel = pj.plants.reaction_wheel_004()
+    it = 6 if quick else 10
+    table = {}
+    for name, law in laws.items():
+        ic = robust.initial_margin(wheel, law, high=3.0, iterations=it, duration=4.0)
+        pulse = robust.disturbance_margin(wheel, law, wheel.upright(), kind="pulse", high=100.0, iterations=it,
+                                          width=0.1, duration=4.0)
+        const = robust.disturbance_margin(wheel, law, wheel.upright(), kind="step", high=100.0, iterations=it,
+                                          duration=4.0)
+        table[name] = {"initial_deviation_rad": float(ic.survives[0]), "ic_bracketed": bool(ic.bracketed[0]),
+                       "pulse": float(pulse.survives[0]), "constant": float(const.survives[0])}
+    return table
 
 
 def run(quick: bool = False) -> dict:
@@ -30,27 +55,17 @@ def run(quick: bool = False) -> dict:
     poles = list(P.POLES_000)
     hybrids = pj.stack([P.hybrid_000(s) for s in poles])
     push = robust.disturbance_margin(plant, hybrids, plant.upright(), kind="pulse", high=4.0,
-                                     iterations=8 if quick else 12, width=0.01, controller_axis=0,
+                                     iterations=6 if quick else 10, width=0.01, controller_axis=0,
                                      duration=3.0 if quick else 4.0)
-    wheel = pj.plants.reaction_wheel_004()
-    sat = pj.Saturation(50.0)
+    sat = pj.Saturation(U_MAX_004)
     laws = {"state feedback": P.up_controller_004().replace(saturation=sat),
             "observer (full)": P.observer_feedback_004().replace(saturation=sat),
             "observer (decoupled)": P.observer_feedback_004(decoupled=True).replace(saturation=sat)}
-    it = 8 if quick else 12
-    table_004 = {}
-    for name, law in laws.items():
-        ic = robust.initial_margin(wheel, law, high=3.0, iterations=it, duration=4.0)
-        pulse = robust.disturbance_margin(wheel, law, wheel.upright(), kind="pulse", high=100.0, iterations=it,
-                                          width=0.1, duration=4.0)
-        const = robust.disturbance_margin(wheel, law, wheel.upright(), kind="step", high=100.0, iterations=it,
-                                          duration=4.0)
-        table_004[name] = {"initial_deviation_rad": float(ic.survives[0]), "ic_bracketed": bool(ic.bracketed[0]),
-                           "pulse": float(pulse.survives[0]), "constant": float(const.survives[0])}
+    table = table_004(laws, quick)
     res = 24 if quick else 128
     bas = robust.basin(plant, P.pole_placement_000(-10.0), theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
                        resolution=res, duration=3.0)
-    return {"poles": poles, "push": push, "table_004": table_004, "basin": bas}
+    return {"poles": poles, "push": push, "table_004": table, "basin": bas}
 
 
 def main(argv=None) -> dict:

@@ -53,7 +53,7 @@ def test_cli_info_and_study_list():
         assert main(["info"]) == 0
         assert main(["study", "list"]) == 0
     text = out.getvalue()
-    assert "jax:" in text and "x64:" in text and "pole_sweep_000" in text
+    assert "jax:" in text and "x64:" in text and "doc_000" in text
 
 
 def test_cli_unknown_study_is_an_error():

@@ -74,7 +74,22 @@ def test_disturbance_margins_are_bracketed_by_separate_rollouts():
                                disturbance=pj.Pulse(float(mag), 0.5, 0.1), save_every=10)
             out = robust._summarise(jax.tree.map(lambda a: a[None], traj), 1, 3, 0.05, 0.5, 50)
             assert bool(out.success[0]) == should, (pole, mag)
-        assert m.fails[i] - m.survives[i] <= 2.0 / 2**10 + 1e-12
+        assert m.fails[i] - m.survives[i] <= 2.0 / 16 / 2**10 + 1e-12
+
+
+def test_margin_is_the_recovering_interval_from_zero_not_an_island():
+    """004's full-observer loop under |u| ≤ 50 recovers from θ_p = 0.2 and from 1.5 rad (after a
+    swing it is caught) but not from 0.3: the margin is the interval that starts at 0."""
+    wheel = pj.plants.reaction_wheel_004()
+    law = presets.observer_feedback_004().replace(saturation=pj.Saturation(50.0))
+    m = robust.initial_margin(wheel, law, high=3.0, iterations=6, duration=4.0)
+    assert m.bracketed[0] and m.survives[0] < m.fails[0] < 0.3
+    probes = np.array([0.25, 0.5, 0.75, 1.0]) * m.survives[0]
+    traj = pj.simulate_batch(wheel, law, jnp.array([[a, 0.0, 0.0, 0.0] for a in [*probes, m.fails[0], 1.5]]),
+                             duration=4.0, save_every=10)
+    ok = np.asarray(robust._summarise(traj, 0, 2, 0.05, 0.5, 50).success)
+    assert ok[:4].all() and not ok[4]
+    assert ok[5]  # the island a plain bisection on [0, 3] would have reported
 
 
 def _program_bytes(batch, n_steps):

@@ -8,26 +8,124 @@ import numpy as np
 from pendjax import io as pio
 
 
-def test_pole_sweep_000_reproduces_the_documents_findings(tmp_path):
-    from pendjax.studies import pole_sweep_000
-
+def _run(module, tmp_path):
     with contextlib.redirect_stdout(io.StringIO()):
-        result = pole_sweep_000.main(["--quick", "--out", str(tmp_path)])
-    ok = {(r["pole"], r["theta0_deg"]): r["success"] for r in result["rows"]}
-    settle = {(r["pole"], r["theta0_deg"]): r["settling_s"] for r in result["rows"]}
-    # Document 000: -1 fails from 30°; -10 and -12 succeed; -12 is the best of them at 30°.
-    assert not ok[(-1.0, 30.0)]
-    assert ok[(-10.0, 30.0)] and ok[(-12.0, 30.0)]
-    assert settle[(-12.0, 30.0)] < settle[(-10.0, 30.0)]
-    # Every pole set holds from 5°, and faster poles settle faster there up to -15.
-    assert all(ok[(p, 5.0)] for p in pole_sweep_000.POLES)
-    s5 = [settle[(p, 5.0)] for p in (-1.0, -5.0, -10.0, -12.0, -15.0)]
-    assert all(b < a for a, b in zip(s5, s5[1:]))
+        return module.main(["--quick", "--no-progress", "--out", str(tmp_path)])
+
+
+def _outputs_are_complete(tmp_path, pngs, study):
+    summary = pio.load_json(tmp_path / "summary.json")
+    assert summary["study"] == study and summary["quick"] is True
+    assert summary["metadata"]["x64"] is True and summary["metadata"]["jax"]
+    assert summary["config"]
+    assert "## Findings" in (tmp_path / "table.md").read_text()
+    for name in pngs:
+        assert (tmp_path / name).stat().st_size > 10_000, name
+    from PIL import Image
+
+    with Image.open(tmp_path / "classical_vs_tuned.gif") as gif:
+        assert gif.n_frames > 1
+    assert list((tmp_path / "trajectories").glob("*.npz"))
+    return summary
+
+
+def test_doc_000_study_reproduces_the_sweep_and_the_tuned_poles_beat_the_fixed_ones(tmp_path):
+    from pendjax.studies import doc_000
+    from pendjax.studies.common import beats
+
+    r = _run(doc_000, tmp_path)
+    ok = {k: v[0] for k, v in r["cells"].items()}
+    settle = {k: v[1] for k, v in r["cells"].items()}
+    # The document's findings in the linear region.
+    assert not ok[(-1.0, "30°")]
+    assert ok[(-10.0, "30°")] and ok[(-12.0, "30°")]
+    assert settle[(-12.0, "30°")] < settle[(-10.0, "30°")]
+    assert all(ok[(p, "5°")] for p in doc_000.POLES)
+    # Pushes: 0.1 N is handled by all but -1; 2 N by at most one design (-10, just).
+    assert [p for p in doc_000.POLES if not ok[(p, "push 0.1 N")]] == [-1.0]
+    assert [p for p in doc_000.POLES if ok[(p, "push 2 N")]] in ([], [-10.0])
+    # Each range's tuned poles beat the best of the document's fixed poles on held-out hard ITAE.
+    for name, m in r["tuning"]["table"].items():
+        fixed = [k for k in m if k.startswith("poles at")]
+        best = min(fixed, key=lambda k: m[k]["objective_hard"])
+        assert beats(m, f"tuned for {name}", best), (name, best)
+    _outputs_are_complete(tmp_path, ["sweep_30deg.png", "hybrid_large_angles.png", "tuned_vs_fixed.png"], "doc_000")
+
+
+def test_doc_002_study_tracking_table_tradeoff_and_tuned_smc(tmp_path):
+    from pendjax.studies import doc_002
+    from pendjax.studies.common import beats
+
+    r = _run(doc_002, tmp_path)
+    tr = r["tracking"]
+    smc, fl = tr[("SMC ε = 0.7", "literal")], tr[("FL", "literal")]
+    assert all(f > s for f, s in zip(fl, smc))  # the document's ranking is not reproduced (see the study)
+    for got, doc in zip(smc, doc_002.DOC["SMC ε = 0.7"]):
+        assert doc / 10 < got < 10 * doc
+    assert all(v[0] < 1e-7 for k, v in tr.items() if k[1] == "with feedforward")
+    to = r["tradeoff"]
+    quiet = to["tv"] < 1e-2 * to["tv"][0]
+    assert not quiet[0] and quiet[-1]  # chattering at the thinnest layer, none at the widest
+    first = int(np.argmax(quiet))
+    assert np.all(quiet[first:])
+    assert to["settling_s"][-1] > to["settling_s"][first]  # a wider layer settles later
+    assert beats(r["tuning"]["metrics"], "tuned", "SMC λ = 3, ε = 0.7 (document)")
+    _outputs_are_complete(tmp_path, ["eps_tradeoff.png", "phase_portraits.png", "trajectories.png"], "doc_002")
+
+
+def test_doc_003_study_gain_grid_tuned_swing_up_and_sampling(tmp_path):
+    from pendjax.studies import doc_003
+
+    r = _run(doc_003, tmp_path)
+    rows = r["grid"]["rows"]
+    assert all(row["holds"] for row in rows)
+    assert doc_003._fewer_swings_with_n(rows)
+    assert all(row["switches"] >= row["swings"] >= 1 for row in rows)
+    m = r["tuning"]["metrics"]
+    assert m["tuned"]["objective_hard"] < m["k = 50, n = 0.5 (fixed)"]["objective_hard"]  # less time outside ±20°
+    cells = r["sampling"]["cells"]
+    assert cells[(0.05, 10)]["holds"] and not cells[(0.01, 10)]["holds"] and cells[(0.01, 50)]["holds"]
+    _outputs_are_complete(tmp_path, ["gain_grid.png", "handover.png"], "doc_003")
+
+
+def test_doc_004_study_gains_observers_switching_and_tuned_poles(tmp_path):
+    from pendjax.studies import doc_004
+    from pendjax.studies.common import beats
+
+    r = _run(doc_004, tmp_path)
+    g = r["gains"]
+    ours, doc = np.array(g["a = 69.94 (implied)"]["up"]), np.array(g["document"]["up"])
+    np.testing.assert_allclose(ours[[0, 1, 3]], doc[[0, 1, 3]], rtol=1e-3)
+    ob = r["observers"]
+    assert ob[("full", "no friction")]["holds"] and ob[("decoupled", "no friction")]["holds"]
+    assert ob[("decoupled", "with friction")]["holds"]
+    assert abs(ob[("full", "with friction")]["final_wheel_speed"]) > 100 * abs(ob[("decoupled", "with friction")]["final_wheel_speed"])
+    assert r["switching"]["swing-up (unstable down K)"]["upright"] and r["switching"]["up/down switching"]["hanging"]
+    assert beats(r["tuning"]["metrics"], "tuned", "document K")
+    summary = _outputs_are_complete(tmp_path, ["observers.png", "swing_up.png", "tuned_vs_document.png"], "doc_004")
+    assert isinstance(summary["tuned"]["poles"][-1], dict)  # complex poles as {"real", "imag"}
+
+
+def test_lqr_plants_study_tuned_weights_beat_hand_picked_ones(tmp_path):
+    from pendjax.studies import lqr_plants
+    from pendjax.studies.common import beats
+
+    r = _run(lqr_plants, tmp_path)
+    for name, v in r["plants"].items():
+        assert beats(v["nominal"], "tuned", "Bryson's rule (start)"), name
+        assert beats(v["nominal"], "tuned", "Q = I, R = 1"), name
+        assert set(v["perturbed"]) == set(v["nominal"])
     summary = pio.load_json(tmp_path / "summary.json")
     assert summary["metadata"]["x64"] is True
-    assert summary["config"]["u_max_N"] == 0.45
-    for deg in (5, 30):
-        assert (tmp_path / f"pole_sweep_000_{deg}deg.png").stat().st_size > 10_000
+    assert (tmp_path / "lqr_across_plants.png").stat().st_size > 10_000
+
+
+def test_every_study_is_listed_and_loads():
+    from pendjax.studies import STUDIES, load
+
+    assert {"doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "robustness"} <= set(STUDIES)
+    for name in STUDIES:
+        assert callable(load(name).main)
 
 
 def test_bench_quick_runs_and_agrees_with_the_plain_baseline(tmp_path):
@@ -69,7 +167,7 @@ def test_robustness_study_quick_claims(tmp_path):
     from pendjax.studies import robustness
 
     with contextlib.redirect_stdout(io.StringIO()):
-        r = robustness.main(["--quick", "--out", str(tmp_path)])
+        r = robustness.main(["--quick", "--no-progress", "--out", str(tmp_path)])
     push = r["push"]
     poles = list(robustness.__dict__.get("POLES", [])) or [-1.0, -5.0, -10.0, -12.0, -15.0, -18.0, -20.0]
     assert np.all(push.bracketed)

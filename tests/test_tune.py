@@ -10,8 +10,9 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
+import pendjax as pj
 from pendjax.cli import DEFAULT_TUNE
-from pendjax.tune import CheckpointError, ConfigError, Objective, TuneConfig, aggregate, build_problem, tune
+from pendjax.tune import CheckpointError, ConfigError, TuneConfig, aggregate, build_problem, tune
 
 SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkpoint_every=4)
 
@@ -153,44 +154,32 @@ def test_cli_rejects_a_bad_toml_config(tmp_path, capsys):
     assert "horizon" in capsys.readouterr().err
 
 
-def _held_out_itae(result, label_params, kind="itae", weights=(0.0, 1.0, 0.0, 0.0)):
-    problem = build_problem(result.config)
-    x = problem.sample_x0(jax.random.PRNGKey(result.config.test_seed + 10_000), result.config.test_batch)
-    obj = Objective(kind=kind, state_weights=weights)
-    from pendjax import metrics
-
-    out = {}
-    for label, params in label_params.items():
-        traj = problem.rollouts(problem.family.build(params, smooth=False), x)
-        out[label] = (float(jnp.mean(obj.per_trajectory(traj, smooth=False))),
-                      float(jnp.mean(metrics.total_variation(traj.us))))
-    return out
+# The 002 SMC and 003 energy tunings are checked, held out under hard switching, by the
+# doc_002 and doc_003 studies' quick runs (tests/test_studies.py).
 
 
-def test_002_smc_tuning_lowers_held_out_itae_without_more_chattering():
-    cfg = TuneConfig.from_dict(dict(
-        plant="002", family="smc", x0_low=[0, -0.63, 0, 0], x0_high=[0, 0.63, 0, 0], horizon=3.0, u_max=1e9,
-        batch=16, test_batch=64, steps=40, eval_every=20, lr=0.1,
-        objective={"kind": "itae", "state_weights": [0, 1, 0, 0], "tv_weight": 1e-3}))
-    result = tune(cfg, progress=False)
+def test_004_pole_family_with_a_complex_pair_reproduces_the_placed_gain():
+    from pendjax.design import place
+
+    cfg = TuneConfig.from_dict(dict(plant="004", family="poles", u_max=50.0, x0_low=[-0.3, 0, 0, 0],
+                                    x0_high=[0.3, 0, 0, 0], init={"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}))
     problem = build_problem(cfg)
-    m = _held_out_itae(result, {"tuned": result.params, "classical": problem.family.init()})
-    assert m["tuned"][0] < m["classical"][0]  # ITAE of θ, hard boundary layer
-    assert m["tuned"][1] <= m["classical"][1]  # total variation of u
+    fam = problem.family
+    assert (fam.n_real, fam.n_pairs) == (2, 1)
+    assert problem.objective.angle_index == 0  # θ_p of the wheel pendulum, from the plant
+    A, B = pj.linearize(problem.plant)
+    K = place(A, B, np.array([-3.9, -0.05, -3.9 + 8.65j, -3.9 - 8.65j]))
+    np.testing.assert_allclose(np.asarray(fam.gain(fam.init(**cfg.init))), np.asarray(K), rtol=1e-9)
 
 
-def test_003_energy_tuning_shortens_the_swing_up():
-    cfg = TuneConfig.from_dict(dict(
-        plant="003", family="energy", x0_low=[0, np.pi - 0.1, 0, -0.1], x0_high=[0, np.pi + 0.1, 0, 0.1],
-        horizon=7.0, dt=2e-3, u_max=1.0, batch=8, test_batch=32, steps=20, eval_every=20, lr=0.1,
-        objective={"kind": "swing_up_time", "upright_angle": 0.35}))
-    result = tune(cfg, progress=False)
-    problem = build_problem(cfg)
-    m = _held_out_itae(result, {"tuned": result.params, "classical": problem.family.init()}, kind="swing_up_time")
-    assert m["tuned"][0] < m["classical"][0]  # mean time outside ±20°, hard switching
-    from pendjax.tune.report import compare
-
-    assert compare(result)["tuned"]["metrics"]["success_rate"] == 1.0
+@pytest.mark.parametrize("raw, match", [
+    (dict(plant="004", family="smc"), "cart-pole law"),
+    (dict(plant="004", family="poles", init={"poles": [-1.0, -2.0, -3.0]}), "expected 4 real poles"),
+    (dict(plant="000", family="poles", init={"poles": [-1.0, -2.0, -3.0, 0.5]}), "stable"),
+])
+def test_bad_pole_and_plant_configs_are_named(raw, match):
+    with pytest.raises(ConfigError, match=match):
+        build_problem(TuneConfig.from_dict(raw))
 
 
 def test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants():

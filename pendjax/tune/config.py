@@ -14,7 +14,9 @@ class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of range (the message names the key)."""
 
 
-_PLANTS = ("000", "002", "003")
+_PLANTS = ("000", "002", "003", "004")
+#: Families that need a cart-pole model (the energy supervisor and the sliding mode are cart-pole laws).
+_CARTPOLE_ONLY = ("smc", "energy")
 _FAMILIES = ("poles", "lqr", "smc", "energy")
 
 
@@ -25,11 +27,12 @@ class TuneConfig:
     Attributes
     ----------
     plant : str
-        Plant preset ("000", "002", "003").
+        Plant preset ("000", "002", "003", "004"; 004 takes the "poles" and "lqr" families).
     family : str
         "poles", "lqr", "smc" or "energy".
     init : dict
-        Classical parameters the family starts from (e.g. ``{"poles": [-1, -1, -1, -1]}``).
+        Classical parameters the family starts from (e.g. ``{"poles": [-1, -1, -1, -1]}``;
+        complex pole pairs as ``{"poles": [-3.9, -0.5], "pairs": [[-3.9, 8.65]]}``).
     reference : dict, optional
         Another classical design to compare with: ``{"family": ..., "init": {...}, "label": ...}``.
     x0_low, x0_high : list of float
@@ -48,7 +51,8 @@ class TuneConfig:
     seed, test_seed : int
         Keys of the training draws (folded with the step) and of the test set.
     objective : dict
-        Keyword arguments of :class:`~pendjax.tune.Objective`.
+        Keyword arguments of :class:`~pendjax.tune.Objective` (its
+        ``angle_index`` defaults to the plant's pendulum angle).
     sharpness : float
         Sharpness of the smooth surrogates.
     success_angle_deg : float
@@ -114,6 +118,8 @@ class TuneConfig:
 
         need(self.plant in _PLANTS, "plant", f"unknown preset {self.plant!r}; known: {list(_PLANTS)}")
         need(self.family in _FAMILIES, "family", f"unknown family {self.family!r}; known: {list(_FAMILIES)}")
+        need(not (self.plant == "004" and self.family in _CARTPOLE_ONLY), "family",
+             f"{self.family!r} is a cart-pole law; plant 004 (reaction wheel) takes 'poles' or 'lqr'")
         n = 4
         need(len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state), got {len(self.x0_low)}")
         need(len(self.x0_high) == n, "x0_high", f"needs {n} entries (one per state), got {len(self.x0_high)}")

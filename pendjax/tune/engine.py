@@ -36,7 +36,10 @@ def _plant(name):
 def _family(config: TuneConfig, family_name: str):
     model = _plant(config.plant)
     if family_name == "poles":
-        return PolePlacementFamily(model=model, u_max=config.u_max, sharpness=config.sharpness)
+        init = config.init if family_name == config.family else (config.reference or {}).get("init", {})
+        n_pairs = len(init.get("pairs", ()))
+        return PolePlacementFamily(model=model, u_max=config.u_max, n_real=model.state_dim - 2 * n_pairs,
+                                   n_pairs=n_pairs, sharpness=config.sharpness)
     if family_name == "lqr":
         return LQRFamily(model=model, u_max=config.u_max, sharpness=config.sharpness)
     if family_name == "smc":
@@ -96,7 +99,9 @@ class Problem:
 def build_problem(config: TuneConfig) -> Problem:
     """Check the config and assemble the problem (no compilation)."""
     config.validate()
-    obj = Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in config.objective.items()})
+    plant = _plant(config.plant)
+    obj = Objective(**{"angle_index": plant.angle_index,
+                       **{k: (tuple(v) if isinstance(v, list) else v) for k, v in config.objective.items()}})
     family = _family(config, config.family)
     try:
         family.init(**config.init)
@@ -104,7 +109,7 @@ def build_problem(config: TuneConfig) -> Problem:
         raise ConfigError(f"init: {e}") from None
     except ValueError as e:
         raise ConfigError(f"init: {e}") from None
-    return Problem(config=config, plant=_plant(config.plant), family=family, objective=obj)
+    return Problem(config=config, plant=plant, family=family, objective=obj)
 
 
 def evaluate(problem: Problem, controller_hard, controller_smooth, x0, plants=None) -> dict:

@@ -69,8 +69,16 @@ class PolePlacementFamily(Family):
     def parametrization(self):
         return PoleParametrization(self.n_real, self.n_pairs)
 
-    def init(self, poles=(-1.0, -1.0, -1.0, -1.0)) -> dict:
-        return {"theta": self.parametrization.from_poles(np.asarray(poles))}
+    def init(self, poles=(-1.0, -1.0, -1.0, -1.0), pairs=()) -> dict:
+        """From real ``poles`` and conjugate ``pairs`` given as ``[re, im]`` (``im > 0``)."""
+        pairs = [complex(re, im) for re, im in pairs]
+        allp = np.concatenate([np.asarray(poles, dtype=complex), pairs, np.conj(pairs)])
+        if len(poles) != self.n_real or len(pairs) != self.n_pairs:
+            raise ValueError(f"poles: expected {self.n_real} real poles and {self.n_pairs} pairs, "
+                             f"got {len(poles)} and {len(pairs)}")
+        if np.any(allp.real >= 0):
+            raise ValueError(f"poles: every pole must be stable (real part < 0), got {allp.tolist()}")
+        return {"theta": self.parametrization.from_poles(allp)}
 
     def gain(self, params):
         A, B = linearize(self.model)
