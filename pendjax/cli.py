@@ -13,7 +13,35 @@
 from __future__ import annotations
 
 import argparse
+import os
 import sys
+
+
+def _use_all_cores() -> None:
+    """Show XLA one CPU device per core (before its backend starts), so batched rollouts shard over them.
+
+    XLA's CPU backend runs one program on one device; a batch split over N
+    host devices runs on N cores (``docs/benchmarks.md``: 1.4-1.5× on 2
+    cores). Skipped if ``XLA_FLAGS`` already sets a device count, and
+    switched off with ``PENDJAX_HOST_DEVICES=1`` (or set to another count).
+    """
+    flags = os.environ.get("XLA_FLAGS", "")
+    if "xla_force_host_platform_device_count" in flags:
+        return
+    try:  # too late once XLA has started (main() called from a running program): leave it alone
+        from jax._src import xla_bridge
+
+        if xla_bridge.backends_are_initialized():
+            return
+    except (ImportError, AttributeError):
+        return
+    requested = os.environ.get("PENDJAX_HOST_DEVICES")
+    try:
+        n = int(requested) if requested else len(os.sched_getaffinity(0))
+    except (ValueError, AttributeError):
+        n = os.cpu_count() or 1
+    if n > 1:
+        os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
 def _info(args) -> int:
@@ -238,6 +266,7 @@ def _animate(rest) -> int:
 
 
 def main(argv=None) -> int:
+    _use_all_cores()
     argv = list(sys.argv[1:] if argv is None else argv)
     parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers")
     sub = parser.add_subparsers(dest="command", required=True)

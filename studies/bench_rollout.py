@@ -4,14 +4,19 @@ The closed loop is the 000 cart-rod under pole placement (all poles at -10)
 saturated at 0.45 N, RK4 at dt = 1 ms for 2000 steps (2 s), initial angles
 drawn in ±0.3 rad. Measured in one process, side by side:
 
-* pendjax ``simulate`` / ``simulate_batch`` (final state only, ``save_every = n_steps``);
+* pendjax ``simulate`` / ``simulate_batch`` (final state only, ``save_every = n_steps``)
+  as a user calls it (component layout, fast sin/cos, split over the local
+  devices), and with each of those switched off in turn; at batch 1 also
+  inside the user's own ``jit`` (the boundary checks then run once);
 * the same loop hand-written as plain ``jit(vmap(scan))`` (the baseline a JAX
   user would write; its final states are compared with pendjax's);
 * the same loop hand-vectorised in numpy (RK4 over a (B,) batch);
 * scipy ``solve_ivp`` (RK45 defaults, and DOP853 at rtol 1e-10) and
   python-control ``input_output_response``, one trajectory each;
 * reverse-mode gradients of a batch-mean quadratic cost w.r.t. K, with and
-  without ``jax.checkpoint``: time and XLA's temporary memory.
+  without ``jax.checkpoint`` and in both layouts: time and XLA's temporary
+  memory; forward mode (one jvp, and the 4-column Jacobian) beside them;
+  sharded against one-device gradients where there are several devices.
 
 Times are medians over repeats, compilation timed separately. Writes JSON
 (default ``results/bench_rollout.json``) and prints a table.
@@ -126,6 +131,32 @@ def _control_one(plant, K, x0, n_steps):
     return control.input_output_response(sys_, T, 0, X0=np.asarray(x0, float)).states[:, -1]
 
 
+def _variants(plant, controller, x0, batch, n_steps, dtype):
+    """pendjax as a user would call it, and with each speed-up switched off, for the same rollout."""
+    import pendjax as pj
+    from pendjax import fastmath
+
+    def batch_call(**kw):
+        return lambda: pj.simulate_batch(plant, controller, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype,
+                                         **kw).xs
+
+    if batch == 1:
+        jitted = jax.jit(lambda K, x: pj.simulate(plant, controller.replace(K=K), x, n_steps=n_steps,
+                                                  save_every=n_steps, dtype=dtype).xs)
+        return {"pendjax": lambda: pj.simulate(plant, controller, x0[0], n_steps=n_steps, save_every=n_steps,
+                                               dtype=dtype).xs,
+                "pendjax inside the user's jit": lambda: jitted(controller.K, x0[0])}
+
+    def trig_off():
+        with fastmath.fast_trig(False):
+            return batch_call()()
+
+    return {"pendjax": batch_call(),
+            "pendjax, layout='vmap'": batch_call(layout="vmap"),
+            "pendjax, fast trig off": trig_off,
+            "pendjax, one device": batch_call(shard=False)}
+
+
 def run(batches, n_steps, repeats, grad_batches):
     import pendjax as pj
 
@@ -134,27 +165,23 @@ def run(batches, n_steps, repeats, grad_batches):
         name = jnp.dtype(dtype).name
         for batch in batches:
             plant, controller, x0 = _setup(dtype, batch)
-
-            def ours():
-                if batch == 1:
-                    return pj.simulate(plant, controller, x0[0], n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
-                return pj.simulate_batch(plant, controller, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
-
-            t0 = time.perf_counter()
-            out = jax.block_until_ready(ours())
-            compile_ours = time.perf_counter() - t0
-            t_ours, _ = _median_time(ours, repeats)
             plain = _plain_rollout(plant, controller.K.astype(dtype), n_steps)
             t0 = time.perf_counter()
             ref = jax.block_until_ready(plain(x0))
             compile_plain = time.perf_counter() - t0
             t_plain, _ = _median_time(lambda: plain(x0), repeats)
-            final = np.asarray(out[..., -1, :], dtype=float).reshape(batch, 4)
-            diff = float(np.max(np.abs(final - np.asarray(ref, dtype=float)) / (1.0 + np.abs(np.asarray(ref, float)))))
-            checks[f"{name}_b{batch}_max_rel_diff_vs_plain"] = diff
             work = batch * n_steps
-            rows.append({"impl": "pendjax", "dtype": name, "batch": batch, "seconds": t_ours,
-                         "compile_s": compile_ours, "state_steps_per_s": work / t_ours})
+            for impl, fn in _variants(plant, controller, x0, batch, n_steps, dtype).items():
+                t0 = time.perf_counter()
+                out = jax.block_until_ready(fn())
+                compile_s = time.perf_counter() - t0
+                t, _ = _median_time(fn, repeats)
+                final = np.asarray(out[..., -1, :], dtype=float).reshape(batch, 4)
+                ref64 = np.asarray(ref, dtype=float)
+                checks[f"{name}_b{batch}_{impl}_max_rel_diff_vs_plain"] = float(
+                    np.max(np.abs(final - ref64) / (1.0 + np.abs(ref64))))
+                rows.append({"impl": impl, "dtype": name, "batch": batch, "seconds": t, "compile_s": compile_s,
+                             "state_steps_per_s": work / t})
             rows.append({"impl": "plain jit+vmap", "dtype": name, "batch": batch, "seconds": t_plain,
                          "compile_s": compile_plain, "state_steps_per_s": work / t_plain})
 
@@ -174,29 +201,55 @@ def run(batches, n_steps, repeats, grad_batches):
 
     grads = []
     for batch in grad_batches:
-        for ckpt in (False, True):
+        for layout, ckpt in (("auto", True), ("auto", False), ("vmap", True)):
             plant, controller, x0 = _setup(jnp.float64, batch)
 
             def cost(K):
-                traj = pj.simulate_batch(plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt)
+                traj = pj.simulate_batch(plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt,
+                                         layout=layout)
                 return jnp.mean(jnp.sum(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2, axis=-1) * DT)
 
             grad_fn = jax.jit(jax.grad(cost))
             fwd_fn = jax.jit(cost)
+            # Forward mode: one directional derivative (a jvp) and the full Jacobian (one jvp per gain).
+            direction = jnp.ones_like(controller.K)
+            jvp_fn = jax.jit(lambda K: jax.jvp(cost, (K,), (direction,))[1])
+            jacfwd_fn = jax.jit(jax.jacfwd(cost))
             t0 = time.perf_counter()
             compiled = grad_fn.lower(controller.K).compile()
             compile_s = time.perf_counter() - t0
             mem = compiled.memory_analysis()
             fwd_mem = fwd_fn.lower(controller.K).compile().memory_analysis()
-            jax.block_until_ready(grad_fn(controller.K))
-            jax.block_until_ready(fwd_fn(controller.K))
+            for fn in (grad_fn, fwd_fn, jvp_fn, jacfwd_fn):
+                jax.block_until_ready(fn(controller.K))
             t_grad, _ = _median_time(lambda: grad_fn(controller.K), repeats)
             t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
-            grads.append({"batch": batch, "checkpoint": ckpt, "grad_s": t_grad, "forward_s": t_fwd,
-                          "grad_over_forward": t_grad / t_fwd, "compile_s": compile_s,
+            t_jvp, _ = _median_time(lambda: jvp_fn(controller.K), repeats)
+            t_jacfwd, _ = _median_time(lambda: jacfwd_fn(controller.K), repeats)
+            grads.append({"batch": batch, "layout": layout, "checkpoint": ckpt, "grad_s": t_grad, "forward_s": t_fwd,
+                          "grad_over_forward": t_grad / t_fwd, "jvp_over_forward": t_jvp / t_fwd,
+                          "jacfwd_over_forward": t_jacfwd / t_fwd, "compile_s": compile_s,
                           "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
                           "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None})
+    sharded = _sharded_gradient_check(n_steps) if len(jax.local_devices()) > 1 else None
+    if sharded is not None:
+        checks["gradient_sharded_vs_one_device_max_rel_diff"] = sharded
     return rows, grads, checks
+
+
+def _sharded_gradient_check(n_steps):
+    """Relative difference of the gradient split over the local devices and on one device."""
+    import pendjax as pj
+
+    plant, controller, x0 = _setup(jnp.float64, 256)
+
+    def cost(K, shard):
+        traj = pj.simulate_batch(plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=True, shard=shard)
+        return jnp.mean(traj.xs[..., 1] ** 2)
+
+    g1 = jax.grad(cost)(controller.K, True)
+    g0 = jax.grad(cost)(controller.K, False)
+    return float(jnp.max(jnp.abs(g1 - g0)) / jnp.max(jnp.abs(g0)))
 
 
 def _print(rows, grads, checks):
@@ -208,12 +261,13 @@ def _print(rows, grads, checks):
         print(f"{r['impl']:<40} {r['dtype']:<8} {r['batch']:>7} {r['state_steps_per_s']:>14.3e} {ratio:>10.2f}")
     print("\n(pendjax × = how many times faster pendjax is at the same dtype and batch; for scipy and "
           "python-control, against pendjax at batch 1)\n")
-    print(f"{'gradient':<10} {'batch':>6} {'checkpoint':>10} {'grad [s]':>10} {'grad/fwd':>9} {'temp MB':>9}")
+    print(f"{'gradient':<9} {'batch':>6} {'layout':>7} {'ckpt':>5} {'grad [s]':>9} {'grad/fwd':>9} {'jvp/fwd':>8} "
+          f"{'jacfwd/fwd':>10} {'temp MB':>8}")
     for g in grads:
         mb = g["grad_temp_bytes"] / 2**20 if g["grad_temp_bytes"] is not None else float("nan")
-        print(f"{'':<10} {g['batch']:>6} {str(g['checkpoint']):>10} {g['grad_s']:>10.4f} "
-              f"{g['grad_over_forward']:>9.2f} {mb:>9.1f}")
-    print("\nfinal states, pendjax vs plain (max relative difference):")
+        print(f"{'':<9} {g['batch']:>6} {g['layout']:>7} {str(g['checkpoint']):>5} {g['grad_s']:>9.4f} "
+              f"{g['grad_over_forward']:>9.2f} {g['jvp_over_forward']:>8.2f} {g['jacfwd_over_forward']:>10.2f} {mb:>8.1f}")
+    print("\nchecks (final states against plain, max relative difference; sharded gradient):")
     for k, v in checks.items():
         print(f"  {k}: {v:.2e}")
 
@@ -230,10 +284,13 @@ def main(argv=None):
     if args.quick:
         batches, n_steps, repeats, grad_batches = (1, 256), 200, args.repeats or 2, (64,)
     else:
-        batches, n_steps, repeats, grad_batches = (1, 1024, 65536), 2000, args.repeats or 5, (1, 1024)
+        batches, n_steps, repeats, grad_batches = (1, 1024, 16384, 65536), 2000, args.repeats or 5, (1024,)
+    devices = jax.local_devices()
+    print(f"devices: {len(devices)} × {devices[0].device_kind} ({devices[0].platform})\n")
     rows, grads, checks = run(batches, n_steps, repeats, grad_batches)
     _print(rows, grads, checks)
-    io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "rows": rows, "gradients": grads,
+    io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "devices": len(devices),
+                            "device_kind": devices[0].device_kind, "rows": rows, "gradients": grads,
                             "checks": checks, "metadata": io.run_metadata()})
     print(f"\nwrote {args.out}")
     return {"rows": rows, "gradients": grads, "checks": checks}

@@ -100,7 +100,7 @@ def _program_bytes(batch, n_steps):
     x0 = jax.ShapeDtypeStruct((batch, 4), jnp.float64)
     compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, NoDisturbance(), 0.0, axes=(None, None, 0, None),
                                 dtype=jnp.dtype("float64"), dt=1e-3, n_steps=n_steps, method="rk4",
-                                checkpoint=False, save_every=1).compile()
+                                checkpoint=False, save_every=1, fast_trig=True).compile()
     m = compiled.memory_analysis()
     return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
 

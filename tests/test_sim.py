@@ -1,3 +1,8 @@
+import os
+import subprocess
+import sys
+import textwrap
+
 import control
 import jax
 import jax.numpy as jnp
@@ -263,3 +268,106 @@ def test_save_every_records_a_subsample_of_the_same_trajectory(sampled):
 def test_save_every_must_divide_the_horizon():
     with pytest.raises(ValueError, match="save_every"):
         pj.simulate(cartpole_000(), pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.zeros(4), n_steps=100, save_every=7)
+
+
+# ------------------------------------------------------------------ batch layout and sharding
+
+
+def _layout_cases():
+    from pendjax.controllers import presets
+
+    cart, wheel = pj.plants.cartpole_000(), pj.plants.reaction_wheel_004()
+    x_cart = jnp.array([[0.1 * i, a, 0.0, 0.2] for i, a in enumerate(np.linspace(-0.5, 0.5, 12))])
+    x_wheel = jnp.array([[a, 0.0, 0.0, 1.0] for a in np.linspace(-0.3, 0.3, 12)])
+    return {
+        "cart, shared plant": (cart, presets.pole_placement_000(-10.0), x_cart, {}),
+        "cart, batched masses and pushes": (cart.replace(m=cart.m * jnp.linspace(0.7, 1.3, 12)),
+                                            presets.pole_placement_000(-12.0), x_cart,
+                                            dict(plant_axis=0, disturbance=pj.Pulse(jnp.linspace(0, 1, 12), 0.2, 0.05),
+                                                 disturbance_axis=0)),
+        "wheel, smooth limit": (wheel, presets.up_controller_004().replace(saturation=pj.Saturation(50.0, "tanh", 5.0)),
+                                x_wheel, dict(save_every=10)),
+    }
+
+
+@pytest.mark.parametrize("case", list(_layout_cases()))
+def test_component_layout_equals_vmap_layout(case):
+    plant, controller, x0, kw = _layout_cases()[case]
+    a = pj.simulate_batch(plant, controller, x0, duration=1.0, layout="components", **kw)
+    b = pj.simulate_batch(plant, controller, x0, duration=1.0, layout="vmap", **kw)
+    for name in ("ts", "xs", "us"):
+        assert getattr(a, name).shape == getattr(b, name).shape
+        scale = 1.0 + np.max(np.abs(np.asarray(getattr(b, name))))
+        assert float(jnp.max(jnp.abs(getattr(a, name) - getattr(b, name)))) < 1e-13 * scale, name
+
+
+def test_component_layout_gradient_equals_vmap_layout_gradient():
+    plant, controller, x0, _ = _layout_cases()["cart, shared plant"]
+
+    def cost(K, layout):
+        traj = pj.simulate_batch(plant, controller.replace(K=K), x0, duration=1.0, layout=layout, checkpoint=True)
+        return jnp.mean(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2)
+
+    ga, gb = (jax.grad(cost)(controller.K, layout) for layout in ("components", "vmap"))
+    np.testing.assert_allclose(ga, gb, rtol=1e-10)
+
+
+def test_layout_components_refuses_what_it_cannot_do():
+    from pendjax.controllers import presets
+
+    plant = pj.plants.cartpole_002()
+    x0 = jnp.zeros((4, 4)).at[:, 1].set(0.1)
+    with pytest.raises(ValueError, match="not a continuous elementwise law"):
+        pj.simulate_batch(plant, pj.Sampled(presets.smc_002(), 1e-3), x0, duration=0.1, layout="components")
+    ctrls = pj.stack([presets.pole_placement_000(p) for p in (-5.0, -10.0, -12.0, -15.0)])
+    with pytest.raises(ValueError, match="controller must be shared"):
+        pj.simulate_batch(pj.plants.cartpole_000(), ctrls, x0, controller_axis=0, duration=0.1, layout="components")
+    with pytest.raises(ValueError, match="layout must be one of"):
+        pj.simulate_batch(plant, presets.fl_002(), x0, duration=0.1, layout="soa")
+    # "auto" falls back to vmap for such laws, with the same results.
+    a = pj.simulate_batch(pj.plants.cartpole_000(), ctrls, x0, controller_axis=0, duration=0.1)
+    b = pj.simulate_batch(pj.plants.cartpole_000(), ctrls, x0, controller_axis=0, duration=0.1, layout="vmap")
+    np.testing.assert_array_equal(a.xs, b.xs)
+
+
+def test_sharded_rollouts_and_gradients_equal_one_device_ones():
+    script = textwrap.dedent("""
+        import os
+        os.environ["XLA_FLAGS"] = "--xla_force_host_platform_device_count=3"
+        import jax
+        jax.config.update("jax_enable_x64", True)
+        import jax.numpy as jnp, numpy as np
+        import pendjax as pj
+        from pendjax.controllers import presets
+        assert len(jax.local_devices()) == 3
+        plant = pj.plants.cartpole_000()
+        x0 = jnp.zeros((50, 4)).at[:, 1].set(jnp.linspace(-0.5, 0.5, 50))   # 50: padded to 51
+        for layout in ("components", "vmap"):
+            c = presets.pole_placement_000(-10.0)
+            a = pj.simulate_batch(plant, c, x0, duration=1.0, shard=True, layout=layout)
+            b = pj.simulate_batch(plant, c, x0, duration=1.0, shard=False, layout=layout)
+            np.testing.assert_array_equal(a.xs, b.xs)
+            def cost(K, shard):
+                t = pj.simulate_batch(plant, c.replace(K=K), x0, duration=1.0, shard=shard, checkpoint=True,
+                                      layout=layout)
+                return jnp.mean(t.xs[..., 1] ** 2)
+            g1, g0 = jax.grad(cost)(c.K, True), jax.grad(cost)(c.K, False)
+            np.testing.assert_allclose(g1, g0, rtol=1e-12)
+        # A batched plant and controller axis shard too.
+        ctrls = pj.stack([presets.pole_placement_000(p) for p in np.linspace(-8, -14, 50)])
+        plants = plant.replace(m=plant.m * jnp.linspace(0.8, 1.2, 50))
+        kw = dict(plant_axis=0, controller_axis=0, duration=0.5)
+        np.testing.assert_array_equal(pj.simulate_batch(plants, ctrls, x0, shard=True, **kw).xs,
+                                      pj.simulate_batch(plants, ctrls, x0, shard=False, **kw).xs)
+        print("identical")
+    """)
+    env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
+    res = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, env=env, timeout=300)
+    assert res.returncode == 0, res.stderr[-3000:]
+    assert "identical" in res.stdout
+
+
+def test_bad_shard_argument_is_named():
+    with pytest.raises(ValueError, match="shard must be True, False or None"):
+        pj.simulate_batch(pj.plants.cartpole_000(), pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.zeros((2, 4)),
+                          duration=0.01, shard="yes")

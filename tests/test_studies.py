@@ -136,10 +136,11 @@ def test_bench_quick_runs_and_agrees_with_the_plain_baseline(tmp_path):
     for key, diff in result["checks"].items():
         assert diff < (1e-12 if "float64" in key else 1e-4), key
     impls = {r["impl"] for r in result["rows"]}
-    assert {"pendjax", "plain jit+vmap", "numpy vectorised", "python-control input_output_response"} <= impls
+    assert {"pendjax", "pendjax, layout='vmap'", "pendjax, fast trig off", "pendjax inside the user's jit",
+            "plain jit+vmap", "numpy vectorised", "python-control input_output_response"} <= impls
     assert all(np.isfinite(r["state_steps_per_s"]) and r["state_steps_per_s"] > 0 for r in result["rows"])
-    mem = {g["checkpoint"]: g["grad_temp_bytes"] for g in result["gradients"]}
-    assert mem[True] < mem[False]  # checkpointing trades compute for memory
+    mem = {(g["layout"], g["checkpoint"]): g["grad_temp_bytes"] for g in result["gradients"]}
+    assert mem[("auto", True)] < mem[("auto", False)]  # checkpointing trades compute for memory
     assert pio.load_json(tmp_path / "b.json")["benchmark"] == "rollout"
 
 

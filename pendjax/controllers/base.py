@@ -38,6 +38,12 @@ class Controller:
     #: Sampling period in s; ``None`` for a continuous-time law.
     period: Optional[float] = None
 
+    @property
+    def elementwise(self) -> bool:
+        """True if :meth:`output` also takes a state as a tuple of (B,) component arrays
+        (and returns (m, B)), with no internal state; see :attr:`pendjax.plants.Plant.elementwise`."""
+        return False
+
     def init(self, x0: jax.Array) -> Any:
         """Initial internal state ``z0`` for plant state ``x0`` (default: none, ``()``)."""
         return ()

@@ -9,6 +9,7 @@ import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass
 from ..actuators import Saturation
+from ..fastmath import matvec
 from .base import Controller
 from .references import Reference
 
@@ -42,8 +43,12 @@ class StateFeedback(Controller):
             e = x - self.x_ref(t)
         else:
             e = x - self.x_ref
-        u = -K @ e
+        u = -matvec(K, e)
         return u if self.saturation is None else self.saturation(u)
+
+    @property
+    def elementwise(self) -> bool:
+        return self.x_ref is None and jnp.ndim(self.K) <= 2
 
     def check(self):
         """Validate shapes and values at the Python boundary; return ``self``."""

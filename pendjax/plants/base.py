@@ -13,6 +13,12 @@ from .._pytree import check_fields
 __all__ = ["Plant"]
 
 
+def _scalar_input(u):
+    """The single input: ``u`` of shape () or (1,) gives a scalar, (1, B) gives (B,) (component layout)."""
+    u = jnp.asarray(u)
+    return u if u.ndim == 0 else (u[0] if u.shape[0] == 1 else jnp.reshape(u, ()))
+
+
 class Plant:
     """Base class of the differentiable plant models.
 
@@ -30,6 +36,12 @@ class Plant:
     input_dim: ClassVar[int] = 1
     #: Index of the pendulum angle in the state vector.
     angle_index: ClassVar[int] = 0
+    #: True if :meth:`dynamics` also takes a state given as a tuple of ``n``
+    #: component arrays of shape (B,) and an input of shape (m, B), by
+    #: elementwise operations only, and returns shape (n, B). Batched
+    #: rollouts then keep each state component as one contiguous array
+    #: (struct of arrays), which XLA vectorises better than vmap's (B, n).
+    elementwise: ClassVar[bool] = False
 
     @property
     def state_dim(self) -> int:

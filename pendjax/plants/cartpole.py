@@ -8,7 +8,8 @@ import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass
-from .base import Plant
+from ..fastmath import sincos
+from .base import Plant, _scalar_input
 
 __all__ = ["CartPole", "X", "THETA", "X_DOT", "THETA_DOT"]
 
@@ -50,6 +51,7 @@ class CartPole(Plant):
 
     state_names: ClassVar[tuple[str, ...]] = ("x", "theta", "x_dot", "theta_dot")
     input_dim: ClassVar[int] = 1
+    elementwise: ClassVar[bool] = True
     angle_index: ClassVar[int] = THETA
 
     @property
@@ -64,12 +66,12 @@ class CartPole(Plant):
 
     def cart_force(self, x: jax.Array, u: jax.Array, disturbance=0.0) -> jax.Array:
         """Force on the cart in N: ``p1 u + p2 ẋ + d``."""
-        return self.force_per_input * jnp.reshape(u, ()) + self.force_per_velocity * x[X_DOT] + disturbance
+        return self.force_per_input * _scalar_input(u) + self.force_per_velocity * x[X_DOT] + disturbance
 
     def dynamics(self, x, u, disturbance=0.0):
         """``ẋ`` for state ``x`` (4,), input ``u`` (1,) or (), cart force disturbance ``d`` (N)."""
         theta, x_dot, theta_dot = x[THETA], x[X_DOT], x[THETA_DOT]
-        s, c = jnp.sin(theta), jnp.cos(theta)
+        s, c = sincos(theta)
         ml = self.m * self.l
         J_p = self.pivot_inertia
         m_tot = self.total_mass
@@ -91,10 +93,10 @@ class CartPole(Plant):
         ml = self.m * self.l
         kinetic = (
             0.5 * self.total_mass * x_dot**2
-            + ml * jnp.cos(theta) * x_dot * theta_dot
+            + ml * sincos(theta)[1] * x_dot * theta_dot
             + 0.5 * self.pivot_inertia * theta_dot**2
         )
-        return kinetic + ml * self.g * (jnp.cos(theta) - 1.0)
+        return kinetic + ml * self.g * (sincos(theta)[1] - 1.0)
 
     def pendulum_energy(self, x):
         """Energy of the pendulum alone, ``½ J_p θ̇² + m g l (cos θ - 1)`` in J.
@@ -103,4 +105,4 @@ class CartPole(Plant):
         ``-2 m g l`` hanging at rest.
         """
         theta, theta_dot = x[THETA], x[THETA_DOT]
-        return 0.5 * self.pivot_inertia * theta_dot**2 + self.m * self.g * self.l * (jnp.cos(theta) - 1.0)
+        return 0.5 * self.pivot_inertia * theta_dot**2 + self.m * self.g * self.l * (sincos(theta)[1] - 1.0)

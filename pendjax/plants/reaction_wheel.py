@@ -6,8 +6,9 @@ from typing import ClassVar, Optional
 
 import jax.numpy as jnp
 
+from ..fastmath import sincos
 from .._pytree import param, pytree_dataclass, static_field
-from .base import Plant
+from .base import Plant, _scalar_input
 
 __all__ = ["ReactionWheel", "THETA_P", "THETA_R", "THETA_P_DOT", "THETA_R_DOT"]
 
@@ -55,6 +56,7 @@ class ReactionWheel(Plant):
 
     state_names: ClassVar[tuple[str, ...]] = ("theta_p", "theta_r", "theta_p_dot", "theta_r_dot")
     input_dim: ClassVar[int] = 1
+    elementwise: ClassVar[bool] = True
     angle_index: ClassVar[int] = THETA_P
 
     @property
@@ -79,12 +81,12 @@ class ReactionWheel(Plant):
             coulomb = jnp.sign(omega)
         else:
             coulomb = jnp.tanh(self.coulomb_sharpness * omega)
-        return self.motor_gain * jnp.reshape(u, ()) - self.viscous * omega - self.coulomb * coulomb
+        return self.motor_gain * _scalar_input(u) - self.viscous * omega - self.coulomb * coulomb
 
     def dynamics(self, x, u, disturbance=0.0):
         """``ẋ`` for state ``x`` (4,), input ``u`` (1,) or (), pendulum torque disturbance ``d``."""
         tau = self.bearing_torque(x, u)
-        gravity = self.m * self.g * self.l * jnp.sin(x[THETA_P])
+        gravity = self.m * self.g * self.l * sincos(x[THETA_P])[0]
         theta_p_ddot = (gravity - tau + disturbance) / self.J_p
         theta_r_ddot = tau / self.J_r
         return jnp.stack([x[THETA_P_DOT], x[THETA_R_DOT], theta_p_ddot, theta_r_ddot])
@@ -94,9 +96,9 @@ class ReactionWheel(Plant):
         return (
             0.5 * self.J_p * x[THETA_P_DOT] ** 2
             + 0.5 * self.J_r * x[THETA_R_DOT] ** 2
-            + self.m * self.g * self.l * (jnp.cos(x[THETA_P]) - 1.0)
+            + self.m * self.g * self.l * (sincos(x[THETA_P])[1] - 1.0)
         )
 
     def pendulum_energy(self, x):
         """``½ J_p θ̇_p² + m g l (cos θ_p - 1)``: the pendulum's share of :meth:`energy`."""
-        return 0.5 * self.J_p * x[THETA_P_DOT] ** 2 + self.m * self.g * self.l * (jnp.cos(x[THETA_P]) - 1.0)
+        return 0.5 * self.J_p * x[THETA_P_DOT] ** 2 + self.m * self.g * self.l * (sincos(x[THETA_P])[1] - 1.0)

@@ -10,6 +10,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .. import fastmath
 from .._pytree import is_traced, pytree_dataclass
 from ..controllers.base import Controller
 from ..plants.base import Plant
@@ -94,8 +95,38 @@ def _check_inputs(plant, controller, x0, dt, n_steps, method, disturbance):
             )
 
 
+def _structure_key(plant, controller):
+    """What the fit check depends on: the types, tree structures and leaf shapes, not the values."""
+    def avals(tree):
+        leaves, treedef = jax.tree.flatten(tree)
+        return treedef, tuple((getattr(leaf, "shape", ()), str(getattr(leaf, "dtype", type(leaf)))) for leaf in leaves)
+
+    return type(plant), avals(plant), avals(controller)
+
+
+_FITS_CHECKED: set = set()
+
+
 def _check_controller_fits(plant, controller, x0):
-    """Trace the controller once on the plant's state shape: a mismatch is a clear error here, not deep in a scan."""
+    """Trace the controller once on the plant's state shape: a mismatch is a clear error here, not deep in a scan.
+
+    A structure that passed is remembered, so repeated calls with new values do not pay for the trace again.
+    """
+    try:
+        key = _structure_key(plant, controller)
+        hash(key)
+    except TypeError:  # an unhashable static field: check every time
+        key = None
+    if key is not None and key in _FITS_CHECKED:
+        return
+    _check_controller_fits_uncached(plant, controller, x0)
+    if key is not None:
+        if len(_FITS_CHECKED) > 4096:
+            _FITS_CHECKED.clear()
+        _FITS_CHECKED.add(key)
+
+
+def _check_controller_fits_uncached(plant, controller, x0):
     x = jax.ShapeDtypeStruct((plant.state_dim,), jnp.result_type(float))
 
     def first_input(x):
@@ -163,13 +194,18 @@ def _rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, che
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-def _cast_and_run(run, dtype, args, **kw):
-    """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results."""
-    traj = run(*_cast(args, dtype), **kw)
+def _cast_and_run(run, dtype, args, fast_trig, **kw):
+    """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results.
+
+    ``fast_trig`` is part of the compilation key, so switching
+    :func:`pendjax.fastmath.set_fast_trig` retraces instead of reusing a stale program.
+    """
+    with fastmath.fast_trig(fast_trig):
+        traj = run(*_cast(args, dtype), **kw)
     return traj, jnp.all(traj.is_finite())
 
 
-_STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every")
+_STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every", "fast_trig")
 _simulate_jit = jax.jit(
     lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: _cast_and_run(
         _rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
@@ -281,7 +317,7 @@ def simulate(
     _check_save_every(save_every, n_steps)
     traj, finite = _simulate_jit(
         plant, controller, x0, disturbance, t0, dtype=dtype, dt=float(dt), n_steps=int(n_steps), method=method,
-        checkpoint=checkpoint, save_every=int(save_every),
+        checkpoint=checkpoint, save_every=int(save_every), fast_trig=fastmath.fast_trig_enabled(),
     )
     _warn_if_not_finite(finite)
     return traj
@@ -305,8 +341,10 @@ def simulate_batch(
     checkpoint: bool = False,
     save_every: int = 1,
     dtype: Any = None,
+    shard: Optional[bool] = None,
+    layout: str = "auto",
 ) -> Trajectory:
-    """Simulate a batch of closed loops in one vectorised call (``vmap``).
+    """Simulate a batch of closed loops in one vectorised call (``vmap``), split over the local devices.
 
     Each of ``plant``, ``controller``, ``x0`` and ``disturbance`` is either
     shared (axis ``None``) or batched along the given axis, as for
@@ -315,7 +353,26 @@ def simulate_batch(
     parameters are scalars, a 0-d field is shared by the whole batch, so
     ``plant.replace(m=masses)`` batches the mass alone; a batched controller
     must be batched in every leaf. All batched arguments must have the same
-    batch size ``B``. Other parameters as in :func:`simulate`.
+    batch size ``B``. Other parameters as in :func:`simulate`, and
+
+    shard : bool, optional
+        Split the batch over all local devices (``shard_map``; results are
+        the same as unsharded). Default (``None``): when there is more than
+        one device, every batched axis is 0 and ``B`` is at least 2048 per
+        device. On a CPU, XLA shows one device unless the process starts
+        with ``XLA_FLAGS=--xla_force_host_platform_device_count=N``; the
+        ``pendjax`` command sets N to the number of cores (see the README),
+        which lets a rollout use them all.
+    layout : {"auto", "vmap", "components"}
+        How the batch is laid out. ``"vmap"``: ``jax.vmap`` of the single
+        rollout, state (B, n). ``"components"``: the state as ``n`` arrays of
+        shape (B,), faster on CPUs (struct of arrays; see
+        ``docs/benchmarks.md``), possible when the plant and the controller
+        are elementwise (:attr:`pendjax.plants.Plant.elementwise`), the
+        controller is shared, continuous and stateless, and only the initial
+        states, scalar plant parameters and disturbance parameters are
+        batched (axis 0). ``"auto"`` (default) takes it when possible. The
+        two give the same results (to rounding).
 
     Returns
     -------
@@ -335,12 +392,74 @@ def simulate_batch(
         _first_of_batch(disturbance, disturbance_axis, scalars_shared=True),
     )
     _check_save_every(save_every, n_steps)
+    shards = _shards(shard, axes, plant, controller, x0, disturbance)
+    layout = _layout(layout, axes, plant, controller, x0, disturbance)
     traj, finite = _batch_jit(
-        plant, controller, x0, disturbance, t0, axes=axes, dtype=dtype, dt=float(dt), n_steps=int(n_steps),
-        method=method, checkpoint=checkpoint, save_every=int(save_every),
+        plant, controller, x0, disturbance, t0, axes=axes, shards=shards, layout=layout, dtype=dtype, dt=float(dt),
+        n_steps=int(n_steps),
+        method=method, checkpoint=checkpoint, save_every=int(save_every), fast_trig=fastmath.fast_trig_enabled(),
     )
     _warn_if_not_finite(finite)
     return traj
+
+
+#: Below this many rollouts per device, splitting the batch costs more than it gains.
+_MIN_PER_DEVICE = 2048
+
+
+def _shards(shard, axes, plant, controller, x0, disturbance) -> int:
+    """How many local devices a batch is split over (1: not split)."""
+    if shard is not None and not isinstance(shard, bool):
+        raise ValueError(f"shard must be True, False or None (automatic), got {shard!r}")
+    n = len(jax.local_devices())
+    if shard is False or n == 1:
+        return 1
+    if any(a not in (None, 0) for a in axes):
+        if shard:
+            raise ValueError(f"shard=True needs every batched axis to be 0, got axes {axes}")
+        return 1
+    B = next(int(jnp.shape(leaf)[0]) for tree, axis, scalars in zip((plant, controller, x0, disturbance), axes,
+                                                                     (True, False, False, True))
+             if axis is not None for leaf in jax.tree.leaves(tree) if not (scalars and jnp.ndim(leaf) == 0))
+    if shard is None and B < _MIN_PER_DEVICE * n:
+        return 1
+    return n
+
+
+_LAYOUTS = ("auto", "vmap", "components")
+
+
+def _layout(layout, axes, plant, controller, x0, disturbance) -> str:
+    """``"components"`` where the batch can be laid out as state components, else ``"vmap"``."""
+    if layout not in _LAYOUTS:
+        raise ValueError(f"layout must be one of {_LAYOUTS}, got {layout!r}")
+    if layout == "vmap":
+        return "vmap"
+    plant_axis, controller_axis, x0_axis, disturbance_axis = axes
+
+    def scalar_fields_only(tree):
+        return all(jnp.ndim(leaf) <= 1 for leaf in jax.tree.leaves(tree))
+
+    reasons = []
+    if x0_axis != 0 or jnp.ndim(x0) != 2:
+        reasons.append("the initial states must be batched along axis 0")
+    if controller_axis is not None:
+        reasons.append("the controller must be shared")
+    if plant_axis not in (None, 0) or not scalar_fields_only(plant):
+        reasons.append("only scalar plant parameters may be batched, along axis 0")
+    if disturbance_axis not in (None, 0) or not scalar_fields_only(disturbance):
+        reasons.append("only scalar disturbance parameters may be batched, along axis 0")
+    if not type(plant).elementwise:
+        reasons.append(f"{type(plant).__name__} is not elementwise")
+    if not controller.elementwise or controller.period is not None:
+        reasons.append(f"{type(controller).__name__} is not a continuous elementwise law")
+    elif jax.tree.leaves(controller.init(jnp.take(jnp.asarray(x0), 0, axis=0) if jnp.ndim(x0) == 2 else x0)):
+        reasons.append(f"{type(controller).__name__} has internal state")
+    if reasons:
+        if layout == "components":
+            raise ValueError("layout='components' is not possible here: " + "; ".join(reasons))
+        return "vmap"
+    return "components"
 
 
 def _first_of_batch(tree, axis, scalars_shared=False):
@@ -361,11 +480,8 @@ def _check_save_every(save_every, n_steps):
         raise ValueError(f"save_every must be a positive integer dividing n_steps = {n_steps}, got {save_every!r}")
 
 
-def _batch(plant, controller, x0, disturbance, t0, *, axes, dt, n_steps, method, checkpoint, save_every):
-    def one(p, c, x, d):
-        return _rollout(p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
-                        save_every=save_every)
-
+def _batch_axes(plant, controller, x0, disturbance, axes):
+    """vmap ``in_axes`` of the four batched arguments."""
     plant_axis, controller_axis, x0_axis, disturbance_axis = axes
 
     def scalar_leaves_shared(tree, axis):
@@ -375,13 +491,110 @@ def _batch(plant, controller, x0, disturbance, t0, *, axes, dt, n_steps, method,
             return None
         return jax.tree.map(lambda leaf: None if jnp.ndim(leaf) == 0 else axis, tree)
 
-    in_axes = (scalar_leaves_shared(plant, plant_axis), controller_axis, x0_axis,
-               scalar_leaves_shared(disturbance, disturbance_axis))
+    return (scalar_leaves_shared(plant, plant_axis), controller_axis, x0_axis,
+            scalar_leaves_shared(disturbance, disturbance_axis))
+
+
+def _components_rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every):
+    """The batched scan in the component layout: the state is a tuple of ``n`` arrays of shape (B,).
+
+    For an elementwise plant and a stateless, continuous, elementwise
+    controller (see :attr:`pendjax.plants.Plant.elementwise`); the batch
+    lives in each component, so every operation of the step runs on
+    contiguous (B,) arrays. Same arithmetic as the vmapped rollout;
+    returns the same :class:`Trajectory` shapes, batch first.
+    """
+    step = INTEGRATORS[method]
+    n = x0.shape[-1]
+    z = controller.init(x0[0])
+
+    def advance(x, k):
+        t = t0 + k * dt
+        d = disturbance(t + 0.5 * dt)
+
+        def f(tt, y):
+            u = controller.output(tt, y, z)
+            dx = plant.dynamics(y, u, d)
+            return tuple(dx[i] for i in range(n)), u
+
+        return step(f, t, x, dt)
+
+    def chunk(x, j):
+        x, u_first = advance(x, j * save_every)
+        if save_every > 1:
+            x, _ = jax.lax.scan(lambda c, k: (advance(c, k)[0], None), x, j * save_every + jnp.arange(1, save_every))
+        return x, (jnp.stack(x, axis=-1), u_first)
+
+    if checkpoint:
+        chunk = jax.checkpoint(chunk)
+    n_records = n_steps // save_every
+    _, (xs, us) = jax.lax.scan(chunk, tuple(x0[:, i] for i in range(n)), jnp.arange(n_records))
+    xs = jnp.concatenate([x0[None], xs], axis=0).swapaxes(0, 1)  # (B, T+1, n)
+    us = jnp.moveaxis(us, -1, 0)  # (T, m, B) -> (B, T, m)
+    ts = t0 + jnp.arange(n_records + 1, dtype=xs.dtype) * (dt * save_every)
+    return Trajectory(ts=jnp.broadcast_to(ts, xs.shape[:2]), xs=xs, us=us)
+
+
+def _vmapped(plant, controller, x0, disturbance, t0, *, axes, layout, dt, n_steps, method, checkpoint, save_every):
+    if layout == "components":
+        return _components_rollout(plant, controller, x0, disturbance, t0, dt=dt, n_steps=n_steps, method=method,
+                                   checkpoint=checkpoint, save_every=save_every)
+
+    def one(p, c, x, d):
+        return _rollout(p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
+                        save_every=save_every)
+
+    in_axes = _batch_axes(plant, controller, x0, disturbance, axes)
     return jax.vmap(one, in_axes=in_axes)(plant, controller, x0, disturbance)
+
+
+def _batched_leaves(tree, axis, scalars_shared):
+    """Leaves, tree structure, and which leaves carry the batch (axis 0)."""
+    leaves, treedef = jax.tree.flatten(tree)
+    flags = [axis is not None and not (scalars_shared and jnp.ndim(leaf) == 0) for leaf in leaves]
+    return leaves, treedef, flags
+
+
+def _batch(plant, controller, x0, disturbance, t0, *, axes, shards, **kw):
+    """vmap over the batch, split over ``shards`` local devices with ``shard_map`` when > 1.
+
+    Each device runs the vmapped rollout on its slice (batched axes must be
+    0); the batch is padded by repeating its last member to a multiple of
+    ``shards``, and the padding dropped. ``check_vma=False``: with the check
+    on, JAX puts an all-reduce into every step of the backward scan. The
+    cotangents of shared arguments are summed over the shards by
+    shard_map's transpose.
+    """
+    if shards == 1:
+        return _vmapped(plant, controller, x0, disturbance, t0, axes=axes, **kw)
+    from jax.sharding import Mesh, PartitionSpec
+
+    parts = [_batched_leaves(tree, axis, scalars_shared)
+             for tree, axis, scalars_shared in zip((plant, controller, x0, disturbance), axes,
+                                                   (True, False, False, True))]
+    B = next(int(jnp.shape(leaf)[0]) for leaves, _, flags in parts for leaf, f in zip(leaves, flags) if f)
+    padded = -(-B // shards) * shards
+
+    def pad(leaf):
+        if padded == B:
+            return leaf
+        tail = jnp.repeat(jnp.asarray(leaf)[-1:], padded - B, axis=0)
+        return jnp.concatenate([jnp.asarray(leaf), tail], axis=0)
+
+    args, specs = [], []
+    for leaves, treedef, flags in parts:
+        args.append(treedef.unflatten([pad(leaf) if f else leaf for leaf, f in zip(leaves, flags)]))
+        specs.append(treedef.unflatten([PartitionSpec("batch") if f else PartitionSpec() for f in flags]))
+    mesh = Mesh(np.array(jax.local_devices()[:shards]), ("batch",))
+    body = jax.shard_map(lambda p, c, x, d, t: _vmapped(p, c, x, d, t, axes=axes, **kw), mesh=mesh,
+                         in_specs=tuple(specs) + (PartitionSpec(),), out_specs=PartitionSpec("batch"),
+                         check_vma=False)
+    traj = body(*args, t0)
+    return jax.tree.map(lambda a: a[:B], traj) if padded != B else traj
 
 
 _batch_jit = jax.jit(
     lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: _cast_and_run(
         _batch, dtype, (plant, controller, x0, disturbance, t0), **kw),
-    static_argnames=("axes",) + _STATIC,
+    static_argnames=("axes", "shards", "layout") + _STATIC,
 )
