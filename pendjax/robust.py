@@ -2,9 +2,10 @@
 
 Every evaluation is one vectorised computation over the whole batch, cut
 into chunks of ``chunk_size`` rollouts so memory stays bounded for any batch
-size, and, with ``shard=True``, each chunk spread over all local devices
-(``jax.sharding``; on CPU, ``XLA_FLAGS=--xla_force_host_platform_device_count=N``
-makes N devices). Success is judged on the *hard* closed loop: the pendulum
+size, each chunk split over the local devices as
+:func:`pendjax.simulate_batch` does (``shard``; on CPU,
+``XLA_FLAGS=--xla_force_host_platform_device_count=N`` makes N devices, and the
+``pendjax`` command sets it). Success is judged on the *hard* closed loop: the pendulum
 within ``angle_tol`` of upright, and slow, over the last ``window`` samples.
 """
 
@@ -41,26 +42,9 @@ def _summarise(traj, angle_index, rate_index, angle_tol, rate_tol, window):
     return Outcome(ok, metrics.itae(traj.ts, theta), traj.xs[..., -1, :])
 
 
-def _shard(tree, axis_size):
-    devices = jax.devices()
-    if len(devices) == 1 or axis_size % len(devices):
-        return tree
-    from jax.sharding import Mesh, NamedSharding, PartitionSpec
-
-    mesh = Mesh(np.array(devices), ("batch",))
-
-    def put(leaf):
-        leaf = jnp.asarray(leaf)
-        if leaf.ndim == 0 or leaf.shape[0] != axis_size:
-            return leaf
-        return jax.device_put(leaf, NamedSharding(mesh, PartitionSpec("batch")))
-
-    return jax.tree.map(put, tree)
-
-
 def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
                    disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
-                   shard=False, angle_tol=0.05, rate_tol=0.5, window_s=0.5, record_every=10,
+                   shard=None, angle_tol=0.05, rate_tol=0.5, window_s=0.5, record_every=10,
                    progress=False, dtype=None) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
@@ -69,7 +53,8 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     success window and ITAE use that resolution) and dropped after each
     chunk, so memory is ``O(chunk_size · steps / record_every)`` whatever the
     batch. ``dtype`` (e.g. ``jnp.float32``) sets the rollout precision;
-    ``shard`` spreads each chunk over all local devices; ``progress`` shows
+    ``shard`` (True, False, or None: automatic, as
+    :func:`~pendjax.simulate_batch`) splits each chunk over the local devices; ``progress`` shows
     a bar over the chunks.
 
     Returns
@@ -115,12 +100,9 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
         hi = min(B, lo + chunk_size)
         args = [take(plant, plant_axis, lo, hi, True), take(controller, controller_axis, lo, hi, False),
                 take(x0, x0_axis, lo, hi, False), take(disturbance, disturbance_axis, lo, hi, True)]
-        if shard:
-            args = [_shard(a, hi - lo) if ax == 0 else a for a, ax in zip(args, (plant_axis, controller_axis, x0_axis,
-                                                                                 disturbance_axis))]
         traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
                               x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
-                              n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype)
+                              n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype, shard=shard)
         out = _summarise(traj, ia, ir, angle_tol, rate_tol, window)
         pieces.append(jax.tree.map(np.asarray, out))
     return Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))

@@ -157,7 +157,7 @@ def _variants(plant, controller, x0, batch, n_steps, dtype):
             "pendjax, one device": batch_call(shard=False)}
 
 
-def run(batches, n_steps, repeats, grad_batches):
+def run(batches, n_steps, repeats, grad_batches, grad_configs=(("auto", True), ("auto", False), ("vmap", True))):
     import pendjax as pj
 
     rows, checks = [], {}
@@ -201,7 +201,7 @@ def run(batches, n_steps, repeats, grad_batches):
 
     grads = []
     for batch in grad_batches:
-        for layout, ckpt in (("auto", True), ("auto", False), ("vmap", True)):
+        for layout, ckpt in grad_configs:
             plant, controller, x0 = _setup(jnp.float64, batch)
 
             def cost(K):
@@ -287,7 +287,8 @@ def main(argv=None):
         batches, n_steps, repeats, grad_batches = (1, 1024, 16384, 65536), 2000, args.repeats or 5, (1024,)
     devices = jax.local_devices()
     print(f"devices: {len(devices)} × {devices[0].device_kind} ({devices[0].platform})\n")
-    rows, grads, checks = run(batches, n_steps, repeats, grad_batches)
+    configs = (("auto", True), ("auto", False)) if args.quick else (("auto", True), ("auto", False), ("vmap", True))
+    rows, grads, checks = run(batches, n_steps, repeats, grad_batches, configs)
     _print(rows, grads, checks)
     io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "devices": len(devices),
                             "device_kind": devices[0].device_kind, "rows": rows, "gradients": grads,

@@ -17,6 +17,15 @@ def parser(name: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
+def begin(name: str, doc: str, argv=None) -> argparse.Namespace:
+    """Parse a study's arguments and switch float64 on (every study runs in float64)."""
+    import jax
+
+    args = parser(name, doc.splitlines()[0]).parse_args(argv)
+    jax.config.update("jax_enable_x64", True)
+    return args
+
+
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence]) -> str:
     """A GitHub-flavoured markdown table."""
     def fmt(v):

@@ -270,11 +270,9 @@ def figures(result, out, quick):
 
 
 def main(argv=None) -> dict:
-    from pendjax.studies.common import parser, write_outputs
+    from pendjax.studies.common import begin, write_outputs
 
-    p = parser("doc_000", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    args = begin("doc_000", __doc__, argv)
     result = run(quick=args.quick, progress=not args.no_progress)
     sw, tu = result["sweep"], result["tuning"]
     found = findings(sw["cells"], tu)

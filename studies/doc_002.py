@@ -212,11 +212,9 @@ def figures(r, out: Path, quick: bool):
 
 
 def main(argv=None) -> dict:
-    from pendjax.studies.common import markdown_table, metrics_table, parser, write_outputs
+    from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
-    p = parser("doc_002", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    args = begin("doc_002", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     tr, to, tu = r["tracking"], r["tradeoff"], r["tuning"]
     rows = []

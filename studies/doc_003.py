@@ -44,8 +44,8 @@ def gain_grid(quick: bool) -> dict:
     from pendjax.plants import THETA, THETA_DOT, cartpole_003
 
     plant = cartpole_003()
-    ks = (20.0, 50.0, 100.0) if quick else (10.0, 20.0, 50.0, 100.0, 200.0)
-    ns = (0.25, 0.5, 1.0) if quick else (0.25, 0.5, 1.0, 2.0)
+    ks = (50.0, 100.0) if quick else (10.0, 20.0, 50.0, 100.0, 200.0)
+    ns = (0.5, 1.0) if quick else (0.25, 0.5, 1.0, 2.0)
     cases = [(k, n) for k in ks for n in ns]
     laws = [P.energy_swing_up_003(k=k, n=n) for k, n in cases]
     duration, dt = (10.0, 2e-3) if quick else (20.0, 1e-3)
@@ -222,11 +222,9 @@ def figures(r, out: Path, quick: bool):
 
 
 def main(argv=None) -> dict:
-    from pendjax.studies.common import markdown_table, metrics_table, parser, write_outputs
+    from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
-    p = parser("doc_003", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    args = begin("doc_003", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     g, tu, sa = r["grid"], r["tuning"], r["sampling"]
     t1 = markdown_table(["k", "n [g]", "capture at [s]", "swings", "switches", "holds"],

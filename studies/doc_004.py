@@ -24,7 +24,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -226,12 +225,10 @@ def figures(r, out: Path, quick: bool):
 
 
 def main(argv=None) -> dict:
-    from pendjax.studies.common import markdown_table, metrics_table, parser, write_outputs
+    from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
     from pendjax.studies.robustness import DOC_004
 
-    p = parser("doc_004", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    args = begin("doc_004", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     g = r["gains"]
     t1 = markdown_table(["source", "K_up (θ_p, θ̇_p, θ_r, θ̇_r)", "K_down"],

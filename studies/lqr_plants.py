@@ -18,7 +18,6 @@ import sys
 import time
 from pathlib import Path
 
-import jax
 import numpy as np
 
 #: Per plant: limit, initial-state box, Bryson maxima, objective weights, parameter spreads for robustness,
@@ -116,11 +115,12 @@ def findings(r) -> list[str]:
 
 def figures(r, out: Path, quick: bool):
     from matplotlib.figure import Figure
+    from matplotlib.ticker import NullFormatter
 
     from pendjax import plots
 
     plants = list(r["plants"])
-    fig = Figure(figsize=(4.0 * len(plants), 3.8), layout="constrained")
+    fig = Figure(figsize=(4.4 * len(plants), 4.0), layout="constrained")
     axes = fig.subplots(1, len(plants), squeeze=False)[0]
     for ax, name in zip(axes, plants):
         v = r["plants"][name]
@@ -136,10 +136,12 @@ def figures(r, out: Path, quick: bool):
         ax.set_yticks(y, labels, fontsize=8)
         ax.invert_yaxis()
         ax.set_xscale("log")
+        ax.xaxis.set_minor_formatter(NullFormatter())
         ax.set_xlabel("held-out hard ITAE (log)")
         ax.set_title(f"plant {name}, |u| ≤ {PLANTS[name]['u_max']:g}", fontsize=10)
         ax.grid(alpha=0.3, axis="x")
-    axes[0].legend(fontsize=8, loc="lower right")
+    handles, names = axes[0].get_legend_handles_labels()
+    fig.legend(handles, names, fontsize=8, loc="outside lower center", ncol=2)
     fig.suptitle("LQR weights: tuned against hand-picked and pole-placement designs (labels: success on "
                  "perturbed plants)", fontsize=10)
     plots.save_figure(fig, out / "lqr_across_plants.png")
@@ -161,11 +163,9 @@ def figures(r, out: Path, quick: bool):
 
 
 def main(argv=None) -> dict:
-    from pendjax.studies.common import markdown_table, parser, write_outputs
+    from pendjax.studies.common import begin, markdown_table, write_outputs
 
-    p = parser("lqr_plants", __doc__.splitlines()[0])
-    args = p.parse_args(argv)
-    jax.config.update("jax_enable_x64", True)
+    args = begin("lqr_plants", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     rows = []
     for name, v in r["plants"].items():

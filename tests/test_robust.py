@@ -92,15 +92,17 @@ def test_margin_is_the_recovering_interval_from_zero_not_an_island():
     assert ok[5]  # the island a plain bisection on [0, 3] would have reported
 
 
-def _program_bytes(batch, n_steps):
-    """Argument + output + temporary bytes of the compiled batched rollout (XLA's own accounting)."""
+def _program_bytes(batch, n_steps, layout="components"):
+    """Argument + output + temporary bytes of the compiled batched rollout (XLA's own accounting),
+    in the layout ``simulate_batch`` picks for this case, on one device."""
     from pendjax.sim import NoDisturbance
     from pendjax.sim.rollout import _batch_jit
 
     x0 = jax.ShapeDtypeStruct((batch, 4), jnp.float64)
     compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, NoDisturbance(), 0.0, axes=(None, None, 0, None),
                                 dtype=jnp.dtype("float64"), dt=1e-3, n_steps=n_steps, method="rk4",
-                                checkpoint=False, save_every=1, fast_trig=True).compile()
+                                checkpoint=False, save_every=1, fast_trig=True, shards=1,
+                                layout=layout).compile()
     m = compiled.memory_analysis()
     return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes
 

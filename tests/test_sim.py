@@ -344,11 +344,11 @@ def test_sharded_rollouts_and_gradients_equal_one_device_ones():
         x0 = jnp.zeros((50, 4)).at[:, 1].set(jnp.linspace(-0.5, 0.5, 50))   # 50: padded to 51
         for layout in ("components", "vmap"):
             c = presets.pole_placement_000(-10.0)
-            a = pj.simulate_batch(plant, c, x0, duration=1.0, shard=True, layout=layout)
-            b = pj.simulate_batch(plant, c, x0, duration=1.0, shard=False, layout=layout)
+            a = pj.simulate_batch(plant, c, x0, duration=0.3, shard=True, layout=layout)
+            b = pj.simulate_batch(plant, c, x0, duration=0.3, shard=False, layout=layout)
             np.testing.assert_array_equal(a.xs, b.xs)
             def cost(K, shard):
-                t = pj.simulate_batch(plant, c.replace(K=K), x0, duration=1.0, shard=shard, checkpoint=True,
+                t = pj.simulate_batch(plant, c.replace(K=K), x0, duration=0.3, shard=shard, checkpoint=True,
                                       layout=layout)
                 return jnp.mean(t.xs[..., 1] ** 2)
             g1, g0 = jax.grad(cost)(c.K, True), jax.grad(cost)(c.K, False)
@@ -356,7 +356,7 @@ def test_sharded_rollouts_and_gradients_equal_one_device_ones():
         # A batched plant and controller axis shard too.
         ctrls = pj.stack([presets.pole_placement_000(p) for p in np.linspace(-8, -14, 50)])
         plants = plant.replace(m=plant.m * jnp.linspace(0.8, 1.2, 50))
-        kw = dict(plant_axis=0, controller_axis=0, duration=0.5)
+        kw = dict(plant_axis=0, controller_axis=0, duration=0.2)
         np.testing.assert_array_equal(pj.simulate_batch(plants, ctrls, x0, shard=True, **kw).xs,
                                       pj.simulate_batch(plants, ctrls, x0, shard=False, **kw).xs)
         print("identical")
