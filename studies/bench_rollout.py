@@ -157,7 +157,8 @@ def _variants(plant, controller, x0, batch, n_steps, dtype):
             "pendjax, one device": batch_call(shard=False)}
 
 
-def run(batches, n_steps, repeats, grad_batches, grad_configs=(("auto", True), ("auto", False), ("vmap", True))):
+def run(batches, n_steps, repeats, grad_batches, grad_configs=(("auto", True), ("auto", False), ("vmap", True)),
+        forward_mode=True):
     import pendjax as pj
 
     rows, checks = [], {}
@@ -220,12 +221,12 @@ def run(batches, n_steps, repeats, grad_batches, grad_configs=(("auto", True), (
             compile_s = time.perf_counter() - t0
             mem = compiled.memory_analysis()
             fwd_mem = fwd_fn.lower(controller.K).compile().memory_analysis()
-            for fn in (grad_fn, fwd_fn, jvp_fn, jacfwd_fn):
+            for fn in (grad_fn, fwd_fn) + ((jvp_fn, jacfwd_fn) if forward_mode else ()):
                 jax.block_until_ready(fn(controller.K))
             t_grad, _ = _median_time(lambda: grad_fn(controller.K), repeats)
             t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
-            t_jvp, _ = _median_time(lambda: jvp_fn(controller.K), repeats)
-            t_jacfwd, _ = _median_time(lambda: jacfwd_fn(controller.K), repeats)
+            t_jvp = _median_time(lambda: jvp_fn(controller.K), repeats)[0] if forward_mode else float("nan")
+            t_jacfwd = _median_time(lambda: jacfwd_fn(controller.K), repeats)[0] if forward_mode else float("nan")
             grads.append({"batch": batch, "layout": layout, "checkpoint": ckpt, "grad_s": t_grad, "forward_s": t_fwd,
                           "grad_over_forward": t_grad / t_fwd, "jvp_over_forward": t_jvp / t_fwd,
                           "jacfwd_over_forward": t_jacfwd / t_fwd, "compile_s": compile_s,
@@ -288,7 +289,7 @@ def main(argv=None):
     devices = jax.local_devices()
     print(f"devices: {len(devices)} × {devices[0].device_kind} ({devices[0].platform})\n")
     configs = (("auto", True), ("auto", False)) if args.quick else (("auto", True), ("auto", False), ("vmap", True))
-    rows, grads, checks = run(batches, n_steps, repeats, grad_batches, configs)
+    rows, grads, checks = run(batches, n_steps, repeats, grad_batches, configs, forward_mode=not args.quick)
     _print(rows, grads, checks)
     io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "devices": len(devices),
                             "device_kind": devices[0].device_kind, "rows": rows, "gradients": grads,

@@ -97,13 +97,14 @@ def sampling(quick: bool) -> dict:
     push = pj.Pulse(0.5, 0.5, 0.1)
     periods = (0.01, 0.05) if quick else (0.01, 0.02, 0.05)
     horizons = (10, 50) if quick else (10, 20, 50)
+    # Quick runs skip the one cell the claims do not need (each cell compiles its own controller).
+    cells = [(T0, N) for T0 in periods for N in horizons if not (quick and (T0, N) == (0.05, 50))]
     out = {}
-    for T0 in periods:
-        for N in horizons:
-            traj = pj.simulate(plant, P.predictive_003(period=T0, horizon=N, lam=0.1), jnp.array([0, 0.05, 0, 0.0]),
-                               duration=3.0, disturbance=push)
-            peak = float(jnp.max(jnp.abs(traj.xs[:, THETA]))) if bool(traj.is_finite()) else float("inf")
-            out[(T0, N)] = {"holds": bool(np.isfinite(peak) and peak < 0.2), "peak_theta_rad": peak}
+    for T0, N in cells:
+        traj = pj.simulate(plant, P.predictive_003(period=T0, horizon=N, lam=0.1), jnp.array([0, 0.05, 0, 0.0]),
+                           duration=3.0, disturbance=push)
+        peak = float(jnp.max(jnp.abs(traj.xs[:, THETA]))) if bool(traj.is_finite()) else float("inf")
+        out[(T0, N)] = {"holds": bool(np.isfinite(peak) and peak < 0.2), "peak_theta_rad": peak}
     return {"cells": out, "periods": periods, "horizons": horizons}
 
 
@@ -232,7 +233,8 @@ def main(argv=None) -> dict:
                           row["swings"], row["switches"], "yes" if row["holds"] else "no"] for row in g["rows"]])
     t2 = metrics_table(tu["metrics"])
     t3 = markdown_table(["T0 [s]"] + [f"N = {N}" for N in sa["horizons"]],
-                        [[T0] + [("holds" if sa["cells"][(T0, N)]["holds"] else "falls") for N in sa["horizons"]]
+                        [[T0] + [("—" if (T0, N) not in sa["cells"] else
+                                  "holds" if sa["cells"][(T0, N)]["holds"] else "falls") for N in sa["horizons"]]
                          for T0 in sa["periods"]])
     found = findings(r)
     text = ("# 003: energy swing-up and predictive control, |u| ≤ 1\n\n"

@@ -342,7 +342,7 @@ def test_sharded_rollouts_and_gradients_equal_one_device_ones():
         assert len(jax.local_devices()) == 3
         plant = pj.plants.cartpole_000()
         x0 = jnp.zeros((50, 4)).at[:, 1].set(jnp.linspace(-0.5, 0.5, 50))   # 50: padded to 51
-        for layout in ("components", "vmap"):
+        for layout in ("components",):  # the vmap layout shards below, with batched controllers
             c = presets.pole_placement_000(-10.0)
             a = pj.simulate_batch(plant, c, x0, duration=0.3, shard=True, layout=layout)
             b = pj.simulate_batch(plant, c, x0, duration=0.3, shard=False, layout=layout)

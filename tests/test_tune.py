@@ -83,11 +83,13 @@ def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path):
 
 
 def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
-    env = dict(os.environ, JAX_PLATFORMS="cpu")
-    sets = [f"--set={k}={json.dumps(v)}" for k, v in dict(SMALL, steps=40, checkpoint_every=2).items()]
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PENDJAX_HOST_DEVICES="1")
+    settings = dict(SMALL, steps=40, checkpoint_every=2)
+    sets = [f"--set={k}={json.dumps(v)}" for k, v in settings.items()]
     base = [sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", *sets]
     full, killed = tmp_path / "full", tmp_path / "killed"
-    subprocess.run([*base, "--out", str(full)], check=True, env=env, capture_output=True)
+    # The uninterrupted reference runs here, in-process, with the CLI's configuration.
+    tune(TuneConfig.from_dict(dict(DEFAULT_TUNE, **settings)), full, progress=False)
     proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = killed / "checkpoint.npz"
     deadline = time.time() + 120
