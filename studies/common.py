@@ -8,6 +8,9 @@ from typing import Sequence
 
 import numpy as np
 
+# The verdicts are the tuning report's own, so a study and `pendjax tune` word them alike.
+from pendjax.tune.report import beats, verdicts  # noqa: F401 (re-exported for the studies)
+
 
 def parser(name: str, description: str) -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog=f"pendjax study run {name}", description=description)
@@ -89,40 +92,6 @@ def metrics_table(metrics: dict, rows=METRIC_ROWS) -> str:
         body.append([name] + [f"{100 * v:.1f}%" if key in ("success_rate", "time_saturated") else
                               (f"{v:.4g}" if v is not None and np.isfinite(v) else "—") for v in vals])
     return markdown_table(["metric"] + labels, body)
-
-
-def verdicts(metrics: dict, tuned: str = "tuned", key: str = "objective_hard") -> list[str]:
-    """Plain statements of where the tuned design wins, and where it does not (and on what)."""
-    t = metrics[tuned]
-    out = []
-    for label, c in metrics.items():
-        if label == tuned:
-            continue
-        better = t[key] < c[key]
-        no_worse = t["success_rate"] >= c["success_rate"]
-        rel = 100 * (1 - t[key] / c[key]) if c[key] else float("nan")
-        if better and no_worse:
-            line = (f"{tuned} beats {label} on the held-out hard objective by {rel:.0f} % "
-                    f"({t[key]:.4g} vs {c[key]:.4g}), success {100 * t['success_rate']:.0f} % vs "
-                    f"{100 * c['success_rate']:.0f} %")
-        else:
-            why = []
-            if not better:
-                why.append(f"its objective is not lower ({t[key]:.4g} vs {c[key]:.4g})")
-            if not no_worse:
-                why.append(f"it succeeds less often ({100 * t['success_rate']:.0f} % vs {100 * c['success_rate']:.0f} %)")
-            line = f"{tuned} does NOT beat {label}: " + " and ".join(why)
-        costs = [f"{name} {t[k]:.3g} vs {c[k]:.3g}" for k, name in (("effort", "effort"),
-                                                                    ("chattering_tv", "input variation"))
-                 if t[k] > 1.05 * c[k]]
-        out.append(line + ("; it pays with more " + ", ".join(costs) if costs else "") + ".")
-    return out
-
-
-def beats(metrics: dict, tuned: str, other: str, key: str = "objective_hard") -> bool:
-    """``tuned`` has a lower held-out hard objective than ``other`` and succeeds at least as often."""
-    t, c = metrics[tuned], metrics[other]
-    return t[key] < c[key] and t["success_rate"] >= c["success_rate"]
 
 
 # ---------------------------------------------------------------- output

@@ -11,7 +11,7 @@ import numpy as np
 from .. import io as pio
 from .engine import TuneResult, _family, build_problem, evaluate
 
-__all__ = ["compare", "write_report"]
+__all__ = ["compare", "write_report", "verdicts", "beats"]
 
 _ROWS = [("objective_hard", "held-out objective (hard)"), ("success_rate", "success rate"),
          ("effort", "effort ∫u² dt"), ("chattering_tv", "chattering Σ|Δu|"), ("time_saturated", "time saturated"),
@@ -51,29 +51,38 @@ def _table(comparison: dict) -> str:
     return "\n".join(lines) + "\n"
 
 
-def _verdict(comparison: dict, ref_label: str | None) -> list[str]:
-    t = comparison["tuned"]["metrics"]
+def beats(metrics: dict, tuned: str, other: str, key: str = "objective_hard") -> bool:
+    """``tuned`` has a lower held-out hard objective than ``other`` and succeeds at least as often."""
+    t, c = metrics[tuned], metrics[other]
+    return t[key] < c[key] and t["success_rate"] >= c["success_rate"]
+
+
+def verdicts(metrics: dict, tuned: str = "tuned", key: str = "objective_hard") -> list[str]:
+    """Plain statements of where the tuned design wins and where it does not, and what it pays.
+
+    ``metrics``: label -> held-out metrics (:func:`~pendjax.tune.evaluate`), one label being ``tuned``.
+    """
+    t = metrics[tuned]
     out = []
-    for label in comparison:
-        if label == "tuned":
+    for label, c in metrics.items():
+        if label == tuned:
             continue
-        c = comparison[label]["metrics"]
-        better = t["objective_hard"] < c["objective_hard"]
-        no_worse = t["success_rate"] >= c["success_rate"]
-        if better and no_worse:
-            out.append(f"tuned beats {label}: held-out hard objective {t['objective_hard']:.4g} vs "
-                       f"{c['objective_hard']:.4g}, success {100 * t['success_rate']:.1f}% vs {100 * c['success_rate']:.1f}%.")
+        if beats(metrics, tuned, label, key):
+            rel = 100 * (1 - t[key] / c[key]) if c[key] else float("nan")
+            line = (f"{tuned} beats {label} on the held-out hard objective by {rel:.0f} % "
+                    f"({t[key]:.4g} vs {c[key]:.4g}), success {100 * t['success_rate']:.0f} % vs "
+                    f"{100 * c['success_rate']:.0f} %")
         else:
             why = []
-            if not better:
-                why.append(f"its hard objective is not lower ({t['objective_hard']:.4g} vs {c['objective_hard']:.4g})")
-            if not no_worse:
-                why.append(f"its success rate is lower ({100 * t['success_rate']:.1f}% vs {100 * c['success_rate']:.1f}%)")
-            out.append(f"tuned does NOT beat {label}: " + " and ".join(why) + ".")
-        costs = [f"{name} {t[key]:.3g} vs {c[key]:.3g}" for key, name in
-                 (("effort", "effort"), ("chattering_tv", "chattering")) if t[key] > c[key] * 1.001]
-        if costs:
-            out.append(f"it pays for it against {label} with more " + " and ".join(costs) + ".")
+            if not t[key] < c[key]:
+                why.append(f"its objective is not lower ({t[key]:.4g} vs {c[key]:.4g})")
+            if not t["success_rate"] >= c["success_rate"]:
+                why.append(f"it succeeds less often ({100 * t['success_rate']:.0f} % vs {100 * c['success_rate']:.0f} %)")
+            line = f"{tuned} does NOT beat {label}: " + " and ".join(why)
+        costs = [f"{name} {t[k]:.3g} vs {c[k]:.3g}" for k, name in (("effort", "effort"),
+                                                                    ("chattering_tv", "input variation"))
+                 if t[k] > 1.05 * c[k]]
+        out.append(line + ("; it pays with more " + ", ".join(costs) if costs else "") + ".")
     return out
 
 
@@ -83,7 +92,7 @@ def write_report(result: TuneResult, out: Path) -> dict:
 
     out = Path(out)
     comparison = compare(result)
-    verdict = _verdict(comparison, None)
+    verdict = verdicts({label: row["metrics"] for label, row in comparison.items()})
     cfg = result.config
     table = _table(comparison)
     text = (f"# Tuning {cfg.family} on plant {cfg.plant}\n\n{cfg.steps} steps, batch {cfg.batch}, held-out "
