@@ -21,7 +21,7 @@ def _use_all_cores() -> None:
     """Show XLA one CPU device per core (before its backend starts), so batched rollouts shard over them.
 
     XLA's CPU backend runs one program on one device; a batch split over N
-    host devices runs on N cores (``docs/benchmarks.md``: 1.4-1.5× on 2
+    host devices runs on N cores (``docs/benchmarks.md``: 1.3-1.6× on 2
     cores). Skipped if ``XLA_FLAGS`` already sets a device count, and
     switched off with ``PENDJAX_HOST_DEVICES=1`` (or set to another count).
     """

@@ -156,7 +156,7 @@ def matvec(A, x):
     XLA's CPU backend compiles a tiny ``dot`` inside a vmapped, scanned step
     to a separate matrix kernel that does not fuse with the elementwise
     dynamics around it; written out as ``Σ_j A[:, j] x[j]`` (left to right)
-    it fuses, which made the benchmark's rollout 1.6× (float64) to 2.5×
+    it fuses, which made an isolated batched rollout step 1.6× (float64) to 2.5×
     (float32) faster. Falls back to ``@`` for more than 8 columns. ``x``
     may also be a tuple of ``n`` arrays of shape (B,) (the component layout
     of batched rollouts); the result is then (m, B).

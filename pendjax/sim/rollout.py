@@ -418,9 +418,7 @@ def _shards(shard, axes, plant, controller, x0, disturbance) -> int:
         if shard:
             raise ValueError(f"shard=True needs every batched axis to be 0, got axes {axes}")
         return 1
-    B = next(int(jnp.shape(leaf)[0]) for tree, axis, scalars in zip((plant, controller, x0, disturbance), axes,
-                                                                     (True, False, False, True))
-             if axis is not None for leaf in jax.tree.leaves(tree) if not (scalars and jnp.ndim(leaf) == 0))
+    B = _batch_size(_batch_parts(plant, controller, x0, disturbance, axes))
     if shard is None and B < _MIN_PER_DEVICE * n:
         return 1
     return n
@@ -548,11 +546,22 @@ def _vmapped(plant, controller, x0, disturbance, t0, *, axes, layout, dt, n_step
     return jax.vmap(one, in_axes=in_axes)(plant, controller, x0, disturbance)
 
 
-def _batched_leaves(tree, axis, scalars_shared):
-    """Leaves, tree structure, and which leaves carry the batch (axis 0)."""
-    leaves, treedef = jax.tree.flatten(tree)
-    flags = [axis is not None and not (scalars_shared and jnp.ndim(leaf) == 0) for leaf in leaves]
-    return leaves, treedef, flags
+def _batch_parts(plant, controller, x0, disturbance, axes):
+    """Per argument: its leaves, tree structure, and which leaves carry the batch.
+
+    Plant and disturbance parameters are scalars, so a 0-d leaf of a batched
+    plant or disturbance is shared; every leaf of a batched controller or x0 is batched.
+    """
+    parts = []
+    for tree, axis, scalars_shared in zip((plant, controller, x0, disturbance), axes, (True, False, False, True)):
+        leaves, treedef = jax.tree.flatten(tree)
+        flags = [axis is not None and not (scalars_shared and jnp.ndim(leaf) == 0) for leaf in leaves]
+        parts.append((leaves, treedef, flags))
+    return parts
+
+
+def _batch_size(parts) -> int:
+    return next(int(jnp.shape(leaf)[0]) for leaves, _, flags in parts for leaf, f in zip(leaves, flags) if f)
 
 
 def _batch(plant, controller, x0, disturbance, t0, *, axes, shards, **kw):
@@ -569,10 +578,8 @@ def _batch(plant, controller, x0, disturbance, t0, *, axes, shards, **kw):
         return _vmapped(plant, controller, x0, disturbance, t0, axes=axes, **kw)
     from jax.sharding import Mesh, PartitionSpec
 
-    parts = [_batched_leaves(tree, axis, scalars_shared)
-             for tree, axis, scalars_shared in zip((plant, controller, x0, disturbance), axes,
-                                                   (True, False, False, True))]
-    B = next(int(jnp.shape(leaf)[0]) for leaves, _, flags in parts for leaf, f in zip(leaves, flags) if f)
+    parts = _batch_parts(plant, controller, x0, disturbance, axes)
+    B = _batch_size(parts)
     padded = -(-B // shards) * shards
 
     def pad(leaf):
