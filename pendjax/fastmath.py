@@ -11,7 +11,7 @@ reduction for both and evaluates two short polynomials that XLA vectorises:
    ``|k| < 2^20``, i.e. ``|x| < 1.6e6`` rad; float32, in four parts:
    11 + 11 + 11 + 24 bits, ``|k| < 2^13``, ``|x| < 1.2e4`` rad);
 2. ``sin r`` and ``cos r`` on ``|r| ≤ π/4`` by their Taylor polynomials,
-   truncated where the first omitted term is below 0.02 ulp (float64: up to
+   truncated where the first omitted term is below 0.05 ulp (float64: up to
    r¹⁷ and r¹⁶; float32: r⁹ and r¹⁰), in Horner form in r²;
 3. the quadrant ``k mod 4`` picks and signs the two with ``where``.
 
