@@ -5,20 +5,22 @@ yourself (``jax.config.update("jax_enable_x64", True)``) where you need it,
 as the CLI, the studies and the tests do.
 """
 
-from ._pytree import stack, unstack
-from . import actuators, controllers, linear, plants, sim
+from ._pytree import combine, filter_jit, partition, stack, unstack
+from . import actuators, controllers, linear, plants, signals, sim
 from .actuators import Saturation
-from .controllers import Controller, Sampled, StateFeedback
+from .controllers import Controller, Policy, Sampled, StateFeedback
 from .linear import c2d, controllability, ctrb, linearize, observability, obsv
-from .plants import CartPole, ReactionWheel, preset
-from .sim import Impulse, Pulse, Step, Trajectory, simulate, simulate_batch
+from .plants import CartPole, DoublePendulumCart, ReactionWheel, preset
+from .signals import Impulse, Pulse, SmoothStep, Step
+from .sim import Trajectory, simulate, simulate_batch
 
 __version__ = "0.1.0"
 
 __all__ = [
-    "__version__", "stack", "unstack", "actuators", "controllers", "linear", "plants", "sim",
-    "Saturation", "Controller", "Sampled", "StateFeedback",
+    "__version__", "stack", "unstack", "partition", "combine", "filter_jit",
+    "actuators", "controllers", "linear", "plants", "signals", "sim",
+    "Saturation", "Controller", "Policy", "Sampled", "StateFeedback",
     "linearize", "ctrb", "obsv", "controllability", "observability", "c2d",
-    "CartPole", "ReactionWheel", "preset",
-    "Trajectory", "simulate", "simulate_batch", "Step", "Pulse", "Impulse",
+    "CartPole", "ReactionWheel", "DoublePendulumCart", "preset",
+    "Trajectory", "simulate", "simulate_batch", "Step", "SmoothStep", "Pulse", "Impulse",
 ]

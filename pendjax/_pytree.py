@@ -1,20 +1,31 @@
-"""Frozen dataclasses registered as JAX pytrees.
+"""Frozen dataclasses registered as JAX pytrees, and filter semantics at transform boundaries.
 
 Every parameter object in pendjax (plants, controllers, disturbances) is a
 frozen dataclass whose numeric fields are pytree leaves, so that ``jit``,
 ``vmap`` and ``grad`` see through it, and whose structural choices (a mode
 string, a sharpness that selects a code path) are static metadata.
+
+Objects that are not ours need not follow that discipline: an
+``equinox.nn.MLP`` keeps its activation function as a leaf. At every
+transform boundary pendjax therefore uses *filter semantics*, as equinox's
+``filter_jit`` does: :func:`partition` splits a pytree into the leaves that
+are traced (arrays and numbers) and the rest (functions, strings, bools,
+any other object), which become part of the compilation key, and
+:func:`combine` puts them back together inside.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Sequence
+import functools
+from typing import Any, Callable, Sequence
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-__all__ = ["pytree_dataclass", "static_field", "param", "stack", "unstack", "is_traced"]
+__all__ = ["pytree_dataclass", "static_field", "param", "stack", "unstack", "is_traced", "is_dynamic",
+           "is_trainable", "partition", "combine", "filter_jit", "tracing"]
 
 
 def static_field(default: Any = dataclasses.MISSING, **metadata: Any):
@@ -61,6 +72,16 @@ def pytree_dataclass(cls):
     for f in dataclasses.fields(cls):
         (meta if f.metadata.get("static") else data).append(f.name)
     return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+
+
+def tracing() -> bool:
+    """True inside a JAX transformation (``jit``, ``grad``, ``vmap``, ``eval_shape``): values cannot be inspected."""
+    try:
+        from jax._src import core
+
+        return not core.trace_state_clean()
+    except (ImportError, AttributeError):  # a JAX without the probe: assume the worst, skip value checks
+        return True
 
 
 def is_traced(*values: Any) -> bool:
@@ -129,3 +150,130 @@ def unstack(tree: Any) -> list:
         return []
     n = leaves[0].shape[0]
     return [treedef.unflatten([leaf[i] for leaf in leaves]) for i in range(n)]
+
+
+# ---------------------------------------------------------------- filter semantics
+
+
+def is_dynamic(leaf: Any) -> bool:
+    """True for a leaf that is traced at a transform boundary: a numeric array or a number.
+
+    Python and numpy bools are static (they select code paths), and so is
+    everything that is not a number: functions, strings, arbitrary objects.
+    """
+    if isinstance(leaf, (bool, np.bool_)):
+        return False
+    if isinstance(leaf, jax.Array):
+        return True
+    if isinstance(leaf, (np.ndarray, np.number)):
+        return leaf.dtype.kind in "biufc"
+    return isinstance(leaf, (int, float, complex))
+
+
+def is_trainable(leaf: Any) -> bool:
+    """True for a floating-point (or complex) array leaf: what the optimiser updates.
+
+    As ``equinox.is_inexact_array``: integer arrays, Python numbers and
+    non-array leaves are held fixed.
+    """
+    return isinstance(leaf, (jax.Array, np.ndarray)) and jnp.issubdtype(leaf.dtype, jnp.inexact)
+
+
+class _Static:
+    """The static part of a partitioned pytree: hashable, compared by value where the leaves allow it."""
+
+    __slots__ = ("treedef", "leaves", "mask", "_key")
+
+    def __init__(self, treedef, leaves, mask):
+        self.treedef, self.leaves, self.mask = treedef, leaves, mask
+        # PyTreeDef equality (jax 0.10) does not compare the node types of registered
+        # dataclasses (a Pulse equals an Impulse of the same fields): key on the types too.
+        types = _node_types(treedef)
+        try:
+            hash(leaves)
+            self._key = (treedef, types, leaves, mask)
+        except TypeError:  # an unhashable leaf (a list inside a numpy object array, say): compare by identity
+            self._key = (treedef, types, tuple(id(leaf) for leaf in leaves), mask)
+
+    def __hash__(self):
+        return hash(self._key)
+
+    def __eq__(self, other):
+        if not isinstance(other, _Static):
+            return NotImplemented
+        try:
+            return bool(self._key == other._key)
+        except Exception:  # numpy leaves compare elementwise; fall back to identity
+            return self._key is other._key
+
+
+def _node_types(treedef) -> tuple:
+    out, stack = [], [treedef]
+    while stack:
+        node = stack.pop()
+        data = node.node_data()
+        out.append(None if data is None else data[0])
+        stack.extend(node.children())
+    return tuple(out)
+
+
+def partition(tree: Any, predicate: Callable[[Any], bool] = is_dynamic):
+    """Split ``tree`` into ``(dynamic, static)``.
+
+    ``dynamic`` is a list with the leaves for which ``predicate`` holds and
+    ``None`` elsewhere (a valid pytree for ``jit``, ``grad`` and optax);
+    ``static`` is a hashable record of the structure and the other leaves.
+    :func:`combine` inverts it.
+    """
+    leaves, treedef = jax.tree.flatten(tree)
+    mask = tuple(bool(predicate(leaf)) for leaf in leaves)
+    dynamic = [leaf if m else None for leaf, m in zip(leaves, mask)]
+    static = tuple(None if m else leaf for leaf, m in zip(leaves, mask))
+    return dynamic, _Static(treedef, static, mask)
+
+
+def combine(dynamic, static: _Static) -> Any:
+    """Inverse of :func:`partition`."""
+    leaves = [d if m else s for d, s, m in zip(dynamic, static.leaves, static.mask)]
+    return static.treedef.unflatten(leaves)
+
+
+def filter_jit(fun: Callable | None = None, *, static_argnames: Sequence[str] = ()):
+    """``jax.jit`` with filter semantics: arrays and numbers in the positional arguments are traced,
+    every other leaf is static (part of the compilation key).
+
+    Keyword arguments named in ``static_argnames`` are static (hashable);
+    other keyword arguments are traced like positional ones. The result
+    must be a pytree of arrays.
+    """
+    if fun is None:
+        return functools.partial(filter_jit, static_argnames=static_argnames)
+    static_argnames = tuple(static_argnames)
+
+    @functools.partial(jax.jit, static_argnames=("_static",) + static_argnames)
+    def _inner(dynamic, *, _static, **static_kw):
+        args, kw = combine(dynamic, _static)
+        return fun(*args, **kw, **static_kw)
+
+    def split(args, kwargs):
+        kwargs = dict(kwargs)
+        static_kw = {k: kwargs.pop(k) for k in static_argnames if k in kwargs}
+        dynamic, static = partition((args, kwargs), _is_dynamic_or_abstract)
+        return dynamic, static, static_kw
+
+    @functools.wraps(fun)
+    def wrapper(*args, **kwargs):
+        dynamic, static, static_kw = split(args, kwargs)
+        return _inner(dynamic, _static=static, **static_kw)
+
+    def lower(*args, **kwargs):
+        """``jax.jit(...).lower`` for the same arguments (``jax.ShapeDtypeStruct`` leaves allowed)."""
+        dynamic, static, static_kw = split(args, kwargs)
+        return _inner.lower(dynamic, _static=static, **static_kw)
+
+    wrapper.lower = lower
+    return wrapper
+
+
+def _is_dynamic_or_abstract(leaf) -> bool:
+    return is_dynamic(leaf) or isinstance(leaf, jax.ShapeDtypeStruct)

@@ -6,11 +6,13 @@ animation machinery and its Pillow writer (Pillow comes with matplotlib).
 :func:`save_trajectory` / :func:`load_trajectory` keep a rollout with its
 plant on disk, so ``pendjax animate FILE.npz ...`` can render it later.
 
-Drawing conventions (the physics' own, see :class:`~pendjax.plants.CartPole`
-and :class:`~pendjax.plants.ReactionWheel`): θ = 0 is upright, the rod's
-centre of mass is at ``(x + l sin θ, l cos θ)``; the rod is drawn from the
-pivot to twice that distance (a uniform rod's length) and the wheel of 004
-is drawn at the centre-of-mass distance, with a spoke at its angle θ_r.
+Any plant with a ``sketch(x)`` method can be drawn. It returns the geometry
+of one state: ``points`` (k, 2), the chain of joints from the pivot to the
+tip in m; ``cart``, the cart's position (or ``None``); ``wheel``, the angle
+of a wheel at the tip (or ``None``); ``length``, a typical size for the
+axes; and ``to_scale``. The plants' own conventions: θ = 0 is upright, a
+cart-pole's rod is drawn to twice its centre-of-mass distance, 004's wheel
+pendulum with unit length (its parameters fix only ``m l``).
 """
 
 from __future__ import annotations
@@ -21,8 +23,9 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .io import _atomic_write
-from .plants import CartPole, ReactionWheel
+from .plants import CartPole, DoublePendulumCart, ReactionWheel
+from .plants.base import describe
+from .storage import _atomic_write
 
 __all__ = ["animate", "save_trajectory", "load_trajectory"]
 
@@ -58,9 +61,9 @@ def animate(
     ----------
     trajectories : sequence of Trajectory
         Single rollouts (no batch axis), drawn in one panel each.
-    plants : Plant or sequence of Plant
-        The plant of each rollout (or one for all): a
-        :class:`~pendjax.plants.CartPole` or :class:`~pendjax.plants.ReactionWheel`.
+    plants : plant or sequence of plants
+        The plant of each rollout (or one for all); each must have a
+        ``sketch(x)`` method (see the module's description).
     labels : sequence of str
         Panel titles, one per rollout.
     path : str or Path
@@ -99,8 +102,8 @@ def animate(
         raise ValueError(f"need one plant and one label per trajectory: got {len(trajectories)} trajectories, "
                          f"{len(plants)} plants, {len(labels)} labels")
     for i, p in enumerate(plants):
-        if not isinstance(p, (CartPole, ReactionWheel)):
-            raise ValueError(f"plants[{i}]: can draw CartPole or ReactionWheel, got {type(p).__name__}")
+        if not callable(getattr(p, "sketch", None)):
+            raise ValueError(f"plants[{i}]: {type(p).__name__} has no sketch(x) method, so it cannot be drawn")
     if not (isinstance(fps, int) and fps >= 1):
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
     if not speed > 0:
@@ -123,62 +126,67 @@ def animate(
         ax.set_title(label, fontsize=9)
         ax.set_aspect("equal", adjustable="box")
         ax.tick_params(labelsize=7)
-        if isinstance(plant, CartPole):
-            rod = 2.0 * float(plant.l)
-            x = xs[:, 0]
+        idx = np.minimum(np.searchsorted(ts - ts[0], frame_times), len(ts) - 1)
+        geoms = [plant.sketch(xs[i]) for i in idx]
+        size = float(geoms[0]["length"])
+        carts = np.array([g["cart"] for g in geoms]) if geoms[0]["cart"] is not None else None
+        if geoms[0]["to_scale"]:
+            reach = float(np.max(np.abs(carts))) if carts is not None else 0.0
             # A window of fixed width; it follows the cart only if the cart would leave it.
-            span = min(max(1.3 * rod, float(np.max(np.abs(x))) + 1.2 * rod), 3.0 * rod)
+            span = min(max(1.3 * size, reach + 1.2 * size), 3.0 * size)
             ax.set_xlim(-span, span)
-            ax.set_ylim(-0.7 * span, 1.0 * span)
-            ax.axhline(0.0, color="0.6", lw=1)
-            ax.set_xlabel("cart position x [m]", fontsize=8)
-            w, h = 0.5 * rod, 0.25 * rod
-            cart = ax.add_patch(Rectangle((0, 0), w, h, color="0.35"))
-            (line,) = ax.plot([], [], color=colour, lw=3, solid_capstyle="round")
-            follow = float(np.max(np.abs(x))) + 0.5 * w > span
-            parts = {"kind": "cart", "cart": cart, "line": line, "rod": rod, "w": w, "h": h, "ax": ax,
-                     "span": span, "follow": follow}
+            ax.set_ylim(-1.0 * span if carts is None else -0.7 * span, 1.0 * span)
+            ax.set_xlabel("x [m]", fontsize=8)
         else:
-            # 004's parameters fix only m l, not l: drawn with unit rod length, no axes scale.
-            r = 1.0
-            ax.set_xlim(-1.6 * r, 1.6 * r)
-            ax.set_ylim(-1.6 * r, 1.6 * r)
+            span = 1.6 * size
+            ax.set_xlim(-span, span)
+            ax.set_ylim(-span, span)
             ax.set_xticks([])
             ax.set_yticks([])
             ax.set_title(f"{label}\n(drawn not to scale)", fontsize=9)
+        parts = {"geoms": geoms, "idx": idx, "span": span, "ax": ax, "follow": False}
+        if carts is not None:
+            ax.axhline(0.0, color="0.6", lw=1)
+            w, h = 0.5 * size / max(1, len(geoms[0]["points"]) - 1), 0.25 * size / max(1, len(geoms[0]["points"]) - 1)
+            parts.update(cart=ax.add_patch(Rectangle((0, 0), w, h, color="0.35")), w=w, h=h,
+                         follow=float(np.max(np.abs(carts))) + 0.5 * w > span)
+        else:
             ax.plot([0], [0], "ko", ms=4)
-            (line,) = ax.plot([], [], color=colour, lw=3, solid_capstyle="round")
-            wheel = ax.add_patch(Circle((0, 0), 0.3 * r, fill=False, lw=2, color="0.3"))
-            (spoke,) = ax.plot([], [], color="0.3", lw=1.5)
-            parts = {"kind": "wheel", "line": line, "wheel": wheel, "spoke": spoke, "r": r}
+        (parts["line"],) = ax.plot([], [], color=colour, lw=3, solid_capstyle="round", marker="o", ms=3)
+        if geoms[0]["wheel"] is not None:
+            parts["wheel"] = ax.add_patch(Circle((0, 0), 0.3 * size, fill=False, lw=2, color="0.3"))
+            (parts["spoke"],) = ax.plot([], [], color="0.3", lw=1.5)
+            parts["radius"] = 0.3 * size
         parts["text"] = ax.text(0.02, 0.97, "", transform=ax.transAxes, va="top", fontsize=7, family="monospace")
         parts["data"] = (ts, xs, us)
-        parts["angle_index"] = plant.angle_index
+        info = describe(plant)
+        parts["angles"] = info.angle_indices
+        parts["names"] = getattr(plant, "state_names", None)
         artists.append(parts)
 
-    def draw(t_frame):
+    def draw(frame):
         for parts in artists:
             ts, xs, us = parts["data"]
-            i = int(min(np.searchsorted(ts - ts[0], t_frame), len(ts) - 1))
+            i = int(parts["idx"][frame])
+            g = parts["geoms"][frame]
             x = xs[i]
             u = us[min(i, len(us) - 1)]
-            theta = x[parts["angle_index"]]
-            if parts["kind"] == "cart":
-                c, rod = x[0], parts["rod"]
-                parts["cart"].set_xy((c - parts["w"] / 2, -parts["h"] / 2))
-                parts["line"].set_data([c, c + rod * np.sin(theta)], [0.0, rod * np.cos(theta)])
+            pts = np.asarray(g["points"])
+            parts["line"].set_data(pts[:, 0], pts[:, 1])
+            if "cart" in parts:
+                parts["cart"].set_xy((g["cart"] - parts["w"] / 2, -parts["h"] / 2))
                 if parts["follow"]:
-                    parts["ax"].set_xlim(c - parts["span"], c + parts["span"])
-            else:
-                r = parts["r"]
-                tip = (r * np.sin(theta), r * np.cos(theta))
-                parts["line"].set_data([0.0, tip[0]], [0.0, tip[1]])
-                parts["wheel"].set_center(tip)
-                phi = x[1]
-                parts["spoke"].set_data([tip[0], tip[0] + 0.3 * r * np.sin(phi)],
-                                        [tip[1], tip[1] + 0.3 * r * np.cos(phi)])
-            deg = np.rad2deg((theta + np.pi) % (2 * np.pi) - np.pi)
-            parts["text"].set_text(f"t = {ts[i] - ts[0]:5.2f} s\nθ = {deg:6.1f}°\n{input_label} = {u[0]:+.3g}")
+                    parts["ax"].set_xlim(g["cart"] - parts["span"], g["cart"] + parts["span"])
+            if "wheel" in parts:
+                tip, r, phi = pts[-1], parts["radius"], g["wheel"]
+                parts["wheel"].set_center(tuple(tip))
+                parts["spoke"].set_data([tip[0], tip[0] + r * np.sin(phi)], [tip[1], tip[1] + r * np.cos(phi)])
+            lines = [f"t = {ts[i] - ts[0]:5.2f} s"]
+            for j, ia in enumerate(parts["angles"]):
+                name = "θ" if len(parts["angles"]) == 1 else f"θ{j + 1}"
+                lines.append(f"{name} = {np.rad2deg((x[ia] + np.pi) % (2 * np.pi) - np.pi):6.1f}°")
+            lines.append(f"{input_label} = {u[0]:+.3g}")
+            parts["text"].set_text("\n".join(lines))
 
     # Lay out once, then freeze: constrained layout on every frame triples the rendering time.
     fig.canvas.draw()
@@ -188,8 +196,8 @@ def animate(
     # The writer directly, not FuncAnimation.save: that renders every frame twice.
     writer = PillowWriter(fps=fps)
     with writer.saving(fig, tmp, dpi):
-        for t_frame in frame_times:
-            draw(t_frame)
+        for frame in range(len(frame_times)):
+            draw(frame)
             writer.grab_frame()
     tmp.replace(path)
     return path
@@ -216,8 +224,12 @@ def save_trajectory(path, traj, plant, label: str = "") -> Path:
     return path
 
 
-def load_trajectory(path):
-    """Read a file written by :func:`save_trajectory`: ``(trajectory, plant, label)``."""
+def load_trajectory(path, plant_types=()):
+    """Read a file written by :func:`save_trajectory`: ``(trajectory, plant, label)``.
+
+    pendjax's plants are rebuilt by their type name; pass a user's plant
+    classes (dataclasses) in ``plant_types`` to rebuild those too.
+    """
     from .sim import Trajectory
 
     path = Path(path)
@@ -228,7 +240,7 @@ def load_trajectory(path):
         raise ValueError(f"{path}: no such file") from None
     except (KeyError, ValueError, OSError) as e:
         raise ValueError(f"{path}: not a pendjax trajectory file ({e})") from None
-    kinds = {"CartPole": CartPole, "ReactionWheel": ReactionWheel}
+    kinds = {cls.__name__: cls for cls in (CartPole, ReactionWheel, DoublePendulumCart, *plant_types)}
     record = meta["plant"]
     if record.get("type") not in kinds:
         raise ValueError(f"{path}: unknown plant type {record.get('type')!r}")

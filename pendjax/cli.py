@@ -49,7 +49,7 @@ def _info(args) -> int:
 
     if args.x64:
         jax.config.update("jax_enable_x64", True)
-    from .io import run_metadata
+    from .storage import run_metadata
 
     for key, value in run_metadata().items():
         print(f"{key:>10}: {value}")
@@ -103,11 +103,13 @@ def _tune(rest) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from .tune import CheckpointError, ConfigError, TuneConfig, load_config, tune
+    from .tune.engine import read_checkpoint_meta
     from .tune.report import write_report
 
     p = argparse.ArgumentParser(prog="pendjax tune", description="tune a controller family by gradient descent and "
                                 "compare it with the classical design on held-out states under hard limits")
-    p.add_argument("--config", type=Path, help="TOML file with TuneConfig keys (default: the 000 LQR study)")
+    p.add_argument("--config", type=Path, help="TOML file with TuneConfig keys (default: the 000 LQR study); "
+                   "plant and family may name factories 'package.module:function'")
     p.add_argument("--out", type=Path, default=Path("results") / "tune", help="run folder (default results/tune)")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR with its stored config")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
@@ -116,21 +118,28 @@ def _tune(rest) -> int:
     args = p.parse_args(rest)
     try:
         if args.resume:
-
+            if args.config is not None or args.set:
+                raise ConfigError("--resume continues a run with its stored config; --config and --set cannot "
+                                  "change it (start a new run with --out instead)")
             out = args.resume
-            with np_load_meta(out / "checkpoint.npz") as meta:
-                config = TuneConfig.from_dict(meta["config"])
+            stored = read_checkpoint_meta(out / "checkpoint.npz").get("identity", {}).get("config")
+            if stored is None:
+                raise CheckpointError(f"{out}: this run was started from Python with a Problem, not a config; "
+                                      "resume it there with tune(problem, ..., out=..., resume=True)")
+            config = TuneConfig.from_dict(stored)
         else:
             out = args.out
             raw = dict(DEFAULT_TUNE) if args.config is None else load_config(args.config).to_dict()
             for item in args.set:
-                key, _, value = item.partition("=")
+                key, sep, value = item.partition("=")
+                if not sep:
+                    raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
                 try:
                     raw[key] = json.loads(value)
                 except json.JSONDecodeError:
                     raw[key] = value
             config = TuneConfig.from_dict(raw)
-        result = tune(config, out, resume=bool(args.resume), progress=not args.no_progress)
+        result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
     except (ConfigError, CheckpointError) as e:
         print(f"pendjax tune: {e}", file=sys.stderr)
         return 2
@@ -138,31 +147,6 @@ def _tune(rest) -> int:
     print(report["text"])
     print(f"wrote {out}/summary.json, table.md, loss.png, trajectories.png")
     return 0
-
-
-class np_load_meta:
-    """Read only the stored config of a checkpoint (clear errors for missing or corrupt files)."""
-
-    def __init__(self, path):
-        self.path = path
-
-    def __enter__(self):
-        import json
-
-        import numpy as np
-
-        from .tune import CheckpointError
-
-        try:
-            with np.load(self.path) as data:
-                return json.loads(bytes(data["meta"]).decode())
-        except FileNotFoundError:
-            raise CheckpointError(f"{self.path}: no checkpoint to resume from") from None
-        except Exception as e:
-            raise CheckpointError(f"{self.path}: corrupt checkpoint ({type(e).__name__}: {e})") from None
-
-    def __exit__(self, *exc):
-        return False
 
 
 def _robust(rest) -> int:
@@ -174,7 +158,7 @@ def _robust(rest) -> int:
     import jax.numpy as jnp
     import numpy as np
 
-    from . import io, plots, robust
+    from . import plots, robust, storage
     from .controllers import presets
     from .plants import cartpole_000
 
@@ -202,9 +186,9 @@ def _robust(rest) -> int:
     if args.what == "basin":
         res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
                            resolution=args.resolution, **kw)
-        io.save_json(args.out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot,
+        storage.save_json(args.out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot,
                                                "success": res.success, "area_fraction": res.area_fraction,
-                                               "area": res.area, "pole": args.pole, "metadata": io.run_metadata()})
+                                               "area": res.area, "pole": args.pole, "metadata": storage.run_metadata()})
         plots.save_figure(plots.plot_basin(res, title=f"000, poles at {args.pole:g}, |F| ≤ 0.45 N"),
                           args.out / "basin.png")
         print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {args.out}")
@@ -212,7 +196,7 @@ def _robust(rest) -> int:
         spreads = {k: float(v) for k, v in (s.split("=") for s in args.spread)} or {"m": 0.3, "l": 0.3}
         x0 = jnp.array([0.0, np.deg2rad(args.theta0_deg), 0.0, 0.0])
         mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=args.n, **kw)
-        io.save_json(args.out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": io.run_metadata()})
+        storage.save_json(args.out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
         plots.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
                                                        title=f"000 poles at {args.pole:g}, θ0 = {args.theta0_deg:g}°, "
                                                              f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
@@ -224,7 +208,7 @@ def _robust(rest) -> int:
         periods = [0.1, 0.05, 0.02, 0.01, 0.005]
         res = robust.sampling_sweep(plant3, lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
                                     jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=args.duration)
-        io.save_json(args.out / "sampling.json", {"periods": res, "metadata": io.run_metadata()})
+        storage.save_json(args.out / "sampling.json", {"periods": res, "metadata": storage.run_metadata()})
         fig = plots._figure(1, 1, (5.5, 3.4))[0]
         ax = fig.axes[0]
         ax.semilogx(list(res), [r["success_rate"] for r in res.values()], "o-")

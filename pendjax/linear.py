@@ -42,9 +42,10 @@ def linearize(plant, x_eq=None, u_eq=None) -> Linearization:
 
     Parameters
     ----------
-    plant : Plant
+    plant : plant
+        Any object following the plant protocol (:func:`pendjax.plants.describe`).
     x_eq : array, shape (n,), optional
-        Operating point (default: upright at rest).
+        Operating point (default: ``plant.upright()`` if it has one, else the origin).
     u_eq : array, shape (m,), optional
         Operating input (default: zero).
 
@@ -54,8 +55,13 @@ def linearize(plant, x_eq=None, u_eq=None) -> Linearization:
         ``A`` (n, n), ``B`` (n, m). Exact to rounding (no finite differences),
         and differentiable with respect to the plant's parameters.
     """
-    n, m = plant.state_dim, plant.input_dim
-    x_eq = plant.upright() if x_eq is None else jnp.asarray(x_eq, dtype=float)
+    from .plants.base import describe
+
+    info = describe(plant)
+    n, m = info.state_dim, info.input_dim
+    if x_eq is None:
+        x_eq = plant.upright() if callable(getattr(plant, "upright", None)) else jnp.zeros(n)
+    x_eq = jnp.asarray(x_eq, dtype=float)
     u_eq = jnp.zeros(m) if u_eq is None else jnp.reshape(jnp.asarray(u_eq, dtype=float), (m,))
     if x_eq.shape != (n,):
         raise ValueError(f"x_eq must have shape ({n},), got {x_eq.shape}")

@@ -6,9 +6,14 @@ over leading batch axes.
 
 from __future__ import annotations
 
+import dataclasses
+import math
+from typing import Optional
+
 import jax.numpy as jnp
 
-__all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at_end", "wrap_angle"]
+__all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at_end", "wrap_angle",
+           "angle_error", "Upright"]
 
 
 def wrap_angle(theta):
@@ -65,3 +70,83 @@ def upright_at_end(xs, angle_index, velocity_index, angle_tol=0.05, rate_tol=0.5
     rate = xs[..., -window:, velocity_index]
     finite = jnp.all(jnp.isfinite(xs), axis=(-2, -1))
     return finite & jnp.all(jnp.abs(theta) < angle_tol, axis=-1) & jnp.all(jnp.abs(rate) < rate_tol, axis=-1)
+
+
+def angle_error(xs, angles):
+    """``sqrt(Σ_i wrap(θ_i)²)`` over the angle indices ``angles``, shape ``xs.shape[:-1]``: |wrap(θ)| for one angle."""
+    wrapped = wrap_angle(xs[..., jnp.asarray(angles)])
+    return jnp.sqrt(jnp.sum(wrapped**2, axis=-1))
+
+
+@dataclasses.dataclass(frozen=True)
+class Upright:
+    """Success, for any plant: every pendulum angle near upright and slow over the last ``window`` seconds.
+
+    A trajectory succeeds when it is finite and, at each of the last
+    ``window / Δ`` recorded samples (Δ the recording interval; at most half
+    of the trajectory), each angle in ``angles`` is within
+    ``angle_tol`` rad of upright (wrapped, so a full turn counts as upright)
+    and its rate within ``rate_tol`` rad/s. By default the angles are the
+    plant's ``angle_indices`` and the rates its ``rate_indices``
+    (:func:`pendjax.plants.describe`): the pendulum of a cart-pole, both
+    links of a double pendulum, the pendulum but not the wheel of 004.
+
+    Parameters
+    ----------
+    angle_tol : float
+        rad.
+    rate_tol : float
+        rad/s.
+    window : float
+        s; independent of the integration step and of how often the
+        trajectory was recorded.
+    angles, rates : tuple of int, optional
+        State indices, to judge other states than the plant declares.
+    """
+
+    angle_tol: float = 0.05
+    rate_tol: float = 0.5
+    window: float = 0.5
+    angles: Optional[tuple] = None
+    rates: Optional[tuple] = None
+
+    def __post_init__(self):
+        for name in ("angle_tol", "rate_tol", "window"):
+            v = getattr(self, name)
+            if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
+                raise ValueError(f"Upright.{name} must be a positive number, got {v!r}")
+
+    def indices(self, plant=None) -> tuple[tuple, tuple]:
+        """``(angles, rates)`` judged for ``plant``; a clear error if neither the criterion nor the plant names any."""
+        angles, rates = self.angles, self.rates
+        if angles is None or rates is None:
+            from .plants.base import describe
+
+            if plant is None:
+                raise ValueError("Upright: give the plant, or angles= and rates=")
+            info = describe(plant)
+            angles = info.angle_indices if angles is None else tuple(angles)
+            rates = (info.rate_indices if self.angles is None else tuple(i + info.state_dim // 2 for i in angles)) \
+                if rates is None else tuple(rates)
+        if not angles:
+            raise ValueError(f"Upright: {type(plant).__name__} declares no angle_indices; "
+                             "give Upright(angles=..., rates=...)")
+        if len(angles) != len(rates):
+            raise ValueError(f"Upright: angles {angles} and rates {rates} must be as many")
+        return tuple(angles), tuple(rates)
+
+    def __call__(self, traj, plant=None):
+        """Success per trajectory: bool array of shape ``traj.xs.shape[:-2]``."""
+        angles, rates = self.indices(plant)
+        xs, ts = traj.xs, jnp.asarray(traj.ts)
+        ts = jnp.broadcast_to(ts, xs.shape[:-1])
+        # The last window/Δ samples (Δ the recording interval), and never more than
+        # half of the trajectory, so a short rollout is not judged on its initial state.
+        span = ts[..., -1:] - ts[..., :1]
+        delta = span / max(xs.shape[-2] - 1, 1)
+        window = jnp.minimum(self.window, 0.5 * span)
+        in_window = ts > ts[..., -1:] - window + 0.5 * delta
+        ok = jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & \
+            jnp.all(jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1)
+        finite = jnp.all(jnp.isfinite(xs), axis=(-2, -1))
+        return finite & jnp.all(ok | ~in_window, axis=-1)

@@ -9,7 +9,8 @@ import numpy as np
 __all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "save_figure"]
 
 _UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
-          "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s"}
+          "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s",
+          "theta1": "rad", "theta2": "rad", "theta1_dot": "rad/s", "theta2_dot": "rad/s"}
 
 
 def _figure(nrows, ncols, size):
@@ -38,8 +39,9 @@ def plot_rollouts(
     ----------
     traj : Trajectory
         Batched: ``xs`` (B, T+1, n), ``us`` (B, T, m), ``ts`` (B, T+1) or (T+1,).
-    plant : Plant
-        For state names and the angle index.
+    plant : plant
+        For the state names and the angles (every angle of the plant is
+        drawn in the top panel, one line style per angle).
     labels : sequence of str
         One legend entry per rollout.
     title : str, optional
@@ -58,6 +60,8 @@ def plot_rollouts(
     -------
     matplotlib.figure.Figure
     """
+    from .plants.base import describe
+
     xs, us = np.asarray(traj.xs), np.asarray(traj.us)
     ts = np.asarray(traj.ts)
     if xs.ndim == 2:
@@ -65,16 +69,27 @@ def plot_rollouts(
     ts = np.broadcast_to(ts, xs.shape[:2])
     if len(labels) != xs.shape[0]:
         raise ValueError(f"labels: need {xs.shape[0]} labels, got {len(labels)}")
-    ia = plant.angle_index
-    other = second_state if second_state is not None else (1 - ia if ia in (0, 1) else 0)
-    names = plant.state_names
+    info = describe(plant)
+    angles = info.angle_indices or (0,)
+    n_q = info.state_dim // 2
+    if second_state is not None:
+        other = second_state
+    else:
+        positions = [i for i in range(max(n_q, 1)) if i not in angles]
+        other = positions[0] if positions else (info.rate_indices[0] if info.rate_indices else 0)
+    names = getattr(plant, "state_names", None) or tuple(f"x{i}" for i in range(info.state_dim))
     fig, axes = _figure(3, 1, (7.0, 7.5))
     ax_th, ax_x, ax_u = axes[:, 0]
+    styles = ("-", "--", ":", "-.")
     for i, label in enumerate(labels):
-        ax_th.plot(ts[i], np.rad2deg(xs[i, :, ia]), label=label, lw=1.2)
-        ax_x.plot(ts[i], xs[i, :, other], lw=1.2)
-        ax_u.plot(ts[i, :-1], us[i, :, 0], lw=1.0)
-    ax_th.set_ylabel(f"{names[ia]} [deg]")
+        colour = f"C{i % 10}"
+        for k, ia in enumerate(angles):
+            ax_th.plot(ts[i], np.rad2deg(xs[i, :, ia]), styles[k % len(styles)], color=colour, lw=1.2,
+                       label=label if k == 0 else None)
+        ax_x.plot(ts[i], xs[i, :, other], color=colour, lw=1.2)
+        ax_u.plot(ts[i, :-1], us[i, :, 0], color=colour, lw=1.0)
+    angle_names = ", ".join(names[ia] + (f" ({styles[k]})" if len(angles) > 1 else "") for k, ia in enumerate(angles))
+    ax_th.set_ylabel(f"{angle_names} [deg]")
     ax_x.set_ylabel(f"{names[other]} [{_UNITS.get(names[other], '')}]")
     ax_u.set_ylabel(input_label)
     ax_u.set_xlabel("t [s]")

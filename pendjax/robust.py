@@ -5,8 +5,10 @@ into chunks of ``chunk_size`` rollouts so memory stays bounded for any batch
 size, each chunk split over the local devices as
 :func:`pendjax.simulate_batch` does (``shard``; on CPU,
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` makes N devices, and the
-``pendjax`` command sets it). Success is judged on the *hard* closed loop: the pendulum
-within ``angle_tol`` of upright, and slow, over the last ``window`` samples.
+``pendjax`` command sets it). Success is judged on the *hard* closed loop by a
+criterion stated for any plant (:class:`~pendjax.metrics.Upright`: every
+pendulum angle near upright and slow over the last seconds). Plants and
+controllers are read through their protocols, so a user's own pass as ours do.
 """
 
 from __future__ import annotations
@@ -20,8 +22,10 @@ import jax.numpy as jnp
 import numpy as np
 
 from . import metrics
-from .sim import Impulse, Pulse, Step, simulate_batch
-from .sim.rollout import n_steps_for
+from .plants.base import describe
+from .signals import Impulse, Pulse, Step, Zero
+from .sim import simulate_batch
+from .sim.trajectory import n_steps_for
 
 __all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "BasinResult", "basin",
            "MarginResult", "disturbance_margin", "initial_margin", "sampling_sweep"]
@@ -35,16 +39,16 @@ class Outcome(NamedTuple):
     final_state: jax.Array
 
 
-def _summarise(traj, angle_index, rate_index, angle_tol, rate_tol, window):
-    theta = metrics.wrap_angle(traj.xs[..., angle_index])
-    ok = metrics.upright_at_end(traj.xs, angle_index, rate_index, angle_tol=angle_tol, rate_tol=rate_tol,
-                                window=window)
-    return Outcome(ok, metrics.itae(traj.ts, theta), traj.xs[..., -1, :])
+def _summarise(traj, plant, criterion: metrics.Upright) -> Outcome:
+    """Success by ``criterion`` and the ITAE of the wrapped angle error (all the plant's angles)."""
+    angles, _ = criterion.indices(plant)
+    return Outcome(criterion(traj, plant), metrics.itae(traj.ts, metrics.angle_error(traj.xs, angles)),
+                   traj.xs[..., -1, :])
 
 
 def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
                    disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
-                   shard=None, angle_tol=0.05, rate_tol=0.5, window_s=0.5, record_every=10,
+                   shard=None, angle_tol=0.05, rate_tol=0.5, window_s=0.5, success=None, record_every=10,
                    progress=False, dtype=None) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
@@ -52,42 +56,40 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     be 0. The trajectory is recorded every ``record_every`` steps (the
     success window and ITAE use that resolution) and dropped after each
     chunk, so memory is ``O(chunk_size · steps / record_every)`` whatever the
-    batch. ``dtype`` (e.g. ``jnp.float32``) sets the rollout precision;
-    ``shard`` (True, False, or None: automatic, as
-    :func:`~pendjax.simulate_batch`) splits each chunk over the local devices; ``progress`` shows
-    a bar over the chunks.
+    batch. ``success`` is the criterion (:class:`~pendjax.metrics.Upright`;
+    default: every angle of the plant within ``angle_tol`` rad and its rate
+    within ``rate_tol`` rad/s over the last ``window_s`` s). ``dtype`` (e.g.
+    ``jnp.float32``) sets the rollout precision; ``shard`` (True, False, or
+    None: automatic, as :func:`~pendjax.simulate_batch`) splits each chunk
+    over the local devices; ``progress`` shows a bar over the chunks.
 
     Returns
     -------
     Outcome
-        ``success`` (B,) bool, ``itae`` (B,) of the wrapped angle, ``final_state`` (B, n).
+        ``success`` (B,) bool, ``itae`` (B,) of the wrapped angle error, ``final_state`` (B, n).
     """
-    axes = dict(plant=plant_axis, controller=controller_axis, x0=x0_axis, disturbance=disturbance_axis)
-    for name, a in axes.items():
+    from .sim.batch import batch_parts, batch_size
+
+    axes = (plant_axis, controller_axis, x0_axis, disturbance_axis)
+    for name, a in zip(("plant", "controller", "x0", "disturbance"), axes):
         if a not in (None, 0):
             raise ValueError(f"{name}_axis must be None or 0, got {a}")
-    sizes = set()
-    for arg, a, scalars_shared in ((plant, plant_axis, True), (controller, controller_axis, False),
-                                   (x0, x0_axis, False), (disturbance, disturbance_axis, True)):
-        if a == 0:
-            for leaf in jax.tree.leaves(arg):
-                if not (scalars_shared and jnp.ndim(leaf) == 0):
-                    sizes.add(int(jnp.shape(leaf)[0]))
-    if len(sizes) != 1:
-        raise ValueError(f"the batched arguments must share one batch size, got sizes {sorted(sizes)}")
-    B = sizes.pop()
+    if all(a is None for a in axes):
+        raise ValueError("evaluate_batch: batch at least one of plant, controller, x0, disturbance (axis 0)")
+    x0 = jnp.asarray(x0)
+    dist = Zero() if disturbance is None else disturbance
+    parts = batch_parts((plant, controller, x0, dist), axes)
+    B = batch_size(parts, axes)
+    criterion = success if success is not None else metrics.Upright(angle_tol, rate_tol, window_s)
+    criterion.indices(plant)  # a clear error now, not after the rollouts
     n_steps = n_steps_for(duration, dt)
     record_every = max(1, min(record_every, n_steps))
     while n_steps % record_every:
         record_every -= 1
-    window = max(1, int(round(window_s / (dt * record_every))))
-    ia = plant.angle_index
-    ir = ia + plant.state_dim // 2
 
-    def take(tree, axis, lo, hi, scalars_shared):
-        if axis is None:
-            return tree
-        return jax.tree.map(lambda l: l if (scalars_shared and jnp.ndim(l) == 0) else l[lo:hi], tree)
+    def take(part, lo, hi):
+        leaves, treedef, flags = part
+        return treedef.unflatten([leaf[lo:hi] if f else leaf for leaf, f in zip(leaves, flags)])
 
     chunk_size = max(1, int(chunk_size))
     pieces = []
@@ -98,12 +100,11 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
         starts = tqdm(starts, desc="rollouts", unit="chunk")
     for lo in starts:
         hi = min(B, lo + chunk_size)
-        args = [take(plant, plant_axis, lo, hi, True), take(controller, controller_axis, lo, hi, False),
-                take(x0, x0_axis, lo, hi, False), take(disturbance, disturbance_axis, lo, hi, True)]
+        args = [take(part, lo, hi) for part in parts]
         traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
                               x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
                               n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype, shard=shard)
-        out = _summarise(traj, ia, ir, angle_tol, rate_tol, window)
+        out = _summarise(traj, plant, criterion)
         pieces.append(jax.tree.map(np.asarray, out))
     return Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
 
@@ -203,21 +204,28 @@ class BasinResult:
 
 
 def basin(plant, controller, *, theta_range=(-0.6, 0.6), theta_dot_range=(-3.0, 3.0), resolution=64,
-          base_state=None, **evaluate_kw) -> BasinResult:
-    """Basin of attraction over a (θ, θ̇) grid, all points in one chunked batch.
+          base_state=None, axes=None, **evaluate_kw) -> BasinResult:
+    """Basin of attraction over a grid of two initial states, all points in one chunked batch.
 
+    ``axes = (i, j)`` are the state indices of the grid (default: the
+    plant's first angle and its rate, so the grid is (θ, θ̇));
     ``base_state`` fixes the other states (default zeros). ``resolution`` is
     an int (square grid) or ``(n_theta, n_theta_dot)``.
     """
+    info = describe(plant)
+    if axes is None:
+        if not info.angle_indices:
+            raise ValueError(f"basin: {info.name} declares no angle_indices; give axes=(i, j)")
+        axes = (info.angle_indices[0], info.rate_indices[0])
+    ia, ir = (int(a) for a in axes)
     n_t, n_w = (resolution, resolution) if isinstance(resolution, int) else resolution
     theta = np.linspace(*theta_range, n_t)
     theta_dot = np.linspace(*theta_dot_range, n_w)
     T, W = np.meshgrid(theta, theta_dot)
-    base = np.zeros(plant.state_dim) if base_state is None else np.asarray(base_state, float)
+    base = np.zeros(info.state_dim) if base_state is None else np.asarray(base_state, float)
     x0 = np.tile(base, (T.size, 1))
-    ia = plant.angle_index
     x0[:, ia] = T.reshape(-1)
-    x0[:, ia + plant.state_dim // 2] = W.reshape(-1)
+    x0[:, ir] = W.reshape(-1)
     out = evaluate_batch(plant, controller, jnp.asarray(x0), x0_axis=0, **evaluate_kw)
     return BasinResult(theta, theta_dot, out.success.reshape(T.shape))
 
@@ -320,9 +328,12 @@ def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iter
     vectorised over the batch of controllers, as :func:`disturbance_margin`.
     """
     _check_margin_args(high, iterations, scan)
-    d = np.zeros(plant.state_dim)
+    info = describe(plant)
+    d = np.zeros(info.state_dim)
     if direction is None:
-        d[plant.angle_index] = 1.0
+        if not info.angle_indices:
+            raise ValueError(f"initial_margin: {info.name} declares no angle_indices; give a direction")
+        d[info.angle_indices[0]] = 1.0
     else:
         d = np.asarray(direction, float)
     B = int(jnp.shape(jax.tree.leaves(controller)[0])[0]) if controller_axis == 0 else 1

@@ -38,7 +38,7 @@ print(json.dumps({"devices": len(jax.devices()), "dtype": dtype, "shard": shard,
 
 
 def main(argv=None):
-    from pendjax import io
+    from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench basin", description=__doc__.splitlines()[0])
     p.add_argument("--resolution", type=int, default=512)

@@ -87,7 +87,7 @@ def run(n_weights: int, repeats: int, loop_sample: int) -> dict:
 
 
 def main(argv=None):
-    from pendjax import io
+    from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench design", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("results") / "bench_design.json")

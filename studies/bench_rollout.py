@@ -274,7 +274,7 @@ def _print(rows, grads, checks):
 
 
 def main(argv=None):
-    from pendjax import io
+    from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("results") / "bench_rollout.json")

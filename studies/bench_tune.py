@@ -23,10 +23,10 @@ def run(batch: int, steps: int, horizon: float) -> dict:
     import optax
 
     from pendjax.cli import DEFAULT_TUNE
-    from pendjax.tune import TuneConfig, build_problem
+    from pendjax.tune import TuneConfig
 
     cfg = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=batch, horizon=horizon))
-    problem = build_problem(cfg)
+    problem = cfg.problem()
     params = problem.family.init(**cfg.init)
     opt = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(cfg.lr))
     rows = {}
@@ -66,7 +66,7 @@ def run(batch: int, steps: int, horizon: float) -> dict:
 
 
 def main(argv=None):
-    from pendjax import io
+    from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench tune", description=__doc__.splitlines()[0])
     p.add_argument("--out", type=Path, default=Path("results") / "bench_tune.json")

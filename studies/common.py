@@ -57,8 +57,9 @@ def held_out(problem, controllers: dict, smooth: dict | None = None) -> dict:
     return {label: evaluate(problem, c, smooth.get(label, c), x_test, plants_test) for label, c in controllers.items()}
 
 
-def tune_against(config, classical: dict, progress: bool = True):
-    """Tune ``config`` and evaluate the tuned design beside the ``classical`` hard controllers.
+def tune_against(problem, classical: dict, progress: bool = True, **tune_kw):
+    """Tune ``problem`` (a Problem or a TuneConfig) and evaluate the tuned design beside the ``classical``
+    hard controllers.
 
     Every design is evaluated on the same held-out states (and plants), with
     hard saturation, sign and switching.
@@ -69,11 +70,10 @@ def tune_against(config, classical: dict, progress: bool = True):
     metrics : dict
         label -> held-out metrics; the tuned design is ``"tuned"``.
     """
-    from pendjax.tune import build_problem, tune
+    from pendjax.tune import tune
 
-    result = tune(config, progress=progress)
-    problem = build_problem(config)
-    metrics = held_out(problem, {"tuned": result.controller(smooth=False), **classical},
+    result = tune(problem, progress=progress, **tune_kw)
+    metrics = held_out(result.problem, {"tuned": result.controller(smooth=False), **classical},
                        smooth={"tuned": result.controller(smooth=True)})
     return result, metrics
 
@@ -99,7 +99,7 @@ def metrics_table(metrics: dict, rows=METRIC_ROWS) -> str:
 
 def write_outputs(out: Path, name: str, *, config: dict, text: str, summary: dict, quick: bool) -> None:
     """``table.md`` (the study's tables and findings) and ``summary.json`` with config, versions and x64 flag."""
-    from pendjax import io
+    from pendjax import storage as io
 
     io.save_text(out / "table.md", text)
     io.save_json(out / "summary.json", {"study": name, "quick": quick, "config": config, **summary,

@@ -94,20 +94,20 @@ def tuning(quick: bool, progress: bool) -> dict:
     """Poles tuned per range and for the whole range, each validated against the document's fixed designs."""
     from pendjax.controllers import presets as P
     from pendjax.studies.common import held_out
-    from pendjax.tune import build_problem, tune
+    from pendjax.tune import tune
 
     classical = {f"poles at {s:g}": P.pole_placement_000(s) for s in DOC_BEST}
     tuned, starts = {}, {}
     for name, (lo, hi) in RANGES.items():
         # Start from whichever fixed design does best on a training draw (never the held-out set).
-        probe = build_problem(_config(lo, hi, -10.0, quick, test_seed=99))
+        probe = _config(lo, hi, -10.0, quick, test_seed=99).problem()
         scores = held_out(probe, classical)
         start = min(DOC_BEST, key=lambda s: scores[f"poles at {s:g}"]["objective_hard"])
         starts[name] = start
         tuned[name] = tune(_config(lo, hi, start, quick), progress=progress)
     table = {}
     for name, (lo, hi) in RANGES.items():
-        problem = build_problem(_config(lo, hi, -10.0, quick))
+        problem = _config(lo, hi, -10.0, quick).problem()
         designs = {f"tuned for {name}": tuned[name].controller(smooth=False)}
         if name != WHOLE:
             designs[f"tuned for {WHOLE}"] = tuned[WHOLE].controller(smooth=False)

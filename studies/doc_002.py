@@ -102,10 +102,9 @@ def tuning(quick: bool, progress: bool) -> dict:
     import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.studies.common import tune_against
-    from pendjax.tune import build_problem
 
     config = _config(quick)
-    fam = build_problem(config).family
+    fam = config.problem().family
     classical = {"SMC λ = 3, ε = 0.7 (document)": fam.build(fam.init(), smooth=False),
                  "FL K1 = K2 = 20 (document)": pj.Sampled(P.fl_002(), PERIOD)}
     result, metrics = tune_against(config, classical, progress=progress)

@@ -78,10 +78,9 @@ def _config(quick: bool):
 
 def tuning(quick: bool, progress: bool) -> dict:
     from pendjax.studies.common import tune_against
-    from pendjax.tune import build_problem
 
     config = _config(quick)
-    fam = build_problem(config).family
+    fam = config.problem().family
     classical = {"k = 50, n = 0.5 (fixed)": fam.build(fam.init(**config.init), smooth=False)}
     result, metrics = tune_against(config, classical, progress=progress)
     return {"result": result, "metrics": metrics, "config": config}

@@ -67,7 +67,7 @@ def _designs(name: str, problem) -> dict:
 
 def run(quick: bool = False, progress: bool = True) -> dict:
     from pendjax.studies.common import held_out
-    from pendjax.tune import build_problem, tune
+    from pendjax.tune import tune
 
     start = time.perf_counter()
     names = ("000", "004") if quick else tuple(PLANTS)
@@ -75,10 +75,10 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     for name in names:
         config = _config(name, quick)
         result = tune(config, progress=progress)
-        problem = build_problem(config)
+        problem = config.problem()
         designs = {"tuned": result.controller(smooth=False), **_designs(name, problem)}
         nominal = held_out(problem, designs, smooth={"tuned": result.controller(smooth=True)})
-        perturbed = held_out(build_problem(_config(name, quick, PLANTS[name]["spreads"], test_seed=7)), designs)
+        perturbed = held_out(_config(name, quick, PLANTS[name]["spreads"], test_seed=7).problem(), designs)
         out[name] = {"result": result, "nominal": nominal, "perturbed": perturbed, "config": config}
     return {"plants": out, "elapsed_s": time.perf_counter() - start}
 
@@ -150,10 +150,9 @@ def figures(r, out: Path, quick: bool):
 
     import pendjax as pj
     from pendjax.studies.common import animation
-    from pendjax.tune import build_problem
 
     v = r["plants"]["000"]
-    problem = build_problem(v["config"])
+    problem = v["config"].problem()
     designs = {"LQR tuned": v["result"].controller(smooth=False), **_designs("000", problem)}
     designs.pop("Bryson's rule (start)")
     x0 = jnp.array([0.0, np.deg2rad(28.0), 0.0, 0.0])

@@ -69,7 +69,7 @@ def run(quick: bool = False) -> dict:
 
 
 def main(argv=None) -> dict:
-    from pendjax import io, plots
+    from pendjax import plots, storage as io
     from pendjax.studies.common import markdown_table, parser
 
     args = parser("robustness", __doc__.splitlines()[0]).parse_args(argv)

@@ -330,7 +330,7 @@ def test_state_feedback_follows_a_step_reference():
     from pendjax.design import lqr
 
     K = lqr(A, B, np.diag([10.0, 10.0, 1.0, 1.0]), np.eye(1)).K
-    ref = Step(before=jnp.zeros(4), after=jnp.array([1.0, 0.0, 0.0, 0.0]), time=1.0)
+    ref = Step(jnp.array([1.0, 0.0, 0.0, 0.0]), start=1.0, before=jnp.zeros(4))
     traj = pj.simulate(plant, StateFeedback(K=K, x_ref=ref), jnp.zeros(4), duration=20.0)
     assert float(jnp.max(jnp.abs(traj.xs[:1000, 0]))) < 1e-12  # nothing before the step
     assert float(traj.final_state[0]) == pytest.approx(1.0, abs=1e-2)

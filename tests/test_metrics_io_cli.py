@@ -6,7 +6,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pendjax import io as pio
+from pendjax import storage as pio
 from pendjax import metrics
 from pendjax.cli import main
 

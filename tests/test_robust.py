@@ -29,8 +29,7 @@ def test_vmapped_monte_carlo_equals_a_python_loop_over_the_same_draws():
     for i in range(24):
         p = plant.replace(m=float(mc.parameters["m"][i]), l=float(mc.parameters["l"][i]))
         traj = pj.simulate(p, CTRL, x0, duration=2.0, save_every=10)
-        ok = robust._summarise(jax.tree.map(lambda a: a[None], traj), 1, 3, 0.05, 0.5, 50)
-        assert bool(ok.success[0]) == bool(mc.outcome.success[i])
+        assert _upright_numpy(traj.xs, 1, 3, 50) == bool(mc.outcome.success[i])
         np.testing.assert_allclose(mc.outcome.final_state[i], traj.final_state, rtol=1e-9, atol=1e-11)
     assert mc.worst[0]["success"] is False and set(mc.worst[0]) >= {"m", "l", "itae"}
 
@@ -62,6 +61,14 @@ def test_basin_of_the_000_design_agrees_with_scipy_at_sampled_points():
         assert ok == bool(res.success[j, i]), (res.theta[i], res.theta_dot[j])
 
 
+def _upright_numpy(xs, ia, ir, window):
+    """The success rule, written out independently: finite, and |wrap θ| < 0.05, |θ̇| < 0.5 over the last samples."""
+    xs = np.asarray(xs)
+    tail = xs[-window:]
+    wrapped = (tail[:, ia] + np.pi) % (2 * np.pi) - np.pi
+    return bool(np.all(np.isfinite(xs)) and np.all(np.abs(wrapped) < 0.05) and np.all(np.abs(tail[:, ir]) < 0.5))
+
+
 def test_disturbance_margins_are_bracketed_by_separate_rollouts():
     plant = cartpole_000()
     ctrls = pj.stack([presets.pole_placement_000(p) for p in (-5.0, -10.0, -15.0)])
@@ -72,8 +79,7 @@ def test_disturbance_margins_are_bracketed_by_separate_rollouts():
         for mag, should in ((m.survives[i], True), (m.fails[i], False)):
             traj = pj.simulate(plant, presets.pole_placement_000(pole), plant.upright(), duration=3.0,
                                disturbance=pj.Pulse(float(mag), 0.5, 0.1), save_every=10)
-            out = robust._summarise(jax.tree.map(lambda a: a[None], traj), 1, 3, 0.05, 0.5, 50)
-            assert bool(out.success[0]) == should, (pole, mag)
+            assert _upright_numpy(traj.xs, 1, 3, 50) == should, (pole, mag)
         assert m.fails[i] - m.survives[i] <= 2.0 / 16 / 2**10 + 1e-12
 
 
@@ -87,19 +93,19 @@ def test_margin_is_the_recovering_interval_from_zero_not_an_island():
     probes = np.array([0.25, 0.5, 0.75, 1.0]) * m.survives[0]
     traj = pj.simulate_batch(wheel, law, jnp.array([[a, 0.0, 0.0, 0.0] for a in [*probes, m.fails[0], 1.5]]),
                              duration=4.0, save_every=10)
-    ok = np.asarray(robust._summarise(traj, 0, 2, 0.05, 0.5, 50).success)
-    assert ok[:4].all() and not ok[4]
+    ok = [_upright_numpy(xs, 0, 2, 50) for xs in np.asarray(traj.xs)]
+    assert all(ok[:4]) and not ok[4]
     assert ok[5]  # the island a plain bisection on [0, 3] would have reported
 
 
 def _program_bytes(batch, n_steps, layout="components"):
     """Argument + output + temporary bytes of the compiled batched rollout (XLA's own accounting),
     in the layout ``simulate_batch`` picks for this case, on one device."""
-    from pendjax.sim import NoDisturbance
-    from pendjax.sim.rollout import _batch_jit
+    from pendjax.signals import Zero
+    from pendjax.sim.batch import _batch_jit
 
     x0 = jax.ShapeDtypeStruct((batch, 4), jnp.float64)
-    compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, NoDisturbance(), 0.0, axes=(None, None, 0, None),
+    compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, Zero(), 0.0, axes=(None, None, 0, None),
                                 dtype=jnp.dtype("float64"), dt=1e-3, n_steps=n_steps, method="rk4",
                                 checkpoint=False, save_every=1, fast_trig=True, shards=1,
                                 layout=layout).compile()

@@ -231,8 +231,10 @@ def test_nonfinite_result_warns():
         (dict(method="rk45"), "method must be one of"),
         (dict(plant=cartpole_000().replace(m=-1.0)), r"CartPole\.m"),
         (dict(controller=pj.Sampled(pj.StateFeedback(K=jnp.zeros((1, 4))), 0.0105)), "whole multiple of dt"),
-        (dict(controller="lqr"), "controller must be a pendjax Controller"),
-        (dict(disturbance=lambda t: 0.0), "disturbance must be a pendjax Disturbance"),
+        (dict(controller="lqr"), "controller must be a controller"),
+        (dict(controller=lambda x: -x[1]), r"wrap it: pendjax\.controllers\.Policy"),
+        (dict(plant="000"), "plant must be a plant"),
+        (dict(disturbance=3.0), "disturbance must be a signal"),
     ],
 )
 def test_bad_inputs_raise_clear_errors(kwargs, match):

@@ -5,7 +5,7 @@ import io
 
 import numpy as np
 
-from pendjax import io as pio
+from pendjax import storage as pio
 
 
 def _run(module, tmp_path):

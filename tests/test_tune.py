@@ -12,7 +12,7 @@ import pytest
 
 import pendjax as pj
 from pendjax.cli import DEFAULT_TUNE
-from pendjax.tune import CheckpointError, ConfigError, TuneConfig, aggregate, build_problem, tune
+from pendjax.tune import CheckpointError, ConfigError, TuneConfig, aggregate, tune
 
 SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkpoint_every=4)
 
@@ -20,8 +20,8 @@ SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkp
 def test_tuning_loss_gradient_matches_central_differences():
     for family, init in (("lqr", {}), ("poles", {"poles": [-3.0, -4.0, -5.0, -6.0]})):
         cfg = TuneConfig.from_dict(dict(family=family, init=init, horizon=0.5))
-        problem = build_problem(cfg)
-        params = problem.family.init(**cfg.init)
+        problem = cfg.problem()
+        params = problem.start
         x0 = problem.sample_x0(jax.random.PRNGKey(0), 8)
         loss = jax.jit(problem.loss)
         grads = jax.grad(problem.loss)(params, x0)
@@ -59,24 +59,46 @@ def test_000_lqr_tuning_beats_the_documents_best_poles(tmp_path):
         assert (tmp_path / name).stat().st_size > 100
 
 
-def test_injected_nan_gradient_is_rejected_and_counted():
-    cfg = TuneConfig.from_dict(dict(SMALL, nan_steps=[3, 7]))
-    result = tune(cfg, progress=False)
-    assert result.n_rejected == 2
-    assert [h["accepted"] for h in result.history].count(False) == 2
-    assert not result.history[3]["accepted"] and not result.history[7]["accepted"]
+class _SometimesNaN:
+    """A user's initial-state sampler that returns NaN states for some keys (a broken data source)."""
+
+    def __init__(self, box, p):
+        self.box, self.p = box, p
+
+    def __call__(self, key, n):
+        x = self.box(key, n)
+        return jnp.where(jax.random.uniform(jax.random.fold_in(key, 99)) < self.p, jnp.nan, x)
+
+
+def test_non_finite_steps_are_rejected_and_counted_whatever_the_cause():
+    """A sampler that poisons some batches: exactly those steps are rejected, the parameters stay where
+    they were (seen by the callback), and later steps go on from the last good parameters."""
+    import dataclasses
+
+    problem = TuneConfig.from_dict(SMALL).problem()
+    problem = dataclasses.replace(problem, initial_states=_SometimesNaN(problem.initial_states, 0.3))
+    poisoned = {s + 1 for s in range(SMALL["steps"]) if not np.all(np.isfinite(np.asarray(problem.train_batch(s)[0])))}
+    assert 1 <= len(poisoned) < SMALL["steps"]
+    seen = []
+    result = tune(problem, steps=SMALL["steps"], eval_every=6, progress=False,
+                  callback=lambda info: seen.append((info.step, info.accepted, jax.tree.map(np.asarray, info.params))))
+    assert result.n_rejected == len(poisoned)
+    assert {h["step"] for h in result.history if not h["accepted"]} == poisoned
+    assert all(h["loss"] is None for h in result.history if not h["accepted"])
+    for (step, accepted, params), (_, _, before) in zip(seen[1:], seen[:-1]):
+        if not accepted:
+            for k in params:
+                np.testing.assert_array_equal(params[k], before[k])
     assert all(np.all(np.isfinite(np.asarray(v))) for v in result.params.values())
-    clean = tune(TuneConfig.from_dict(SMALL), progress=False)
-    # A rejected step leaves the parameters where they were.
-    assert result.history[3]["loss"] == pytest.approx(clean.history[3]["loss"])
 
 
 def test_checkpoint_resume_equals_an_uninterrupted_run(tmp_path):
     cfg = TuneConfig.from_dict(SMALL)
-    full = tune(cfg, tmp_path / "full", progress=False)
+    full = tune(cfg, out=tmp_path / "full", progress=False)
     part = tmp_path / "part"
-    tune(cfg, part, progress=False, stop_after=5)  # the checkpoint of step 4 is on disk
-    resumed = tune(cfg, part, resume=True, progress=False)
+    # Interrupted by the callback after step 5 (it checkpoints before stopping).
+    tune(cfg, out=part, progress=False, callback=lambda info: info.step >= 5)
+    resumed = tune(cfg, out=part, resume=True, progress=False)
     for k in full.params:
         np.testing.assert_array_equal(np.asarray(resumed.params[k]), np.asarray(full.params[k]))
     assert [h["step"] for h in resumed.history] == list(range(1, cfg.steps + 1))
@@ -89,7 +111,7 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     base = [sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", *sets]
     full, killed = tmp_path / "full", tmp_path / "killed"
     # The uninterrupted reference runs here, in-process, with the CLI's configuration.
-    tune(TuneConfig.from_dict(dict(DEFAULT_TUNE, **settings)), full, progress=False)
+    tune(TuneConfig.from_dict(dict(DEFAULT_TUNE, **settings)), out=full, progress=False)
     proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = killed / "checkpoint.npz"
     deadline = time.time() + 120
@@ -113,17 +135,17 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
 
 def test_existing_corrupt_or_mismatched_checkpoints_are_clear_errors(tmp_path):
     cfg = TuneConfig.from_dict(dict(SMALL, steps=4))
-    tune(cfg, tmp_path, progress=False)
+    tune(cfg, out=tmp_path, progress=False)
     with pytest.raises(CheckpointError, match="exists: pass resume=True"):
-        tune(cfg, tmp_path, progress=False)
+        tune(cfg, out=tmp_path, progress=False)
     other = TuneConfig.from_dict(dict(SMALL, steps=4, lr=0.01))
     with pytest.raises(CheckpointError, match=r"different configuration \(differs in \['lr'\]\)"):
-        tune(other, tmp_path, resume=True, progress=False)
+        tune(other, out=tmp_path, resume=True, progress=False)
     ckpt = tmp_path / "checkpoint.npz"
     before = ckpt.read_bytes()
     ckpt.write_bytes(before[: len(before) // 2])
     with pytest.raises(CheckpointError, match="corrupt checkpoint"):
-        tune(cfg, tmp_path, resume=True, progress=False)
+        tune(cfg, out=tmp_path, resume=True, progress=False)
     assert len(ckpt.read_bytes()) == len(before) // 2  # left untouched
 
 
@@ -143,9 +165,9 @@ def test_bad_configs_are_rejected_naming_the_key(raw, key):
 
 def test_bad_init_is_a_config_error():
     with pytest.raises(ConfigError, match="init"):
-        build_problem(TuneConfig.from_dict({"family": "poles", "init": {"poles": [1.0, -1.0, -2.0, -3.0]}}))
+        TuneConfig.from_dict({"family": "poles", "init": {"poles": [1.0, -1.0, -2.0, -3.0]}}).problem()
     with pytest.raises(ConfigError, match="init"):
-        build_problem(TuneConfig.from_dict({"family": "lqr", "init": {"weights": [1.0]}}))
+        TuneConfig.from_dict({"family": "lqr", "init": {"weights": [1.0]}}).problem()
 
 
 def test_cli_rejects_a_bad_toml_config(tmp_path, capsys):
@@ -165,10 +187,10 @@ def test_004_pole_family_with_a_complex_pair_reproduces_the_placed_gain():
 
     cfg = TuneConfig.from_dict(dict(plant="004", family="poles", u_max=50.0, x0_low=[-0.3, 0, 0, 0],
                                     x0_high=[0.3, 0, 0, 0], init={"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}))
-    problem = build_problem(cfg)
+    problem = cfg.problem()
     fam = problem.family
     assert (fam.n_real, fam.n_pairs) == (2, 1)
-    assert problem.objective.angle_index == 0  # θ_p of the wheel pendulum, from the plant
+    assert problem.success.indices(problem.plant) == ((0,), (2,))  # θ_p of the wheel pendulum, from the plant
     A, B = pj.linearize(problem.plant)
     K = place(A, B, np.array([-3.9, -0.05, -3.9 + 8.65j, -3.9 - 8.65j]))
     np.testing.assert_allclose(np.asarray(fam.gain(fam.init(**cfg.init))), np.asarray(K), rtol=1e-9)
@@ -181,7 +203,7 @@ def test_004_pole_family_with_a_complex_pair_reproduces_the_placed_gain():
 ])
 def test_bad_pole_and_plant_configs_are_named(raw, match):
     with pytest.raises(ConfigError, match=match):
-        build_problem(TuneConfig.from_dict(raw))
+        TuneConfig.from_dict(raw).problem()
 
 
 def test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants():
@@ -195,7 +217,7 @@ def test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants():
     nominal = tune(TuneConfig.from_dict(base), progress=False)
     robust = tune(TuneConfig.from_dict(dict(base, plant_spreads=spreads, objective={"aggregate": "cvar", "alpha": 0.8})),
                   progress=False)
-    problem = build_problem(TuneConfig.from_dict(dict(base, plant_spreads=spreads, test_seed=7)))
+    problem = TuneConfig.from_dict(dict(base, plant_spreads=spreads, test_seed=7)).problem()
     x, plants = problem.test_set()
     fam = problem.family
     m = {name: evaluate(problem, fam.build(r.params, False), fam.build(r.params, True), x, plants)

@@ -1,19 +1,20 @@
 """Control laws as pure, differentiable pytrees, and the source documents' designs as presets."""
 
 from . import presets
-from .base import Controller, Sampled
+from .base import Controller, Sampled, as_controller
 from .cartpole_laws import FeedbackLinearization, SlidingMode
 from .hybrid import AngleSwitch, EnergySupervisor
 from .observer_feedback import ObserverFeedback
+from .policy import Policy
 from .predictive import PredictiveControl
 from .reaction_wheel import UpDownSwitch, friction_compensation
-from .references import Constant, Reference, SmoothStep, Step
+from ..signals import Constant, Signal, SmoothStep, Step
 from .state_feedback import StateFeedback
 from .swing_up import BangBang, EnergySwingUp, SpeedGradient, force_for_acceleration
 
 __all__ = [
-    "Controller", "Sampled", "StateFeedback", "SlidingMode", "FeedbackLinearization",
+    "Controller", "Sampled", "as_controller", "Policy", "StateFeedback", "SlidingMode", "FeedbackLinearization",
     "BangBang", "EnergySwingUp", "SpeedGradient", "force_for_acceleration",
     "AngleSwitch", "EnergySupervisor", "ObserverFeedback", "UpDownSwitch", "friction_compensation",
-    "PredictiveControl", "Reference", "Constant", "Step", "SmoothStep", "presets",
+    "PredictiveControl", "Signal", "Constant", "Step", "SmoothStep", "presets",
 ]

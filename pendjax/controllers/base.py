@@ -12,6 +12,10 @@ two modes, chosen by its ``period``:
 
 Controllers see the full plant state ``x``; those that use only measurements
 apply their own output map to it, which keeps the interface one function.
+
+This is a protocol, not a class hierarchy: any pytree with ``output`` (or
+``update`` and a ``period``) is a controller; :func:`as_controller` supplies
+the defaults of :class:`Controller` to objects that do not subclass it.
 """
 
 from __future__ import annotations
@@ -22,9 +26,9 @@ from typing import Any, Optional
 import jax
 import jax.numpy as jnp
 
-from .._pytree import check_fields, pytree_dataclass, static_field
+from .._pytree import check_fields, pytree_dataclass, static_field, tracing
 
-__all__ = ["Controller", "Sampled"]
+__all__ = ["Controller", "Sampled", "as_controller"]
 
 
 class Controller:
@@ -104,3 +108,66 @@ class Sampled(Controller):
 
     def output(self, t, x, z):
         return self.law.output(t, x, z)
+
+
+@pytree_dataclass
+class _Adapted(Controller):
+    """A duck-typed controller with :class:`Controller`'s defaults for what it does not define."""
+
+    law: Any
+    period: Optional[float] = static_field(None)
+
+    @property
+    def elementwise(self) -> bool:
+        return bool(getattr(self.law, "elementwise", False))
+
+    def init(self, x0):
+        return self.law.init(x0) if callable(getattr(self.law, "init", None)) else ()
+
+    def output(self, t, x, z):
+        if not callable(getattr(self.law, "output", None)):
+            raise NotImplementedError(f"{type(self.law).__name__} defines no continuous output")
+        return self.law.output(t, x, z)
+
+    def derivative(self, t, x, z, u):
+        if callable(getattr(self.law, "derivative", None)):
+            return self.law.derivative(t, x, z, u)
+        return jax.tree.map(jnp.zeros_like, z)
+
+    def update(self, t, x, z):
+        if callable(getattr(self.law, "update", None)):
+            return self.law.update(t, x, z)
+        return self.output(t, x, z), z
+
+    def check(self):
+        if callable(getattr(self.law, "check", None)) and not tracing():
+            self.law.check()
+        return self
+
+
+def as_controller(obj: Any, name: str = "controller") -> Controller:
+    """``obj`` itself if it is a :class:`Controller`, else ``obj`` with the protocol's defaults.
+
+    The protocol: ``output(t, x, z) -> u`` (a continuous law) or
+    ``update(t, x, z) -> (u, z_next)`` with a ``period`` in s (a sampled
+    one); optionally ``init(x0) -> z0``, ``derivative(t, x, z, u) -> ż`` and
+    ``check()``. A plain function of the state is not a controller: wrap it
+    in :class:`~pendjax.controllers.Policy`.
+
+    Raises
+    ------
+    ValueError
+        Naming ``name``, when ``obj`` has neither ``output`` nor ``update``.
+    """
+    if isinstance(obj, Controller):
+        return obj
+    has_output, has_update = callable(getattr(obj, "output", None)), callable(getattr(obj, "update", None))
+    if not (has_output or has_update):
+        hint = " (a function of the state? wrap it: pendjax.controllers.Policy(fn))" if callable(obj) else ""
+        raise ValueError(f"{name} must be a controller: an object with output(t, x, z) -> u, or update(t, x, z) "
+                         f"-> (u, z) and a period; got {type(obj).__name__}{hint}")
+    period = getattr(obj, "period", None)
+    if has_update and not has_output and period is None:
+        raise ValueError(f"{name} ({type(obj).__name__}) defines update() but no period: a sampled law needs "
+                         "its sampling period in s")
+    return _Adapted(obj, period)

@@ -17,7 +17,7 @@ from ..actuators import Saturation
 from ..plants.cartpole import THETA, THETA_DOT, X, X_DOT, CartPole
 from ._model import affine_split, guarded, switch
 from .base import Controller
-from .references import Reference
+from ..signals import derivatives
 
 __all__ = ["SlidingMode", "FeedbackLinearization"]
 
@@ -27,7 +27,7 @@ _SWITCHINGS = ("sign", "sat", "tanh", "smooth_sign")
 def _reference(ref, t):
     if ref is None:
         return 0.0, 0.0, 0.0
-    return ref(t), ref.rate(t), ref.accel(t)
+    return derivatives(ref, t)
 
 
 def _pendulum_terms(model, x, guard_angle):
@@ -85,7 +85,7 @@ class SlidingMode(Controller):
         surrogate of ``"sign"``.
     sharpness : float
         For ``"smooth_sign"``.
-    reference : Reference, optional
+    reference : signal, optional
         Pendulum angle reference θ_r(t) (rad); its rate and acceleration are fed forward.
     saturation : Saturation, optional
         Actuator limit.
@@ -107,7 +107,7 @@ class SlidingMode(Controller):
     eps: float = param(0.7, constraint="positive")
     switching: str = static_field("sat")
     sharpness: float = param(50.0, constraint="positive")
-    reference: Optional[Reference] = None
+    reference: Optional[object] = None
     saturation: Optional[Saturation] = None
     guard_angle: float = param(1.3962634015954636, unit="rad", constraint="positive")
     cart_loop: bool = static_field(True)
@@ -168,7 +168,7 @@ class FeedbackLinearization(Controller):
         Pendulum gains (1/s², 1/s).
     K3, K4 : float
         Cart gains (1/s², 1/s).
-    reference : Reference, optional
+    reference : signal, optional
         θ_r(t) in rad.
     feedforward : bool
         Static. Feed the reference's rate and acceleration forward (exact
@@ -184,7 +184,7 @@ class FeedbackLinearization(Controller):
     K2: float = param(20.0, unit="1/s", constraint="positive")
     K3: float = param(0.6, unit="1/s^2", constraint="nonnegative")
     K4: float = param(1.9, unit="1/s", constraint="nonnegative")
-    reference: Optional[Reference] = None
+    reference: Optional[object] = None
     feedforward: bool = static_field(True)
     saturation: Optional[Saturation] = None
     guard_angle: float = param(1.3962634015954636, unit="rad", constraint="positive")

@@ -11,7 +11,6 @@ from .._pytree import pytree_dataclass
 from ..actuators import Saturation
 from ..fastmath import matvec
 from .base import Controller
-from .references import Reference
 
 __all__ = ["StateFeedback"]
 
@@ -24,9 +23,9 @@ class StateFeedback(Controller):
     ----------
     K : array, shape (m, n) or (n,)
         Gain; a vector is a single-input gain.
-    x_ref : array (n,) or Reference, optional
+    x_ref : array (n,) or signal, optional
         Set point, constant or a function of time such as
-        :class:`~pendjax.controllers.Step` (default: the origin, upright at rest).
+        :class:`~pendjax.signals.Step` (default: the origin, upright at rest).
     saturation : Saturation, optional
         Actuator limit applied to ``u`` (default: none).
     """
@@ -39,7 +38,7 @@ class StateFeedback(Controller):
         K = jnp.atleast_2d(self.K)
         if self.x_ref is None:
             e = x
-        elif isinstance(self.x_ref, Reference):
+        elif callable(self.x_ref):
             e = x - self.x_ref(t)
         else:
             e = x - self.x_ref

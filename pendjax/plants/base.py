@@ -1,16 +1,66 @@
-"""The plant interface shared by every pendulum model."""
+"""The plant protocol, and the base class of pendjax's own plants.
+
+A plant is any pytree with
+
+* ``dynamics(x, u, disturbance) -> ẋ`` for ``x`` (n,), ``u`` (m,);
+* ``state_dim`` (or ``state_names``) and ``input_dim``;
+
+and optionally ``angle_indices`` (the pendulum angles, θ = 0 upright, that
+success criteria judge), ``rate_indices``, ``check()`` (validation at the
+Python boundary), ``energy(x)``, ``elementwise``, ``sketch(x)`` (drawing) and
+``input_label`` (the input's name and unit, for figures).
+Nothing needs to subclass :class:`Plant`; :func:`describe` reads the
+protocol of any object and says clearly what is missing.
+"""
 
 from __future__ import annotations
 
 import dataclasses
-from typing import ClassVar
+from typing import Any, ClassVar, NamedTuple
 
 import jax
 import jax.numpy as jnp
 
 from .._pytree import check_fields
 
-__all__ = ["Plant"]
+__all__ = ["Plant", "PlantInfo", "describe"]
+
+
+class PlantInfo(NamedTuple):
+    """What the simulator and the evaluations need to know of a plant (see :func:`describe`)."""
+
+    state_dim: int
+    input_dim: int
+    angle_indices: tuple
+    rate_indices: tuple
+    elementwise: bool
+    name: str
+
+
+def describe(plant: Any, name: str = "plant") -> PlantInfo:
+    """Read the plant protocol of any object; a clear ``ValueError`` naming ``name`` if it does not follow it.
+
+    ``rate_indices`` default to ``angle + n/2`` (states are positions then
+    velocities); a plant that orders its states otherwise sets them.
+    """
+    kind = type(plant).__name__
+    if not callable(getattr(plant, "dynamics", None)):
+        raise ValueError(f"{name} must be a plant: an object with dynamics(x, u, disturbance) -> x_dot "
+                         f"(and state_dim, input_dim); got {kind}")
+    n = getattr(plant, "state_dim", None)
+    if n is None and getattr(plant, "state_names", None) is not None:
+        n = len(plant.state_names)
+    m = getattr(plant, "input_dim", None)
+    for attr, v in (("state_dim", n), ("input_dim", m)):
+        if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
+            raise ValueError(f"{name} ({kind}) must have a positive integer {attr}, got {v!r}")
+    angles = tuple(int(i) for i in getattr(plant, "angle_indices", ()) or ())
+    rates = getattr(plant, "rate_indices", None)
+    rates = tuple(int(i) + n // 2 for i in angles) if rates is None else tuple(int(i) for i in rates)
+    if len(rates) != len(angles) or any(not 0 <= i < n for i in angles + rates):
+        raise ValueError(f"{name} ({kind}): angle_indices {angles} and rate_indices {rates} must be "
+                         f"as many and within the {n} states")
+    return PlantInfo(n, m, angles, rates, bool(getattr(type(plant), "elementwise", False)), kind)
 
 
 def _scalar_input(u):
@@ -34,8 +84,8 @@ class Plant:
 
     state_names: ClassVar[tuple[str, ...]] = ()
     input_dim: ClassVar[int] = 1
-    #: Index of the pendulum angle in the state vector.
-    angle_index: ClassVar[int] = 0
+    #: State indices of the pendulum angles (θ = 0 upright): what "upright" means for success.
+    angle_indices: ClassVar[tuple[int, ...]] = ()
     #: True if :meth:`dynamics` also takes a state given as a tuple of ``n``
     #: component arrays of shape (B,) and an input of shape (m, B), by
     #: elementwise operations only, and returns shape (n, B). Batched
@@ -47,6 +97,16 @@ class Plant:
     def state_dim(self) -> int:
         """Number of states ``n``."""
         return len(self.state_names)
+
+    @property
+    def angle_index(self) -> int:
+        """The first pendulum angle's index (the only one for a single pendulum)."""
+        return self.angle_indices[0]
+
+    @property
+    def rate_indices(self) -> tuple[int, ...]:
+        """The rates of :attr:`angle_indices` (positions then velocities: ``i + n/2``)."""
+        return tuple(i + self.state_dim // 2 for i in self.angle_indices)
 
     def dynamics(self, x: jax.Array, u: jax.Array, disturbance: jax.Array = 0.0) -> jax.Array:
         """State derivative ``ẋ = f(x, u, d)``.
@@ -76,8 +136,8 @@ class Plant:
         return jnp.zeros(self.state_dim)
 
     def hanging(self) -> jax.Array:
-        """The hanging (stable) equilibrium state, ``θ = π``."""
-        return jnp.zeros(self.state_dim).at[self.angle_index].set(jnp.pi)
+        """The hanging (stable) equilibrium state, every pendulum angle at ``π``."""
+        return jnp.zeros(self.state_dim).at[jnp.asarray(self.angle_indices)].set(jnp.pi)
 
     def equilibria(self) -> dict[str, jax.Array]:
         """The named equilibria at zero input: ``{"upright": ..., "hanging": ...}``."""

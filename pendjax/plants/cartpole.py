@@ -52,7 +52,16 @@ class CartPole(Plant):
     state_names: ClassVar[tuple[str, ...]] = ("x", "theta", "x_dot", "theta_dot")
     input_dim: ClassVar[int] = 1
     elementwise: ClassVar[bool] = True
-    angle_index: ClassVar[int] = THETA
+    angle_indices: ClassVar[tuple[int, ...]] = (THETA,)
+
+    @property
+    def input_label(self) -> str:
+        """The input's name and unit, for figures: the force, or the motor command of a motor stage."""
+        try:
+            force = float(self.force_per_input) == 1.0 and float(self.force_per_velocity) == 0.0
+        except TypeError:  # batched or traced parameters
+            force = False
+        return "F [N]" if force else "u (motor command)"
 
     @property
     def total_mass(self):
@@ -106,3 +115,17 @@ class CartPole(Plant):
         """
         theta, theta_dot = x[THETA], x[THETA_DOT]
         return 0.5 * self.pivot_inertia * theta_dot**2 + self.m * self.g * self.l * (sincos(theta)[1] - 1.0)
+
+    def sketch(self, x) -> dict:
+        """Geometry for drawing state ``x`` (one state, numpy): see :func:`pendjax.animation.animate`.
+
+        The rod is drawn from the pivot to twice the centre-of-mass distance
+        (a uniform rod's length; a point mass then sits at its middle).
+        """
+        import numpy as np
+
+        x = np.asarray(x, dtype=float)
+        rod = 2.0 * float(self.l)
+        c, th = x[X], x[THETA]
+        return {"points": np.array([[c, 0.0], [c + rod * np.sin(th), rod * np.cos(th)]]), "cart": c,
+                "wheel": None, "length": rod, "to_scale": True}

@@ -14,6 +14,7 @@ from typing import Callable
 import numpy as np
 
 from .cartpole import CartPole
+from .double_pendulum import DoublePendulumCart
 from .reaction_wheel import ReactionWheel
 
 __all__ = [
@@ -26,6 +27,7 @@ __all__ = [
     "cartpole_002",
     "cartpole_003",
     "reaction_wheel_004",
+    "double_pendulum_cart",
     "PRESETS",
     "preset",
 ]
@@ -170,16 +172,29 @@ def reaction_wheel_004(
     ).check()
 
 
+def double_pendulum_cart(links: str = "rods", f1: float = 0.0, f2: float = 0.0) -> DoublePendulumCart:
+    """A double inverted pendulum on a cart of laboratory size (no source document).
+
+    Cart 1.5 kg; link 1 a 0.5 kg, 0.5 m uniform rod; link 2 a 0.75 kg,
+    0.75 m uniform rod: the rig of Bogdanov's report on optimal control of
+    the double inverted pendulum (OGI CSE-04-006, 2004), with g = 9.81 as
+    everywhere in pendjax. ``links="points"`` puts the same masses at the
+    link ends instead; ``f1``, ``f2`` add joint friction (N m s/rad).
+    """
+    return DoublePendulumCart(M=1.5, m1=0.5, m2=0.75, l1=0.5, l2=0.75, f1=f1, f2=f2, g=9.81, links=links).check()
+
+
 PRESETS: dict[str, Callable[[], object]] = {
     "000": cartpole_000,
     "002": cartpole_002,
     "003": cartpole_003,
     "004": reaction_wheel_004,
+    "double_pendulum": double_pendulum_cart,
 }
 
 
 def preset(name: str):
-    """The plant preset of a source document by its number (``"000"`` ... ``"004"``)."""
+    """A plant preset by name: a source document's number (``"000"`` ... ``"004"``) or ``"double_pendulum"``."""
     try:
         return PRESETS[name]()
     except KeyError:

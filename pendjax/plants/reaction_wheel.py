@@ -57,7 +57,10 @@ class ReactionWheel(Plant):
     state_names: ClassVar[tuple[str, ...]] = ("theta_p", "theta_r", "theta_p_dot", "theta_r_dot")
     input_dim: ClassVar[int] = 1
     elementwise: ClassVar[bool] = True
-    angle_index: ClassVar[int] = THETA_P
+    angle_indices: ClassVar[tuple[int, ...]] = (THETA_P,)
+
+    #: The input's name and unit, for figures.
+    input_label: ClassVar[str] = "u (motor command)"
 
     @property
     def a(self):
@@ -102,3 +105,12 @@ class ReactionWheel(Plant):
     def pendulum_energy(self, x):
         """``½ J_p θ̇_p² + m g l (cos θ_p - 1)``: the pendulum's share of :meth:`energy`."""
         return 0.5 * self.J_p * x[THETA_P_DOT] ** 2 + self.m * self.g * self.l * (sincos(x[THETA_P])[1] - 1.0)
+
+    def sketch(self, x) -> dict:
+        """Geometry for drawing state ``x``: 004 fixes only ``m l``, not ``l``, so the rod has unit length."""
+        import numpy as np
+
+        x = np.asarray(x, dtype=float)
+        th = x[THETA_P]
+        return {"points": np.array([[0.0, 0.0], [np.sin(th), np.cos(th)]]), "cart": None, "wheel": x[THETA_R],
+                "length": 1.0, "to_scale": False}

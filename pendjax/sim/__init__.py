@@ -1,10 +1,20 @@
-"""Closed-loop simulation: integrators, rollouts with lax.scan, disturbances, batching."""
+"""Closed-loop simulation: integrators, rollouts with lax.scan, batching.
 
-from .disturbances import Disturbance, Impulse, NoDisturbance, Pulse, Step, SumOf
+One concept per module: :mod:`~pendjax.sim.trajectory` (the result),
+:mod:`~pendjax.sim.checks` (the Python boundary), :mod:`~pendjax.sim.rollout`
+(the core scan and :func:`simulate`), :mod:`~pendjax.sim.batch` (batch
+semantics and :func:`simulate_batch`), :mod:`~pendjax.sim.layout` (the CPU
+component layout and sharding over devices). Disturbances are signals
+(:mod:`pendjax.signals`), re-exported here.
+"""
+
+from ..signals import Impulse, Pulse, Signal, Step, Sum, Zero
+from .batch import simulate_batch
 from .integrators import euler_step, rk4_step
-from .rollout import Trajectory, n_steps_for, simulate, simulate_batch
+from .rollout import simulate
+from .trajectory import Trajectory, n_steps_for
 
 __all__ = [
     "Trajectory", "simulate", "simulate_batch", "n_steps_for", "rk4_step", "euler_step",
-    "Disturbance", "NoDisturbance", "Step", "Pulse", "Impulse", "SumOf",
+    "Signal", "Zero", "Step", "Pulse", "Impulse", "Sum",
 ]

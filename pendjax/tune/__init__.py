@@ -1,12 +1,25 @@
-"""Gradient-based tuning of controller parameters over batches of initial states."""
+"""Gradient-based tuning of controller parameters over batches of initial states (and plants).
 
-from .config import ConfigError, TuneConfig, load_config
-from .engine import CheckpointError, Problem, TuneResult, build_problem, evaluate, tune
-from .families import FAMILIES, EnergyFamily, LQRFamily, PolePlacementFamily, SlidingModeFamily
-from .objectives import Objective, aggregate
+Object-first: a :class:`Problem` is built from a plant, a family, an
+objective, samplers and baselines (any objects that follow the protocols);
+:func:`tune` runs any optax transformation on it with held-out hard
+evaluation, checkpoints and exact resume. :class:`TuneConfig` (TOML, the
+CLI) is a thin adapter that builds a Problem.
+"""
+
+from .config import ConfigError, TuneConfig, load_config, resolve_factory
+from .engine import CheckpointError, StepInfo, TuneResult, default_optimizer, tune
+from .families import (
+    FAMILIES, EnergyFamily, Family, FunctionFamily, LQRFamily, PolePlacementFamily, SlidingModeFamily, as_family,
+    default_stabilizer,
+)
+from .objectives import FunctionObjective, Objective, aggregate, as_objective
+from .problem import Box, Design, Problem, RelativeSpread, evaluate
 
 __all__ = [
-    "TuneConfig", "load_config", "ConfigError", "tune", "TuneResult", "Problem", "build_problem", "evaluate",
-    "CheckpointError", "Objective", "aggregate", "FAMILIES", "PolePlacementFamily", "LQRFamily",
-    "SlidingModeFamily", "EnergyFamily",
+    "Problem", "Box", "RelativeSpread", "Design", "evaluate", "tune", "TuneResult", "StepInfo",
+    "default_optimizer", "CheckpointError", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
+    "Objective", "FunctionObjective", "as_objective", "aggregate",
+    "Family", "FunctionFamily", "as_family", "FAMILIES", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
+    "EnergyFamily", "default_stabilizer",
 ]

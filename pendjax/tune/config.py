@@ -1,42 +1,75 @@
-"""Tuning-run configuration: one frozen dataclass, checked before anything compiles."""
+"""Tuning-run configuration (TOML, CLI): a thin adapter that builds a :class:`~pendjax.tune.Problem`.
+
+A config names presets (``plant = "000"``, ``family = "lqr"``) or a user's
+factories as ``"package.module:function"``: the plant factory is called with
+``plant_args`` as keyword arguments, the family factory with the plant and
+``family_args``. Everything is checked before anything compiles, and every
+error names the key.
+"""
 
 from __future__ import annotations
 
 import dataclasses
+import importlib
 import math
 from pathlib import Path
 from typing import Optional
 
-__all__ = ["TuneConfig", "load_config", "ConfigError"]
+import numpy as np
+
+__all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory"]
 
 
 class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of range (the message names the key)."""
 
 
-_PLANTS = ("000", "002", "003", "004")
-#: Families that need a cart-pole model (the energy supervisor and the sliding mode are cart-pole laws).
-_CARTPOLE_ONLY = ("smc", "energy")
-_FAMILIES = ("poles", "lqr", "smc", "energy")
+def resolve_factory(spec: str, key: str):
+    """The callable named by ``"package.module:function"`` (``key`` names the config entry in errors)."""
+    module_name, sep, attr = spec.partition(":")
+    if not sep or not module_name or not attr:
+        raise ConfigError(f"{key}: {spec!r} is neither a preset nor a factory 'package.module:function'")
+    try:
+        module = importlib.import_module(module_name)
+    except ImportError as e:
+        raise ConfigError(f"{key}: cannot import {module_name!r} for {spec!r} ({e})") from None
+    obj = module
+    for part in attr.split("."):
+        if not hasattr(obj, part):
+            raise ConfigError(f"{key}: {module_name!r} has no {attr!r}")
+        obj = getattr(obj, part)
+    if not callable(obj):
+        raise ConfigError(f"{key}: {spec!r} is not callable")
+    return obj
 
 
 @dataclasses.dataclass(frozen=True)
 class TuneConfig:
-    """Everything that defines a tuning run (and must match when it resumes).
+    """Everything that defines a tuning run from a file (and must match when it resumes).
 
     Attributes
     ----------
     plant : str
-        Plant preset ("000", "002", "003", "004"; 004 takes the "poles" and "lqr" families).
+        A plant preset (``pendjax.plants.PRESETS``: "000", "002", "003",
+        "004", "double_pendulum") or a factory ``"package.module:function"``.
+    plant_args : dict
+        Keyword arguments of the plant factory.
     family : str
-        "poles", "lqr", "smc" or "energy".
+        "poles", "lqr", "smc", "energy", or a factory ``"package.module:function"``
+        called as ``factory(plant, **family_args)`` that returns a family.
+    family_args : dict
+        Keyword arguments of the family (for the presets: added to the
+        limit and sharpness, e.g. ``{"k_x": 1.0}`` for "energy").
     init : dict
-        Classical parameters the family starts from (e.g. ``{"poles": [-1, -1, -1, -1]}``;
-        complex pole pairs as ``{"poles": [-3.9, -0.5], "pairs": [[-3.9, 8.65]]}``).
+        Classical parameters the family starts from, ``family.init(**init)``
+        (e.g. ``{"poles": [-1, -1, -1, -1]}``; complex pole pairs as
+        ``{"poles": [-3.9, -0.5], "pairs": [[-3.9, 8.65]]}``).
     reference : dict, optional
-        Another classical design to compare with: ``{"family": ..., "init": {...}, "label": ...}``.
+        Another classical design of a preset family to compare with:
+        ``{"family": ..., "init": {...}, "label": ...}``.
     x0_low, x0_high : list of float
-        Initial states drawn uniformly in this box (length = number of states).
+        Initial states drawn uniformly in this box (one entry per state; the
+        default is the 000 study's ±30° for four-state plants).
     horizon, dt : float
         Rollout length and step, s.
     u_max : float
@@ -45,29 +78,29 @@ class TuneConfig:
         Initial states per step (resampled each step) and in the held-out test set.
     steps, lr, clip_norm : int, float, float
         Optimiser: adam with global-norm clipping, step size decaying from
-        ``lr`` to ``0.05 lr`` along a cosine.
+        ``lr`` to ``0.05 lr`` along a cosine (:func:`~pendjax.tune.default_optimizer`).
     eval_every, checkpoint_every : int
         Hard evaluation and checkpoint periods, in steps.
     seed, test_seed : int
         Keys of the training draws (folded with the step) and of the test set.
     objective : dict
-        Keyword arguments of :class:`~pendjax.tune.Objective` (its
-        ``angle_index`` defaults to the plant's pendulum angle).
+        Keyword arguments of :class:`~pendjax.tune.Objective`.
     sharpness : float
         Sharpness of the smooth surrogates.
     success_angle_deg : float
-        A held-out trajectory succeeds if |θ| stays below this over the last 0.5 s.
+        A held-out trajectory succeeds if every pendulum angle stays within
+        this of upright (and slower than 0.5 rad/s) over the last 0.5 s.
     plant_spreads : dict
         Robust tuning: relative spreads of plant fields (``{"m": 0.3}``); each
         training state, and each held-out state, comes with its own plant
         drawn uniformly in ``p (1 ± s)``, while the controller keeps its
         nominal model. Empty: the nominal plant only.
-    nan_steps : list of int
-        Fault injection for testing: the gradient at these steps is replaced by NaN.
     """
 
     plant: str = "000"
+    plant_args: dict = dataclasses.field(default_factory=dict)
     family: str = "lqr"
+    family_args: dict = dataclasses.field(default_factory=dict)
     init: dict = dataclasses.field(default_factory=dict)
     reference: Optional[dict] = None
     x0_low: tuple = (0.0, -0.5235987755982988, 0.0, 0.0)
@@ -88,7 +121,6 @@ class TuneConfig:
     sharpness: float = 20.0
     success_angle_deg: float = 2.0
     plant_spreads: dict = dataclasses.field(default_factory=dict)
-    nan_steps: tuple = ()
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -111,18 +143,107 @@ class TuneConfig:
         config.validate()
         return config
 
+    # ------------------------------------------------------------ building
+
+    def make_plant(self):
+        """The nominal plant: a preset, or the factory called with ``plant_args``."""
+        from ..plants import PRESETS, describe
+
+        if self.plant in PRESETS:
+            if self.plant_args:
+                raise ConfigError(f"plant_args: preset {self.plant!r} takes no arguments")
+            plant = PRESETS[self.plant]()
+        else:
+            factory = resolve_factory(self.plant, "plant")
+            try:
+                plant = factory(**self.plant_args)
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"plant: {self.plant}(**plant_args) failed: {e}") from None
+        try:
+            describe(plant)
+        except ValueError as e:
+            raise ConfigError(f"plant: {e}") from None
+        return plant
+
+    def make_family(self, plant, name: str, init: dict):
+        """A family by preset name or factory, for ``plant``."""
+        from .families import FAMILIES, as_family
+
+        if name in FAMILIES:
+            kw = dict(model=plant, u_max=self.u_max, sharpness=self.sharpness)
+            if name == "poles":
+                kw["n_pairs"] = len(init.get("pairs", ()))
+            kw.update(self.family_args if name == self.family else {})
+            try:
+                return FAMILIES[name](**kw)
+            except (TypeError, ValueError) as e:
+                raise ConfigError(f"family: {name!r} on plant {self.plant!r}: {e}") from None
+        factory = resolve_factory(name, "family")
+        try:
+            return as_family(factory(plant, **self.family_args))
+        except (TypeError, ValueError) as e:
+            raise ConfigError(f"family: {name}(plant, **family_args) failed: {e}") from None
+
+    def problem(self):
+        """The :class:`~pendjax.tune.Problem` this config describes (checked; nothing compiles)."""
+        from ..metrics import Upright
+        from .objectives import Objective
+        from .problem import Box, Design, Problem
+
+        self.validate()
+        plant = self.make_plant()
+        family = self.make_family(plant, self.family, self.init)
+        start = _init(family, self.init, "init")
+        baselines = {}
+        if self.reference:
+            ref_init = self.reference.get("init", {})
+            ref = self.make_family(plant, self.reference["family"], ref_init)
+            baselines[self.reference.get("label", "reference")] = Design.from_family(
+                ref, _init(ref, ref_init, "reference.init"))
+        try:
+            objective = Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()})
+            return Problem(plant=plant, family=family, initial_states=Box(self.x0_low, self.x0_high),
+                           objective=objective, plants=dict(self.plant_spreads) or None, start=start,
+                           horizon=self.horizon, dt=self.dt, batch=self.batch, test_batch=self.test_batch,
+                           seed=self.seed, test_seed=self.test_seed,
+                           success=Upright(float(np.deg2rad(self.success_angle_deg)), 0.5, 0.5),
+                           baselines=baselines, input_limit=self.u_max,
+                           name=f"{self.family} on plant {self.plant}")
+        except TypeError as e:
+            raise ConfigError(f"objective: {e}") from None
+        except ValueError as e:
+            raise ConfigError(str(e)) from None
+
+    def optimizer(self):
+        """The configured optax transformation (:func:`~pendjax.tune.default_optimizer`)."""
+        from .engine import default_optimizer
+
+        return default_optimizer(self.steps, self.lr, self.clip_norm)
+
+    # ------------------------------------------------------------ checking
+
     def validate(self) -> "TuneConfig":
         def need(cond, key, msg):
             if not cond:
                 raise ConfigError(f"{key}: {msg}")
 
-        need(self.plant in _PLANTS, "plant", f"unknown preset {self.plant!r}; known: {list(_PLANTS)}")
-        need(self.family in _FAMILIES, "family", f"unknown family {self.family!r}; known: {list(_FAMILIES)}")
-        need(not (self.plant == "004" and self.family in _CARTPOLE_ONLY), "family",
-             f"{self.family!r} is a cart-pole law; plant 004 (reaction wheel) takes 'poles' or 'lqr'")
-        n = 4
-        need(len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state), got {len(self.x0_low)}")
-        need(len(self.x0_high) == n, "x0_high", f"needs {n} entries (one per state), got {len(self.x0_high)}")
+        from ..plants import PRESETS
+        from .families import FAMILIES
+
+        for key, value in (("plant", self.plant), ("family", self.family)):
+            known = PRESETS if key == "plant" else FAMILIES
+            need(value in known or ":" in value, key,
+                 f"unknown {key} {value!r}; known: {sorted(known)}, or a factory 'package.module:function'")
+        plant = self.make_plant()
+        from ..plants import describe
+
+        info = describe(plant)
+        if self.family in ("smc", "energy"):
+            need(info.state_dim == 4 and info.angle_indices == (1,) and hasattr(plant, "pendulum_energy"), "family",
+                 f"{self.family!r} is a cart-pole law; plant {self.plant} ({info.name}) takes 'poles' or 'lqr'")
+        n = info.state_dim
+        need(len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_low)}")
+        need(len(self.x0_high) == n, "x0_high", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_high)}")
         need(all(lo <= hi for lo, hi in zip(self.x0_low, self.x0_high)), "x0_low",
              "empty initial-state distribution: every x0_low must be <= x0_high")
         for key in ("horizon", "dt", "u_max", "lr", "clip_norm", "sharpness", "success_angle_deg"):
@@ -131,24 +252,31 @@ class TuneConfig:
         need(self.dt < self.horizon, "dt", f"must be smaller than the horizon ({self.horizon} s)")
         for key in ("batch", "test_batch", "steps", "eval_every", "checkpoint_every"):
             need(getattr(self, key) >= 1, key, f"must be a positive integer, got {getattr(self, key)}")
-        from ..plants import preset
-
-        nominal = preset(self.plant)
         for k, v in self.plant_spreads.items():
-            need(hasattr(nominal, k), "plant_spreads", f"plant {self.plant} has no field {k!r}")
-            need(isinstance(v, (int, float)) and 0 <= v < 1, "plant_spreads", f"spread of {k!r} must be in [0, 1)")
+            need(hasattr(plant, k), "plant_spreads", f"plant {self.plant} has no field {k!r}")
+            need(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1, "plant_spreads",
+                 f"spread of {k!r} must be in [0, 1)")
         if self.reference is not None:
-            need(isinstance(self.reference, dict) and self.reference.get("family") in _FAMILIES, "reference",
-                 f"needs a 'family' in {list(_FAMILIES)}")
+            need(isinstance(self.reference, dict) and self.reference.get("family") in FAMILIES, "reference",
+                 f"needs a 'family' in {sorted(FAMILIES)}")
         from .objectives import Objective
 
         try:
-            Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()})
+            Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()}).bind(plant)
         except TypeError as e:
             raise ConfigError(f"objective: {e}") from None
         except ValueError as e:
             raise ConfigError(str(e)) from None
         return self
+
+
+def _init(family, init: dict, key: str):
+    if not callable(getattr(family, "init", None)):
+        raise ConfigError(f"{key}: the family has no init(); a config can only start from family.init(**init)")
+    try:
+        return family.init(**init)
+    except (TypeError, ValueError, NotImplementedError) as e:
+        raise ConfigError(f"{key}: {e}") from None
 
 
 def _coerce(name, value, default):
@@ -164,7 +292,7 @@ def _coerce(name, value, default):
         ok = isinstance(value, str)
     elif isinstance(default, tuple):
         ok = isinstance(value, (list, tuple)) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
-        value = tuple(value) if ok else value
+        value = tuple(float(v) for v in value) if ok else value
     elif isinstance(default, dict) or default is None:
         ok = isinstance(value, dict) or value is None
     else:

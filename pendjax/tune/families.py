@@ -1,36 +1,50 @@
-"""Tunable controller families: unconstrained parameters ↔ a controller, smooth or hard.
+"""Tunable controller families: parameters ↔ a controller, smooth or hard.
 
-A family is a static description (hashable: it is part of the jit key) with
+The family protocol (any object with these; nothing needs to subclass
+:class:`Family`):
 
-* ``init(**classical) -> params``: unconstrained parameters (a dict of
-  arrays) that reproduce a classical design;
-* ``build(params, smooth) -> Controller``: the controller, with smooth
+* ``build(params, smooth) -> controller``: the controller, with smooth
   surrogates for gradients (``smooth=True``) or the real, hard elements;
-* ``physical(params) -> dict``: the physical values, for reports.
+* ``init(**classical) -> params`` (optional): parameters (a pytree whose
+  floating-point arrays are what the optimiser updates) that reproduce a
+  classical design;
+* ``physical(params) -> dict`` (optional): the physical values, for reports.
 
-Positivity is by ``exp`` of a log-parameter (so multiplicative steps are
-natural for gains), poles by :class:`~pendjax.design.PoleParametrization`,
-angles in (0, π) by a scaled sigmoid.
+A plain function ``params -> controller`` (or ``(params, smooth) ->
+controller``) is a family too: :func:`as_family` wraps it.
+
+pendjax's families: positivity is by ``exp`` of a log-parameter (so
+multiplicative steps are natural for gains), poles by
+:class:`~pendjax.design.PoleParametrization`, angles in (0, π/2) by a
+scaled sigmoid. Each works on any plant of the kind it needs (any
+single-input plant for poles, any plant for LQR, any cart-pole model for
+the sliding mode and the energy swing-up) and builds what it needs from
+that plant's own linearisation.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+import inspect
+from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from ..actuators import Saturation
-from ..controllers import EnergySupervisor, EnergySwingUp, SlidingMode, StateFeedback
+from ..controllers import EnergySupervisor, EnergySwingUp, Sampled, SlidingMode, StateFeedback
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
+from ..plants.base import describe
 
-__all__ = ["Family", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily", "EnergyFamily", "FAMILIES"]
+__all__ = ["Family", "FunctionFamily", "as_family", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
+           "EnergyFamily", "FAMILIES"]
 
 
 def _saturation(u_max, smooth, sharpness):
+    if u_max is None:
+        return None
     return Saturation(u_max, "softplus", sharpness) if smooth else Saturation(u_max)
 
 
@@ -38,39 +52,102 @@ def _logit(p):
     return jnp.log(p) - jnp.log1p(-p)
 
 
+def _gain_rows(K):
+    K = np.asarray(K)
+    return K[0].tolist() if K.shape[0] == 1 else K.tolist()
+
+
 @dataclasses.dataclass(frozen=True)
 class Family:
-    """Base class; subclasses are frozen dataclasses of static settings."""
+    """Base class of pendjax's families; subclasses are frozen dataclasses of static settings."""
 
     name = "family"
 
-    def init(self, **classical) -> dict:
+    def init(self, **classical):
+        raise NotImplementedError(f"{type(self).__name__} has no classical starting point: give the start params")
+
+    def build(self, params, smooth: bool):
         raise NotImplementedError
 
-    def build(self, params: dict, smooth: bool):
-        raise NotImplementedError
+    def physical(self, params) -> dict:
+        return {}
 
-    def physical(self, params: dict) -> dict:
-        raise NotImplementedError
+
+@dataclasses.dataclass(frozen=True)
+class FunctionFamily(Family):
+    """A family given as a function ``fn(params) -> controller`` or ``fn(params, smooth) -> controller``.
+
+    Without a ``smooth`` argument the same controller serves for gradients
+    and for the hard evaluation (then it should be smooth itself, or its
+    hard elements have no useful gradient).
+    """
+
+    fn: Callable
+    name: str = "function"
+
+    @property
+    def takes_smooth(self) -> bool:
+        try:
+            params = inspect.signature(self.fn).parameters
+        except (TypeError, ValueError):
+            return False
+        return "smooth" in params or len([p for p in params.values() if p.kind in
+                                          (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+
+    def build(self, params, smooth: bool):
+        return self.fn(params, smooth) if self.takes_smooth else self.fn(params)
+
+
+def as_family(obj: Any, name: str = "family"):
+    """``obj`` if it follows the family protocol (has ``build``), a :class:`FunctionFamily` if it is callable."""
+    if callable(getattr(obj, "build", None)):
+        return obj
+    if callable(obj):
+        return FunctionFamily(obj, name=getattr(obj, "__name__", "function"))
+    raise ValueError(f"{name} must be a controller family (an object with build(params, smooth) -> controller) "
+                     f"or a function params -> controller; got {type(obj).__name__}")
+
+
+def _single_input(model, family):
+    info = describe(model, "model")
+    if info.input_dim != 1:
+        raise ValueError(f"{family}: pole placement needs a single-input plant; {info.name} has "
+                         f"{info.input_dim} inputs (use LQRFamily)")
+    return info
 
 
 @dataclasses.dataclass(frozen=True)
 class PolePlacementFamily(Family):
-    """State feedback ``K = acker(A, B, poles)`` on the model linearised upright; poles stable by construction."""
+    """State feedback ``K = acker(A, B, poles)`` on the model linearised upright; poles stable by construction.
+
+    For any single-input plant with ``n`` states: ``n_real`` real poles and
+    ``n_pairs`` complex-conjugate pairs, ``n_real + 2 n_pairs = n``
+    (``n_real`` defaults to what remains).
+    """
 
     model: Any
-    u_max: float
-    n_real: int = 4
+    u_max: Optional[float] = None
+    n_real: Optional[int] = None
     n_pairs: int = 0
     sharpness: float = 20.0
     name = "poles"
+
+    def __post_init__(self):
+        info = _single_input(self.model, "PolePlacementFamily")
+        n_real = info.state_dim - 2 * self.n_pairs if self.n_real is None else self.n_real
+        if n_real < 0 or n_real + 2 * self.n_pairs != info.state_dim:
+            raise ValueError(f"PolePlacementFamily: {n_real} real poles and {self.n_pairs} pairs do not make the "
+                             f"{info.state_dim} poles of {info.name}")
+        object.__setattr__(self, "n_real", n_real)
 
     @property
     def parametrization(self):
         return PoleParametrization(self.n_real, self.n_pairs)
 
-    def init(self, poles=(-1.0, -1.0, -1.0, -1.0), pairs=()) -> dict:
+    def init(self, poles=None, pairs=()) -> dict:
         """From real ``poles`` and conjugate ``pairs`` given as ``[re, im]`` (``im > 0``)."""
+        if poles is None:
+            raise ValueError(f"poles: give the {self.n_real} real starting poles (and {self.n_pairs} pairs)")
         pairs = [complex(re, im) for re, im in pairs]
         allp = np.concatenate([np.asarray(poles, dtype=complex), pairs, np.conj(pairs)])
         if len(poles) != self.n_real or len(pairs) != self.n_pairs:
@@ -90,20 +167,34 @@ class PolePlacementFamily(Family):
     def physical(self, params):
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
         return {"poles": [complex(p) if abs(p.imag) > 0 else float(p.real) for p in poles],
-                "K": np.asarray(self.gain(params))[0].tolist()}
+                "K": _gain_rows(self.gain(params))}
 
 
 @dataclasses.dataclass(frozen=True)
 class LQRFamily(Family):
-    """State feedback from ``lqr(A, B, diag(e^q), diag(e^r))``: log-diagonal weights, implicit gradients."""
+    """State feedback from ``lqr(A, B, diag(e^q), diag(e^r))``: log-diagonal weights, implicit gradients.
+
+    Any plant, any number of inputs: ``log_q`` has one entry per state,
+    ``log_r`` one per input.
+    """
 
     model: Any
-    u_max: float
+    u_max: Optional[float] = None
     sharpness: float = 20.0
     name = "lqr"
 
-    def init(self, Q_diag=(1.0, 1.0, 1.0, 1.0), R_diag=(1.0,)) -> dict:
-        return {"log_q": jnp.log(jnp.asarray(Q_diag, dtype=float)), "log_r": jnp.log(jnp.asarray(R_diag, dtype=float))}
+    def init(self, Q_diag=None, R_diag=None) -> dict:
+        """From diagonal weights (default: identities)."""
+        info = describe(self.model, "model")
+        Q_diag = np.ones(info.state_dim) if Q_diag is None else np.asarray(Q_diag, dtype=float)
+        R_diag = np.ones(info.input_dim) if R_diag is None else np.asarray(R_diag, dtype=float)
+        if Q_diag.shape != (info.state_dim,) or R_diag.shape != (info.input_dim,):
+            raise ValueError(f"Q_diag needs {info.state_dim} entries and R_diag {info.input_dim} for {info.name}, "
+                             f"got {Q_diag.shape[0] if Q_diag.ndim else 1} and {R_diag.shape[0] if R_diag.ndim else 1}")
+        if np.any(Q_diag <= 0) or np.any(R_diag <= 0):
+            raise ValueError(f"Q_diag and R_diag must be positive (they are tuned as logarithms), got "
+                             f"{Q_diag.tolist()} and {R_diag.tolist()}")
+        return {"log_q": jnp.log(jnp.asarray(Q_diag)), "log_r": jnp.log(jnp.asarray(R_diag))}
 
     def gain(self, params):
         A, B = linearize(self.model)
@@ -115,7 +206,17 @@ class LQRFamily(Family):
     def physical(self, params):
         return {"Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
                 "R_diag": np.exp(np.asarray(params["log_r"])).tolist(),
-                "K": np.asarray(self.gain(params))[0].tolist()}
+                "K": _gain_rows(self.gain(params))}
+
+
+def _cartpole(model, family, energy=False):
+    info = describe(model, "model")
+    if info.state_dim != 4 or info.input_dim != 1 or info.angle_indices != (1,) or \
+            (energy and not callable(getattr(model, "pendulum_energy", None))):
+        need = ", pendulum_energy(x)" if energy else ""
+        raise ValueError(f"{family} needs a cart-pole model (state (x, θ, ẋ, θ̇), one input{need}); "
+                         f"got {info.name} with {info.state_dim} states and {info.input_dim} inputs")
+    return info
 
 
 _SMC_FIELDS = ("lam", "beta", "K_theta", "K_x", "eps")
@@ -123,25 +224,30 @@ _SMC_FIELDS = ("lam", "beta", "K_theta", "K_x", "eps")
 
 @dataclasses.dataclass(frozen=True)
 class SlidingModeFamily(Family):
-    """002's sliding mode, all of λ, β, K_θ, K_x, ε > 0 as log-parameters.
+    """002's sliding mode on any cart-pole model, all of λ, β, K_θ, K_x, ε > 0 as log-parameters.
 
     Smooth: ``tanh(s/ε)`` switching and a softplus actuator limit; hard: the
-    classical boundary layer ``sat(s/ε)`` and the hard limit.
+    classical boundary layer ``sat(s/ε)`` and the hard limit. The equivalent
+    control comes from the model's own dynamics.
     """
 
     model: Any
-    u_max: float = 1e9
+    u_max: Optional[float] = 1e9
     sampled_period: float = 1e-3
     sharpness: float = 20.0
     name = "smc"
 
+    def __post_init__(self):
+        _cartpole(self.model, "SlidingModeFamily")
+
     def init(self, lam=3.0, beta=5.0, K_theta=20.0, K_x=0.5, eps=0.7) -> dict:
         values = dict(lam=lam, beta=beta, K_theta=K_theta, K_x=K_x, eps=eps)
+        bad = [k for k, v in values.items() if not float(v) > 0]
+        if bad:
+            raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
         return {f"log_{k}": jnp.log(jnp.asarray(float(v))) for k, v in values.items()}
 
     def build(self, params, smooth):
-        from ..controllers import Sampled
-
         law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
                           saturation=_saturation(self.u_max, smooth, self.sharpness),
                           **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})
@@ -151,23 +257,39 @@ class SlidingModeFamily(Family):
         return {k: float(np.exp(np.asarray(params[f"log_{k}"]))) for k in _SMC_FIELDS}
 
 
+def default_stabilizer(model, u_max: Optional[float] = None) -> StateFeedback:
+    """LQR with ``Q = diag(1, 50, 1, 1)``, ``R = 1`` on ``model``'s own linearisation (003's preset, for any cart-pole)."""
+    A, B = linearize(model)
+    K = lqr(A, B, jnp.diag(jnp.array([1.0, 50.0, 1.0, 1.0])), jnp.eye(1)).K
+    return StateFeedback(K=K, saturation=None if u_max is None else Saturation(u_max))
+
+
 @dataclasses.dataclass(frozen=True)
 class EnergyFamily(Family):
-    """003's supervisor: energy gain k > 0, acceleration limit n > 0, capture angle in (0, π/2).
+    """003's supervisor on any cart-pole model: energy gain k > 0, acceleration limit n > 0, capture angle in (0, π/2).
 
-    The stabiliser is fixed (the preset LQR); smooth: tanh sign, softplus
-    limits and sigmoid blends with ``sharpness``; hard: sign and switches.
+    The stabiliser is fixed: by default :func:`default_stabilizer` built for
+    *this* model. Smooth: tanh sign, softplus limits and sigmoid blends with
+    ``sharpness``; hard: sign and switches.
     """
 
     model: Any
-    stabilizer: Any
+    stabilizer: Any = None
     u_max: float = 1.0
     k_x: float = 2.0
     k_v: float = 2.0
     sharpness: float = 20.0
     name = "energy"
 
+    def __post_init__(self):
+        _cartpole(self.model, "EnergyFamily", energy=True)
+        if self.stabilizer is None:
+            object.__setattr__(self, "stabilizer", default_stabilizer(self.model, self.u_max))
+
     def init(self, k=50.0, n=0.5, capture_angle=0.35) -> dict:
+        if not (float(k) > 0 and float(n) > 0 and 0 < float(capture_angle) < np.pi / 2):
+            raise ValueError(f"need k > 0, n > 0 and 0 < capture_angle < π/2, got k={k}, n={n}, "
+                             f"capture_angle={capture_angle}")
         return {"log_k": jnp.log(jnp.asarray(float(k))), "log_n": jnp.log(jnp.asarray(float(n))),
                 "capture": _logit(jnp.asarray(float(capture_angle)) / (jnp.pi / 2))}
 
@@ -184,4 +306,5 @@ class EnergyFamily(Family):
                 "capture_angle_deg": float(np.rad2deg(jax.nn.sigmoid(params["capture"]) * np.pi / 2))}
 
 
+#: The families a TuneConfig names; objects are the API, this table only serves the config adapter.
 FAMILIES = {"poles": PolePlacementFamily, "lqr": LQRFamily, "smc": SlidingModeFamily, "energy": EnergyFamily}

@@ -8,8 +8,9 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .. import io as pio
-from .engine import TuneResult, _family, build_problem, evaluate
+from .. import storage as pio
+from ..plants.base import describe
+from .engine import TuneResult
 
 __all__ = ["compare", "write_report", "verdicts", "beats"]
 
@@ -19,24 +20,12 @@ _ROWS = [("objective_hard", "held-out objective (hard)"), ("success_rate", "succ
          ("smooth_hard_gap", "smooth − hard gap")]
 
 
-def _designs(result: TuneResult):
-    """(label, family, params) of the tuned, the initial classical and the reference design."""
-    cfg = result.config
-    problem = build_problem(cfg)
-    designs = [("tuned", problem.family, result.params),
-               ("classical (start)", problem.family, problem.family.init(**cfg.init))]
-    if cfg.reference:
-        fam = _family(cfg, cfg.reference["family"])
-        designs.append((cfg.reference.get("label", "reference"), fam, fam.init(**cfg.reference.get("init", {}))))
-    return problem, designs
-
-
 def compare(result: TuneResult) -> dict:
-    """Held-out metrics of every design, all on the same test states, hard and smooth."""
-    problem, designs = _designs(result)
+    """Held-out metrics of the tuned design, its classical start and every baseline, on the same test states."""
+    problem = result.problem
     x_test, plants_test = problem.test_set()
-    return {label: {"metrics": evaluate(problem, fam.build(p, False), fam.build(p, True), x_test, plants_test),
-                    "physical": fam.physical(p)} for label, fam, p in designs}
+    return {label: {"metrics": problem.evaluate(d.hard, d.smooth, x_test, plants_test), "physical": dict(d.physical)}
+            for label, d in problem.designs(result.params).items()}
 
 
 def _table(comparison: dict) -> str:
@@ -46,7 +35,10 @@ def _table(comparison: dict) -> str:
         vals = []
         for label in labels:
             v = comparison[label]["metrics"][key]
-            vals.append(f"{100 * v:.1f}%" if key in ("success_rate", "time_saturated") else f"{v:.4g}")
+            if v is None or not np.isfinite(v):
+                vals.append("—")
+            else:
+                vals.append(f"{100 * v:.1f}%" if key in ("success_rate", "time_saturated") else f"{v:.4g}")
         lines.append(f"| {name} | " + " | ".join(vals) + " |")
     return "\n".join(lines) + "\n"
 
@@ -86,50 +78,63 @@ def verdicts(metrics: dict, tuned: str = "tuned", key: str = "objective_hard") -
     return out
 
 
-def write_report(result: TuneResult, out: Path) -> dict:
-    """Write ``summary.json``, ``table.md``, ``loss.png`` and ``trajectories.png``; return the comparison."""
+def write_report(result: TuneResult, out: Path, *, input_label: str | None = None) -> dict:
+    """Write ``summary.json``, ``table.md``, ``loss.png`` and ``trajectories.png``; return the comparison.
+
+    ``input_label`` names the input with its unit in the figure (default: the plant's ``input_label``, or ``"u"``).
+    """
     from .. import plots
 
     out = Path(out)
+    problem = result.problem
     comparison = compare(result)
     verdict = verdicts({label: row["metrics"] for label, row in comparison.items()})
-    cfg = result.config
     table = _table(comparison)
-    text = (f"# Tuning {cfg.family} on plant {cfg.plant}\n\n{cfg.steps} steps, batch {cfg.batch}, held-out "
-            f"{cfg.test_batch} states, {cfg.horizon} s at {cfg.dt * 1e3:g} ms, |u| ≤ {cfg.u_max}; "
-            f"{result.n_rejected} rejected steps.\n\n" + table + "\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
+    steps = result.history[-1]["step"] if result.history else 0
+    limit = f", |u| ≤ {problem.input_limit:g}" if problem.input_limit is not None else ""
+    best = f" Parameters of step {result.best_step} (best on the validation draw)." if result.best_step else ""
+    text = (f"# Tuning {problem.describe()}\n\n{steps} steps, batch {problem.batch}, held-out "
+            f"{problem.test_batch} states, {problem.horizon:g} s at {problem.dt * 1e3:g} ms{limit}; "
+            f"{result.n_rejected} rejected steps.{best}\n\n" + table + "\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
     pio.save_text(out / "table.md", text)
-    pio.save_json(out / "summary.json", {"config": cfg.to_dict(), "comparison": comparison, "verdict": verdict,
-                                         "n_rejected": result.n_rejected, "metadata": pio.run_metadata()})
+    summary = {"problem": problem.describe(), "fingerprint": problem.fingerprint(),
+               "config": result.config.to_dict() if result.config is not None else None,
+               "comparison": comparison, "verdict": verdict, "n_rejected": result.n_rejected,
+               "best_step": result.best_step, "metadata": pio.run_metadata()}
+    pio.save_json(out / "summary.json", summary)
     pio.save_json(out / "history.json", result.history)
     # Loss curve.
     fig = plots._figure(1, 1, (6.5, 3.6))[0]
     ax = fig.axes[0]
-    steps = [h["step"] for h in result.history if h["loss"] is not None]
-    ax.semilogy(steps, [h["loss"] for h in result.history if h["loss"] is not None], label="training loss (smooth)")
+    steps_ = [h["step"] for h in result.history if h["loss"] is not None]
+    ax.semilogy(steps_, [h["loss"] for h in result.history if h["loss"] is not None], label="training loss (smooth)")
     ev = [h for h in result.history if "test" in h]
     ax.semilogy([h["step"] for h in ev], [h["test"]["objective_hard"] for h in ev], "o-", label="held-out (hard)")
     ax.set_xlabel("step")
-    ax.set_ylabel(f"{result.config.objective.get('kind', 'itae').upper()} objective")
+    ax.set_ylabel(f"{getattr(problem.objective, 'label', 'objective')} objective")
     ax.grid(True, alpha=0.3)
     ax.legend()
     plots.save_figure(fig, out / "loss.png")
     # Trajectories: the worst-case held-out state of the classical start, every design.
-    problem, designs = _designs(result)
+    designs = problem.designs(result.params)
     x_test, plants_test = problem.test_set()
-    start = designs[1]
-    costs = problem.objective.per_trajectory(problem.rollouts(start[1].build(start[2], False), x_test,
-                                                              plants=plants_test), smooth=False)
+    start = designs["classical (start)"]
+    costs = problem.objective.per_trajectory(problem.rollouts(start.hard, x_test, plants=plants_test), False)
     worst = int(jnp.argmax(jnp.where(jnp.isfinite(costs), costs, -jnp.inf)))
     x0 = x_test[worst]
-    one = None if plants_test is None else jax.tree.map(lambda a: a[worst:worst + 1] if jnp.ndim(a) else a,
-                                                         plants_test)
-    trajs = [problem.rollouts(fam.build(p, False), x0[None], plants=one) for _, fam, p in designs]
+    one = None if plants_test is None else jax.tree.map(
+        lambda a: a[worst:worst + 1] if hasattr(a, "ndim") and a.ndim else a, plants_test)
+    trajs = [problem.rollouts(d.hard, x0[None], plants=one) for d in designs.values()]
     batch = jax.tree.map(lambda *a: jnp.concatenate(a), *trajs)
-    span = float(np.rad2deg(np.max(np.abs(np.asarray(x_test[:, 1]))))) * 1.8 + 5
-    fig = plots.plot_rollouts(batch, problem.plant, [d[0] for d in designs],
-                              title=f"held-out start θ0 = {np.rad2deg(float(x0[1])):.1f}°, hard limit {cfg.u_max}",
-                              input_limit=cfg.u_max, angle_range_deg=(-span, span),
-                              input_label="F [N]" if cfg.plant in ("000", "002") else "u (motor command)")
+    info = describe(problem.plant)
+    ia = info.angle_indices[0] if info.angle_indices else 0
+    span = float(np.rad2deg(np.max(np.abs(np.asarray(x_test[:, ia]))))) * 1.8 + 5
+    names = getattr(problem.plant, "state_names", None)
+    start_text = ", ".join(f"{names[i] if names else i} = {np.rad2deg(float(x0[i])):.1f}°" for i in info.angle_indices)
+    fig = plots.plot_rollouts(batch, problem.plant, list(designs),
+                              title=f"held-out start {start_text}" + (f", hard limit {problem.input_limit:g}"
+                                                                       if problem.input_limit is not None else ""),
+                              input_limit=problem.input_limit, angle_range_deg=(-span, span),
+                              input_label=input_label or getattr(problem.plant, "input_label", "u"))
     plots.save_figure(fig, out / "trajectories.png")
     return {"comparison": comparison, "verdict": verdict, "text": text}

@@ -1,4 +1,4 @@
-"""Results on disk: atomic JSON writes and run metadata."""
+"""Results on disk: atomic JSON and text writes, run metadata (named so as not to shadow the standard library's ``io``)."""
 
 from __future__ import annotations
 
