@@ -135,6 +135,27 @@ class Upright:
             raise ValueError(f"Upright: angles {angles} and rates {rates} must be as many")
         return tuple(angles), tuple(rates)
 
+    def within(self, traj, plant=None):
+        """Per sample: every judged angle within ``angle_tol`` and its rate within ``rate_tol``, shape ``xs.shape[:-1]``."""
+        angles, rates = self.indices(plant)
+        xs = traj.xs
+        return jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & \
+            jnp.all(jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1)
+
+    def settling_time(self, traj, plant=None):
+        """First time from which every judged angle and rate stays within tolerance to the end (s); ``inf`` if never.
+
+        The same band as the success test, so a trajectory that settles
+        before ``t_end - window`` succeeds.
+        """
+        inside = self.within(traj, plant) & jnp.all(jnp.isfinite(traj.xs), axis=-1)
+        ts = jnp.broadcast_to(jnp.asarray(traj.ts), inside.shape)
+        T1 = inside.shape[-1]
+        last_outside = jnp.max(jnp.where(~inside, jnp.arange(T1), -1), axis=-1)
+        idx = jnp.minimum(last_outside + 1, T1 - 1)
+        t = jnp.take_along_axis(ts, idx[..., None], axis=-1)[..., 0]
+        return jnp.where(last_outside == T1 - 1, jnp.inf, t)
+
     def __call__(self, traj, plant=None):
         """Success per trajectory: bool array of shape ``traj.xs.shape[:-2]``."""
         angles, rates = self.indices(plant)
@@ -146,7 +167,6 @@ class Upright:
         delta = span / max(xs.shape[-2] - 1, 1)
         window = jnp.minimum(self.window, 0.5 * span)
         in_window = ts > ts[..., -1:] - window + 0.5 * delta
-        ok = jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & \
-            jnp.all(jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1)
+        ok = self.within(traj, plant)
         finite = jnp.all(jnp.isfinite(xs), axis=(-2, -1))
         return finite & jnp.all(ok | ~in_window, axis=-1)

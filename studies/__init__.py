@@ -17,6 +17,10 @@ STUDIES = {
                 "004: reaction wheel gains, observers, up/down switching and swing-up, robustness, tuned poles"),
     "lqr_plants": ("pendjax.studies.lqr_plants",
                    "LQR weights tuned on 000, 003 and 004 against hand-picked weights and pole placement, ±30 % plants"),
+    "double_pendulum": ("pendjax.studies.double_pendulum",
+                        "double inverted pendulum on a cart: LQR weights tuned against Bryson's rule and pole placement"),
+    "neural_policy": ("pendjax.studies.neural_policy",
+                      "000: an MLP policy (plain JAX) trained through tune, against the tuned LQR, held out under 0.45 N"),
     "robustness": ("pendjax.studies.robustness",
                    "000 push margins, a 004-style robustness table and a basin map, by vectorised bisection"),
 }

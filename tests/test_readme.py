@@ -20,8 +20,8 @@ def _run_python(code):
     return out.getvalue()
 
 
-def test_readme_has_the_three_examples():
-    assert set(_blocks("example")) == {"tuning", "robustness", "differentiate"}
+def test_readme_has_the_three_examples_and_the_neural_policy():
+    assert set(_blocks("example")) == {"tuning", "robustness", "differentiate", "neural"}
 
 
 def test_tuning_example_prints_what_the_readme_says():
@@ -30,6 +30,10 @@ def test_tuning_example_prints_what_the_readme_says():
 
 def test_robustness_example_prints_what_the_readme_says():
     assert _run_python(_blocks("example")["robustness"]).strip() == _blocks("output")["robustness"].strip()
+
+
+def test_neural_policy_example_prints_what_the_readme_says():
+    assert _run_python(_blocks("example")["neural"]).strip() == _blocks("output")["neural"].strip()
 
 
 def test_differentiate_example_gives_finite_nonzero_gradients():

@@ -121,10 +121,40 @@ def test_lqr_plants_study_tuned_weights_beat_hand_picked_ones(tmp_path):
     assert (tmp_path / "lqr_across_plants.png").stat().st_size > 10_000
 
 
+def test_double_pendulum_study_tuned_weights_beat_brysons_rule(tmp_path):
+    """Quick run (40 steps of 16 states): the tuned weights beat their start (Bryson's rule) and Q = I on
+    held-out hard ITAE with every held-out start caught; beating the placed poles too takes the full run's
+    200 steps (README)."""
+    from pendjax.studies import double_pendulum
+    from pendjax.studies.common import beats
+
+    r = _run(double_pendulum, tmp_path)
+    m = r["metrics"]
+    assert beats(m, "tuned", "Bryson's rule (start)") and beats(m, "tuned", "Q = I, R = 1")
+    assert m["tuned"]["success_rate"] == 1.0 and m["tuned"]["time_saturated"] > 0  # the limit is reached
+    np.testing.assert_allclose(sorted(np.abs(r["open_loop_poles"]))[-2:], [10.388, 10.388], rtol=1e-4)
+    _outputs_are_complete(tmp_path, ["double_pendulum.png"], "double_pendulum")
+
+
+def test_neural_policy_study_trains_an_mlp_through_tune(tmp_path):
+    """A plain-JAX MLP with a linear skip path trains through the same engine and is judged hard beside
+    the tuned LQR (which one wins is the study's finding, not asserted here)."""
+    from pendjax.studies import neural_policy
+    from pendjax.studies.common import beats
+
+    r = _run(neural_policy, tmp_path)
+    m = r["metrics"]
+    assert beats(m, "MLP policy", "LQR Q = I (both starts)")  # it learned something on held-out states
+    assert r["n_params"] > 300 and set(m) >= {"MLP policy", "LQR tuned"}
+    summary = _outputs_are_complete(tmp_path, ["neural_vs_lqr.png", "loss.png"], "neural_policy")
+    assert any("MLP policy" in f for f in summary["findings"])
+
+
 def test_every_study_is_listed_and_loads():
     from pendjax.studies import STUDIES, load
 
-    assert {"doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "robustness"} <= set(STUDIES)
+    assert {"doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "robustness", "double_pendulum",
+            "neural_policy"} <= set(STUDIES)
     for name in STUDIES:
         assert callable(load(name).main)
 

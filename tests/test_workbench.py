@@ -116,6 +116,30 @@ def test_an_equinox_policy_passes_every_boundary_and_matches_scipy():
     assert all(np.isfinite(np.asarray(g)).all() for g in jax.tree.leaves(grads))
 
 
+def _residual_pd(m, x):
+    """A PD law plus the module's correction (defined once: a fresh lambda per build would recompile)."""
+    return m(x / jnp.array([0.5, 2.0])) - 2.0 * x[0] - 0.1 * x[1]
+
+
+def test_an_equinox_mlp_is_a_family_parameter_and_trains_through_tune():
+    """The MLP module itself is the parameter pytree: its arrays are trained, its activation kept."""
+    eqx = pytest.importorskip("equinox")
+    mlp = jax.tree.map(lambda a: a.astype(jnp.float64) if isinstance(a, jax.Array) else a,
+                       eqx.nn.MLP(in_size=2, out_size=1, width_size=8, depth=1, activation=jnp.tanh,
+                                  key=jax.random.PRNGKey(1)))
+
+    def family(m, smooth):
+        sat = pj.Saturation(U_MAX, "softplus") if smooth else pj.Saturation(U_MAX)
+        return pj.Policy(_residual_pd, m, saturation=sat)
+
+    problem = _user_problem(family=family, start=mlp, baselines={}, batch=16, test_batch=32)
+    start = problem.evaluate(family(mlp, False))
+    result = tune(problem, optax.adam(0.02), steps=10, eval_every=10, progress=False)
+    assert isinstance(result.params, eqx.nn.MLP) and result.params.activation is jnp.tanh
+    assert not np.allclose(np.asarray(result.params.layers[0].weight), np.asarray(mlp.layers[0].weight))
+    assert result.test["objective_hard"] < start["objective_hard"]
+
+
 @pytest.mark.parametrize("make", [lambda: optax.sgd(0.05), lambda: optax.lbfgs()])
 def test_any_optax_transformation_runs_through_tune(make):
     problem = _user_problem(batch=16, test_batch=32)
@@ -158,6 +182,13 @@ def test_success_is_stated_for_any_plant_in_seconds():
     coarse = pj.simulate_batch(plant, law, x0, duration=1.0, save_every=10)
     crit = Upright(angle_tol=0.02, window=0.3)
     np.testing.assert_array_equal(crit(fine, plant), crit(coarse, plant))
+    # Settling, from the same band: the first time after which |θ| < 0.02 and |θ̇| < 0.5 hold to the end.
+    t_settle = np.asarray(crit.settling_time(fine, plant))
+    for i in range(2):
+        xs, ts = np.asarray(fine.xs[i]), np.asarray(fine.ts[i])
+        inside = (np.abs(xs[:, 1]) < 0.02) & (np.abs(xs[:, 3]) < 0.5)
+        outside = np.flatnonzero(~inside)
+        assert t_settle[i] == (np.inf if outside[-1] == len(ts) - 1 else ts[outside[-1] + 1])
     with pytest.raises(ValueError, match="declares no angle_indices"):
         Upright().indices(type("Bare", (), {"dynamics": lambda s, x, u, d=0: x, "state_dim": 2, "input_dim": 1})())
 

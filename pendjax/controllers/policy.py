@@ -15,26 +15,35 @@ __all__ = ["Policy"]
 
 @pytree_dataclass
 class Policy(Controller):
-    """``u = sat(fn(x))``: static state feedback by any function ``fn``, shape (n,) -> (m,) or ().
+    """``u = sat(fn(params, x))`` or ``sat(fn(x))``: static state feedback by any function, (n,) -> (m,) or ().
 
-    ``fn`` may be a plain function (then it is static: part of the
-    compilation key) or a callable pytree whose array leaves are parameters,
-    such as an ``equinox.nn.MLP``; its non-array leaves (activation
-    functions) are static by pendjax's filter semantics, so it passes
-    through ``simulate``, ``simulate_batch``, the robustness layer and
-    ``tune`` as it is.
+    Two ways to hold the parameters:
+
+    * ``Policy(fn, params)``: ``fn`` a plain function (static: part of the
+      compilation key, so define it once, not as a fresh lambda per call)
+      and ``params`` any pytree of arrays (traced, differentiable);
+    * ``Policy(module)``: a callable pytree whose array leaves are the
+      parameters, such as an ``equinox.nn.MLP``; its non-array leaves
+      (activation functions) are static by pendjax's filter semantics.
+
+    Either passes through ``simulate``, ``simulate_batch``, the robustness
+    layer and ``tune`` as it is.
 
     Parameters
     ----------
     fn : callable
-        The policy, state to input.
+        ``fn(params, x)`` when ``params`` is given, else ``fn(x)``.
+    params : pytree, optional
+        The parameters of ``fn``.
     saturation : Saturation, optional
-        Actuator limit applied to ``fn(x)``.
+        Actuator limit applied to the output.
     """
 
     fn: Any
+    params: Any = None
     saturation: Optional[Saturation] = None
 
     def output(self, t, x, z):
-        u = jnp.reshape(jnp.asarray(self.fn(x)), (-1,))
+        u = self.fn(x) if self.params is None else self.fn(self.params, x)
+        u = jnp.reshape(jnp.asarray(u), (-1,))
         return u if self.saturation is None else self.saturation(u)
