@@ -1,0 +1,64 @@
+"""The layers import one way: nothing imports from a layer above it (docs/design.md)."""
+
+import ast
+from pathlib import Path
+
+PACKAGE = Path(__file__).resolve().parents[1] / "pendjax"
+
+#: Rank of each top-level module or subpackage; a module may import only equal or lower ranks.
+RANKS = {
+    "_pytree": 0, "fastmath": 0, "signals": 0, "storage": 0,
+    "actuators": 1,
+    "plants": 2,
+    "plots": 3,
+    "linear": 4,
+    "design": 5,
+    "controllers": 6,
+    "sim": 7,
+    "metrics": 8, "animation": 8,
+    "tune": 9,
+    "robust": 10,
+    "cli": 11, "studies": 11,
+}
+
+
+def _unit(path: Path) -> str:
+    rel = path.relative_to(PACKAGE)
+    return rel.parts[0].removesuffix(".py")
+
+
+def _imports(path: Path):
+    tree = ast.parse(path.read_text())
+    pkg_parts = list(path.relative_to(PACKAGE.parent).with_suffix("").parts[:-1])  # e.g. ["pendjax", "sim"]
+    for node in ast.walk(tree):
+        if isinstance(node, ast.ImportFrom):
+            if node.level:
+                base = pkg_parts[: len(pkg_parts) - node.level + 1]
+                target = base + (node.module.split(".") if node.module else [])
+            else:
+                target = (node.module or "").split(".")
+            names = [alias.name for alias in node.names]
+            if target[:1] == ["pendjax"]:
+                yield (target[1] if len(target) > 1 else names[0]), node.lineno
+        elif isinstance(node, ast.Import):
+            for alias in node.names:
+                parts = alias.name.split(".")
+                if parts[0] == "pendjax" and len(parts) > 1:
+                    yield parts[1], node.lineno
+
+
+def test_no_module_imports_from_a_layer_above_it():
+    violations = []
+    for path in sorted(PACKAGE.rglob("*.py")):
+        unit = _unit(path)
+        if unit == "__init__":
+            continue
+        for target, line in _imports(path):
+            if target in RANKS and RANKS[target] > RANKS[unit]:
+                violations.append(f"{path.relative_to(PACKAGE.parent)}:{line} ({unit}) imports {target}")
+    assert not violations, "\n".join(violations)
+
+
+def test_every_module_has_a_rank():
+    units = {_unit(p) for p in PACKAGE.rglob("*.py")} - {"__init__", "__main__"}
+    assert units <= set(RANKS), units - set(RANKS)
