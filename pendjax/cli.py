@@ -6,6 +6,7 @@
 ``pendjax bench [rollout|design|tune|basin] [...]``  benchmarks (JSON + table)
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
+``pendjax tune --diagnose [...]``           the gradient's health at the start, instead of tuning
 ``pendjax robust basin|montecarlo|margins|sampling``  robustness at scale, JSON + PNG
 ``pendjax animate FILE.npz [...] --out X.gif``  saved trajectories side by side as a GIF
 """
@@ -115,7 +116,19 @@ def _tune(rest) -> int:
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (VALUE as JSON, e.g. --set steps=50 --set family='\"poles\"')")
     p.add_argument("--no-progress", action="store_true")
+    p.add_argument("--diagnose", action="store_true",
+                   help="measure the gradient's health at the starting parameters instead of tuning "
+                        "(finite differences, SNR across draws, horizon and sharpness sweeps); writes "
+                        "diagnosis.json, diagnosis.md and diagnosis.png to --out")
+    p.add_argument("--draws", type=int, default=8, help="batch draws for --diagnose (default 8)")
+    p.add_argument("--horizons", default=None, metavar="T1,T2,...",
+                   help="horizons [s] for --diagnose (default: 10, 25, 50, 75 and 100 %% of the config's)")
+    p.add_argument("--sharpness", default=None, metavar="S1,S2,...",
+                   help="surrogate sharpness values for --diagnose ('' for none; default: ×¼ … ×4 the config's)")
     args = p.parse_args(rest)
+    if args.diagnose and args.resume:
+        print("pendjax tune: --diagnose and --resume do not go together", file=sys.stderr)
+        return 2
     try:
         if args.resume:
             if args.config is not None or args.set:
@@ -139,6 +152,9 @@ def _tune(rest) -> int:
                 except json.JSONDecodeError:
                     raw[key] = value
             config = TuneConfig.from_dict(raw)
+        if args.diagnose:
+            return _diagnose(config, out, args.draws, _floats(args.horizons, "--horizons"),
+                             _floats(args.sharpness, "--sharpness"))
         result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
     except (ConfigError, CheckpointError) as e:
         print(f"pendjax tune: {e}", file=sys.stderr)
@@ -146,6 +162,39 @@ def _tune(rest) -> int:
     report = write_report(result, out)
     print(report["text"])
     print(f"wrote {out}/summary.json, table.md, loss.png, trajectories.png")
+    return 0
+
+
+def _floats(text, flag):
+    """``"0.5,1"`` -> ``[0.5, 1.0]``; ``None`` stays ``None``; ``""`` is an empty list."""
+    from .tune import ConfigError
+
+    if text is None:
+        return None
+    try:
+        values = [float(v) for v in text.split(",") if v.strip()]
+    except ValueError:
+        raise ConfigError(f"{flag}: expected comma-separated numbers, got {text!r}") from None
+    if any(not v > 0 for v in values):
+        raise ConfigError(f"{flag}: values must be positive, got {text!r}")
+    return values
+
+
+def _diagnose(config, out, draws, horizons=None, sharpness=None) -> int:
+    from . import plots, storage
+    from .tune import diagnose
+
+    if draws < 2:
+        print("pendjax tune: --draws must be at least 2", file=sys.stderr)
+        return 2
+    problem = config.problem()
+    d = diagnose(problem, draws=draws, horizons=horizons, sharpness=sharpness)
+    storage.save_json(out / "diagnosis.json", {"config": config.to_dict(), **d.to_dict(),
+                                               "metadata": storage.run_metadata()})
+    storage.save_text(out / "diagnosis.md", d.text())
+    plots.save_figure(plots.plot_diagnosis(d, title=f"gradient health: {problem.describe()}"), out / "diagnosis.png")
+    print(d.text())
+    print(f"wrote {out}/diagnosis.json, diagnosis.md, diagnosis.png")
     return 0
 
 

@@ -102,6 +102,10 @@ class Upright:
         trajectory was recorded.
     angles, rates : tuple of int, optional
         State indices, to judge other states than the plant declares.
+    position_limit : float, optional
+        Also require every position state that is not an angle (a cart's
+        ``x``) to stay within ``±position_limit`` over the whole trajectory
+        (a finite rail); m.
     """
 
     angle_tol: float = 0.05
@@ -109,8 +113,12 @@ class Upright:
     window: float = 0.5
     angles: Optional[tuple] = None
     rates: Optional[tuple] = None
+    position_limit: Optional[float] = None
 
     def __post_init__(self):
+        if self.position_limit is not None and not (isinstance(self.position_limit, (int, float))
+                                                    and math.isfinite(self.position_limit) and self.position_limit > 0):
+            raise ValueError(f"Upright.position_limit must be a positive number or None, got {self.position_limit!r}")
         for name in ("angle_tol", "rate_tol", "window"):
             v = getattr(self, name)
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
@@ -169,4 +177,15 @@ class Upright:
         in_window = ts > ts[..., -1:] - window + 0.5 * delta
         ok = self.within(traj, plant)
         finite = jnp.all(jnp.isfinite(xs), axis=(-2, -1))
-        return finite & jnp.all(ok | ~in_window, axis=-1)
+        success = finite & jnp.all(ok | ~in_window, axis=-1)
+        if self.position_limit is not None:
+            positions = self.positions(xs.shape[-1], angles)
+            if positions:
+                inside = jnp.all(jnp.abs(xs[..., jnp.asarray(positions)]) <= self.position_limit, axis=(-2, -1))
+                success = success & inside
+        return success
+
+    @staticmethod
+    def positions(n: int, angles) -> tuple:
+        """The position states that are not angles: the first ``n/2`` states without ``angles``."""
+        return tuple(i for i in range(n // 2) if i not in tuple(angles))

@@ -6,7 +6,7 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-__all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "save_figure"]
+__all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "plot_diagnosis", "save_figure"]
 
 _UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
           "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s",
@@ -141,6 +141,45 @@ def plot_outcome_histogram(itae, success, *, title: Optional[str] = None):
     ax.set_ylabel("plants")
     ax.legend(fontsize=8)
     ax.set_title(title or f"{100 * success.mean():.1f}% recover", fontsize=10)
+    return fig
+
+
+def plot_diagnosis(diagnosis, *, title: Optional[str] = None):
+    """A gradient diagnosis (:class:`~pendjax.tune.Diagnosis`): norm and SNR against the horizon, the
+    finite-difference agreement, and the smooth–hard gap against the surrogate sharpness."""
+    d = diagnosis
+    n_panels = 3 if d.sharpness else 2
+    fig, axes = _figure(1, n_panels, (4.0 * n_panels, 3.4))
+    hs = [r["horizon"] for r in d.horizons]
+    ax = axes[0, 0]
+    ax.semilogy(hs, [r["grad_norm"] for r in d.horizons], "o-", color="#1f77b4", label="gradient norm")
+    ax.set_xlabel("horizon [s]")
+    ax.set_ylabel("gradient norm (mean over draws)", color="#1f77b4")
+    twin = ax.twinx()
+    twin.semilogy(hs, [max(r["snr"], 1e-3) for r in d.horizons], "s--", color="#d62728", label="SNR")
+    twin.axhline(1.0, color="#d62728", lw=0.8, ls=":")
+    twin.set_ylabel("SNR across draws", color="#d62728")
+    if d.useful_horizon is not None:
+        ax.axvline(d.useful_horizon, color="0.4", lw=0.8, ls="--")
+    ax.set_title("gradient against the horizon", fontsize=10)
+    ax.grid(alpha=0.3)
+    ax = axes[0, 1]
+    ax.semilogy(hs, [max(r["fd_error"], 1e-16) for r in d.horizons], "o-", color="#2ca02c")
+    ax.axhline(0.1, color="0.4", lw=0.8, ls=":")
+    ax.set_xlabel("horizon [s]")
+    ax.set_ylabel("|analytic - finite difference| / |.|")
+    ax.set_title("agreement with finite differences", fontsize=10)
+    ax.grid(alpha=0.3)
+    if d.sharpness:
+        ax = axes[0, 2]
+        rel = [abs(r["gap"]) / max(abs(r["hard"]), 1e-300) for r in d.sharpness]
+        ax.loglog([r["sharpness"] for r in d.sharpness], rel, "o-", color="#9467bd")
+        ax.set_xlabel("surrogate sharpness")
+        ax.set_ylabel("|smooth - hard| / hard objective")
+        ax.set_title("smooth-hard gap", fontsize=10)
+        ax.grid(alpha=0.3, which="both")
+    if title:
+        fig.suptitle(title, fontsize=10)
     return fig
 
 

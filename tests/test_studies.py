@@ -44,6 +44,9 @@ def test_doc_000_study_reproduces_the_sweep_and_the_tuned_poles_beat_the_fixed_o
     # Pushes: 0.1 N is handled by all but -1; 2 N by at most one design (-10, just).
     assert [p for p in doc_000.POLES if not ok[(p, "push 0.1 N")]] == [-1.0]
     assert [p for p in doc_000.POLES if ok[(p, "push 2 N")]] in ([], [-10.0])
+    # From the document's start the four poles stay equal; from a spread start, ordered, they stay apart.
+    assert np.ptp([complex(p).real for p in r["tuning"]["tuned"][doc_000.WHOLE].physical["poles"]]) < 0.02
+    assert np.ptp([complex(p).real for p in r["tuning"]["ordered"].physical["poles"]]) > 2.0
     # Each range's tuned poles beat the best of the document's fixed poles on held-out hard ITAE.
     for name, m in r["tuning"]["table"].items():
         fixed = [k for k in m if k.startswith("poles at")]
@@ -104,6 +107,8 @@ def test_doc_004_study_gains_observers_switching_and_tuned_poles(tmp_path):
     assert beats(r["tuning"]["metrics"], "tuned", "document K")
     summary = _outputs_are_complete(tmp_path, ["observers.png", "swing_up.png", "tuned_vs_document.png"], "doc_004")
     assert isinstance(summary["tuned"]["poles"][-1], dict)  # complex poles as {"real", "imag"}
+    assert r["tuning"]["metrics"]["tuned from two pairs"]["finite"]
+    assert sum(isinstance(p, dict) for p in summary["tuned_two_pairs"]["poles"]) == 4  # two complex pairs
 
 
 def test_lqr_plants_study_tuned_weights_beat_hand_picked_ones(tmp_path):
@@ -150,11 +155,27 @@ def test_neural_policy_study_trains_an_mlp_through_tune(tmp_path):
     assert any("MLP policy" in f for f in summary["findings"])
 
 
+def test_swing_up_study_pipeline_and_the_documents_claims(tmp_path):
+    """Quick run: every part at a few rollouts (the tuning's claims are the full run's, in the README); the
+    document's hybrid still whirls from 90° and 150° and survives the 2 N push, as in doc_000."""
+    from pendjax.studies import swing_up
+
+    r = _run(swing_up, tmp_path)
+    doc = r["document_cases"]["document hybrid (poles -10)"]
+    assert not doc["90°"] and not doc["150°"] and doc["push 0.1 N"]
+    assert set(r["methods"]) == {"zeroth order", "search"}
+    assert all(v["rollouts"] > 0 for v in r["methods"].values())
+    assert r["diagnosis"].verdicts and r["diagnosis"].horizons[0]["horizon"] == 2.0
+    for which in ("003", "004"):
+        assert set(r["other"][which]["table"]) >= {"tuned"}
+    _outputs_are_complete(tmp_path, ["diagnosis.png", "swing_up_000.png"], "swing_up")
+
+
 def test_every_study_is_listed_and_loads():
     from pendjax.studies import STUDIES, load
 
     assert {"doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "robustness", "double_pendulum",
-            "neural_policy"} <= set(STUDIES)
+            "neural_policy", "swing_up"} <= set(STUDIES)
     for name in STUDIES:
         assert callable(load(name).main)
 

@@ -53,7 +53,10 @@ class UpDownSwitch(Controller):
     compensate_friction : bool
         Static.
     smooth : bool
-        Static: blend with ``σ(sharpness cos θ_p)`` instead of switching.
+        Static: blend with ``σ(sharpness (cos θ_p - cos θ_s))`` instead of switching.
+    switch_angle : float
+        θ_s: the up controller acts where ``|θ_p| < θ_s`` (wrapped; default
+        π/2, the document's ``cos θ_p > 0``).
     """
 
     K_up: jax.Array
@@ -63,13 +66,14 @@ class UpDownSwitch(Controller):
     smooth: bool = static_field(False)
     sharpness: float = param(20.0, constraint="positive")
     saturation: Optional[Saturation] = None
+    switch_angle: float = param(1.5707963267948966, unit="rad", constraint="positive")
 
     def output(self, t, x, z):
         x_up = x.at[THETA_P].set(_wrap(x[THETA_P]))
         x_down = x.at[THETA_P].set(_wrap(x[THETA_P] - jnp.pi))
         u_up = -jnp.atleast_2d(self.K_up) @ x_up
         u_down = -jnp.atleast_2d(self.K_down) @ x_down
-        c = jnp.cos(x[THETA_P])
+        c = jnp.cos(x[THETA_P]) - jnp.cos(self.switch_angle)
         w = smooth_step(c, self.sharpness) if self.smooth else step(c)
         u = blend(w, u_up, u_down)
         if self.compensate_friction and self.model is not None:

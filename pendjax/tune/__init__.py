@@ -8,17 +8,22 @@ CLI) is a thin adapter that builds a Problem.
 """
 
 from .config import ConfigError, TuneConfig, load_config, resolve_factory
-from .engine import CheckpointError, StepInfo, TuneResult, default_optimizer, tune
+from .engine import CheckpointError, Schedule, StepInfo, TuneResult, default_optimizer, tune, with_sharpness
+from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
+from .diagnose import Diagnosis, diagnose
 from .families import (
     FAMILIES, EnergyFamily, Family, FunctionFamily, LQRFamily, PolePlacementFamily, SlidingModeFamily, as_family,
     default_stabilizer,
 )
+from .hybrid import SwingUpFamily, WheelSwingUpFamily
 from .objectives import FunctionObjective, Objective, aggregate, as_objective
 from .problem import Box, Design, Problem, RelativeSpread, evaluate
+from .search import SearchResult, perturb, search
 
 __all__ = [
-    "Problem", "Box", "RelativeSpread", "Design", "evaluate", "tune", "TuneResult", "StepInfo",
-    "default_optimizer", "CheckpointError", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
+    "Problem", "Box", "RelativeSpread", "Design", "evaluate", "search", "perturb", "SearchResult", "tune", "TuneResult", "StepInfo",
+    "default_optimizer", "CheckpointError", "Schedule", "with_sharpness",
+    "diagnose", "Diagnosis", "Analytic", "RobustAggregate", "AntitheticSmoothing", "BatchLoss", "SwingUpFamily", "WheelSwingUpFamily", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
     "Objective", "FunctionObjective", "as_objective", "aggregate",
     "Family", "FunctionFamily", "as_family", "FAMILIES", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
     "EnergyFamily", "default_stabilizer",

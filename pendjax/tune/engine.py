@@ -15,9 +15,10 @@ import optax
 
 from .._pytree import combine, is_trainable, partition
 from ..storage import _atomic_write, run_metadata, save_json
+from .estimators import Analytic, BatchLoss
 from .problem import Problem
 
-__all__ = ["TuneResult", "StepInfo", "tune", "default_optimizer", "CheckpointError"]
+__all__ = ["TuneResult", "StepInfo", "Schedule", "with_sharpness", "tune", "default_optimizer", "CheckpointError"]
 
 
 class CheckpointError(ValueError):
@@ -31,6 +32,54 @@ def default_optimizer(steps: int, lr: float = 0.2, clip_norm: float = 1.0) -> op
     """
     schedule = optax.cosine_decay_schedule(lr, steps, alpha=0.05)
     return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(schedule))
+
+
+def with_sharpness(family, sharpness: float):
+    """``family`` with its smooth surrogates at ``sharpness``: ``family.with_sharpness(s)`` if it defines it,
+    else a copy of a dataclass family with its ``sharpness`` field replaced."""
+    if callable(getattr(family, "with_sharpness", None)):
+        return family.with_sharpness(sharpness)
+    if dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family)):
+        return dataclasses.replace(family, sharpness=float(sharpness))
+    raise ValueError(f"{type(family).__name__} has no sharpness to schedule: give it a with_sharpness(s) method "
+                     "or a 'sharpness' dataclass field")
+
+
+@dataclasses.dataclass(frozen=True)
+class Schedule:
+    """Stages of a run: a horizon curriculum and a sharpness homotopy, each as ``((start_step, value), ...)``.
+
+    From ``start_step`` on, the training rollouts use that horizon (s) and
+    the family's smooth surrogates that sharpness; the held-out hard
+    evaluation always uses the problem's full horizon. Either may be empty
+    (the problem's own value throughout). Example: short to full horizon
+    and soft to sharp, ``Schedule(horizon=((0, 2.0), (40, 5.0), (80, 10.0)),
+    sharpness=((0, 5.0), (80, 50.0)))``.
+    """
+
+    horizon: tuple = ()
+    sharpness: tuple = ()
+
+    def __post_init__(self):
+        for name in ("horizon", "sharpness"):
+            stages = tuple((int(k), float(v)) for k, v in getattr(self, name))
+            if stages and (stages[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(stages, stages[1:]))):
+                raise ValueError(f"Schedule.{name}: stages must start at step 0 and have increasing steps, "
+                                 f"got {stages}")
+            if any(not v > 0 for _, v in stages):
+                raise ValueError(f"Schedule.{name}: values must be positive, got {stages}")
+            object.__setattr__(self, name, stages)
+
+    def at(self, step: int) -> tuple:
+        """``(horizon, sharpness)`` in force at ``step`` (``None``: the problem's own)."""
+        def value(stages):
+            current = None
+            for start, v in stages:
+                if step >= start:
+                    current = v
+            return current
+
+        return value(self.horizon), value(self.sharpness)
 
 
 class StepInfo(NamedTuple):
@@ -155,6 +204,8 @@ def tune(
     checkpoint_every: int = 25,
     keep: str = "last",
     validation_batch: Optional[int] = None,
+    gradient=None,
+    schedule: Optional[Schedule] = None,
     callback: Optional[Callable[[StepInfo], Optional[bool]]] = None,
     progress: bool = True,
 ) -> TuneResult:
@@ -196,6 +247,14 @@ def tune(
         ``eval_every`` steps; success rate first, then the objective).
     validation_batch : int, optional
         Size of the validation draw (default: ``problem.test_batch``).
+    gradient : estimator, optional
+        How a step's gradient is estimated (:mod:`pendjax.tune.estimators`):
+        :class:`~pendjax.tune.Analytic` (default), :class:`~pendjax.tune.RobustAggregate`
+        or :class:`~pendjax.tune.AntitheticSmoothing` (zeroth order), or any
+        callable ``(batch, trainable, key) -> (loss, grad)``.
+    schedule : Schedule, optional
+        Horizon curriculum and sharpness homotopy (the history records the
+        stage of every step, and each evaluation's smooth–hard gap at it).
     callback : callable, optional
         Called with a :class:`StepInfo` after every step; returning ``True``
         stops the run (after a checkpoint, so it can be resumed).
@@ -233,36 +292,59 @@ def tune(
     if resume and ckpt is None:
         raise CheckpointError("resume needs the run folder (out)")
 
+    if schedule is not None and not isinstance(schedule, Schedule):
+        raise ValueError(f"schedule must be a pendjax.tune.Schedule, got {type(schedule).__name__}")
+    estimator = Analytic() if gradient is None else gradient
+    if not callable(estimator):
+        raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
+                         f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
     opt = optax.with_extra_args_support(optimizer if optimizer is not None else default_optimizer(steps))
     trainable0, static = partition(problem.start, is_trainable)
     identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
-                "validation_batch": validation_batch, "config": config.to_dict() if config is not None else None}
+                "validation_batch": validation_batch, "gradient": repr(estimator),
+                "schedule": repr(schedule), "config": config.to_dict() if config is not None else None}
     state = {"trainable": trainable0, "opt_state": opt.init(trainable0), "step": 0, "n_rejected": 0, "lr_scale": 1.0,
              "history": [], "best": None, "best_step": None, "best_score": None}
     if resume:
         state = load_checkpoint(ckpt, identity, state)
 
-    def loss_of(trainable, x0, plants):
-        return problem.loss(combine(trainable, static), x0, plants)
+    def stage_problem(step):
+        """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
+        if schedule is None:
+            return problem, (None, None)
+        horizon, sharpness = schedule.at(step)
+        changes = {}
+        if horizon is not None:
+            changes["horizon"] = horizon
+        if sharpness is not None:
+            changes["family"] = with_sharpness(problem.family, sharpness)
+        return (dataclasses.replace(problem, **changes) if changes else problem), (horizon, sharpness)
 
-    @jax.jit
-    def train_step(trainable, opt_state, lr_scale, step):
-        x0, plants = problem.train_batch(step)
-        loss, grads = jax.value_and_grad(loss_of)(trainable, x0, plants)
-        gnorm = optax.tree.norm(grads)
-        ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
-        updates, new_opt = opt.update(grads, opt_state, trainable, value=loss, grad=grads,
-                                      value_fn=lambda t: loss_of(t, x0, plants))
-        new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
-        kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
-        return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
+    def make_step(stage):
+        @jax.jit
+        def train_step(trainable, opt_state, lr_scale, step):
+            x0, plants = problem.train_batch(step)
+            batch = BatchLoss(stage, static, x0, plants)
+            key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
+            loss, grads = estimator(batch, trainable, key)
+            gnorm = optax.tree.norm(grads)
+            ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
+            updates, new_opt = opt.update(grads, opt_state, trainable, value=loss, grad=grads, value_fn=batch.smooth)
+            new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
+            kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
+            return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
+
+        return train_step
+
+    steps_by_stage: dict = {}
+    per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
 
     x_test, plants_test = problem.test_set()
     x_val, plants_val = problem.validation_set(validation_batch) if keep == "best" else (None, None)
 
-    def hard_eval(trainable, x0, plants):
+    def hard_eval(trainable, x0, plants, family=None):
         params = combine(trainable, static)
-        fam = problem.family
+        fam = problem.family if family is None else family
         return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
 
     bar = tqdm(total=steps, initial=state["step"], disable=not progress, desc=f"tune {problem.describe()}",
@@ -271,8 +353,12 @@ def tune(
     try:
         while state["step"] < steps:
             step = state["step"]
-            trainable, opt_state, loss, gnorm, ok = train_step(state["trainable"], state["opt_state"],
-                                                               state["lr_scale"], step)
+            stage, (horizon, sharpness) = stage_problem(step)
+            key = (horizon, sharpness)
+            if key not in steps_by_stage:
+                steps_by_stage[key] = make_step(stage)
+            trainable, opt_state, loss, gnorm, ok = steps_by_stage[key](state["trainable"], state["opt_state"],
+                                                                         state["lr_scale"], step)
             ok = bool(ok)
             if not ok:
                 state["n_rejected"] += 1
@@ -280,8 +366,14 @@ def tune(
             state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
             record = {"step": step + 1, "loss": float(loss) if np.isfinite(loss) else None,
                       "grad_norm": float(gnorm) if np.isfinite(gnorm) else None, "accepted": ok}
+            if per_step_rollouts is not None:
+                record["rollouts"] = per_step_rollouts * (step + 1)
+            if schedule is not None:
+                record["horizon"] = stage.horizon
+                record["sharpness"] = getattr(stage.family, "sharpness", None)
             if (step + 1) % eval_every == 0 or step + 1 == steps:
-                last_test, last_test_step = hard_eval(state["trainable"], x_test, plants_test), step + 1
+                last_test = hard_eval(state["trainable"], x_test, plants_test, stage.family)
+                last_test_step = step + 1
                 record["test"] = last_test
                 if keep == "best":
                     val = hard_eval(state["trainable"], x_val, plants_val)

@@ -122,7 +122,11 @@ class PolePlacementFamily(Family):
 
     For any single-input plant with ``n`` states: ``n_real`` real poles and
     ``n_pairs`` complex-conjugate pairs, ``n_real + 2 n_pairs = n``
-    (``n_real`` defaults to what remains).
+    (``n_real`` defaults to what remains). ``pole_kind`` is the
+    :class:`~pendjax.design.PoleParametrization` kind: ``"independent"``
+    (each pole its own parameter; poles that start equal get equal gradients
+    and stay equal) or ``"ordered"`` (real poles by their gaps, so descent
+    can spread them; the start must have distinct real poles).
     """
 
     model: Any
@@ -130,6 +134,7 @@ class PolePlacementFamily(Family):
     n_real: Optional[int] = None
     n_pairs: int = 0
     sharpness: float = 20.0
+    pole_kind: str = "independent"
     name = "poles"
 
     def __post_init__(self):
@@ -142,7 +147,7 @@ class PolePlacementFamily(Family):
 
     @property
     def parametrization(self):
-        return PoleParametrization(self.n_real, self.n_pairs)
+        return PoleParametrization(self.n_real, self.n_pairs, kind=self.pole_kind)
 
     def init(self, poles=None, pairs=()) -> dict:
         """From real ``poles`` and conjugate ``pairs`` given as ``[re, im]`` (``im > 0``)."""

@@ -314,6 +314,13 @@ class Problem:
         return simulate_batch(plants, controller, x0, plant_axis=0, x0_axis=0, n_steps=self.n_steps, dt=self.dt,
                               method=self.method, checkpoint=checkpoint)
 
+    def rollout_one(self, controller, x0, plant=None, checkpoint=False):
+        """One rollout from ``x0`` (n,) on ``plant`` (default: the nominal plant); traceable, vmappable."""
+        from ..sim import simulate
+
+        return simulate(self.plant if plant is None else plant, controller, x0, n_steps=self.n_steps, dt=self.dt,
+                        method=self.method, checkpoint=checkpoint)
+
     def loss(self, params, x0, plants=None):
         """Smooth objective of the smooth controller on the batch ``x0`` (and ``plants``)."""
         traj = self.rollouts(self.family.build(params, True), x0, plants=plants, checkpoint=True)
