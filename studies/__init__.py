@@ -21,6 +21,8 @@ STUDIES = {
                         "double inverted pendulum on a cart: LQR weights tuned against Bryson's rule and pole placement"),
     "neural_policy": ("pendjax.studies.neural_policy",
                       "000: an MLP policy (plain JAX) trained through tune, against the tuned LQR, held out under 0.45 N"),
+    "swing_up": ("pendjax.studies.swing_up",
+                 "swing-up and catch tuned: the 000 rod (gradient health, remedies vs zeroth order), 003, 004"),
     "robustness": ("pendjax.studies.robustness",
                    "000 push margins, a 004-style robustness table and a basin map, by vectorised bisection"),
 }

@@ -39,6 +39,7 @@ HYBRID_CASES = (("90°", 90.0, 0.0, 0.0, 0.01), ("150°", 150.0, 0.0, 0.0, 0.01)
 #: Tuning ranges of the initial angle, degrees.
 RANGES = {"0–15°": (0.0, 15.0), "15–30°": (15.0, 30.0), "0–30°": (0.0, 30.0)}
 WHOLE = "0–30°"
+ORDERED = f"tuned for {WHOLE}, spread start (ordered poles)"
 
 
 def sweep(quick: bool) -> dict:
@@ -79,11 +80,16 @@ def sweep(quick: bool) -> dict:
             "duration": duration, "dt": dt}
 
 
-def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1):
+def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False):
+    """The pole tuning of a range. ``ordered``: the symmetry-breaking parametrisation from poles spread by 1 s⁻¹
+    (the document's own spread, 0.002, leaves the four gradients equal, so the poles stay together)."""
     from pendjax.tune import TuneConfig
 
     lo, hi = np.deg2rad(lo_deg), np.deg2rad(hi_deg)
-    return TuneConfig(plant="000", family="poles", init={"poles": [init_pole - 0.002 * i for i in range(4)]},
+    spread = 1.0 if ordered else 0.002
+    init = [init_pole + spread * (1.5 - i) if ordered else init_pole - spread * i for i in range(4)]
+    return TuneConfig(plant="000", family="poles", init={"poles": init},
+                      family_args={"pole_kind": "ordered"} if ordered else {},
                       x0_low=(0.0, lo, 0.0, 0.0), x0_high=(0.0, hi, 0.0, 0.0), u_max=U_MAX,
                       horizon=1.5 if quick else 2.0, batch=16 if quick else 64, test_batch=64 if quick else 256,
                       steps=12 if quick else 60, lr=0.2, eval_every=1000, checkpoint_every=1000,
@@ -105,15 +111,20 @@ def tuning(quick: bool, progress: bool) -> dict:
         start = min(DOC_BEST, key=lambda s: scores[f"poles at {s:g}"]["objective_hard"])
         starts[name] = start
         tuned[name] = tune(_config(lo, hi, start, quick), progress=progress)
+    # The whole range again, from spread poles with the ordered parametrisation: the document's start keeps
+    # the four poles equal (equal gradients), so the four-parameter family has been tuning one number.
+    ordered = tune(_config(*RANGES[WHOLE], starts[WHOLE], quick, ordered=True), progress=progress)
     table = {}
     for name, (lo, hi) in RANGES.items():
         problem = _config(lo, hi, -10.0, quick).problem()
         designs = {f"tuned for {name}": tuned[name].controller(smooth=False)}
         if name != WHOLE:
             designs[f"tuned for {WHOLE}"] = tuned[WHOLE].controller(smooth=False)
+        else:
+            designs[ORDERED] = ordered.controller(smooth=False)
         designs.update(classical)
         table[name] = held_out(problem, designs)
-    return {"tuned": tuned, "starts": starts, "table": table}
+    return {"tuned": tuned, "ordered": ordered, "starts": starts, "table": table}
 
 
 def run(quick: bool = False, progress: bool = True) -> dict:
@@ -195,8 +206,19 @@ def findings(sw_cells, tu) -> list[str]:
             w = m[f"tuned for {WHOLE}"]["objective_hard"]
             out.append(f"range {name}: the single design tuned for {WHOLE} scores {w:.4g} there; the specialised "
                        f"one is {_relative(t, w)}.")
+    m = tu["table"][WHOLE]
+    o, e = m[ORDERED], m[f"tuned for {WHOLE}"]
+    spread = np.ptp([complex(p).real for p in tu["ordered"].physical["poles"]])
+    out.append(f"from the document's start (poles 0.002 apart) the four poles move together and end equal; from "
+               f"poles spread by 1 s⁻¹ with the ordered parametrisation they end {spread:.2f} s⁻¹ apart, with "
+               f"held-out ITAE {o['objective_hard']:.4g} against {e['objective_hard']:.4g} "
+               f"({_relative(o['objective_hard'], e['objective_hard'])}): "
+               + ("the extra freedom buys little here." if abs(o['objective_hard'] / e['objective_hard'] - 1) < 0.05
+                  else "the spread start finds a better design." if o['objective_hard'] < e['objective_hard']
+                  else "the spread start ends in a worse design: on this objective the equal poles were not "
+                       "a trap that spreading escapes."))
     out.append("larger angles are not tuned here: the pole family cannot change the bang-bang phase that "
-               "loses the rod from 90° and beyond (energy-based swing-up is tuned in the 003 study).")
+               "loses the rod from 90° and beyond (the swing_up study tunes the whole hybrid).")
     return out
 
 
@@ -286,7 +308,9 @@ def main(argv=None) -> dict:
         + "Starting points (best fixed design on a training draw): "
         + ", ".join(f"{k}: {v:g}" for k, v in tu["starts"].items()) + ". Tuned poles: "
         + "; ".join(f"{k}: " + ", ".join(f"{complex(p).real:.2f}" for p in r.physical["poles"])
-                    for k, r in tu["tuned"].items()) + ".\n\n"
+                    for k, r in tu["tuned"].items())
+        + f"; {WHOLE} from a spread start (ordered): "
+        + ", ".join(f"{complex(p).real:.2f}" for p in tu["ordered"].physical["poles"]) + ".\n\n"
         + _tuning_table(tu["table"]) + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n"
     )
     print(text)
@@ -298,7 +322,7 @@ def main(argv=None) -> dict:
         "sweep": [{"pole": s, "case": c, "upright": v[0], "settling_s": v[1] if v[0] else None}
                   for (s, c), v in sw["cells"].items()],
         "tuning": {name: {label: m for label, m in rows.items()} for name, rows in tu["table"].items()},
-        "tuned": {k: r.physical for k, r in tu["tuned"].items()},
+        "tuned": {k: r.physical for k, r in tu["tuned"].items()}, "tuned_ordered": tu["ordered"].physical,
         "starts": tu["starts"], "findings": found, "elapsed_s": result["elapsed_s"],
     }
     write_outputs(out, "doc_000", config=config, text=text, summary=summary, quick=args.quick)

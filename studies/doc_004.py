@@ -28,6 +28,7 @@ import jax.numpy as jnp
 import numpy as np
 
 U_MAX = 50.0
+TWO_PAIRS = "tuned from two pairs"
 A_PRINTED = 69.938
 
 
@@ -90,10 +91,13 @@ def switching() -> dict:
     return out
 
 
-def _config(quick: bool):
+def _config(quick: bool, two_pairs: bool = False):
     from pendjax.tune import TuneConfig
 
-    return TuneConfig(plant="004", family="poles", init={"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]},
+    # The document's poles (its 0 as -0.05); or, with two_pairs, the two real poles as a second pair.
+    init = {"poles": [], "pairs": [[-3.9, 8.65], [-2.0, 1.0]]} if two_pairs else \
+        {"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}
+    return TuneConfig(plant="004", family="poles", init=init,
                       x0_low=(-0.5, 0.0, 0.0, 0.0), x0_high=(0.5, 0.0, 0.0, 0.0), u_max=U_MAX,
                       horizon=2.0 if quick else 3.0, batch=16 if quick else 64, test_batch=64 if quick else 256,
                       steps=12 if quick else 60, lr=0.1, eval_every=1000, checkpoint_every=1000,
@@ -108,7 +112,12 @@ def tuning(quick: bool, progress: bool) -> dict:
     config = _config(quick)
     classical = {"document K": P.up_controller_004().replace(saturation=pj.Saturation(U_MAX))}
     result, metrics = tune_against(config, classical, progress=progress)
-    return {"result": result, "metrics": metrics, "config": config}
+    # Another start: all four poles as two complex pairs (more freedom for the wheel's modes).
+    from pendjax.tune import tune
+
+    pairs = tune(_config(quick, two_pairs=True), progress=progress)
+    metrics[TWO_PAIRS] = result.problem.evaluate(pairs.controller(False), pairs.controller(True))
+    return {"result": result, "metrics": metrics, "config": config, "two_pairs": pairs}
 
 
 def run(quick: bool = False, progress: bool = True) -> dict:
@@ -166,9 +175,16 @@ def findings(r) -> list[str]:
                                ("constant", "constant torque")))
         + ". The tuning optimised ITAE from ±0.5 rad, not the margins.",
     ]
-    out += verdicts(r["tuning"]["metrics"])
+    out += verdicts({k: v for k, v in r["tuning"]["metrics"].items() if k != TWO_PAIRS})
     poles = r["tuning"]["result"].physical["poles"]
     out.append("tuned poles: " + ", ".join(f"{complex(p):.3g}" for p in poles) + ".")
+    m = r["tuning"]["metrics"]
+    a, b = m[TWO_PAIRS]["objective_hard"], m["tuned"]["objective_hard"]
+    out.append(f"started from two complex pairs instead (-3.9 ± 8.65j, -2 ± 1j), the tuning ends at "
+               + ", ".join(f"{complex(p):.3g}" for p in r["tuning"]["two_pairs"].physical["poles"])
+               + f" with held-out ITAE {a:.4g} against {b:.4g} from the document's start "
+               + f"({100 * abs(1 - a / b):.0f} % {'lower' if a < b else 'higher'}), success "
+               + f"{100 * m[TWO_PAIRS]['success_rate']:.0f} %.")
     return out
 
 
@@ -261,7 +277,9 @@ def main(argv=None) -> dict:
                            "switching": {k: {kk: vv for kk, vv in v.items() if kk != "traj"}
                                          for k, v in r["switching"].items()},
                            "robustness": r["robustness"], "tuning": r["tuning"]["metrics"],
-                           "tuned": r["tuning"]["result"].physical, "findings": found, "elapsed_s": r["elapsed_s"]})
+                           "tuned": r["tuning"]["result"].physical,
+                           "tuned_two_pairs": r["tuning"]["two_pairs"].physical, "findings": found,
+                           "elapsed_s": r["elapsed_s"]})
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, figures and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}
