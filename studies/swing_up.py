@@ -219,8 +219,27 @@ def methods_000(quick: bool, progress: bool) -> dict:
 _SEARCH_SCALE = {"capture": 1.0, "poles": 1.5, "coast": 0.5, "log_k": 0.7, "log_n": 0.5, "log_kx": 0.8, "log_kv": 0.8}
 
 
-def tuned_000(quick: bool, progress: bool) -> dict:
-    """The nominal design (zeroth order from the start) and the robust one (search, then refinement)."""
+@dataclasses.dataclass(frozen=True)
+class _Found:
+    """A searched design, read as the study reads a TuneResult (its controller and physical values)."""
+
+    family: object
+    params: object
+
+    def controller(self, smooth: bool = False):
+        return self.family.build(self.params, smooth)
+
+    @property
+    def physical(self) -> dict:
+        return self.family.physical(self.params)
+
+
+def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
+    """The nominal design (zeroth order from the start) and the robust one (search, then refinement).
+
+    The quick run checks the pipeline at a fraction of the compiled programs: its nominal design is the
+    methods' zeroth-order run (the same problem and steps) and its robust design the search's best.
+    """
     import dataclasses as dc
 
     import jax
@@ -232,17 +251,22 @@ def tuned_000(quick: bool, progress: bool) -> dict:
     nominal = problem_000(quick)
     t0 = time.perf_counter()
     steps = z["zo_nominal"]
-    nom = tune(nominal, optax.adam(0.02), steps=steps, eval_every=steps, progress=progress,
-               gradient=AntitheticSmoothing(0.05, 4, hard=True))
+    if quick:
+        nom = methods["zeroth order"]["result"]
+    else:
+        nom = tune(nominal, optax.adam(0.02), steps=steps, eval_every=steps, progress=progress,
+                   gradient=AntitheticSmoothing(0.05, 4, hard=True))
     t_nom = time.perf_counter() - t0
     robust = problem_000(quick, plants=SPREADS)
     t0 = time.perf_counter()
     cands = perturb(robust.start, z["search_robust"], scale=_SEARCH_SCALE, key=jax.random.PRNGKey(3))
     found = search(robust, cands, n_states=z["search_states"])
     steps = z["zo_robust"]
-    rob = tune(dc.replace(robust, start=found.best, batch=z["batch"] if quick else 48), optax.adam(0.02), steps=steps,
-               eval_every=steps,
-               progress=progress, gradient=AntitheticSmoothing(0.05, 8, hard=True))
+    if quick:
+        rob = _Found(robust.family, found.best)
+    else:
+        rob = tune(dc.replace(robust, start=found.best, batch=48), optax.adam(0.02), steps=steps, eval_every=steps,
+                   progress=progress, gradient=AntitheticSmoothing(0.05, 8, hard=True))
     t_rob = time.perf_counter() - t0
     return {"nominal": nom, "robust": rob, "search_rollouts": found.rollouts, "wall_s": {"nominal": t_nom, "robust": t_rob}}
 
@@ -329,7 +353,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     diag = diagnose(problem, draws=z["draws"], horizons=list(z["diag_horizons"]),
                     sharpness=[] if quick else [SHARPNESS / 4, SHARPNESS, SHARPNESS * 4])
     methods = methods_000(quick, progress)
-    tuned = tuned_000(quick, progress)
+    tuned = tuned_000(quick, progress, methods)
     plant = problem.plant
     sets = held_out_sets(z["held_out"], 1, 3, 4, SETS_000)
     perturbed = RelativeSpread(plant, SPREADS)(__import__("jax").random.PRNGKey(77), z["held_out"])

@@ -48,6 +48,12 @@ def _saturation(u_max, smooth, sharpness):
     return Saturation(u_max, "softplus", sharpness) if smooth else Saturation(u_max)
 
 
+def _scalar(value):
+    """A strongly typed float scalar. A weakly typed one (``jnp.asarray(1.0)``) would make every program
+    compiled at a family's start differ from the one compiled at the optimiser's (strong) parameters."""
+    return jnp.asarray(float(value), dtype=jnp.result_type(float))
+
+
 def _logit(p):
     return jnp.log(p) - jnp.log1p(-p)
 
@@ -250,7 +256,7 @@ class SlidingModeFamily(Family):
         bad = [k for k, v in values.items() if not float(v) > 0]
         if bad:
             raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
-        return {f"log_{k}": jnp.log(jnp.asarray(float(v))) for k, v in values.items()}
+        return {f"log_{k}": jnp.log(_scalar(v)) for k, v in values.items()}
 
     def build(self, params, smooth):
         law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
@@ -295,8 +301,8 @@ class EnergyFamily(Family):
         if not (float(k) > 0 and float(n) > 0 and 0 < float(capture_angle) < np.pi / 2):
             raise ValueError(f"need k > 0, n > 0 and 0 < capture_angle < π/2, got k={k}, n={n}, "
                              f"capture_angle={capture_angle}")
-        return {"log_k": jnp.log(jnp.asarray(float(k))), "log_n": jnp.log(jnp.asarray(float(n))),
-                "capture": _logit(jnp.asarray(float(capture_angle)) / (jnp.pi / 2))}
+        return {"log_k": jnp.log(_scalar(k)), "log_n": jnp.log(_scalar(n)),
+                "capture": _logit(_scalar(capture_angle) / (jnp.pi / 2))}
 
     def build(self, params, smooth):
         pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),

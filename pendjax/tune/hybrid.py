@@ -20,7 +20,7 @@ from ..actuators import Saturation
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
-from .families import Family, _cartpole, _logit
+from .families import Family, _cartpole, _logit, _scalar
 
 __all__ = ["SwingUpFamily", "WheelSwingUpFamily"]
 
@@ -98,18 +98,18 @@ class SwingUpFamily(Family):
         """From physical values (``E_coast`` in units of m g l; ``amplitude`` a fraction of u_max)."""
         if not 0 < capture_angle < np.pi / 2:
             raise ValueError(f"capture_angle must be in (0, π/2) rad, got {capture_angle}")
-        params = {"capture": _logit(jnp.asarray(float(capture_angle)) / (jnp.pi / 2)),
-                  "coast": jnp.asarray(float(E_coast))}
+        params = {"capture": _logit(_scalar(capture_angle) / (jnp.pi / 2)),
+                  "coast": _scalar(E_coast)}
         if self.pump == "energy":
             bad = [name for name, v in (("k", k), ("n", n), ("k_x", k_x), ("k_v", k_v)) if not float(v) > 0]
             if bad:
                 raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
-            params.update(log_k=jnp.log(jnp.asarray(float(k))), log_n=jnp.log(jnp.asarray(float(n))),
-                          log_kx=jnp.log(jnp.asarray(float(k_x))), log_kv=jnp.log(jnp.asarray(float(k_v))))
+            params.update(log_k=jnp.log(_scalar(k)), log_n=jnp.log(_scalar(n)),
+                          log_kx=jnp.log(_scalar(k_x)), log_kv=jnp.log(_scalar(k_v)))
         else:
             if not 0 < amplitude < 1:
                 raise ValueError(f"amplitude must be in (0, 1) (a fraction of u_max), got {amplitude}")
-            params["amplitude"] = _logit(jnp.asarray(float(amplitude)))
+            params["amplitude"] = _logit(_scalar(amplitude))
         if self.stabilizer == "poles":
             params["poles"] = self._poles.from_poles(np.asarray(poles, dtype=float))
         else:
@@ -187,7 +187,7 @@ class WheelSwingUpFamily(Family):
             return np.array([r1, r2, re + 1j * im, re - 1j * im])
 
         return {"up": self._up.from_poles(poles(up)), "down": self._down.from_poles(poles(down)),
-                "switch": _logit(jnp.asarray(float(switch_angle)) / jnp.pi)}
+                "switch": _logit(_scalar(switch_angle) / jnp.pi)}
 
     def gains(self, params):
         A_up, B_up = linearize(self.model)
