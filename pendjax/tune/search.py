@@ -19,7 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._pytree import combine, is_trainable, partition
+from .._pytree import combine, is_dynamic, is_trainable, partition
 from .problem import Problem
 
 __all__ = ["SearchResult", "perturb", "search"]
@@ -89,6 +89,8 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
     x0 = problem.sample_x0(key, n_states)
     plants = problem.sample_plants(jax.random.fold_in(key, 1), n_states)
     trainable, static = partition(candidates, is_trainable)
+    first = [None if t is None else t[0] for t in trainable]
+    ctrl_static = partition(problem.family.build(combine(first, static), False), is_dynamic)[1]
     success, objective = [], []
     starts = range(0, C, chunk)
     if progress:
@@ -99,8 +101,10 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
         hi = min(C, lo + chunk)
         part = [None if t is None else t[lo:hi] for t in trainable]
         c = hi - lo
-        # Build every candidate's hard controller as one batched pytree, then tile over the states.
-        ctrl = jax.vmap(lambda t: problem.family.build(combine(t, static), False))(part)
+        # Build every candidate's hard controller as one batched pytree, then tile over the states. Only the
+        # array leaves go through vmap (filter semantics): a controller may hold functions (a Policy's fn).
+        ctrl = jax.vmap(lambda t: partition(problem.family.build(combine(t, static), False), is_dynamic)[0])(part)
+        ctrl = combine(ctrl, ctrl_static)
         ctrl = jax.tree.map(lambda a: jnp.repeat(a, n_states, axis=0) if hasattr(a, "ndim") and a.ndim else a, ctrl)
         xs = jnp.tile(x0, (c, 1))
         if plants is None:
