@@ -6,7 +6,8 @@ as the CLI, the studies and the tests do.
 """
 
 from ._pytree import combine, filter_jit, partition, stack, unstack
-from . import actuators, controllers, linear, plants, signals, sim
+from . import actuators, controllers, fastmath, linear, plants, signals, sim
+from .compilation_cache import enable_compilation_cache
 from .actuators import Saturation
 from .controllers import Controller, Policy, Sampled, StateFeedback
 from .linear import c2d, controllability, ctrb, linearize, observability, obsv
@@ -18,7 +19,7 @@ __version__ = "0.1.0"
 
 __all__ = [
     "__version__", "stack", "unstack", "partition", "combine", "filter_jit",
-    "actuators", "controllers", "linear", "plants", "signals", "sim",
+    "actuators", "controllers", "fastmath", "linear", "plants", "signals", "sim", "enable_compilation_cache",
     "Saturation", "Controller", "Policy", "Sampled", "StateFeedback",
     "linearize", "ctrb", "obsv", "controllability", "observability", "c2d",
     "CartPole", "ReactionWheel", "DoublePendulumCart", "preset",

@@ -11,12 +11,14 @@ from __future__ import annotations
 import jax
 import jax.numpy as jnp
 
+from . import fastmath
 from ._pytree import check_fields, param, pytree_dataclass, static_field
 
 __all__ = [
     "saturate",
     "saturate_tanh",
     "saturate_softplus",
+    "saturate_algebraic",
     "smooth_sign",
     "step",
     "smooth_step",
@@ -40,16 +42,16 @@ def saturate_tanh(u, u_max, sharpness=1.0):
     ``u_max tanh(u/u_max)``; the largest gap to the clip is
     ``(1 - tanh 1) u_max / k ≈ 0.24 u_max / k``, at ``|u| = u_max``. The slope
     is positive everywhere (``sech²``, decaying like ``e^{-2k|u|/u_max}``).
-    Sharpness below 1 is treated as 1.
+    Sharpness below 1 is treated as 1. The tanh is :func:`pendjax.fastmath.tanh`
+    (fast kernel by default, whose derivative stays positive far outside).
     """
     k = jnp.maximum(sharpness, 1.0)
     width = u_max / k
     core = u_max - width
     r = jnp.abs(u)
-    # tanh(z) = 1 - 2σ(-2z): the same value, but its derivative stays positive
-    # (not 1 - tanh² = 0) far outside the limit.
-    bent = 1.0 - 2.0 * jax.nn.sigmoid(-2.0 * (r - core) / width)
-    return jnp.where(r > core, jnp.sign(u) * (core + width * bent), u)
+    bent = fastmath.tanh((r - core) / width) if fastmath.fast_smooth_enabled() else \
+        1.0 - 2.0 * jax.nn.sigmoid(-2.0 * (r - core) / width)  # a tanh whose derivative is not 1 - 1 = 0 far out
+    return jnp.where(r > core, jnp.copysign(core + width * bent, u), u)
 
 
 def saturate_softplus(u, u_max, sharpness=20.0):
@@ -59,7 +61,24 @@ def saturate_softplus(u, u_max, sharpness=20.0):
     ``β = sharpness/u_max``. Odd, slope ``1 - σ(β(u-u_max)) - σ(β(-u_max-u))``
     (about 1 well inside, about 0 well outside, never exactly 0); the largest
     gap to the hard clip is ``log(2) u_max / sharpness`` at ``|u| = u_max``.
+
+    Computed (fast path, the default) as
+    ``sign(u) [min(r, u_max) + log1p((e₂ - e₁)/(1 + e₁))/β]``, ``r = |u|``,
+    with ``e₁ = exp(-β|r - u_max|)`` and ``e₂ = exp(-β(r + u_max))``: the same
+    function rearranged so that one ``log1p`` and two ``exp`` of non-positive
+    arguments replace four softplus evaluations, and no term can overflow
+    whatever the sharpness. Its derivatives are written out (custom JVP,
+    also with respect to ``u_max`` and the sharpness), e.g.
+    ``∂/∂u = (1 - e^{-2k}) [r ≤ u_max ? 1 : e₁] / ((1 + e₁)(1 + e₂))``.
+    :func:`pendjax.fastmath.set_fast_smooth` ``(False)`` selects the
+    reference form with ``jax.nn.softplus``.
     """
+    if fastmath.fast_smooth_enabled():
+        return _softplus_clip(u, u_max, sharpness / u_max)
+    return _saturate_softplus_reference(u, u_max, sharpness)
+
+
+def _saturate_softplus_reference(u, u_max, sharpness):
     beta = sharpness / u_max
 
     def half(r):
@@ -70,9 +89,86 @@ def saturate_softplus(u, u_max, sharpness=20.0):
     return jnp.where(u >= 0, half(u), -half(-u))
 
 
+def _softplus_clip_parts(u, u_max, beta):
+    r = jnp.abs(u)
+    # |r - u_max| as a select, not abs: at r = u_max exactly the branch's own derivative (abs' would be 0
+    # there) keeps the second derivatives right; the expressions below are smooth across it.
+    e1 = jnp.exp(-beta * jnp.where(r <= u_max, u_max - r, r - u_max))
+    e2 = jnp.exp(-beta * (r + u_max))
+    return r, e1, e2
+
+
+@jax.custom_jvp
+def _softplus_clip(u, u_max, beta):
+    r, e1, e2 = _softplus_clip_parts(u, u_max, beta)
+    h = jnp.minimum(r, u_max) + fastmath.log1p((e2 - e1) / (1.0 + e1)) / beta
+    return jnp.copysign(h, u)
+
+
+def _softplus_clip_jvp(primals, tangents):
+    u, u_max, beta = primals
+    du, du_max, dbeta = tangents
+    out = _softplus_clip(u, u_max, beta)
+    r, e1, e2 = _softplus_clip_parts(u, u_max, beta)
+    inside = r <= u_max
+    denominator = (1.0 + e1) * (1.0 + e2)
+    # From h = log((1 + c a)/(a + c))/β, a = e^{-βr}, c = e^{-β u_max}, divided through by max(a, c).
+    h_r = -fastmath.expm1(-2.0 * beta * u_max) * jnp.where(inside, 1.0, e1) / denominator
+    tangent = jnp.zeros_like(out) if _zero(du) else h_r * du
+    if _zero(du_max) and _zero(dbeta):  # the usual case (a fixed limit): skip the other partials
+        return out, tangent
+    h_umax = -fastmath.expm1(-2.0 * beta * r) * jnp.where(inside, e1, 1.0) / denominator
+    sign = jnp.where(u >= 0, 1.0, -1.0)
+    if not _zero(du_max):
+        tangent = tangent + sign * h_umax * du_max
+    if not _zero(dbeta):
+        tangent = tangent + sign * ((r * h_r + u_max * h_umax - jnp.abs(out)) / beta) * dbeta
+    return out, tangent
+
+
+def _zero(tangent):
+    return isinstance(tangent, jax.custom_derivatives.SymbolicZero)
+
+
+_softplus_clip.defjvp(_softplus_clip_jvp, symbolic_zeros=True)
+
+
+def saturate_algebraic(u, u_max, sharpness=20.0):
+    r"""The softplus clip's shape from square roots: cheaper, with algebraic tails.
+
+    ``u - s(u - u_max) + s(-u_max - u)`` with the algebraic softplus
+    ``s(z) = (z + sqrt(z² + w²))/2`` and ``w = 2 log(2) u_max / sharpness``,
+    so that the largest gap to the hard clip, at ``|u| = u_max``, is
+    ``log(2) u_max / sharpness`` as for :func:`saturate_softplus` at the same
+    sharpness. Odd, infinitely differentiable, slope in (0, 1) everywhere;
+    the slope's tails decay like ``(w / 2z)²`` instead of exponentially, so
+    it is softer far from the limit (slope 0.9976 at ``u = 0`` and 0.0012 at
+    ``|u| = 2 u_max`` for sharpness 20, against 1 - 4e-9 and 2e-9). Two square
+    roots and two divisions, no exp or log: on a CPU it costs a quarter of
+    the softplus clip (docs/benchmarks.md). Evaluated in forms that neither
+    cancel nor overflow (``s(z) = w²/(2(sqrt(z² + w²) - z))`` for ``z ≤ 0``).
+    """
+    w = 2.0 * jnp.log(2.0) * u_max / sharpness
+    half_w2 = 0.5 * w * w
+    r = jnp.abs(u)
+    z1 = r - u_max
+    q1 = jnp.sqrt(z1 * z1 + w * w)
+    outside = z1 > 0
+    z2 = r + u_max  # s(-u_max - r): its argument is ≤ -u_max
+    q2 = jnp.sqrt(z2 * z2 + w * w)
+    # Forms that neither cancel nor overflow, each branch seeing 0 in place of the other's z1 (a select, not
+    # min/max: at z1 = 0 exactly the branch's own derivative is needed, and no division can reach 0).
+    # Inside, r - s(z1) + s(-z2) = r (1 - w² (1 + 2 u_max/(q1 + q2)) / ((q2 + z2)(q1 - z1))): relative
+    # accuracy down to the smallest u. Outside, u_max - (w²/2)/(q1 + z1) + (w²/2)/(q2 + z2).
+    z_in = jnp.where(outside, 0.0, z1)
+    inside_part = r * (1.0 - w * w * (1.0 + 2.0 * u_max / (q1 + q2)) / ((q2 + z2) * (q1 - z_in)))
+    outside_part = u_max - half_w2 / (q1 + jnp.where(outside, z1, 0.0)) + half_w2 / (q2 + z2)
+    return jnp.copysign(jnp.where(outside, outside_part, inside_part), u)
+
+
 def smooth_sign(z, sharpness):
-    """``tanh(sharpness · z)``, the smooth ``sign(z)``."""
-    return jnp.tanh(sharpness * z)
+    """``tanh(sharpness · z)``, the smooth ``sign(z)`` (:func:`pendjax.fastmath.tanh`)."""
+    return fastmath.tanh(sharpness * z)
 
 
 def step(z):
@@ -81,8 +177,8 @@ def step(z):
 
 
 def smooth_step(z, sharpness):
-    """``sigmoid(sharpness · z)``, the smooth :func:`step`."""
-    return jax.nn.sigmoid(sharpness * z)
+    """``sigmoid(sharpness · z)``, the smooth :func:`step` (:func:`pendjax.fastmath.sigmoid`)."""
+    return fastmath.sigmoid(sharpness * z)
 
 
 def blend(weight, a, b):
@@ -90,7 +186,7 @@ def blend(weight, a, b):
     return jax.tree.map(lambda x, y: weight * x + (1.0 - weight) * y, a, b)
 
 
-_SATURATIONS = ("hard", "tanh", "softplus", "none")
+_SATURATIONS = ("hard", "tanh", "softplus", "algebraic", "none")
 
 
 @pytree_dataclass
@@ -101,10 +197,12 @@ class Saturation:
     ----------
     u_max : float
         The limit, in the units of the input (N for a cart force).
-    kind : {"hard", "tanh", "softplus", "none"}
+    kind : {"hard", "tanh", "softplus", "algebraic", "none"}
         Static. ``"hard"`` is the real actuator; ``"tanh"``
-        (:func:`saturate_tanh`) and ``"softplus"`` (:func:`saturate_softplus`)
-        are smooth surrogates; ``"none"`` disables the limit.
+        (:func:`saturate_tanh`), ``"softplus"`` (:func:`saturate_softplus`)
+        and ``"algebraic"`` (:func:`saturate_algebraic`, the softplus clip's
+        shape from square roots, cheaper) are smooth surrogates; ``"none"``
+        disables the limit.
     sharpness : float
         Sharpness of the smooth forms (ignored by ``"hard"`` and ``"none"``).
     """
@@ -124,6 +222,8 @@ class Saturation:
             return saturate_tanh(u, self.u_max, self.sharpness)
         if self.kind == "softplus":
             return saturate_softplus(u, self.u_max, self.sharpness)
+        if self.kind == "algebraic":
+            return saturate_algebraic(u, self.u_max, self.sharpness)
         return u
 
     def check(self) -> "Saturation":

@@ -3,7 +3,7 @@
 ``pendjax info``                      versions, devices, x64 state
 ``pendjax study list``                the studies
 ``pendjax study run NAME [...]``      run a study (``--quick``, ``--out DIR``)
-``pendjax bench [rollout|design|tune|basin] [...]``  benchmarks (JSON + table)
+``pendjax bench [rollout|design|tune|basin|smooth] [...]``  benchmarks (JSON + table)
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
 ``pendjax tune --diagnose [...]``           the gradient's health at the start, instead of tuning
@@ -77,9 +77,10 @@ def _study(args, rest) -> int:
 
 
 def _bench(rest) -> int:
-    from .studies import bench_basin, bench_design, bench_rollout, bench_tune
+    from .studies import bench_basin, bench_design, bench_rollout, bench_smooth, bench_tune
 
-    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin}
+    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin,
+               "smooth": bench_smooth}
     which = rest[0] if rest and rest[0] in benches else "rollout"
     if rest and rest[0] in benches:
         rest = rest[1:]
@@ -300,15 +301,21 @@ def _animate(rest) -> int:
 
 def main(argv=None) -> int:
     _use_all_cores()
+    from .compilation_cache import enable_compilation_cache
+
+    enable_compilation_cache()  # PENDJAX_COMPILATION_CACHE=0 opts out
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers")
+    parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers",
+                                     epilog="Compiled programs are kept in JAX's persistent cache (~/.cache/pendjax/jax) "
+                                     "so a repeated run starts faster; PENDJAX_COMPILATION_CACHE=0 opts out, "
+                                     "PENDJAX_COMPILATION_CACHE=DIR moves it.")
     sub = parser.add_subparsers(dest="command", required=True)
     p_info = sub.add_parser("info", help="versions, devices and the x64 flag")
     p_info.add_argument("--x64", action="store_true", help="enable float64 before reporting")
     p_study = sub.add_parser("study", help="list or run the studies")
     p_study.add_argument("action", choices=["list", "run"])
     p_study.add_argument("name", nargs="?")
-    sub.add_parser("bench", help="benchmarks: rollout (default), design or tune; options: pendjax bench rollout --help",
+    sub.add_parser("bench", help="benchmarks: rollout (default), design, tune, basin or smooth; options: pendjax bench rollout --help",
                    add_help=False)
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
     sub.add_parser("robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)",

@@ -108,3 +108,139 @@ def test_switch_is_part_of_the_compilation_key_and_checks_its_argument():
     with pytest.raises(ValueError, match="enabled must be True or False"):
         fastmath.set_fast_trig("no")
     assert fastmath.sincos(jnp.float32(1.0))[0].dtype == jnp.float32
+
+
+# ---------------------------------------------------------------- the smooth kernels
+
+def _reference(name, x):
+    """Extended-precision (x86 long double) values of the smooth functions, computed with numpy."""
+    xl = x.astype(np.longdouble if _LONG else np.float64)
+    return {"exp": np.exp, "expm1": np.expm1, "log1p": np.log1p, "tanh": np.tanh,
+            "sigmoid": lambda v: 1.0 / (1.0 + np.exp(-v)), "softplus": lambda v: np.logaddexp(v, 0.0)}[name](xl)
+
+
+def _smooth_args(name, dtype, rng):
+    """Random arguments over the operating range and far outside it (results that are normal numbers)."""
+    wide = 700.0 if dtype == np.float64 else 85.0
+    if name == "log1p":
+        parts = [rng.uniform(-1.0, 1.0, 100_000), rng.uniform(0.0, 50.0, 100_000),
+                 10.0 ** rng.uniform(-30, 30, 100_000), -(10.0 ** rng.uniform(-30, -0.01, 100_000))]
+    else:
+        parts = [rng.uniform(-1.0, 1.0, 100_000), rng.uniform(-50.0, 50.0, 100_000), rng.uniform(-wide, wide, 100_000),
+                 np.geomspace(1e-30, 1e-3, 1000) * rng.choice([-1.0, 1.0], 1000)]
+    x = np.concatenate(parts).astype(dtype)
+    ref = _reference(name, x)
+    tiny = np.finfo(dtype).tiny
+    keep = (np.abs(ref) > tiny) & (np.abs(ref) < np.finfo(dtype).max)
+    return x[keep], ref[keep]
+
+
+@pytest.mark.parametrize("dtype", [np.float64, np.float32])
+@pytest.mark.parametrize("name, bound", [("exp", 1.5), ("expm1", 2.0), ("log1p", 4.0), ("softplus", 4.0)])
+def test_smooth_kernels_are_within_a_few_ulps(name, bound, dtype):
+    x, ref = _smooth_args(name, dtype, np.random.default_rng(11))
+    got = np.asarray(jax.jit(getattr(fastmath, f"fast_{name}"))(jnp.asarray(x)))
+    assert got.dtype == dtype
+    spacing = np.spacing(np.abs(ref).astype(dtype)).astype(ref.dtype)
+    ulps = np.asarray(np.abs(got.astype(ref.dtype) - ref) / spacing, dtype=np.float64)
+    assert ulps.max() <= bound + _SLACK, (name, x[np.argmax(ulps)], ulps.max())
+
+
+def test_smooth_kernels_special_values():
+    inf, nan = np.inf, np.nan
+    cases = {
+        "exp": ([-inf, inf, nan, -800.0, 0.0], [0.0, inf, nan, 0.0, 1.0]),
+        "expm1": ([-inf, inf, nan, -800.0, 0.0, -0.0, 1e-300], [-1.0, inf, nan, -1.0, 0.0, -0.0, 1e-300]),
+        "log1p": ([-1.0, -2.0, inf, nan, 0.0, -0.0, 1e-300, 1e300], [-inf, nan, inf, nan, 0.0, -0.0, 1e-300, np.log(1e300)]),
+        "softplus": ([inf, -inf, nan, 800.0, -800.0, 0.0], [inf, 0.0, nan, 800.0, 0.0, np.log(2.0)]),
+    }
+    for name, (x, want) in cases.items():
+        got = np.asarray(jax.jit(getattr(fastmath, f"fast_{name}"))(jnp.asarray(x, dtype=jnp.float64)))
+        np.testing.assert_allclose(got, want, rtol=1e-15, atol=0, err_msg=name)
+        assert np.array_equal(np.signbit(got[np.asarray(want) == 0]), np.signbit(np.asarray(want)[np.asarray(want) == 0])), name
+
+
+@pytest.mark.parametrize("dtype, tanh_ulps, sigmoid_eps", [(np.float64, 7.0, 2.5), (np.float32, 4.5, 1.5)])
+def test_tanh_and_sigmoid_accuracy(dtype, tanh_ulps, sigmoid_eps):
+    """tanh is XLA's (its own accuracy, measured here); sigmoid = (1 + tanh(z/2))/2 is exact in absolute terms."""
+    rng = np.random.default_rng(5)
+    x = np.concatenate([rng.uniform(-1, 1, 100_000), rng.uniform(-50, 50, 100_000),
+                        np.geomspace(1e-30, 1e-3, 1000)]).astype(dtype)
+    ref = _reference("tanh", x)
+    got = np.asarray(jax.jit(fastmath.tanh)(jnp.asarray(x)))
+    spacing = np.spacing(np.abs(ref).astype(dtype)).astype(ref.dtype)
+    assert float(np.max(np.abs(got.astype(ref.dtype) - ref) / spacing)) <= tanh_ulps + _SLACK
+    got = np.asarray(jax.jit(fastmath.sigmoid)(jnp.asarray(x)))
+    assert got.dtype == dtype
+    assert float(np.max(np.abs(got.astype(ref.dtype) - _reference("sigmoid", x)))) <= sigmoid_eps * np.finfo(dtype).eps
+    special = np.asarray(fastmath.sigmoid(jnp.array([np.inf, -np.inf, np.nan, 0.0])))
+    np.testing.assert_array_equal(special, [1.0, 0.0, np.nan, 0.5])
+
+
+def test_smooth_kernel_derivatives_pass_check_grads_and_stay_positive():
+    x = jnp.linspace(-6.0, 6.0, 37)
+    for fn in (fastmath.fast_exp, fastmath.fast_expm1, fastmath.fast_softplus, fastmath.tanh, fastmath.sigmoid):
+        check_grads(lambda t: jnp.sum(fn(t) * jnp.cos(t)), (x,), order=2, modes=("fwd", "rev"))
+    check_grads(lambda q: jnp.sum(fastmath.fast_log1p(q) ** 2), (jnp.linspace(-0.9, 5.0, 31),), order=2,
+                modes=("fwd", "rev"))
+    # Far outside, the slopes are small positive numbers (JAX's 1 - tanh² and σ(1 - σ) round to 0 there).
+    for name, z in (("tanh", 30.0), ("sigmoid", 40.0), ("sigmoid", -40.0)):
+        slope = float(jax.grad(getattr(fastmath, name))(z))
+        exact = 4 * np.exp(-2 * 30.0) / (1 + np.exp(-2 * 30.0)) ** 2 if name == "tanh" else np.exp(-40.0) / (1 + np.exp(-40.0)) ** 2
+        assert slope > 0 and slope == pytest.approx(exact, rel=1e-13)
+
+
+@pytest.mark.parametrize("sharpness", [1.0, 20.0, 200.0, 2000.0])
+def test_softplus_saturation_fast_form_equals_the_reference(sharpness):
+    from pendjax.actuators import _saturate_softplus_reference, saturate_softplus
+
+    u = jnp.concatenate([jnp.linspace(-5.0, 5.0, 20001), jnp.array([0.0, -0.0, 0.45, -0.45, 1e-12, 1e3])])
+    fast = saturate_softplus(u, 0.45, sharpness)
+    ref = _saturate_softplus_reference(u, 0.45, sharpness)
+    assert np.all(np.isfinite(np.asarray(fast)))
+    np.testing.assert_allclose(fast, ref, rtol=0, atol=4e-16)
+    for k in range(3):  # derivatives with respect to u, u_max and the sharpness
+        g = [jax.vmap(jax.grad(f, argnums=k), in_axes=(0, None, None))(u[:20001:97], 0.45, sharpness)
+             for f in (saturate_softplus, _saturate_softplus_reference)]
+        np.testing.assert_allclose(g[0], g[1], rtol=1e-9, atol=1e-12)
+    # float32, with a sharpness whose e^{-k} underflows there
+    u32 = u.astype(jnp.float32)
+    fast32 = saturate_softplus(u32, jnp.float32(0.45), jnp.float32(sharpness))
+    assert fast32.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(fast32)))
+    np.testing.assert_allclose(fast32, np.clip(np.asarray(ref), -0.45, 0.45) if sharpness > 100 else ref,
+                               rtol=0, atol=0.45 * np.log(2.0) / sharpness + 1e-7 if sharpness > 100 else 1e-7)
+
+
+def test_softplus_saturation_check_grads_in_every_argument():
+    from pendjax.actuators import saturate_softplus
+
+    # u = ±1.3 hits the limit exactly (where |r - u_max| has its kink); sharpness 3 keeps the finite
+    # differences' truncation error below check_grads' tolerance (at 20 it is not, for either form).
+    u = jnp.linspace(-1.5, 1.5, 31)
+    check_grads(lambda v, m, k: jnp.sum(saturate_softplus(v, m, k) ** 2), (u, 1.3, 3.0), order=2,
+                modes=("fwd", "rev"))
+    check_grads(lambda v, m, k: jnp.sum(saturate_softplus(v, m, k) ** 2), (u, 0.45, 4.0), order=1,
+                modes=("fwd", "rev"))
+
+
+def test_rollouts_with_fast_and_reference_surrogates_agree():
+    """Smooth LQR (softplus limit) near upright, and the smooth swing-up hybrid (tanh signs, sigmoid blends,
+    softplus limits) from hanging: whole trajectories with the fast kernels and with JAX's functions."""
+    from pendjax.tune import LQRFamily, SwingUpFamily
+
+    plant = cartpole_000()
+    near = jnp.array([[0.0, a, 0.0, 0.0] for a in np.linspace(-0.6, 0.6, 8)])
+    hanging = jnp.array([[0.0, np.pi - a, 0.0, 0.0] for a in np.linspace(0.05, 0.3, 4)])
+    cases = [(LQRFamily(plant, u_max=0.45), near, 2.0, 1e-11), (SwingUpFamily(plant, u_max=0.45), hanging, 1.0, 1e-8)]
+    for family, x0, duration, tol in cases:
+        runs = {}
+        for enabled in (True, False):
+            with fastmath.fast_smooth(enabled):
+                ctrl = family.build(family.init(), smooth=True)
+                runs[enabled] = pj.simulate_batch(plant, ctrl, x0, duration=duration).xs
+        scale = np.max(np.abs(np.asarray(runs[False])), axis=-2, keepdims=True)
+        assert np.max(np.abs(np.asarray(runs[True]) - np.asarray(runs[False])) / scale) < tol, type(family).__name__
+        assert not np.array_equal(np.asarray(runs[True]), np.asarray(runs[False]))  # the switch did switch
+    with pytest.raises(ValueError, match="enabled must be True or False"):
+        fastmath.set_fast_smooth(1)
+    assert fastmath.switches() == (True, True)

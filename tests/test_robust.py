@@ -107,7 +107,7 @@ def _program_bytes(batch, n_steps, layout="components"):
     x0 = jax.ShapeDtypeStruct((batch, 4), jnp.float64)
     compiled = _batch_jit.lower(cartpole_000(), CTRL, x0, Zero(), 0.0, axes=(None, None, 0, None),
                                 dtype=jnp.dtype("float64"), dt=1e-3, n_steps=n_steps, method="rk4",
-                                checkpoint=False, save_every=1, fast_trig=True, shards=1,
+                                checkpoint=False, save_every=1, fast_math=(True, True), shards=1,
                                 layout=layout).compile()
     m = compiled.memory_analysis()
     return m.argument_size_in_bytes + m.output_size_in_bytes + m.temp_size_in_bytes

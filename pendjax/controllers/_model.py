@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import jax.numpy as jnp
 
+from .. import fastmath
 from ..actuators import smooth_sign, saturate
 
 
@@ -31,7 +32,7 @@ def switch(s, eps, kind, sharpness):
     if kind == "sat":
         return saturate(s / eps, 1.0)
     if kind == "tanh":
-        return jnp.tanh(s / eps)
+        return fastmath.tanh(s / eps)
     if kind == "smooth_sign":
         return smooth_sign(s, sharpness)
     raise ValueError(f"switching must be 'sign', 'sat', 'tanh' or 'smooth_sign', got {kind!r}")

@@ -6,6 +6,7 @@ from typing import ClassVar, Optional
 
 import jax.numpy as jnp
 
+from .. import fastmath
 from ..fastmath import sincos
 from .._pytree import param, pytree_dataclass, static_field
 from .base import Plant, _scalar_input
@@ -83,7 +84,7 @@ class ReactionWheel(Plant):
         if self.coulomb_sharpness is None:
             coulomb = jnp.sign(omega)
         else:
-            coulomb = jnp.tanh(self.coulomb_sharpness * omega)
+            coulomb = fastmath.tanh(self.coulomb_sharpness * omega)
         return self.motor_gain * _scalar_input(u) - self.viscous * omega - self.coulomb * coulomb
 
     def dynamics(self, x, u, disturbance=0.0):

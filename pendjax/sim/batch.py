@@ -202,7 +202,7 @@ def simulate_batch(
     traj, finite = _batch_jit(
         plant, controller, x0, disturbance, t0, axes=axes, shards=shards, layout=layout, dtype=dtype, dt=dt,
         n_steps=n_steps, method=method, checkpoint=bool(checkpoint), save_every=int(save_every),
-        fast_trig=fastmath.fast_trig_enabled(),
+        fast_math=fastmath.switches(),
     )
     warn_if_not_finite(finite)
     return traj

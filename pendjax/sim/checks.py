@@ -11,6 +11,7 @@ from __future__ import annotations
 
 import math
 import numbers
+import weakref
 
 import jax
 import jax.numpy as jnp
@@ -54,10 +55,19 @@ def resolve(controller, x0, duration, n_steps, dt, disturbance, dtype):
 
 
 def check_single(plant, controller, x0, dt, n_steps, method, disturbance, *, plant_check=True):
-    """Validate one closed loop (or one member of a batch); returns the plant's :class:`~pendjax.plants.PlantInfo`."""
-    info = describe(plant)
+    """Validate one closed loop (or one member of a batch); returns the plant's :class:`~pendjax.plants.PlantInfo`.
+
+    A plant and controller that passed together are remembered by identity
+    (they are immutable), so a repeated call with the same objects checks
+    only what changed: ``x0``, ``dt``, the method.
+    """
     if method not in INTEGRATORS:
         raise ValueError(f"method must be one of {sorted(INTEGRATORS)}, got {method!r}")
+    passed = _PASSED.get((id(plant), id(controller), plant_check))
+    info = passed[2] if passed is not None and passed[0]() is plant and passed[1]() is controller else None
+    fresh = info is None
+    if fresh:
+        info = describe(plant)
     if np.shape(x0) != (info.state_dim,):
         names = getattr(plant, "state_names", None)
         raise ValueError(
@@ -65,16 +75,39 @@ def check_single(plant, controller, x0, dt, n_steps, method, disturbance, *, pla
             + f", got shape {np.shape(x0)}")
     if not is_traced(x0) and not np.all(np.isfinite(np.asarray(x0, dtype=float))):
         raise ValueError(f"x0 must be finite, got {np.asarray(x0)}")
-    # A user's check() may inspect values with jnp; inside a trace there are none to inspect.
-    if plant_check and callable(getattr(plant, "check", None)) and not tracing():
-        plant.check()
-    controller.check()
-    _check_controller_fits(plant, info, controller)
+    if fresh:
+        traced = tracing()
+        # A user's check() may inspect values with jnp; inside a trace there are none to inspect.
+        if plant_check and callable(getattr(plant, "check", None)) and not traced:
+            plant.check()
+        controller.check()
+        _check_controller_fits(plant, info, controller)
+        if not traced:
+            _remember(plant, controller, plant_check, info)
     if controller.period is not None:
         ratio = controller.period / dt
         if abs(ratio - round(ratio)) > 1e-9 * max(1.0, ratio) or round(ratio) < 1:
             raise ValueError(f"controller period {controller.period} s must be a whole multiple of dt = {dt} s")
     return info
+
+
+#: (id(plant), id(controller), plant_check) -> (weakref(plant), weakref(controller), PlantInfo) of pairs that
+#: passed. Weak references: an entry dies with its objects, and an id reused by a new object does not match.
+_PASSED: dict = {}
+
+
+def _remember(plant, controller, plant_check, info):
+    if any(is_traced(leaf) for leaf in jax.tree.leaves((plant, controller))):
+        return
+    key = (id(plant), id(controller), plant_check)
+    try:
+        refs = (weakref.ref(plant, lambda _: _PASSED.pop(key, None)),
+                weakref.ref(controller, lambda _: _PASSED.pop(key, None)))
+    except TypeError:  # an object without weak references (__slots__): checked every time
+        return
+    if len(_PASSED) > 4096:
+        _PASSED.clear()
+    _PASSED[key] = refs + (info,)
 
 
 def check_save_every(save_every, n_steps):

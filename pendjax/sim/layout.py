@@ -23,8 +23,11 @@ from .trajectory import Trajectory
 __all__ = ["LAYOUTS", "MIN_PER_DEVICE", "choose_layout", "choose_shards", "components_rollout", "sharded"]
 
 LAYOUTS = ("auto", "vmap", "components")
-#: Below this many rollouts per device, splitting the batch costs more than it gains.
-MIN_PER_DEVICE = 2048
+#: Below this many rollouts per device, splitting the batch costs more than it gains. Measured on a 2-core
+#: CPU (docs/benchmarks.md): from 256 per device the split wins for smooth rollouts, trajectories and
+#: gradients, and ties with the bare hard-clip forward pass at 512 (an earlier figure of 2048 per device
+#: came from that bare pass alone). Other backends run one device per chip, so the threshold rarely applies.
+MIN_PER_DEVICE = 256
 
 
 def _ndim(leaf):

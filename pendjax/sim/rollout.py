@@ -75,19 +75,19 @@ def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, chec
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-def cast_and_run(run, dtype, args, fast_trig, **kw):
+def cast_and_run(run, dtype, args, fast_math, **kw):
     """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results.
 
-    ``fast_trig`` is part of the compilation key, so switching
-    :func:`pendjax.fastmath.set_fast_trig` retraces instead of reusing a stale program.
+    ``fast_math`` (:func:`pendjax.fastmath.switches`) is part of the compilation key, so switching
+    :func:`pendjax.fastmath.set_fast_trig` or ``set_fast_smooth`` retraces instead of reusing a stale program.
     """
-    with fastmath.fast_trig(fast_trig):
+    with fastmath.switched(fast_math):
         traj = run(*cast(args, dtype), **kw)
     return traj, jnp.all(traj.is_finite())
 
 
 #: Static keyword arguments of the jitted rollouts.
-STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every", "fast_trig")
+STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every", "fast_math")
 
 # Filter semantics: array and number leaves of the plant, controller and
 # disturbance are traced, all other leaves (functions, strings) are static.
@@ -196,7 +196,7 @@ def simulate(
     check_save_every(save_every, n_steps)
     traj, finite = _simulate_jit(
         plant, controller, jnp.asarray(x0), disturbance, t0, dtype=dtype, dt=dt, n_steps=n_steps, method=method,
-        checkpoint=bool(checkpoint), save_every=int(save_every), fast_trig=fastmath.fast_trig_enabled(),
+        checkpoint=bool(checkpoint), save_every=int(save_every), fast_math=fastmath.switches(),
     )
     warn_if_not_finite(finite)
     return traj

@@ -14,7 +14,7 @@ from typing import Any, Callable, Optional
 import jax
 import jax.numpy as jnp
 
-from .. import metrics
+from .. import fastmath, metrics
 
 __all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate"]
 
@@ -94,7 +94,7 @@ class Objective:
             if self.angle_index is None:
                 raise ValueError("objective: call bind(plant) first (or give angle_index)")
             margin = jnp.cos(xs[..., self.angle_index]) - jnp.cos(self.upright_angle)
-            away = jax.nn.sigmoid(-50.0 * margin) if smooth else (margin <= 0).astype(xs.dtype)
+            away = fastmath.sigmoid(-50.0 * margin) if smooth else (margin <= 0).astype(xs.dtype)
             cost = metrics._trapezoid(away, ts)
         else:
             n = xs.shape[-1]
