@@ -42,16 +42,17 @@ static inline real sat(real u, real u_max, real k) {
 #endif
 }
 
-static inline void rhs(real th, real v, real w, real u, real *a, real *al) {
-    const real M = 0.0027, m = 0.0378, l = 0.07, J = 0.0378 * 0.14 * 0.14 / 12, g = 9.81;
-    const real ml = m * l, Jp = J + m * l * l, mt = M + m;
-    real sn = sin(th), cs = cos(th);
-    real r1 = u + ml * sn * w * w, r2 = ml * g * sn;
-    real det = mt * Jp - (ml * cs) * (ml * cs);
-    *a = (Jp * r1 - ml * cs * r2) / det;
-    *al = (mt * r2 - ml * cs * r1) / det;
-    (void)v;
-}
+/* The cart-rod's accelerations (a: cart, al: rod) as a macro: out-parameters would be addressable locals,
+   which GCC does not vectorise. */
+#define RHS(th, w, u, a, al) do { \
+    const real M_ = 0.0027, m_ = 0.0378, l_ = 0.07, J_ = 0.0378 * 0.14 * 0.14 / 12, g_ = 9.81; \
+    const real ml = m_ * l_, Jp = J_ + m_ * l_ * l_, mt = M_ + m_; \
+    real sn = sin(th), cs = cos(th); \
+    real r1 = (u) + ml * sn * (w) * (w), r2 = ml * g_ * sn; \
+    real det = mt * Jp - (ml * cs) * (ml * cs); \
+    a = (Jp * r1 - ml * cs * r2) / det; \
+    al = (mt * r2 - ml * cs * r1) / det; \
+} while (0)
 
 int main(int argc, char **argv) {
     if (argc < 6) { fprintf(stderr, "usage: batch steps repeats u_max sharpness\n"); return 2; }
@@ -68,21 +69,22 @@ int main(int argc, char **argv) {
         {
             int n = omp_get_num_threads(), id = omp_get_thread_num();
             int lo = (int)((long)B * id / n), hi = (int)((long)B * (id + 1) / n);
+            real *restrict P = p, *restrict TH = th, *restrict V = v, *restrict W = w;
             for (int s = 0; s < steps; s++) {
                 #pragma omp simd
                 for (int i = lo; i < hi; i++) {
-                    real x0 = p[i], x1 = th[i], x2 = v[i], x3 = w[i], a1, b1, a2, b2, a3, b3, a4, b4;
-                    rhs(x1, x2, x3, sat(-(K0 * x0 + K1 * x1 + K2 * x2 + K3 * x3), u_max, k), &a1, &b1);
+                    real x0 = P[i], x1 = TH[i], x2 = V[i], x3 = W[i], a1, b1, a2, b2, a3, b3, a4, b4;
+                    RHS(x1, x3, sat(-(K0 * x0 + K1 * x1 + K2 * x2 + K3 * x3), u_max, k), a1, b1);
                     real y0 = x0 + h * x2, y1 = x1 + h * x3, y2 = x2 + h * a1, y3 = x3 + h * b1;
-                    rhs(y1, y2, y3, sat(-(K0 * y0 + K1 * y1 + K2 * y2 + K3 * y3), u_max, k), &a2, &b2);
+                    RHS(y1, y3, sat(-(K0 * y0 + K1 * y1 + K2 * y2 + K3 * y3), u_max, k), a2, b2);
                     real z0 = x0 + h * y2, z1 = x1 + h * y3, z2 = x2 + h * a2, z3 = x3 + h * b2;
-                    rhs(z1, z2, z3, sat(-(K0 * z0 + K1 * z1 + K2 * z2 + K3 * z3), u_max, k), &a3, &b3);
+                    RHS(z1, z3, sat(-(K0 * z0 + K1 * z1 + K2 * z2 + K3 * z3), u_max, k), a3, b3);
                     real q0 = x0 + dt * z2, q1 = x1 + dt * z3, q2 = x2 + dt * a3, q3 = x3 + dt * b3;
-                    rhs(q1, q2, q3, sat(-(K0 * q0 + K1 * q1 + K2 * q2 + K3 * q3), u_max, k), &a4, &b4);
-                    p[i] = x0 + dt / 6 * (x2 + 2 * y2 + 2 * z2 + q2);
-                    th[i] = x1 + dt / 6 * (x3 + 2 * y3 + 2 * z3 + q3);
-                    v[i] = x2 + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4);
-                    w[i] = x3 + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4);
+                    RHS(q1, q3, sat(-(K0 * q0 + K1 * q1 + K2 * q2 + K3 * q3), u_max, k), a4, b4);
+                    P[i] = x0 + dt / 6 * (x2 + 2 * y2 + 2 * z2 + q2);
+                    TH[i] = x1 + dt / 6 * (x3 + 2 * y3 + 2 * z3 + q3);
+                    V[i] = x2 + dt / 6 * (a1 + 2 * a2 + 2 * a3 + a4);
+                    W[i] = x3 + dt / 6 * (b1 + 2 * b2 + 2 * b3 + b4);
                 }
             }
         }

@@ -136,17 +136,33 @@ def gradient_step(batch, horizon, repeats):
     timed("grad_forward_mode", lambda: jacfwd(params, x0))
     opt = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(cfg.lr))
 
-    @jax.jit
-    def step(p, s, k):
+    def step_body(p, s, k):
         xk = problem.sample_x0(jax.random.fold_in(jax.random.PRNGKey(0), k), batch)
         value, grads = jax.value_and_grad(problem.loss)(p, xk)
         updates, s = opt.update(grads, s, p)
         return optax.apply_updates(p, updates), s, value
 
+    step = jax.jit(step_body)
     state = opt.init(params)
     timed("tuning_step", lambda: step(params, state, 1))
+
+    # The same step as the previous release ran it: JAX's own smooth functions, no split of 1024 rollouts.
+    from pendjax import fastmath
+    from pendjax.sim import layout
+
+    step_before = jax.jit(lambda p, s, k: step_body(p, s, k))  # its own trace, under the switches below
+
+    threshold = layout.MIN_PER_DEVICE
+    try:
+        layout.MIN_PER_DEVICE = 2048
+        with fastmath.fast_smooth(False):
+            timed("tuning_step_previous_defaults", lambda: step_before(params, state, 1))
+    finally:
+        layout.MIN_PER_DEVICE = threshold
+    out["tuning_step_speedup"] = out["tuning_step_previous_defaults"]["seconds"] / out["tuning_step"]["seconds"]
     ref = out["hard_forward_final_state"]["seconds"]
-    for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step"):
+    for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step",
+                "tuning_step_previous_defaults"):
         out[key]["over_hard_forward"] = out[key]["seconds"] / ref
     g_rev = value_and_grad(params, x0)[1]
     g_fwd = jacfwd(params, x0)
@@ -205,8 +221,10 @@ def _print(res):
         g = res["gradient"]
         print(f"\nmain job's loss, batch {g['batch']}, {g['n_steps']} steps (medians, s; ÷ hard forward):")
         print(f"  hard forward, final state   {g['hard_forward_final_state']['seconds']:.4f}")
-        for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step"):
-            print(f"  {key:<27} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
+        for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step",
+                    "tuning_step_previous_defaults"):
+            print(f"  {key:<29} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
+        print(f"  tuning step, previous defaults / now: {g['tuning_step_speedup']:.2f}×")
         print(f"  forward vs reverse gradient: {g['forward_vs_reverse_max_rel_diff']:.1e} max relative difference")
     if "overhead" in res:
         print("\nbatch-1 rollout, 2000 steps (ms):")

@@ -19,7 +19,7 @@ def test_tanh_with_sharpness_one_is_the_classical_law():
                                rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic])
 def test_smooth_saturations_converge_to_the_hard_one(fn):
     hard = np.clip(np.asarray(GRID), -U_MAX, U_MAX)
     errors = [float(np.max(np.abs(fn(GRID, U_MAX, k) - hard))) for k in (2.0, 8.0, 32.0, 128.0, 512.0)]
@@ -33,23 +33,53 @@ def test_smooth_saturations_converge_to_the_hard_one(fn):
     np.testing.assert_array_equal(act.saturate_tanh(core, U_MAX, 50.0), core)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic])
 @pytest.mark.parametrize("sharpness", [1.0, 10.0, 100.0])
 def test_smooth_saturations_have_nonzero_gradient_across_the_range(fn, sharpness):
     grad = jax.vmap(jax.grad(lambda u: fn(u, U_MAX, sharpness)))(GRID)
     assert np.all(np.isfinite(grad))
     assert np.all(grad > 0)
-    slope0 = 1.0 if fn is act.saturate_tanh else 1.0 - 2.0 / (1.0 + np.exp(sharpness))
+    w = 2 * np.log(2) * U_MAX / sharpness
+    slope0 = {act.saturate_tanh: 1.0, act.saturate_softplus: 1.0 - 2.0 / (1.0 + np.exp(sharpness)),
+              act.saturate_algebraic: U_MAX / np.sqrt(U_MAX**2 + w**2)}[fn]
     assert float(jax.grad(lambda u: fn(u, U_MAX, sharpness))(0.0)) == pytest.approx(slope0, rel=1e-9)
     assert np.all(np.asarray(fn(GRID, U_MAX, sharpness)) <= U_MAX + 1e-15)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus])
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic])
 def test_smooth_saturations_are_finite_far_outside(fn):
     u = jnp.array([-1e12, -1e6, 1e6, 1e12])
     out = fn(u, U_MAX, 200.0)
     np.testing.assert_allclose(out, np.sign(u) * U_MAX, rtol=1e-2)
     assert np.all(np.isfinite(jax.vmap(jax.grad(lambda v: fn(v, U_MAX, 200.0)))(u)))
+
+
+def test_algebraic_saturation_against_its_closed_form_and_check_grads():
+    """u - s(u - u_max) + s(-u_max - u), s(z) = (z + sqrt(z² + w²))/2, in extended precision where it does not
+    cancel; the corner gap equals the softplus clip's at the same sharpness; odd; second derivatives."""
+    from jax.test_util import check_grads
+
+    L = np.longdouble
+    u = np.linspace(-3.0, 3.0, 6001)
+    for sharpness in (2.0, 20.0, 200.0):
+        w = L(2) * np.log(L(2)) * L(U_MAX) / L(sharpness)
+        ul = u.astype(L)
+        s = lambda z: (z + np.sqrt(z * z + w * w)) / 2  # noqa: E731
+        ref = ul - s(ul - L(U_MAX)) + s(-L(U_MAX) - ul)
+        got = np.asarray(act.saturate_algebraic(jnp.asarray(u), U_MAX, sharpness)).astype(L)
+        assert float(np.max(np.abs(got - ref))) < 4e-16 * U_MAX
+        # The corner gap: s(0) - s(-2 u_max) = w/2 - O(w²/u_max), i.e. log(2) u_max/sharpness to first order.
+        corner = float(act.saturate_algebraic(U_MAX, U_MAX, sharpness))
+        w64 = float(w)
+        exact_gap = w64 / 2 - w64**2 / (2 * (np.sqrt(4 * U_MAX**2 + w64**2) + 2 * U_MAX))
+        assert U_MAX - corner == pytest.approx(exact_gap, rel=1e-12)
+        assert U_MAX - corner == pytest.approx(np.log(2) * U_MAX / sharpness, rel=0.4 / sharpness)
+    np.testing.assert_array_equal(act.saturate_algebraic(-GRID, U_MAX, 20.0), -act.saturate_algebraic(GRID, U_MAX, 20.0))
+    tiny = act.saturate_algebraic(jnp.array([1e-300, -1e-200]), U_MAX, 20.0)  # relative accuracy down to 0
+    w = 2 * np.log(2) * U_MAX / 20.0
+    np.testing.assert_allclose(tiny, np.array([1e-300, -1e-200]) * U_MAX / np.sqrt(U_MAX**2 + w**2), rtol=1e-14)
+    check_grads(jax.jit(lambda v, m, k: jnp.sum(act.saturate_algebraic(v, m, k) ** 2)),
+                (jnp.linspace(-1.5, 1.5, 31), 1.3, 3.0), order=2, modes=("fwd", "rev"))
 
 
 def test_gradient_of_tanh_saturation_matches_finite_differences():

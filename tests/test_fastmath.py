@@ -180,8 +180,8 @@ def test_tanh_and_sigmoid_accuracy(dtype, tanh_ulps, sigmoid_eps):
 def test_smooth_kernel_derivatives_pass_check_grads_and_stay_positive():
     x = jnp.linspace(-6.0, 6.0, 37)
     for fn in (fastmath.fast_exp, fastmath.fast_expm1, fastmath.fast_softplus, fastmath.tanh, fastmath.sigmoid):
-        check_grads(lambda t: jnp.sum(fn(t) * jnp.cos(t)), (x,), order=2, modes=("fwd", "rev"))
-    check_grads(lambda q: jnp.sum(fastmath.fast_log1p(q) ** 2), (jnp.linspace(-0.9, 5.0, 31),), order=2,
+        check_grads(jax.jit(lambda t: jnp.sum(fn(t) * jnp.cos(t))), (x,), order=2, modes=("fwd", "rev"))
+    check_grads(jax.jit(lambda q: jnp.sum(fastmath.fast_log1p(q) ** 2)), (jnp.linspace(-0.9, 5.0, 31),), order=2,
                 modes=("fwd", "rev"))
     # Far outside, the slopes are small positive numbers (JAX's 1 - tanh² and σ(1 - σ) round to 0 there).
     for name, z in (("tanh", 30.0), ("sigmoid", 40.0), ("sigmoid", -40.0)):
@@ -190,25 +190,28 @@ def test_smooth_kernel_derivatives_pass_check_grads_and_stay_positive():
         assert slope > 0 and slope == pytest.approx(exact, rel=1e-13)
 
 
-@pytest.mark.parametrize("sharpness", [1.0, 20.0, 200.0, 2000.0])
-def test_softplus_saturation_fast_form_equals_the_reference(sharpness):
+def test_softplus_saturation_fast_form_equals_the_reference():
     from pendjax.actuators import _saturate_softplus_reference, saturate_softplus
 
     u = jnp.concatenate([jnp.linspace(-5.0, 5.0, 20001), jnp.array([0.0, -0.0, 0.45, -0.45, 1e-12, 1e3])])
-    fast = saturate_softplus(u, 0.45, sharpness)
-    ref = _saturate_softplus_reference(u, 0.45, sharpness)
-    assert np.all(np.isfinite(np.asarray(fast)))
-    np.testing.assert_allclose(fast, ref, rtol=0, atol=4e-16)
-    for k in range(3):  # derivatives with respect to u, u_max and the sharpness
-        g = [jax.vmap(jax.grad(f, argnums=k), in_axes=(0, None, None))(u[:20001:97], 0.45, sharpness)
-             for f in (saturate_softplus, _saturate_softplus_reference)]
-        np.testing.assert_allclose(g[0], g[1], rtol=1e-9, atol=1e-12)
-    # float32, with a sharpness whose e^{-k} underflows there
-    u32 = u.astype(jnp.float32)
-    fast32 = saturate_softplus(u32, jnp.float32(0.45), jnp.float32(sharpness))
-    assert fast32.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(fast32)))
-    np.testing.assert_allclose(fast32, np.clip(np.asarray(ref), -0.45, 0.45) if sharpness > 100 else ref,
-                               rtol=0, atol=0.45 * np.log(2.0) / sharpness + 1e-7 if sharpness > 100 else 1e-7)
+    # The sharpness is traced: one compiled program per form serves every value.
+    values = {f: jax.jit(f) for f in (saturate_softplus, _saturate_softplus_reference)}
+    grads = {f: jax.jit(jax.vmap(jax.grad(f, argnums=(0, 1, 2)), in_axes=(0, None, None)))
+             for f in (saturate_softplus, _saturate_softplus_reference)}
+    fast32 = jax.jit(saturate_softplus)
+    for sharpness in (1.0, 20.0, 200.0, 2000.0):
+        fast = values[saturate_softplus](u, 0.45, sharpness)
+        ref = values[_saturate_softplus_reference](u, 0.45, sharpness)
+        assert np.all(np.isfinite(np.asarray(fast)))
+        np.testing.assert_allclose(fast, ref, rtol=0, atol=4e-16)
+        # derivatives with respect to u, u_max and the sharpness
+        for g_fast, g_ref in zip(grads[saturate_softplus](u[:20001:97], 0.45, sharpness),
+                                 grads[_saturate_softplus_reference](u[:20001:97], 0.45, sharpness)):
+            np.testing.assert_allclose(g_fast, g_ref, rtol=1e-9, atol=1e-12)
+        # float32, also with sharpnesses whose e^{-k} underflows there (the reference then rounds too)
+        got = fast32(u.astype(jnp.float32), jnp.float32(0.45), jnp.float32(sharpness))
+        assert got.dtype == jnp.float32 and np.all(np.isfinite(np.asarray(got)))
+        np.testing.assert_allclose(got, ref, rtol=0, atol=1e-7 if sharpness < 100 else 0.45 * np.log(2.0) / sharpness)
 
 
 def test_softplus_saturation_check_grads_in_every_argument():
@@ -217,10 +220,9 @@ def test_softplus_saturation_check_grads_in_every_argument():
     # u = ±1.3 hits the limit exactly (where |r - u_max| has its kink); sharpness 3 keeps the finite
     # differences' truncation error below check_grads' tolerance (at 20 it is not, for either form).
     u = jnp.linspace(-1.5, 1.5, 31)
-    check_grads(lambda v, m, k: jnp.sum(saturate_softplus(v, m, k) ** 2), (u, 1.3, 3.0), order=2,
-                modes=("fwd", "rev"))
-    check_grads(lambda v, m, k: jnp.sum(saturate_softplus(v, m, k) ** 2), (u, 0.45, 4.0), order=1,
-                modes=("fwd", "rev"))
+    loss = jax.jit(lambda v, m, k: jnp.sum(saturate_softplus(v, m, k) ** 2))
+    check_grads(loss, (u, 1.3, 3.0), order=2, modes=("fwd", "rev"))
+    check_grads(loss, (u, 0.45, 4.0), order=1, modes=("fwd", "rev"))
 
 
 def test_rollouts_with_fast_and_reference_surrogates_agree():

@@ -86,3 +86,34 @@ def test_every_subpackage_is_declared_for_non_editable_installs():
     found = {".".join(p.parent.relative_to(root).parts) for p in (root / "pendjax").rglob("__init__.py")}
     assert found <= declared, sorted(found - declared)
     assert "pendjax.studies" in declared
+
+
+def test_compilation_cache_settings_and_reuse_across_processes(tmp_path, monkeypatch):
+    """The cache folder follows PENDJAX_COMPILATION_CACHE (off, a folder, or the default); a second process
+    compiling the same program finds it in the folder and adds nothing."""
+    import os
+    import subprocess
+    import sys
+
+    from pendjax import compilation_cache as cc
+
+    monkeypatch.setenv("PENDJAX_COMPILATION_CACHE", "0")
+    assert cc.cache_setting() is None and cc.enable_compilation_cache() is None
+    monkeypatch.setenv("PENDJAX_COMPILATION_CACHE", str(tmp_path / "here"))
+    assert cc.cache_setting() == tmp_path / "here"
+    monkeypatch.setenv("PENDJAX_COMPILATION_CACHE", "")
+    monkeypatch.setenv("XDG_CACHE_HOME", str(tmp_path / "xdg"))
+    assert cc.cache_setting() == tmp_path / "xdg" / "pendjax" / "jax"
+    with pytest.raises(ValueError, match="min_compile_seconds"):
+        cc.enable_compilation_cache(tmp_path, min_compile_seconds=-1)
+
+    folder = tmp_path / "cache"
+    program = ("import jax, jax.numpy as jnp, pendjax; pendjax.enable_compilation_cache(min_compile_seconds=0); "
+               "f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) ** 2)); print(float(f(jnp.arange(97.0))[-1]))")
+    env = dict(os.environ, PENDJAX_COMPILATION_CACHE=str(folder), JAX_PLATFORMS="cpu")
+    first = subprocess.run([sys.executable, "-c", program], env=env, capture_output=True, text=True, check=True)
+    entries = sorted(p.name for p in folder.iterdir())
+    assert entries, "the first process wrote nothing to the cache"
+    second = subprocess.run([sys.executable, "-c", program], env=env, capture_output=True, text=True, check=True)
+    assert second.stdout == first.stdout
+    assert sorted(p.name for p in folder.iterdir()) == entries  # found, not compiled and written again

@@ -35,6 +35,9 @@ def positive_seconds(value, name: str) -> float:
     return float(value)
 
 
+_ZERO = Zero()
+
+
 def resolve(controller, x0, duration, n_steps, dt, disturbance, dtype):
     """Normalise the horizon, disturbance and dtype of a call; returns ``(controller, n_steps, dt, disturbance, dtype)``."""
     controller = as_controller(controller)
@@ -45,12 +48,12 @@ def resolve(controller, x0, duration, n_steps, dt, disturbance, dtype):
         n_steps = n_steps_for(positive_seconds(duration, "duration"), dt)
     if isinstance(n_steps, (bool, np.bool_)) or not isinstance(n_steps, numbers.Integral) or n_steps < 1:
         raise ValueError(f"n_steps must be a positive integer, got {n_steps!r}")
-    disturbance = Zero() if disturbance is None else disturbance
+    disturbance = _ZERO if disturbance is None else disturbance
     if not callable(disturbance):
         raise ValueError(f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; "
                          f"got {type(disturbance).__name__}")
     if dtype is None:
-        dtype = jnp.result_type(jnp.asarray(x0).dtype, float)
+        dtype = jnp.result_type(x0.dtype if hasattr(x0, "dtype") else jnp.asarray(x0).dtype, float)
     return controller, int(n_steps), dt, disturbance, jnp.dtype(dtype)
 
 

@@ -3,13 +3,14 @@
 from __future__ import annotations
 
 import warnings
+import weakref
 from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
 
 from .. import fastmath
-from .._pytree import filter_jit, is_dynamic, is_traced
+from .._pytree import _node_types, filter_jit, is_dynamic, is_traced
 from .checks import check_save_every, check_single, resolve
 from .integrators import INTEGRATORS
 from .trajectory import Trajectory
@@ -96,6 +97,41 @@ _simulate_jit = filter_jit(
         rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
     static_argnames=STATIC,
 )
+
+
+# The eager fast path. jit's own dispatch converts every Python-number leaf of the plant and controller to a
+# device array on every call (tens of microseconds each), and the filter's partition walks the trees in
+# Python. Objects whose leaves are all arrays or numbers (pendjax's own, most users') are converted once and
+# remembered by identity (they are immutable), and go to a plain jit keyed on their node types: PyTreeDef
+# equality ignores the types of registered dataclasses (a Pulse equals an Impulse with the same fields).
+_simulate_plain = jax.jit(
+    lambda plant, controller, x0, disturbance, t0, *, dtype, node_types, **kw: cast_and_run(
+        rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
+    static_argnames=STATIC + ("node_types",),
+)
+
+#: id(obj) -> (weakref(obj), obj with device-array leaves, node types); only objects with all-dynamic leaves.
+_PREPARED: dict = {}
+
+
+def prepared(obj):
+    """``(obj with its number leaves as device arrays, its node types)``, remembered; None if a leaf is static."""
+    entry = _PREPARED.get(id(obj))
+    if entry is not None and entry[0]() is obj:
+        return entry[1], entry[2]
+    leaves, treedef = jax.tree.flatten(obj)
+    if not all(is_dynamic(leaf) for leaf in leaves) or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
+        return None
+    converted = (treedef.unflatten([jnp.asarray(leaf) for leaf in leaves]), _node_types(treedef))
+    key = id(obj)
+    try:
+        ref = weakref.ref(obj, lambda _: _PREPARED.pop(key, None))
+    except TypeError:  # no weak references (__slots__): converted every call
+        return converted
+    if len(_PREPARED) > 4096:
+        _PREPARED.clear()
+    _PREPARED[key] = (ref,) + converted
+    return converted
 
 
 def warn_if_not_finite(finite):
@@ -194,9 +230,14 @@ def simulate(
     controller, n_steps, dt, disturbance, dtype = resolve(controller, x0, duration, n_steps, dt, disturbance, dtype)
     check_single(plant, controller, x0, dt, n_steps, method, disturbance)
     check_save_every(save_every, n_steps)
-    traj, finite = _simulate_jit(
-        plant, controller, jnp.asarray(x0), disturbance, t0, dtype=dtype, dt=dt, n_steps=n_steps, method=method,
-        checkpoint=bool(checkpoint), save_every=int(save_every), fast_math=fastmath.switches(),
-    )
+    static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=bool(checkpoint),
+                  save_every=int(save_every), fast_math=fastmath.switches())
+    parts = [prepared(obj) for obj in (plant, controller, disturbance)]
+    if all(p is not None for p in parts):
+        (plant, types_p), (controller, types_c), (disturbance, types_d) = parts
+        traj, finite = _simulate_plain(plant, controller, jnp.asarray(x0), disturbance, t0,
+                                       node_types=(types_p, types_c, types_d), **static)
+    else:
+        traj, finite = _simulate_jit(plant, controller, jnp.asarray(x0), disturbance, t0, **static)
     warn_if_not_finite(finite)
     return traj
