@@ -45,13 +45,10 @@ KINDS = (("hard", None), ("tanh", 1.0), ("softplus", 20.0), ("algebraic", 20.0))
 
 
 def _median(fn, repeats):
-    jax.block_until_ready(fn())
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        jax.block_until_ready(fn())
-        times.append(time.perf_counter() - t)
-    return float(np.median(times))
+    """Median seconds of ``repeats`` calls after one warm-up call."""
+    from .bench_rollout import _median_time
+
+    return _median_time(fn, repeats, warmup=True)[0]
 
 
 def _loop(dtype, batch, seed=0):
