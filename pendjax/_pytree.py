@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["pytree_dataclass", "static_field", "param", "stack", "unstack", "is_traced", "is_dynamic",
+__all__ = ["pytree_dataclass", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen", "is_dynamic",
            "is_trainable", "partition", "combine", "filter_jit", "tracing"]
 
 
@@ -82,6 +82,19 @@ def tracing() -> bool:
         return not core.trace_state_clean()
     except (ImportError, AttributeError):  # a JAX without the probe: assume the worst, skip value checks
         return True
+
+
+def is_frozen(obj: Any) -> bool:
+    """True for an instance of a frozen dataclass (a wrapper counts as its ``law``): values that cannot change.
+
+    pendjax remembers checks and device conversions of such objects by identity;
+    anything else (a user's mutable class) is checked and converted on every call.
+    """
+    law = getattr(obj, "law", None)
+    if law is not None and type(obj).__name__ == "_Adapted":
+        return is_frozen(law)
+    params = getattr(type(obj), "__dataclass_params__", None)
+    return bool(params is not None and params.frozen)
 
 
 def is_traced(*values: Any) -> bool:

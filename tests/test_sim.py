@@ -373,3 +373,37 @@ def test_bad_shard_argument_is_named():
     with pytest.raises(ValueError, match="shard must be True, False or None"):
         pj.simulate_batch(pj.plants.cartpole_000(), pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.zeros((2, 4)),
                           duration=0.01, shard="yes")
+
+
+def test_eager_calls_remember_frozen_objects_and_see_a_mutable_controller_change():
+    """Checks and device conversions are remembered by identity only for frozen objects: a user's mutable
+    controller changed between calls is simulated as it is now; a frozen one gives the same result each call."""
+    import jax
+
+    class Mutable:
+        period = None
+
+        def __init__(self, kp):
+            self.kp = kp
+
+        def output(self, t, x, z):
+            return -(self.kp * x[1] + 0.5 * x[3]) * jnp.ones(1)
+
+    jax.tree_util.register_pytree_node(Mutable, lambda c: ((c.kp,), None), lambda _, ch: Mutable(*ch))
+    plant = cartpole_000()
+    x0 = jnp.array([0.0, 0.05, 0.0, 0.0])
+    law = Mutable(1.0)
+    first = pj.simulate(plant, law, x0, duration=0.2).xs
+    law.kp = 0.2
+    second = pj.simulate(plant, law, x0, duration=0.2).xs
+    np.testing.assert_array_equal(second, pj.simulate(plant, Mutable(0.2), x0, duration=0.2).xs)
+    assert not np.array_equal(first, second)
+    from pendjax.controllers import presets
+
+    frozen = presets.pole_placement_000(-10.0)
+    np.testing.assert_array_equal(pj.simulate(plant, frozen, x0, duration=0.2).xs,
+                                  pj.simulate(plant, frozen, x0, duration=0.2).xs)
+    # Two disturbance classes with the same fields are different programs (PyTreeDef equality ignores types).
+    pulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Pulse(0.1, 0.05, 0.01)).xs
+    impulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Impulse(0.1, 0.05, 0.01)).xs
+    assert not np.array_equal(pulse, impulse)

@@ -20,6 +20,8 @@ the defaults of :class:`Controller` to objects that do not subclass it.
 
 from __future__ import annotations
 
+import weakref
+
 import dataclasses
 from typing import Any, Optional
 
@@ -170,4 +172,23 @@ def as_controller(obj: Any, name: str = "controller") -> Controller:
     if has_update and not has_output and period is None:
         raise ValueError(f"{name} ({type(obj).__name__}) defines update() but no period: a sampled law needs "
                          "its sampling period in s")
-    return _Adapted(obj, period)
+    # The same wrapper for the same (immutable) object, so that checks and conversions remembered by
+    # identity downstream (pendjax.sim) apply to users' controllers as to ours.
+    key = id(obj)
+    cached = _ADAPTED.get(key)
+    if cached is not None and cached[0]() is obj and cached[1].period == period:
+        return cached[1]
+    adapted = _Adapted(obj, period)
+    if not any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(obj)):
+        try:
+            ref = weakref.ref(obj, lambda _: _ADAPTED.pop(key, None))
+        except TypeError:  # no weak references: a new wrapper each time
+            return adapted
+        if len(_ADAPTED) > 4096:
+            _ADAPTED.clear()
+        _ADAPTED[key] = (ref, adapted)
+    return adapted
+
+
+#: id(obj) -> (weakref(obj), its _Adapted wrapper); see as_controller.
+_ADAPTED: dict = {}

@@ -17,7 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._pytree import is_dynamic, is_traced, tracing
+from .._pytree import is_dynamic, is_frozen, is_traced, tracing
 from ..controllers.base import as_controller
 from ..plants.base import describe
 from ..signals import Zero
@@ -61,8 +61,9 @@ def check_single(plant, controller, x0, dt, n_steps, method, disturbance, *, pla
     """Validate one closed loop (or one member of a batch); returns the plant's :class:`~pendjax.plants.PlantInfo`.
 
     A plant and controller that passed together are remembered by identity
-    (they are immutable), so a repeated call with the same objects checks
-    only what changed: ``x0``, ``dt``, the method.
+    when both are frozen dataclasses (:func:`pendjax._pytree.is_frozen`), so a
+    repeated call with the same objects checks only what changed: ``x0``,
+    ``dt``, the method. (An array leaf changed in place is not seen.)
     """
     if method not in INTEGRATORS:
         raise ValueError(f"method must be one of {sorted(INTEGRATORS)}, got {method!r}")
@@ -100,7 +101,7 @@ _PASSED: dict = {}
 
 
 def _remember(plant, controller, plant_check, info):
-    if any(is_traced(leaf) for leaf in jax.tree.leaves((plant, controller))):
+    if not (is_frozen(plant) and is_frozen(controller)) or is_traced(plant, controller):
         return
     key = (id(plant), id(controller), plant_check)
     try:

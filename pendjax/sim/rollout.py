@@ -10,7 +10,7 @@ import jax
 import jax.numpy as jnp
 
 from .. import fastmath
-from .._pytree import _node_types, filter_jit, is_dynamic, is_traced
+from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced
 from .checks import check_save_every, check_single, resolve
 from .integrators import INTEGRATORS
 from .trajectory import Trajectory
@@ -110,7 +110,7 @@ _simulate_plain = jax.jit(
     static_argnames=STATIC + ("node_types",),
 )
 
-#: id(obj) -> (weakref(obj), obj with device-array leaves, node types); only objects with all-dynamic leaves.
+#: id(obj) -> (weakref(obj), obj with device-array leaves, node types); frozen objects with all-dynamic leaves.
 _PREPARED: dict = {}
 
 
@@ -123,6 +123,8 @@ def prepared(obj):
     if not all(is_dynamic(leaf) for leaf in leaves) or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
         return None
     converted = (treedef.unflatten([jnp.asarray(leaf) for leaf in leaves]), _node_types(treedef))
+    if not is_frozen(obj):  # a mutable object may change between calls: converted every call
+        return converted
     key = id(obj)
     try:
         ref = weakref.ref(obj, lambda _: _PREPARED.pop(key, None))
