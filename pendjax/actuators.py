@@ -43,7 +43,7 @@ def saturate_tanh(u, u_max, sharpness=1.0):
     ``(1 - tanh 1) u_max / k ≈ 0.24 u_max / k``, at ``|u| = u_max``. The slope
     is positive everywhere (``sech²``, decaying like ``e^{-2k|u|/u_max}``).
     Sharpness below 1 is treated as 1. The tanh is :func:`pendjax.fastmath.tanh`
-    (fast kernel by default, whose derivative stays positive far outside).
+    (XLA's tanh with a derivative written to stay positive far outside).
     """
     k = jnp.maximum(sharpness, 1.0)
     width = u_max / k
