@@ -3,6 +3,7 @@
 from .base import Plant, PlantInfo, describe
 from .cartpole import CartPole, THETA, THETA_DOT, X, X_DOT
 from .double_pendulum import DoublePendulumCart, THETA1, THETA1_DOT, THETA2, THETA2_DOT
+from .linear_plant import LinearPlant
 from .reaction_wheel import ReactionWheel, THETA_P, THETA_P_DOT, THETA_R, THETA_R_DOT
 from .presets import (
     FRAME_000, FRAME_002, FRAME_003, FRAME_004, PRESETS, DocumentFrame,
@@ -10,7 +11,8 @@ from .presets import (
 )
 
 __all__ = [
-    "Plant", "PlantInfo", "describe", "CartPole", "ReactionWheel", "DoublePendulumCart", "DocumentFrame",
+    "Plant", "PlantInfo", "describe", "CartPole", "ReactionWheel", "DoublePendulumCart", "LinearPlant",
+    "DocumentFrame",
     "PRESETS", "preset", "cartpole_000", "cartpole_002", "cartpole_003", "reaction_wheel_004",
     "double_pendulum_cart", "FRAME_000", "FRAME_002", "FRAME_003", "FRAME_004",
     "X", "THETA", "X_DOT", "THETA_DOT", "THETA_P", "THETA_R", "THETA_P_DOT", "THETA_R_DOT",
