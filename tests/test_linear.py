@@ -1,3 +1,5 @@
+import contextlib
+import io
 import functools
 import re
 from pathlib import Path
@@ -405,4 +407,14 @@ def test_closed_loop_rejects_bad_arguments():
 def test_readme_python_control_example_runs():
     text = (Path(__file__).resolve().parents[1] / "README.md").read_text()
     code = re.search(r"<!-- interop: python-control -->\n```python\n(.*?)```", text, flags=re.S).group(1)
-    exec(compile(code, "README.md", "exec"), {"__name__": "__readme__"})
+    ns = {"__name__": "__readme__"}
+    with contextlib.redirect_stdout(io.StringIO()) as out:
+        exec(compile(code, "README.md", "exec"), ns)
+    # The exported loop is A - BK of the README's motor and gain, and it is stable.
+    A, B = np.asarray(ns["motor"].A), np.asarray(ns["motor"].B)
+    K = np.asarray(ns["K"])
+    np.testing.assert_allclose(np.sort_complex(ns["loop"].poles()), np.sort_complex(np.linalg.eigvals(A - B @ K)),
+                               rtol=1e-10)
+    np.testing.assert_allclose(np.asarray(ns["loop"].A), A - B @ K, atol=1e-10)
+    assert np.all(np.linalg.eigvals(A - B @ K).real < 0)
+    assert ns["cart_rod"].nstates == 4 and "theta(3 s)" in out.getvalue()
