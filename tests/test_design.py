@@ -1,6 +1,7 @@
 
 import control
 import jax
+import jax.extend
 import jax.numpy as jnp
 import numpy as np
 import pytest
@@ -280,10 +281,11 @@ def test_implicit_gradient_equals_the_unrolled_newton_gradient():
     A, B, Q, R = _random_lqr_problem(rng, 4, 1)
     K0 = lqr(A, B, 4 * Q, R).K  # a stabilising start, not the optimum
     cost = lambda P: jnp.sum(P**2)
-    for argnum in range(4):
-        g_implicit = jax.grad(lambda *a: cost(care(*a)), argnums=argnum)(A, B, Q, R)
-        g_unrolled = jax.grad(lambda *a: cost(care_newton(*a, K0, iterations=25)), argnums=argnum)(A, B, Q, R)
-        assert _rel(g_implicit, g_unrolled) < 1e-8, argnum
+    every = (0, 1, 2, 3)
+    g_implicit = jax.jit(jax.grad(lambda *a: cost(care(*a)), argnums=every))(A, B, Q, R)
+    g_unrolled = jax.jit(jax.grad(lambda *a: cost(care_newton(*a, K0, iterations=25)), argnums=every))(A, B, Q, R)
+    for argnum in every:
+        assert _rel(g_implicit[argnum], g_unrolled[argnum]) < 1e-8, argnum
 
 
 def test_lqr_vmaps_over_10000_weight_sets_and_equals_the_loop():
@@ -379,3 +381,312 @@ def test_place_dyadic_on_a_two_input_system():
     K = place_dyadic(A, B, poles)
     assert K.shape == (2, 4)
     assert _charpoly_matches(A, B, K, poles)
+
+
+# ---------------------------------------------------------------- precision, transformations, extreme problems
+
+PRESET_NAMES = ("000", "002", "003", "004", "double_pendulum")
+
+
+def _preset_model(name):
+    from pendjax.plants import preset
+
+    A, B = pj.linearize(preset(name))
+    return np.asarray(A), np.asarray(B)
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+def test_float32_lqr_and_dlqr_on_every_preset_match_float64(name):
+    """float32 in, float32 solve out, within 1e-4 of the float64 solve (the residual test scales with eps)."""
+    A, B = _preset_model(name)
+    n, m = B.shape
+    Ad, Bd = (np.asarray(M) for M in pj.c2d(A, B, 0.01))
+    for solve, (a, b) in ((lqr, (A, B)), (dlqr, (Ad, Bd))):
+        f64 = solve(a, b, np.eye(n), np.eye(m))
+        f32 = solve(*(np.asarray(M, np.float32) for M in (a, b, np.eye(n), np.eye(m))))
+        assert f32.K.dtype == jnp.float32 and f32.P.dtype == jnp.float32
+        assert _rel(f32.K, f64.K) < 1e-4 and _rel(f32.P, f64.P) < 1e-4, solve.__name__
+
+
+def test_float32_without_x64_and_under_grad():
+    """JAX's default precision: no ConcretizationTypeError under grad, value checks skipped on tracers
+    (under jit too: tests/probes_synthesis.py)."""
+    from pendjax.plants import cartpole_003
+
+    plant = cartpole_003()
+    with jax.enable_x64(False):
+        A, B = pj.linearize(plant)
+        assert A.dtype == jnp.float32
+        res = lqr(A, B, jnp.eye(4), jnp.eye(1))
+        assert res.K.dtype == jnp.float32
+        g32 = jax.grad(lambda q: jnp.sum(lqr(A, B, jnp.diag(q), jnp.eye(1)).K))(jnp.ones(4))
+    A, B = (np.asarray(M) for M in pj.linearize(plant))
+    assert _rel(res.K, lqr(A, B, np.eye(4), np.eye(1)).K) < 1e-4
+
+    # The float32 gradient against central differences through control.lqr (in float64).
+    def k_sum(q):
+        return np.sum(control.lqr(A, B, np.diag(q), np.eye(1))[0])
+
+    h = 1e-6
+    fd = np.array([(k_sum(np.ones(4) + h * e) - k_sum(np.ones(4) - h * e)) / (2 * h) for e in np.eye(4)])
+    assert _rel(g32, fd) < 1e-3
+
+
+def _scaled_python_control(A, B, Q, R):
+    """control.lqr on the problem rescaled to unit diagonal of its own first P, then two Newton–Kleinman steps
+    with scipy's Lyapunov solver: an oracle built from python-control and scipy alone."""
+    from scipy.linalg import solve_continuous_lyapunov
+
+    d = 2.0 ** np.round(-0.5 * np.log2(np.abs(np.diag(control.lqr(A, B, Q, R)[1]))))
+    As, Bs, Qs = A * d[None, :] / d[:, None], B / d[:, None], Q * np.outer(d, d)
+    P = control.lqr(As, Bs, Qs, R)[1]
+    G = Bs @ np.linalg.solve(R, Bs.T)
+    for _ in range(2):
+        res = As.T @ P + P @ As - P @ G @ P + Qs
+        P = P + solve_continuous_lyapunov((As - G @ P).T, -res)
+        P = 0.5 * (P + P.T)
+    return P / np.outer(d, d)
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+def test_extreme_weights_and_a_nearly_uncontrollable_mode_are_solved(name):
+    """R = 1e-12, Q = 1e14 I and B[3] = 1e-6 on every preset, against python-control.
+
+    Cheap control makes ``BᵀP`` cancel to many digits, so K from P (as
+    control.lqr computes it) carries only some of them: control.lqr's K is
+    off by up to 1e-4 on these (003, R = 1e-12), as are both its and our
+    closed-loop eigenvalues (the slow ones move by ‖BK‖·eps), measured
+    against 60-digit arithmetic while writing this. P is an oracle to 1e-6;
+    K is checked by the Riccati equation written with K, and loosely against
+    control.lqr. With B[3] = 1e-6 control.lqr's own P is off by up to 2 %
+    (000; 4e-4 on 002, 1e-4 on 004): P has entries 1e19 beside 1. The same
+    control.lqr on the problem rescaled by its first answer, polished by
+    Newton's method with scipy's Lyapunov solver, agrees with the 60-digit
+    solution to 1e-14, so that is the oracle there.
+    """
+    A, B = _preset_model(name)
+    n, m = B.shape
+    for Q, R in ((np.eye(n), 1e-12 * np.eye(m)), (1e14 * np.eye(n), np.eye(m))):
+        K, P, E = lqr(A, B, Q, R)
+        Kc, Pc, Ec = control.lqr(A, B, Q, R)
+        assert _rel(P, Pc) < 1e-6 and _rel(K, Kc) < 1e-3
+        assert np.all(np.asarray(E).real < 0)
+        # AᵀP + PA + Q - KᵀRK = 0 to rounding: only a K accurate to many digits satisfies it here.
+        P, K = np.asarray(P), np.asarray(K)
+        res = A.T @ P + P @ A + Q - K.T @ R @ K
+        assert np.linalg.norm(res) < 1e-6 * (np.linalg.norm(Q) + 2 * np.linalg.norm(A) * np.linalg.norm(P)
+                                              + np.linalg.norm(K.T @ R @ K))
+    B3 = B.copy()
+    B3[3] = 1e-6
+    Q, R = np.eye(n), np.eye(m)
+    K, P, _ = lqr(A, B3, Q, R)
+    P_ref = _scaled_python_control(A, B3, Q, R)
+    assert _rel(P, P_ref) < 1e-6 and _rel(K, np.linalg.solve(R, B3.T @ P_ref)) < 1e-6
+
+
+def test_an_unstable_mode_that_Q_does_not_see_is_solvable():
+    """Only modes on the stability boundary need to be seen by Q; an unseen unstable one is stabilised anyway."""
+    for A, B, Q in ((np.array([[1.0]]), np.array([[1.0]]), np.zeros((1, 1))),
+                    (np.diag([1.0, -1.0]), np.ones((2, 1)), np.diag([0.0, 1.0]))):
+        K, P, E = lqr(A, B, Q, np.eye(1))
+        Kc, Pc, _ = control.lqr(A, B, Q, np.eye(1))
+        assert _rel(K, Kc) < 1e-8 and _rel(P, Pc) < 1e-8 and np.all(np.asarray(E).real < 0)
+
+
+def test_lqr_and_dlqr_with_a_cross_weight_equal_python_control():
+    rng = np.random.default_rng(21)
+    for trial in range(4):
+        n, m = 3, 2
+        A, B = rng.normal(size=(n, n)), rng.normal(size=(n, m))
+        W = rng.normal(size=(n + m, n + m))
+        W = W @ W.T + 0.1 * np.eye(n + m)  # [[Q, N], [Nᵀ, R]] positive definite
+        Q, N, R = W[:n, :n], W[:n, n:], W[n:, n:]
+        K, P, E = lqr(A, B, Q, R, N)
+        Kc, Pc, Ec = control.lqr(A, B, Q, R, N)
+        assert _rel(K, Kc) < 1e-10 and _rel(P, Pc) < 1e-10, trial
+        Ad = 1.2 * A / max(np.abs(np.linalg.eigvals(A)))
+        K, P, E = dlqr(Ad, B, Q, R, N)
+        Kc, Pc, Ec = control.dlqr(Ad, B, Q, R, N)
+        assert _rel(K, Kc) < 1e-10 and _rel(P, Pc) < 1e-10, trial
+    # Differentiable in N, against central differences (reverse mode, which also linearises the forward rule;
+    # test_riccati_gradients_pass_check_grads checks forward mode of the same custom_jvp).
+    check_grads(jax.jit(lambda N_: lqr(A, B, Q, R, N_).K), (N,), order=1, modes=["rev"], rtol=1e-5, atol=1e-7)
+    check_grads(jax.jit(lambda N_: dlqr(Ad, B, Q, R, N_).K), (N,), order=1, modes=["rev"], rtol=1e-5, atol=1e-7)
+    with pytest.raises(ValueError, match=r"N: the joint weight \[\[Q, N\], \[Nᵀ, R\]\] must be positive semidefinite"):
+        lqr(A, B, Q, R, 10 * np.ones((n, m)))
+
+
+def test_statespace_arguments_as_python_control():
+    A, B = (np.asarray(M) for M in pj.linearize(reaction_wheel_004(viscous=0.0, coulomb=0.0)))
+    sys = control.ss(A, B, C_004, np.zeros((2, 1)))
+    Q, R = np.eye(4), np.eye(1)
+    RN = np.diag([1e-6, 1e-5])
+    for ours, theirs in ((lqr(sys, Q, R), control.lqr(sys, Q, R)), (lqe(sys, np.eye(1), RN), control.lqe(sys, np.eye(1), RN))):
+        assert _rel(ours.K, theirs[0]) < 1e-8 and _rel(ours.P, theirs[1]) < 1e-8
+    sysd = control.c2d(sys, 0.01)
+    for ours in (dlqr(sysd, Q, R), lqr(sysd, Q, R)):  # a discrete sys given to lqr is a dlqr, as in python-control
+        Kc, Pc, _ = control.dlqr(sysd, Q, R)
+        assert _rel(ours.K, Kc) < 1e-8 and _rel(ours.P, Pc) < 1e-8
+    assert _rel(place(sys, POLES_004), control.acker(A, B, POLES_004)) < 1e-8
+    with pytest.raises(ValueError, match="dlqr: sys must be a discrete-time system"):
+        dlqr(sys, Q, R)
+    with pytest.raises(ValueError, match="lqe: sys must be a continuous-time system"):
+        lqe(sysd, np.eye(1), np.eye(2))
+    with pytest.raises(ValueError, match="sys must be a state-space system"):
+        lqr(control.tf([1.0], [1.0, 2.0, 1.0]), np.eye(2), np.eye(1))
+
+
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        # Exactly singular ([9, 3] = 3 [3, 1]); its computed eigenvalues are 1e-16 and 10, both "positive".
+        (dict(B=np.eye(2), R=np.array([[9.0, 3.0], [3.0, 1.0]])), "R must be positive definite, but it is singular"),
+        # The oscillator's modes at ±1j, unseen by Q = 0: the Hamiltonian has them, no stabilising solution.
+        (dict(A=np.array([[0.0, 1.0], [-1.0, 0.0]]), Q=np.zeros((2, 2))),
+         r"\(Q, A\) is not detectable on the stability boundary: the mode of A at 0(\+|-)1j"),
+        # A double integrator weighted on velocity only: the position mode at 0 is unseen.
+        (dict(Q=np.diag([0.0, 1.0])), r"\(Q, A\) is not detectable on the stability boundary: the mode of A at 0 "),
+    ],
+)
+def test_lqr_names_singular_R_and_undetectable_boundary_modes(kwargs, match):
+    args = dict(A=np.array([[0.0, 1.0], [0.0, 0.0]]), B=np.array([[0.0], [1.0]]), Q=np.eye(2), R=np.eye(1))
+    args.update(kwargs)
+    with pytest.raises(ValueError, match=match):
+        lqr(**args)
+
+
+def test_dlqr_names_an_undetectable_mode_on_the_unit_circle():
+    c, s = np.cos(0.3), np.sin(0.3)
+    with pytest.raises(ValueError, match=r"not detectable on the stability boundary.*unit circle"):
+        dlqr(np.array([[c, -s], [s, c]]), np.array([[0.0], [1.0]]), np.zeros((2, 2)), np.eye(1))
+
+
+def test_estimator_errors_speak_of_A_and_C():
+    A = np.diag([1.0, -1.0])
+    C = np.array([[0.0, 1.0]])  # does not see the unstable mode
+    with pytest.raises(ValueError, match=r"lqe: \(A, C\) is not detectable: the mode of A at 1"):
+        lqe(A, np.eye(2), C, np.eye(2), np.eye(1))
+    with pytest.raises(ValueError, match=r"observer_gain: \(A, C\) is not observable"):
+        observer_gain(A, C, [-1.0, -2.0])
+    with pytest.raises(ValueError, match=r"observer_gain_dyadic: \(A, directionᵀ C\) is not observable"):
+        observer_gain_dyadic(A, C, [-1.0, -2.0])
+
+
+def test_place_warns_when_the_placed_poles_are_inaccurate():
+    from pendjax.design import PlacementAccuracyWarning, placement_error
+
+    A, B = (np.asarray(M) for M in pj.linearize(cartpole_000()))
+    poles = [-1e4, -1e4 - 1, -1e4 - 2, -1e4 - 3]
+    with pytest.warns(PlacementAccuracyWarning, match=r"placed poles are inaccurate.*characteristic polynomial"):
+        K = place(A, B, poles)
+    assert issubclass(PlacementAccuracyWarning, UserWarning)
+    assert placement_error(A, B, K, poles) > 0.1
+    import warnings
+
+    with warnings.catch_warnings():
+        warnings.simplefilter("error", PlacementAccuracyWarning)
+        place(A, B, [-10.0, -11.0, -12.0, -13.0])  # an ordinary design stays silent
+
+
+def test_jitted_place_checks_the_pole_count():
+    A, B = (np.asarray(M) for M in pj.linearize(cartpole_000()))
+    with pytest.raises(ValueError, match=r"poles must have 4 entries \(one per state\), got shape \(3,\)"):
+        jax.jit(place)(A, B, jnp.array([-1.0, -2.0, -3.0]))
+    with pytest.raises(ValueError, match="poles must have 4 entries"):
+        jax.jit(acker)(A, B, jnp.array([-1.0, -2.0, -3.0]))
+
+
+# ---------------------------------------------------------------- Lyapunov and Stein, against scipy
+
+
+def _stable(F, margin=0.5):
+    """F shifted left so that its rightmost eigenvalue is at -margin."""
+    return F - (np.max(np.linalg.eigvals(F).real) + margin) * np.eye(F.shape[0])
+
+
+def _lyapunov_cases():
+    rng = np.random.default_rng(8)
+    # scipy's own test matrices (its issue 4176, and Kitagawa's 1977 example, shifted to be stable).
+    kitagawa = np.array([[3, 9, 5, 1, 4], [1, 2, 3, 8, 4], [4, 6, 6, 6, 3], [1, 5, 2, 0, 7], [5, 3, 3, 1, 5]], float)
+    kitagawa_q = np.array([[2, 4, 1, 0, 1], [4, 1, 0, 2, 0], [1, 0, 3, 0, 3], [0, 2, 0, 1, 0], [1, 0, 3, 0, 4]], float)
+    cases = [(np.array([[0.0, 1.0], [-0.5, -1.0]]), np.outer([0.0, 3.0], [0.0, 3.0])), (_stable(kitagawa), kitagawa_q)]
+    E = rng.normal(size=(12, 12))
+    cases.append((_stable(rng.normal(size=(12, 12))), E + E.T))
+    return cases
+
+
+def test_lyapunov_and_stein_equal_scipy_to_its_own_test_tolerance():
+    """scipy's tests accept a residual of 6 decimals; these agree with scipy's solution to that and to 1e-10 relative."""
+    from scipy.linalg import solve_continuous_lyapunov, solve_discrete_lyapunov
+
+    for F, E in _lyapunov_cases():
+        X = np.asarray(pj.design.lyapunov(F, E))
+        np.testing.assert_array_almost_equal(F.T @ X + X @ F, -E)
+        X_sp = solve_continuous_lyapunov(F.T, -E)
+        np.testing.assert_array_almost_equal(X, X_sp)
+        assert _rel(X, X_sp) < 1e-10
+        Fd = 0.9 * F / np.max(np.abs(np.linalg.eigvals(F)))
+        Xd = np.asarray(pj.design.stein(Fd, E))
+        np.testing.assert_array_almost_equal(Fd.T @ Xd @ Fd - Xd, -E)
+        Xd_sp = solve_discrete_lyapunov(Fd.T, E)
+        assert _rel(Xd, Xd_sp) < 1e-10
+    # Not stable: NaN, a flag that works under jit, rather than a wrong solution.
+    assert np.all(np.isnan(pj.design.lyapunov(np.eye(2), np.eye(2))))
+    assert np.all(np.isnan(pj.design.stein(1.1 * np.eye(2), np.eye(2))))
+
+
+def test_lyapunov_and_stein_gradients_pass_check_grads():
+    rng = np.random.default_rng(9)
+    F = _stable(rng.normal(size=(3, 3)))
+    E = rng.normal(size=(3, 3))
+    Fd = 0.8 * F / np.max(np.abs(np.linalg.eigvals(F)))
+    check_grads(jax.jit(pj.design.lyapunov), (F, E), order=1, modes=["fwd", "rev"], rtol=1e-6)
+    check_grads(jax.jit(pj.design.stein), (Fd, E), order=1, modes=["fwd", "rev"], rtol=1e-6)
+
+
+def test_riccati_equals_scipy_to_its_own_test_tolerance():
+    """scipy checks its CARE/DARE residuals to a number of decimals per benchmark problem; on this one ours is
+    no larger than scipy's own (the 10 decimals below are what both meet), and the solutions agree to 1e-10."""
+    from scipy.linalg import solve_continuous_are, solve_discrete_are
+
+    rng = np.random.default_rng(10)
+    A, B, Q, R = _random_lqr_problem(rng, 8, 2)
+
+    def care_res(P):
+        return A.T @ P + P @ A - P @ B @ np.linalg.solve(R, B.T @ P) + Q
+
+    P, P_sp = np.asarray(care(A, B, Q, R)), solve_continuous_are(A, B, Q, R)
+    np.testing.assert_array_almost_equal(care_res(P), np.zeros_like(P), decimal=10)
+    assert np.abs(care_res(P)).max() <= 2 * np.abs(care_res(P_sp)).max() and _rel(P, P_sp) < 1e-10
+    Ad = 1.2 * A / max(np.abs(np.linalg.eigvals(A)))
+
+    def dare_res(P):
+        return Ad.T @ P @ Ad - P - Ad.T @ P @ B @ np.linalg.solve(R + B.T @ P @ B, B.T @ P @ Ad) + Q
+
+    P, P_sp = np.asarray(dare(Ad, B, Q, R)), solve_discrete_are(Ad, B, Q, R)
+    np.testing.assert_allclose(dare_res(P), np.zeros_like(P), atol=1.5e-12)
+    assert np.abs(dare_res(P)).max() <= 2 * np.abs(dare_res(P_sp)).max() and _rel(P, P_sp) < 1e-10
+
+
+def test_no_n_squared_by_n_squared_arrays_are_built():
+    """Every intermediate of the Lyapunov, Stein and Riccati solves (and gradients) has O(n²) entries, not n⁴."""
+    n = 30
+    F, E = jnp.eye(n) * -1.0, jnp.eye(n)
+    B, R = jnp.ones((n, 1)), jnp.eye(1)
+
+    def largest(fn, *args):
+        sizes = []
+
+        def visit(jaxpr):
+            for eqn in jaxpr.eqns:
+                sizes.extend(int(np.prod(v.aval.shape)) for v in eqn.outvars if hasattr(v.aval, "shape"))
+                for sub in jax.extend.core.jaxprs_in_params(eqn.params):
+                    visit(sub)
+
+        visit(jax.make_jaxpr(fn)(*args).jaxpr)
+        return max(sizes)
+
+    limit = 8 * n * n  # the 2n×2n pencil, with room; the Kronecker form would be n⁴ = 810,000
+    for fn, args in ((pj.design.lyapunov, (F, E)), (pj.design.stein, (0.5 * F, E)), (care, (F, B, E, R)),
+                     (dare, (0.5 * F, B, E, R)), (jax.grad(lambda F_: jnp.sum(care(F_, B, E, R))), (F,))):
+        assert largest(fn, *args) <= limit

@@ -1,4 +1,4 @@
-"""Python-boundary checks shared by the synthesis functions (skipped on traced values)."""
+"""Python-boundary checks shared by the synthesis functions (value checks are skipped on traced values)."""
 
 from __future__ import annotations
 
@@ -7,11 +7,33 @@ import numpy as np
 from .._pytree import is_traced
 
 
+def _eps(dtype) -> float:
+    return float(np.finfo(dtype).eps) if np.issubdtype(dtype, np.inexact) else float(np.finfo(float).eps)
+
+
 def as_matrix(name, M, shape=None):
-    """A 2-D float array (a 1-D one becomes a column); checks finiteness and shape when concrete."""
+    """A 2-D real float array (a 0-D one becomes 1×1, a 1-D one a column); checks dtype, shape and finiteness.
+
+    Integer and boolean input becomes the default float type; float32 stays
+    float32 (the caller decides the common dtype).
+    """
     import jax.numpy as jnp
 
+    if isinstance(M, (str, bytes)) or M is None:
+        raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__} {M!r}")
+    if not is_traced(M):
+        try:
+            probe = np.asarray(M)
+        except (TypeError, ValueError) as err:
+            raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__}: {err}") from None
+        if probe.dtype.kind not in "biuf":
+            what = "complex" if probe.dtype.kind == "c" else f"dtype {probe.dtype}"
+            raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {what}")
     M = jnp.asarray(M)
+    if not jnp.issubdtype(M.dtype, jnp.inexact):
+        M = M.astype(jnp.result_type(float))
+    elif jnp.issubdtype(M.dtype, jnp.complexfloating):
+        raise ValueError(f"{name} must be a real matrix, got dtype {M.dtype}")
     if M.ndim == 0:
         M = M.reshape(1, 1)
     if M.ndim == 1:
@@ -23,8 +45,16 @@ def as_matrix(name, M, shape=None):
         if M.shape != want:
             raise ValueError(f"{name} must have shape {want}, got {M.shape}")
     if not is_traced(M) and not np.all(np.isfinite(np.asarray(M))):
-        raise ValueError(f"{name} must be finite")
+        raise ValueError(f"{name} must be finite (it has NaN or inf entries)")
     return M
+
+
+def common_dtype(*arrays):
+    """Cast to one float dtype: float32 only when every input is float32 (or lower), as JAX promotes."""
+    import jax.numpy as jnp
+
+    dt = jnp.result_type(*arrays)
+    return tuple(jnp.asarray(a, dt) for a in arrays)
 
 
 def check_square(name, M):
@@ -33,33 +63,99 @@ def check_square(name, M):
 
 
 def check_symmetric_definite(name, M, positive: bool):
-    """Symmetric (to 1e-10 relative) and positive definite (or semidefinite)."""
+    """Symmetric and positive definite (or semidefinite), to tolerances scaled to M's dtype.
+
+    "Positive definite" is read numerically: an R whose smallest eigenvalue
+    is at rounding level relative to its largest is singular (``R⁻¹`` would
+    be rounding noise), and is reported as such.
+    """
     if is_traced(M):
         return
+    eps = _eps(np.asarray(M).dtype)
     M = np.asarray(M, dtype=float)
     check_square(name, M)
-    scale = max(1.0, float(np.max(np.abs(M))))
-    if np.max(np.abs(M - M.T)) > 1e-10 * scale:
-        raise ValueError(f"{name} must be symmetric")
+    n = M.shape[0]
+    scale = float(np.max(np.abs(M))) if M.size else 0.0
+    if np.max(np.abs(M - M.T), initial=0.0) > max(1e-10, 100 * eps) * max(1.0, scale):
+        raise ValueError(f"{name} must be symmetric (largest asymmetry {np.max(np.abs(M - M.T)):.3g})")
     eig = np.linalg.eigvalsh(0.5 * (M + M.T))
-    if positive and not np.all(eig > 0):
-        raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig.min():.3g})")
-    if not positive and not np.all(eig >= -1e-12 * scale):
+    if positive:
+        if not np.all(eig > 0):
+            raise ValueError(f"{name} must be positive definite (smallest eigenvalue {eig.min():.3g})")
+        if eig.min() <= 10 * n * eps * eig.max():
+            raise ValueError(
+                f"{name} must be positive definite, but it is singular to rounding (smallest eigenvalue "
+                f"{eig.min():.3g}, largest {eig.max():.3g}): a singular {name} makes a singular (cheap-control) "
+                f"problem, which the Riccati equation cannot express"
+            )
+    elif not np.all(eig >= -max(1e-12, 10 * n * eps) * max(1.0, scale)):
         raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
 
 
-def check_stabilizable(A, B, discrete: bool, what: str = "(A, B)"):
-    """PBH test on the modes that need stabilising (Re λ ≥ 0, or |λ| ≥ 1 in discrete time)."""
-    if is_traced(A, B):
+def check_joint_weight(Q, R, N, names=("Q", "R", "N")):
+    """The cost ``xᵀQx + uᵀRu + 2xᵀNu`` is bounded below only if ``[[Q, N], [Nᵀ, R]] ⪰ 0``."""
+    if N is None or is_traced(Q, R, N):
         return
-    A, B = np.asarray(A, dtype=float), np.asarray(B, dtype=float)
-    n = A.shape[0]
-    for lam in np.linalg.eigvals(A):
-        unstable = abs(lam) >= 1 - 1e-12 if discrete else lam.real >= -1e-12
-        if unstable:
-            M = np.hstack([A - lam * np.eye(n), B])
-            s = np.linalg.svd(M, compute_uv=False)
-            if s[-1] <= 1e-10 * max(1.0, s[0]):
-                raise ValueError(
-                    f"{what} is not stabilizable: the mode at {lam:.4g} can't be moved by the input"
-                )
+    nQ, nR, nN = names
+    Q, R, N = (np.asarray(M, dtype=float) for M in (Q, R, N))
+    W = np.block([[0.5 * (Q + Q.T), N], [N.T, 0.5 * (R + R.T)]])
+    eig = np.linalg.eigvalsh(W)
+    eps = max(_eps(np.asarray(Q).dtype), np.finfo(float).eps)
+    if eig.min() < -max(1e-12, 10 * W.shape[0] * eps) * max(1.0, float(np.max(np.abs(W)))):
+        raise ValueError(
+            f"{nN}: the joint weight [[{nQ}, {nN}], [{nN}ᵀ, {nR}]] must be positive semidefinite "
+            f"(smallest eigenvalue {eig.min():.3g}); otherwise the cost is unbounded below"
+        )
+
+
+def _pbh_ratio(M, lam, W, side):
+    """Smallest singular value of ``[M - λI, W]`` (side "right") or ``[M - λI; W]`` relative to the largest."""
+    n = M.shape[0]
+    shifted = M - lam * np.eye(n)
+    stacked = np.hstack([shifted, W]) if side == "right" else np.vstack([shifted, W])
+    s = np.linalg.svd(stacked, compute_uv=False)
+    return s[-1] / max(1.0, s[0])
+
+
+def needs_stabilising(lam, discrete, tol=1e-12):
+    return abs(lam) >= 1 - tol if discrete else lam.real >= -tol
+
+
+def on_boundary(lam, discrete, tol):
+    return abs(abs(lam) - 1) <= tol if discrete else abs(lam.real) <= tol * max(1.0, abs(lam))
+
+
+def weakest_mode(A, W, modes, side):
+    """The mode among ``modes`` that ``W`` reaches least (PBH test), with its relative margin."""
+    best = None
+    for lam in modes:
+        r = _pbh_ratio(A, lam, W, side)
+        if best is None or r < best[1]:
+            best = (lam, r)
+    return best
+
+
+def as_statespace(obj, fn: str):
+    """The python-control ``StateSpace`` ``obj`` is, or None for anything else (matrices).
+
+    Only objects from the ``control`` package are looked at, so python-control
+    is imported only when one is passed. Another LTI object (a transfer
+    function) is refused, as python-control refuses it.
+    """
+    module = type(obj).__module__ or ""
+    if not module.startswith("control"):
+        return None
+    import control
+
+    if isinstance(obj, control.StateSpace):
+        return obj
+    if isinstance(obj, control.LTI):
+        raise ValueError(f"{fn}: sys must be a state-space system (control.StateSpace), got {type(obj).__name__}; "
+                         "convert it with control.ss")
+    return None
+
+
+def is_discrete(sys) -> bool:
+    """python-control's strict test: ``dt`` is a positive period or True (unspecified period)."""
+    dt = sys.dt
+    return dt is not None and dt is not False and dt != 0

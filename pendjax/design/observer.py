@@ -7,25 +7,54 @@ import jax.numpy as jnp
 import numpy as np
 
 from ._checks import as_matrix, check_square
-from .place import place
+from .place import _place
 
 __all__ = ["observer_gain", "place_dyadic", "observer_gain_dyadic", "block_observer_gain"]
+
+# The dual problem's words: observer gains are placements on (Aᵀ, Cᵀ), but a user
+# who passed (A, C) must read about the observability of (A, C).
+_DUAL_WORDS = dict(
+    uncontrollable="(A, C) is not observable: the observability matrix has rank {rank} < {n}",
+    ill="the observability matrix is ill-conditioned (cond = {cond:.3g})",
+)
+_DYADIC_WORDS = dict(
+    uncontrollable="(A, B @ direction) is not controllable: the controllability matrix has rank {rank} < {n} "
+                   "(where (A, B) is controllable, another direction will do)",
+    ill="the controllability matrix of (A, B @ direction) is ill-conditioned (cond = {cond:.3g})",
+)
+_DUAL_DYADIC_WORDS = dict(
+    uncontrollable="(A, directionᵀ C) is not observable: the observability matrix has rank {rank} < {n} "
+                   "(where (A, C) is observable, another direction will do)",
+    ill="the observability matrix of (A, directionᵀ C) is ill-conditioned (cond = {cond:.3g})",
+)
+
+
+def _as_output_matrix(C, n):
+    """C as a (p, n) matrix; a 1-D C is one output row (python-control reads it so too)."""
+    if np.ndim(C) == 1:
+        C = jnp.asarray(C)[None, :]
+    C = as_matrix("C", C)
+    if C.shape[1] != n:
+        raise ValueError(f"C must have shape (p, {n}) (one row per output), got shape {C.shape}")
+    return C
 
 
 def observer_gain(A, C, poles) -> jax.Array:
     """Luenberger gain ``L`` (n, 1) placing the eigenvalues of ``A - L C`` for one output.
 
     By duality, ``L = place(Aᵀ, Cᵀ, poles)ᵀ``; same checks and gradients as
-    :func:`~pendjax.design.place`.
+    :func:`~pendjax.design.place`, with the errors and warnings worded for
+    ``(A, C)`` (observability, not controllability).
     """
-    A = jnp.asarray(A)
-    C = jnp.atleast_2d(jnp.asarray(C))
+    A = as_matrix("A", A)
+    check_square("A", A)
+    C = _as_output_matrix(C, A.shape[0])
     if C.shape[0] != 1:
         raise ValueError(
             f"observer_gain handles one output (C of shape (1, n)), got C of shape {C.shape}: use "
             "observer_gain_dyadic, block_observer_gain or lqe for several outputs"
         )
-    return place(A.T, C.T, poles).T
+    return _place(A.T, C.T, poles, 1e12, None, fn="observer_gain", words=_DUAL_WORDS, names=("Aᵀ", "Cᵀ")).T
 
 
 def place_dyadic(A, B, poles, direction=None) -> jax.Array:
@@ -42,20 +71,28 @@ def place_dyadic(A, B, poles, direction=None) -> jax.Array:
     -------
     K : array, shape (m, n)
     """
-    A = as_matrix("A", A)
-    check_square("A", A)
-    B = as_matrix("B", B, (A.shape[0], None))
+    return _place_dyadic(A, B, poles, direction, "place_dyadic", _DYADIC_WORDS, ("A", "B"))
+
+
+def _place_dyadic(A, B, poles, direction, fn, words, names):
+    nA, nB = names
+    A = as_matrix(nA, A)
+    check_square(nA, A)
+    B = as_matrix(nB, B, (A.shape[0], None))
     m = B.shape[1]
-    d = jnp.ones(m) / jnp.sqrt(m) if direction is None else jnp.asarray(direction, dtype=A.dtype)
+    d = jnp.ones(m, dtype=A.dtype) / jnp.sqrt(m) if direction is None else jnp.asarray(direction, dtype=A.dtype)
     if d.shape != (m,):
         raise ValueError(f"direction must have shape ({m},), got {d.shape}")
-    k = place(A, B @ d[:, None], poles)
+    k = _place(A, B @ d[:, None], poles, 1e12, None, fn=fn, words=words, names=(nA, f"{nB} @ direction"))
     return d[:, None] @ k
 
 
 def observer_gain_dyadic(A, C, poles, direction=None) -> jax.Array:
     """Full-order observer gain for several outputs by :func:`place_dyadic` on the dual; ``L`` (n, p)."""
-    return place_dyadic(jnp.asarray(A).T, jnp.atleast_2d(jnp.asarray(C)).T, poles, direction).T
+    A = as_matrix("A", A)
+    check_square("A", A)
+    C = _as_output_matrix(C, A.shape[0])
+    return _place_dyadic(A.T, C.T, poles, direction, "observer_gain_dyadic", _DUAL_DYADIC_WORDS, ("Aᵀ", "Cᵀ")).T
 
 
 def block_observer_gain(A, C, blocks, poles_per_block) -> jax.Array:

@@ -1,34 +1,77 @@
-"""Algebraic Riccati equations in JAX, with gradients by the implicit function theorem.
+"""Lyapunov, Stein and algebraic Riccati equations in JAX, differentiable, on every backend.
 
-``care`` solves ``AᵀP + PA - PBR⁻¹BᵀP + Q = 0`` by the matrix-sign-function
-iteration on the Hamiltonian (determinant scaling) followed by two
-Newton–Kleinman steps that polish the solution to rounding level. ``dare``
-solves ``P = AᵀPA - AᵀPB(R + BᵀPB)⁻¹BᵀPA + Q`` by the structure-preserving
-doubling algorithm followed by one Hewer (Newton) step.
+Lyapunov and Stein equations
+----------------------------
+``lyapunov`` solves ``FᵀX + XF + E = 0`` (F stable) by the matrix-sign-function
+iteration on ``[[Fᵀ, E], [0, -F]]``, whose sign is ``[[-I, 2X], [0, I]]``; the
+block-triangular structure lets the iteration run on n×n matrices (one LU per
+step). ``stein`` solves ``X = FᵀXF + E`` (F Schur-stable) by squared Smith
+(doubling): ``X ← X + A_kᵀ X A_k``, ``A_k ← A_k²``. Both cost O(n³) per step
+and O(n²) memory, use only LU factorisations and matrix products (no Schur
+form, which JAX has on CPU only), and converge quadratically. A matrix that
+is not stable gives NaN rather than a wrong answer.
 
-Neither iteration is differentiated: a ``custom_jvp`` gives the tangent of
+Both are wrapped in :func:`jax.lax.custom_linear_solve`: the solution is
+linear in ``E``, the operator ``X ↦ FᵀX + XF`` (or ``X - FᵀXF``) is given
+explicitly, and the transposed solve is the same equation in ``Fᵀ``. So JAX
+differentiates them in ``F`` and ``E`` (implicitly, never through the
+iteration) and transposes them for reverse mode, which is what the Riccati
+gradients below need.
+
+Riccati equations
+-----------------
+``care`` and ``dare`` find the stabilising solution as the deflating
+subspace of the equation's extended pencil, the one scipy's
+``solve_continuous_are``/``solve_discrete_are`` build, with the input
+eliminated by an orthogonal basis of the complement of ``[B; 0; R]``, so
+``R⁻¹`` is never formed. That matters: with ``R = 1e-12`` or ``Q = 1e14 I``
+the Hamiltonian ``[[A, -BR⁻¹Bᵀ], [-Q, -Aᵀ]]`` itself has lost P to rounding
+(its sorted Schur form gives P to 50 %), while the pencil keeps it. The
+subspace comes from the generalised matrix-sign-function iteration
+``Z ← (Z/c + cLZ⁻¹L)/2`` (determinant scaling; L is never inverted); the
+discrete pencil is Cayley-transformed first. Only LU and QR
+factorisations, triangular solves and matrix products: no Schur form (CPU
+only in JAX), no eigen-decomposition.
+
+The problem is scaled before it is solved: a diagonal change of state
+coordinates ``x = D x̃`` (powers of two, from Osborne balancing of the
+Hamiltonian) and a factor σ that balances ``‖Q‖`` against ``‖BR⁻¹Bᵀ‖`` (the
+LQR is invariant to ``(Q, R) → (Q, R)/σ``). Where the solution then still
+has huge entries (a nearly uncontrollable mode: 1e19 beside 1), a second
+pass rescales those states and solves again, and the pass whose ``(P, K)``
+has the smaller backward error is kept. K is read from the subspace too
+(``[I; P; -K]`` spans the extended pencil's stable subspace) rather than
+computed as ``R⁻¹BᵀP``, which cancels to many digits for a tiny R.
+Against 60-digit arithmetic on the presets with R = 1e-12, Q = 1e14 I or
+B[3] = 1e-6, P comes out to 2e-8 or better and K to 1e-7 or better (where
+python-control's K is off by up to 1e-4, and its P by up to 2 % for the
+nearly uncontrollable mode).
+
+The iteration is not differentiated: a ``custom_jvp`` gives the tangent of
 the stabilising solution from the differentiated equation, a (discrete)
 Lyapunov equation in the closed-loop matrix ``A_c = A - BK``::
 
     CARE:  A_cᵀ dP + dP A_c + (dA - dB K)ᵀ P + P (dA - dB K) + dQ + Kᵀ dR K = 0
     DARE:  dP = A_cᵀ dP A_c + (dA - dB K)ᵀ P A_c + A_cᵀ P (dA - dB K) + dQ + Kᵀ dR K
 
-(the terms in dK vanish because K is optimal). The tangent map is linear, so
-JAX transposes it for reverse mode. Lyapunov equations are solved through
-their Kronecker form, which suits the small state dimensions of pendulum
-models (n ≤ 10 or so) and works on any backend.
+(the terms in dK vanish because K is optimal), and dK from the
+differentiated gain equation. The tangent map is linear, and the
+Lyapunov/Stein solves inside it are transposable, so reverse mode works too.
 
-Only the symmetric parts of ``Q`` and ``R`` enter.
+A cross weight ``N`` (cost ``2xᵀNu``) is removed first by the substitution
+``u = v - R⁻¹Nᵀx``: ``A → A - BR⁻¹Nᵀ``, ``Q → Q - NR⁻¹Nᵀ``; the Riccati
+solution is unchanged and ``K = R⁻¹(BᵀP + Nᵀ)`` (``(R + BᵀPB)⁻¹(BᵀPA + Nᵀ)``
+in discrete time). Only the symmetric parts of ``Q`` and ``R`` enter.
 """
 
 from __future__ import annotations
 
-
 import jax
 import jax.numpy as jnp
+from jax.scipy.linalg import lu_factor, lu_solve
 
 __all__ = [
-    "care", "dare", "lyapunov", "stein", "care_residual", "dare_residual", "care_newton",
+    "care", "care_gain", "dare", "dare_gain", "lyapunov", "stein", "care_residual", "dare_residual", "care_newton",
 ]
 
 
@@ -36,67 +79,372 @@ def _sym(M):
     return 0.5 * (M + M.T)
 
 
-def lyapunov(F, E):
-    """Solve ``Fᵀ X + X F + E = 0`` for X (Kronecker form; F stable for a unique solution)."""
+def _eps(x):
+    return jnp.finfo(x.dtype).eps
+
+
+def _l1(M):
+    return jnp.sum(jnp.abs(M))
+
+
+def _inv_logdet(M):
+    """Inverse and log|det| from one LU factorisation."""
+    lu, piv = lu_factor(M)
+    inv = lu_solve((lu, piv), jnp.eye(M.shape[0], dtype=M.dtype))
+    return inv, jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+
+
+def _converging(err, prev, k, tol, near, max_iter):
+    """Keep iterating: not yet at ``tol``, not stalled at rounding level, within the budget.
+
+    Quadratic convergence means that once the step is below ``near`` each
+    step should shrink it a lot; a step that does not halve there is
+    rounding noise, and more iterations only move the iterate around.
+    """
+    stalled = (err < near) & (err > 0.5 * prev)
+    return (err > tol) & ~stalled & (k < max_iter)
+
+
+# ---------------------------------------------------------------- Lyapunov and Stein
+
+
+def _lyap_sign(F, E, max_iter=100):
+    """``FᵀX + XF + E = 0`` by the sign function of ``[[Fᵀ, E], [0, -F]]``; NaN unless F is stable.
+
+    With ``Z_k`` the (1,1) block the iteration reads
+    ``Z ← (cZ + Z⁻¹/c)/2``, ``C ← (cC + Z⁻¹ C Z⁻ᵀ/c)/2`` (the (2,2) block
+    stays ``-Z_kᵀ``); ``Z → sign(Fᵀ) = -I`` and ``C → 2X``.
+    """
     n = F.shape[0]
-    eye = jnp.eye(n, dtype=F.dtype)
-    L = jnp.kron(F.T, eye) + jnp.kron(eye, F.T)
-    return jnp.linalg.solve(L, -E.reshape(-1)).reshape(n, n)
+    eps = _eps(F)
+    tol, near = 10 * n * eps, jnp.sqrt(eps)
+    inf = jnp.array(jnp.inf, F.dtype)
+
+    def cond(s):
+        *_, k, err, prev = s
+        return _converging(err, prev, k, tol, near, max_iter)
+
+    def body(s):
+        Z, C, k, err, _ = s
+        Zi, logdet = _inv_logdet(Z)
+        # Determinant scaling speeds up the first steps; near the limit it would only add rounding.
+        c = jnp.where(err > 1e-2, jnp.exp(-logdet / n), 1.0).astype(F.dtype)
+        Zn = 0.5 * (c * Z + Zi / c)
+        Cn = 0.5 * (c * C + Zi @ C @ Zi.T / c)
+        return Zn, Cn, k + 1, _l1(Zn - Z) / _l1(Zn), err
+
+    Z, C, *_ = jax.lax.while_loop(cond, body, (F.T, E, 0, inf, inf))
+    # An eigenvalue of F in the right half-plane leaves an eigenvalue +1 in Z; ‖Z + I‖ ≥ 2 then.
+    stable = _l1(Z + jnp.eye(n, dtype=F.dtype)) < 0.5
+    return jnp.where(stable, 0.5 * C, jnp.nan)
+
+
+def _stein_doubling(F, E, max_iter=64):
+    """``X = FᵀXF + E`` by squared Smith; NaN unless F is Schur-stable.
+
+    After k steps ``X = Σ_{i<2^k} (Fᵀ)^i E F^i`` and the rest of the series
+    is ``A_kᵀ X_∞ A_k`` with ``A_k = F^(2^k)``: negligible once
+    ``‖A_k‖² < eps``, whatever E is.
+    """
+    eps = _eps(F)
+
+    def cond(s):
+        Ak, _, k = s
+        return (jnp.sum(Ak * Ak) > eps * eps) & (k < max_iter)
+
+    def body(s):
+        Ak, X, k = s
+        return Ak @ Ak, X + Ak.T @ X @ Ak, k + 1
+
+    Ak, X, _ = jax.lax.while_loop(cond, body, (F, E, 0))
+    converged = jnp.sum(Ak * Ak) <= eps * eps
+    return jnp.where(converged & jnp.all(jnp.isfinite(X)), X, jnp.nan)
+
+
+def _dtype_of(*arrays):
+    dt = jnp.result_type(*arrays)
+    return dt if jnp.issubdtype(dt, jnp.inexact) else jnp.result_type(float)
+
+
+def lyapunov(F, E):
+    """Solve ``Fᵀ X + X F + E = 0`` for X, with F stable (all eigenvalues in the open left half-plane).
+
+    Matrix-sign-function iteration: O(n³) time and O(n²) memory, on any
+    backend. Differentiable in ``F`` and ``E`` (forward and reverse mode,
+    by the implicit function theorem) and vmappable.
+
+    Parameters
+    ----------
+    F : array, shape (n, n)
+        Stable. For an F that is not, the result is NaN (a flag that works
+        under ``jit``), not a wrong solution.
+    E : array, shape (n, n)
+
+    Returns
+    -------
+    X : array, shape (n, n)
+        Symmetric when E is. ``scipy.linalg.solve_continuous_lyapunov(Fᵀ, -E)``
+        solves the same equation.
+    """
+    dt = _dtype_of(F, E)
+    F, E = jnp.asarray(F, dt), jnp.asarray(E, dt)
+    return jax.lax.custom_linear_solve(
+        lambda X: F.T @ X + X @ F, -E,
+        solve=lambda _, b: _lyap_sign(F, -b),
+        # ⟨Y, FᵀX + XF⟩ = ⟨FY + YFᵀ, X⟩: the transpose is the same equation in Fᵀ.
+        transpose_solve=lambda _, b: _lyap_sign(F.T, -b),
+    )
 
 
 def stein(F, E):
-    """Solve ``X = Fᵀ X F + E`` for X (Kronecker form; F Schur-stable for a unique solution)."""
-    n = F.shape[0]
-    L = jnp.eye(n * n, dtype=F.dtype) - jnp.kron(F.T, F.T)
-    return jnp.linalg.solve(L, E.reshape(-1)).reshape(n, n)
+    """Solve ``X = Fᵀ X F + E`` for X, with F Schur-stable (spectral radius < 1).
+
+    Squared Smith (doubling) iteration: O(n³ log) time, O(n²) memory, any
+    backend; differentiable in ``F`` and ``E`` and vmappable, as
+    :func:`lyapunov`. NaN when F is not Schur-stable.
+    ``scipy.linalg.solve_discrete_lyapunov(Fᵀ, E)`` solves the same equation.
+    """
+    dt = _dtype_of(F, E)
+    F, E = jnp.asarray(F, dt), jnp.asarray(E, dt)
+    return jax.lax.custom_linear_solve(
+        lambda X: X - F.T @ X @ F, E,
+        solve=lambda _, b: _stein_doubling(F, b),
+        transpose_solve=lambda _, b: _stein_doubling(F.T, b),
+    )
 
 
-def _sign(H, max_iter=100, tol=None):
-    """Matrix sign function by the Newton iteration with determinant scaling."""
-    m = H.shape[0]
-    tol = 10 * m * jnp.finfo(H.dtype).eps if tol is None else tol
-
-    def cond(state):
-        _, k, err = state
-        return (err > tol) & (k < max_iter)
-
-    def body(state):
-        Z, k, _ = state
-        Zi = jnp.linalg.inv(Z)
-        _, logdet = jnp.linalg.slogdet(Z)
-        c = jnp.exp(-logdet / m)
-        # Scaling speeds up the first iterations; near convergence c → 1 anyway.
-        Zn = 0.5 * (c * Z + Zi / c)
-        err = jnp.sum(jnp.abs(Zn - Z)) / jnp.sum(jnp.abs(Zn))
-        return Zn, k + 1, err
-
-    Z, _, _ = jax.lax.while_loop(cond, body, (H, 0, jnp.array(jnp.inf, H.dtype)))
-    return Z
+# ---------------------------------------------------------------- scaling
 
 
-def _newton_kleinman_step(A, B, Q, R, P):
-    K = jnp.linalg.solve(R, B.T @ P)
-    Ac = A - B @ K
-    return _sym(lyapunov(Ac, Q + K.T @ R @ K))
+def _balance(A, G, Q, sweeps=8):
+    """Diagonal state scaling ``d`` (powers of two) for the Hamiltonian ``[[A, -G], [-Q, -Aᵀ]]``.
+
+    The change of coordinates ``x = D x̃`` maps the Hamiltonian by the
+    symplectic similarity ``diag(D, D⁻¹)``: ``A → D⁻¹AD``, ``G → D⁻¹GD⁻¹``,
+    ``Q → DQD``. Raising ``d_i`` by f divides what row i of the Hamiltonian
+    holds off the diagonal (``A_ij``, ``G_ij``) by f and multiplies what
+    column i holds (``A_ji``, ``Q_ji``) by f, so Osborne's rule
+    ``f = √(row/column)`` balances them; the sweeps are simultaneous (one
+    vectorised update each) and rounded to powers of two, so the scaling
+    itself adds no rounding.
+    """
+    n = A.shape[0]
+    off = 1.0 - jnp.eye(n, dtype=A.dtype)
+    absA, absG, absQ = jnp.abs(A) * off, jnp.abs(G), jnp.abs(Q)
+    tiny = jnp.finfo(A.dtype).tiny
+
+    def sweep(_, logd):
+        d = jnp.exp2(logd)
+        row = absA @ d / d + absG @ (1 / d) / d
+        col = absA.T @ (1 / d) * d + absQ @ d * d
+        ok = (row > tiny) & (col > tiny)
+        f = jnp.where(ok, jnp.round(0.5 * jnp.log2(jnp.where(ok, row / col, 1.0))), 0.0)
+        # Half steps: simultaneous full Osborne steps can overshoot and oscillate.
+        return logd + jnp.round(0.5 * f)
+
+    logd = jax.lax.fori_loop(0, sweeps, sweep, jnp.zeros(n, A.dtype))
+    return jnp.exp2(jnp.clip(logd, -60, 60))
+
+
+def _unit_diagonal(P):
+    """Powers of two ``e`` with ``e_i² P_ii ≈ 1`` (1 where ``P_ii`` is not positive)."""
+    dg = jnp.diagonal(P)
+    ok = jnp.isfinite(dg) & (dg > 0)
+    return jnp.exp2(jnp.where(ok, jnp.clip(jnp.round(-0.5 * jnp.log2(jnp.where(ok, dg, 1.0))), -60, 60), 0.0))
+
+
+def _unscale(Ps, d, sigma):
+    return _sym(sigma * Ps / (d[:, None] * d[None, :]))
+
+
+# ---------------------------------------------------------------- the deflating subspace
+
+
+def _pencil_sign(M, L, max_iter=100):
+    """``Z → L sign(L⁻¹M)`` by ``Z ← (Z/c + c L Z⁻¹ L)/2``, the generalised sign iteration (L never inverted).
+
+    ``c = |det Z / det L|^(1/N)`` scales the early steps.
+    """
+    N = M.shape[0]
+    eps = _eps(M)
+    tol, near = 10 * N * eps, jnp.sqrt(eps)
+    inf = jnp.array(jnp.inf, M.dtype)
+    lu, _ = lu_factor(L)
+    logdet_L = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+
+    def cond(s):
+        _, k, err, prev = s
+        return _converging(err, prev, k, tol, near, max_iter)
+
+    def body(s):
+        Z, k, err, _ = s
+        Zi, logdet = _inv_logdet(Z)
+        c = jnp.where(err > 1e-2, jnp.exp((logdet - logdet_L) / N), 1.0).astype(M.dtype)
+        Zn = 0.5 * (Z / c + c * (L @ Zi @ L))
+        return Zn, k + 1, _l1(Zn - Z) / _l1(Zn), err
+
+    return jax.lax.while_loop(cond, body, (M, 0, inf, inf))[0]
+
+
+def _stable_solution(M, L, n):
+    """P with ``[I; P]`` spanning the deflating subspace of ``(M, L)`` for the eigenvalues in Re < 0.
+
+    ``sign(L⁻¹M) + I`` annihilates that subspace, so ``(Z + L)[I; P] = 0``
+    with ``Z = L sign(L⁻¹M)``, solved for P by least squares through a QR
+    factorisation. Not by an SVD-based solver: that one drops small singular
+    values, and a solution with huge entries (a nearly uncontrollable mode)
+    would come back truncated to a moderate, wrong one instead of a huge one
+    that the next pass can rescale.
+    """
+    W = _pencil_sign(M, L) + L
+    return _sym(_lstsq_qr(W[:, n:], -W[:, :n]))
+
+
+def _extended_pencil(A, B, Q, R, discrete):
+    """The Riccati equation's extended pencil ``(MM, LL)`` (first 2n columns) and its input column ``[B; 0; R]``.
+
+    Continuous: ``[[A, 0, B], [-Q, -Aᵀ, 0], [0, Bᵀ, R]] - λ diag(I, I, 0)``;
+    discrete: ``[[A, 0, B], [-Q, I, 0], [0, 0, R]] - λ [[I, 0, 0], [0, Aᵀ, 0], [0, -Bᵀ, 0]]``,
+    as scipy's ``solve_continuous_are`` / ``solve_discrete_are`` build them.
+    """
+    n, m = B.shape
+    dt = A.dtype
+    Z_nn, Z_nm, Z_mn = jnp.zeros((n, n), dt), jnp.zeros((n, m), dt), jnp.zeros((m, n), dt)
+    eye = jnp.eye(n, dtype=dt)
+    if discrete:
+        MM = jnp.block([[A, Z_nn], [-Q, eye], [Z_mn, Z_mn]])
+        LL = jnp.block([[eye, Z_nn], [Z_nn, A.T], [Z_mn, -B.T]])
+    else:
+        MM = jnp.block([[A, Z_nn], [-Q, -A.T], [Z_mn, B.T]])
+        LL = jnp.block([[eye, Z_nn], [Z_nn, eye], [Z_mn, Z_mn]])
+    return MM, LL, jnp.concatenate([B, Z_nm, R], axis=0)
+
+
+def _compressed_pencil(A, B, Q, R, discrete):
+    """The extended pencil with the input eliminated: a 2n×2n pencil ``(M, L)``, and what K needs.
+
+    An orthogonal basis ``U₂`` of the complement of the input column
+    ``[B; 0; R] = U₁R̃`` removes the input without forming ``R⁻¹``, so a
+    cheap (tiny R) or expensive (huge Q) problem does not put ``BR⁻¹Bᵀ``
+    next to ``A``: the Hamiltonian ``[[A, -BR⁻¹Bᵀ], [-Q, -Aᵀ]]`` loses the
+    solution to rounding there even for a backward-stable eigensolver. The
+    discrete pencil is then Cayley-transformed, ``(M - L, M + L)``, which
+    maps the inside of the unit disk to the left half-plane. Returns
+    ``(M', L'), (MM, LL, U₁, U₂, R̃)``.
+    """
+    m = B.shape[1]
+    MM, LL, col = _extended_pencil(A, B, Q, R, discrete)
+    U, Rt = jnp.linalg.qr(col, mode="complete")
+    U1, U2 = U[:, :m], U[:, m:]
+    M, L = U2.T @ MM, U2.T @ LL
+    return ((M - L, M + L) if discrete else (M, L)), (MM, LL, U1, U2, Rt[:m])
+
+
+def _gain_from_subspace(P, parts):
+    """The gain from the extended pencil's input rows, without the cancellation in ``R⁻¹BᵀP``.
+
+    On the stable deflating subspace ``[I; P; -K]`` of the extended pencil,
+    ``MM [I; P] + col (-K) = LL [I; P] T`` with T the closed-loop matrix.
+    Projected on ``col = U₁R̃`` this gives ``K = R̃⁻¹U₁ᵀ(MM[I; P] - LL[I; P]T)``;
+    T comes from the other rows, ``U₂ᵀMM[I; P] = U₂ᵀLL[I; P]T``. Where R is
+    tiny, ``BᵀP`` is a difference of nearly equal numbers and ``R⁻¹BᵀP`` has
+    lost digits in proportion; here K is carried by ``A - T`` instead.
+    """
+    MM, LL, U1, U2, Rt = parts
+    n = P.shape[0]
+    V = jnp.concatenate([jnp.eye(n, dtype=P.dtype), P], axis=0)
+    MV, LV = MM @ V, LL @ V
+    T = _lstsq_qr(U2.T @ LV, U2.T @ MV)
+    return jax.scipy.linalg.solve_triangular(Rt, U1.T @ (MV - LV @ T), lower=False)
+
+
+def _lstsq_qr(M, Y):
+    """Least squares for a tall M of full column rank, by QR (no truncation of small singular values)."""
+    Qf, Rf = jnp.linalg.qr(M)
+    return jax.scipy.linalg.solve_triangular(Rf, Qf.T @ Y, lower=False)
+
+
+def _scaled(A, B, Q, R, d, sigma):
+    """The problem in coordinates ``x = D x̃`` with ``(Q, R) → (Q, R)/σ``: solution ``D P D / σ``."""
+    return A * d[None, :] / d[:, None], B / d[:, None], Q * (d[:, None] * d[None, :]) / sigma, R / sigma
+
+
+def _gain_form_error(A, B, Q, R, P, K, discrete):
+    """Backward error of ``(P, K)`` in the form that uses K: ``AᵀP + PA + Q - KᵀRK`` (``AᵀPA - P + Q - KᵀSK``).
+
+    Unlike the residual through ``R⁻¹BᵀP`` this one sees an inaccurate K
+    even where ``BᵀP`` cancels, so it can tell two candidate solutions apart.
+    """
+    if discrete:
+        KSK = K.T @ (R + B.T @ P @ B) @ K
+        res = A.T @ P @ A - P + Q - KSK
+        scale = jnp.linalg.norm(Q) + (1 + jnp.linalg.norm(A) ** 2) * jnp.linalg.norm(P) + jnp.linalg.norm(KSK)
+    else:
+        KRK = K.T @ R @ K
+        res = A.T @ P + P @ A + Q - KRK
+        scale = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * jnp.linalg.norm(P) + jnp.linalg.norm(KRK)
+    r = jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(P.dtype).tiny)
+    return jnp.where(jnp.isfinite(r), r, jnp.inf)
+
+
+def _solve_scaled(A, B, Q, R, discrete, max_passes=2):
+    """Stabilising solution in scaled coordinates ``P̂ = D P D / σ``, its scaling ``(d, σ)``, and the gain K.
+
+    Pass 1 scales by Osborne balancing and a σ that balances ``‖Q‖``
+    against ``‖BR⁻¹Bᵀ‖``. A solution with huge entries there (a nearly
+    uncontrollable mode makes them 1e19 beside 1) has an ill-conditioned
+    basis ``[I; P̂]``, so a second pass shrinks those states' scale until the
+    diagonal is about 1 and solves again. Shrinking is not always better: a
+    stiff problem (tiny R) is solved best in pass 1's coordinates, and
+    rescaled loses digits of K. So each pass is scored by the backward error
+    of ``(P, K)`` in the original coordinates (:func:`_gain_form_error`) and
+    the best is kept. A ``while_loop``, so that under ``vmap`` the second
+    pass runs only if some member of the batch needs it.
+    """
+    n, m = B.shape
+    G = _sym(B @ jnp.linalg.solve(R, B.T))
+    d0 = _balance(A, G, Q)
+    qn = jnp.linalg.norm(Q * (d0[:, None] * d0[None, :]))
+    gn = jnp.linalg.norm(G / (d0[:, None] * d0[None, :]))
+    sigma = jnp.where((qn > 0) & (gn > 0), jnp.sqrt(qn / jnp.where(gn > 0, gn, 1.0)), 1.0)
+
+    def cond(s):
+        *_, k, again = s
+        return again & (k < max_passes)
+
+    def body(s):
+        d, best, r_best, k, _ = s
+        pencil, parts = _compressed_pencil(*_scaled(A, B, Q, R, d, sigma), discrete)
+        Ps = _stable_solution(*pencil, n)
+        # u = -K x = -K D⁻¹ x̃: the scaled gain times D⁻¹.
+        K = _gain_from_subspace(Ps, parts) / d[None, :]
+        r = _gain_form_error(A, B, Q, R, _unscale(Ps, d, sigma), K, discrete)
+        better = r < r_best
+        best = jax.tree.map(lambda new, old: jnp.where(better, new, old), (Ps, d, K), best)
+        # Shrink only, and only states with P̂_ii ≳ eps^(-3/8) (1e6 in float64, 400 in float32): below
+        # that [I; P̂] is conditioned well enough for the precision.
+        e = jnp.minimum(_unit_diagonal(Ps), 1.0)
+        again = jnp.all(jnp.isfinite(Ps)) & (jnp.min(e) <= _eps(Ps) ** 0.1875)
+        return d * e, best, jnp.where(better, r, r_best), k + 1, again
+
+    nan = jnp.array(jnp.nan, A.dtype)
+    init = (d0, (jnp.full((n, n), nan), d0, jnp.full((m, n), nan)), jnp.array(jnp.inf, A.dtype), 0, jnp.array(True))
+    Ps, d, K = jax.lax.while_loop(cond, body, init)[1]
+    return Ps, d, sigma, K
+
+
+# ---------------------------------------------------------------- CARE
 
 
 def _care_primal(A, B, Q, R):
-    n = A.shape[0]
-    G = B @ jnp.linalg.solve(R, B.T)
-    H = jnp.block([[A, -G], [-Q, -A.T]])
-    W = _sign(H)
-    eye = jnp.eye(n, dtype=A.dtype)
-    # The stable invariant subspace [I; P] spans the null space of W + I.
-    M = jnp.concatenate([W[:n, n:], W[n:, n:] + eye], axis=0)
-    N = -jnp.concatenate([W[:n, :n] + eye, W[n:, :n]], axis=0)
-    P = _sym(jnp.linalg.lstsq(M, N)[0])
-    for _ in range(2):
-        P = _newton_kleinman_step(A, B, Q, R, P)
-    return P
+    """Generalised sign function on the compressed pencil, in scaled coordinates."""
+    Ps, d, sigma, K = _solve_scaled(A, B, Q, R, discrete=False)
+    return _unscale(Ps, d, sigma), K
 
 
 @jax.custom_jvp
 def _care(A, B, Q, R):
+    """``(P, K)``: the stabilising solution and its gain ``K = R⁻¹BᵀP`` (computed without cancellation)."""
     return _care_primal(A, B, Q, R)
 
 
@@ -104,16 +452,49 @@ def _care(A, B, Q, R):
 def _care_jvp(primals, tangents):
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
-    P = _care(A, B, Q, R)
-    K = jnp.linalg.solve(R, B.T @ P)
+    P, K = _care(A, B, Q, R)
     Ac = A - B @ K
     dAK = dA - dB @ K
     E = dAK.T @ P + P @ dAK + dQ + K.T @ dR @ K
-    return P, lyapunov(Ac, E)
+    dP = _sym(lyapunov(Ac, E))
+    # R K = BᵀP differentiated.
+    dK = jnp.linalg.solve(R, dB.T @ P + B.T @ dP - dR @ K)
+    return (P, K), (dP, dK)
 
 
-def care(A, B, Q, R):
+def _remove_cross_weight(A, B, Q, R, N):
+    """``u = v - R⁻¹Nᵀx`` turns the cost with ``2xᵀNu`` into one without; same Riccati solution."""
+    RiNt = jnp.linalg.solve(R, N.T)
+    return A - B @ RiNt, Q - _sym(N @ RiNt)
+
+
+def _prepare(A, B, Q, R, N):
+    dt = _dtype_of(A, B, Q, R, *(() if N is None else (N,)))
+    A, B, Q, R = (jnp.asarray(M, dt) for M in (A, B, Q, R))
+    Q, R = _sym(Q), _sym(R)
+    if N is not None:
+        N = jnp.asarray(N, dt)
+        A, Q = _remove_cross_weight(A, B, Q, R, N)
+    return A, B, Q, R, N
+
+
+def care_gain(A, B, Q, R, N=None):
+    """``(P, K)``: the stabilising CARE solution of :func:`care` and the LQR gain ``K = R⁻¹(BᵀP + Nᵀ)``.
+
+    K is computed from the Riccati pencil's deflating subspace rather than
+    from P, which keeps its digits where ``BᵀP`` cancels (tiny R, huge Q).
+    Both are differentiable.
+    """
+    A, B, Q, R, N = _prepare(A, B, Q, R, N)
+    P, K = _care(A, B, Q, R)
+    return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
+
+
+def care(A, B, Q, R, N=None):
     """Stabilising solution P of the continuous algebraic Riccati equation; no checks.
+
+    ``AᵀP + PA - (PB + N) R⁻¹ (BᵀP + Nᵀ) + Q = 0``, the equation of
+    ``control.care(A, B, Q, R, S=N)`` and of the LQR with cross weight N.
 
     Parameters
     ----------
@@ -123,71 +504,74 @@ def care(A, B, Q, R):
         Symmetric positive semidefinite (only its symmetric part is used).
     R : array, shape (m, m)
         Symmetric positive definite (only its symmetric part is used).
+    N : array, shape (n, m), optional
+        Cross weight (default zero).
 
     Returns
     -------
     P : array, shape (n, n)
-        Symmetric. If ``(A, B)`` is not stabilisable or the Hamiltonian has
-        imaginary-axis eigenvalues, the result is meaningless (often NaN):
-        check it with :func:`care_residual` under ``jit``.
+        Symmetric, in the dtype of the inputs (float32 in, float32 out).
+        Differentiable in A, B, Q, R and N. If no stabilising solution
+        exists (``(A, B)`` not stabilisable, or a mode on the imaginary axis
+        that Q does not see) the result is meaningless (often NaN): check it
+        with :func:`care_residual` or
+        :func:`~pendjax.design.lqr_diagnostics` under ``jit``.
     """
-    return _care(A, B, _sym(Q), _sym(R))
+    return care_gain(A, B, Q, R, N)[0]
 
 
-def care_residual(A, B, Q, R, P):
-    """Relative residual ``‖AᵀP + PA - PBR⁻¹BᵀP + Q‖ / (‖Q‖ + 2‖A‖‖P‖ + ‖PBR⁻¹BᵀP‖)`` (Frobenius)."""
+def care_residual(A, B, Q, R, P, N=None):
+    """Backward error of a CARE solution, ``‖Res‖ / (‖Q‖ + 2‖A‖‖P‖ + (‖P‖‖B‖ + ‖N‖)²‖R⁻¹‖)``.
+
+    ``Res = AᵀP + PA - (PB + N)R⁻¹(BᵀP + Nᵀ) + Q`` (Frobenius norms, ``N = 0``
+    by default). The denominator bounds the terms before they cancel, so the
+    ratio is about n·eps for a solution exact to rounding however the
+    problem is scaled; where ``R`` is tiny the quadratic term cancels to many
+    digits (``BᵀP`` is small), and a residual relative to the cancelled
+    ``‖PBR⁻¹BᵀP‖`` would call even the correctly rounded solution wrong.
+    """
+    dt = _dtype_of(A, B, Q, R, P)
+    A, B, Q, R, P = (jnp.asarray(M, dt) for M in (A, B, Q, R, P))
     Q, R = _sym(Q), _sym(R)
-    G = P @ B @ jnp.linalg.solve(R, B.T @ P)
-    res = A.T @ P + P @ A - G + Q
-    scale = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * jnp.linalg.norm(P) + jnp.linalg.norm(G)
-    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(P.dtype).tiny)
+    PBN = P @ B if N is None else P @ B + jnp.asarray(N, dt)
+    res = A.T @ P + P @ A - PBN @ jnp.linalg.solve(R, PBN.T) + Q
+    nP = jnp.linalg.norm(P)
+    nBN = nP * jnp.linalg.norm(B) + (0.0 if N is None else jnp.linalg.norm(N))
+    nRi = jnp.linalg.norm(jnp.linalg.inv(R))
+    scale = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * nP + nBN**2 * nRi
+    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(dt).tiny)
 
 
 def care_newton(A, B, Q, R, K0, iterations: int = 30):
-    """Newton–Kleinman iteration from a stabilising gain ``K0``, unrolled (differentiable by autodiff).
+    """Newton–Kleinman iteration from a stabilising gain ``K0`` (differentiable by autodiff through the steps).
 
     Slower than :func:`care` and needs a stabilising start, but every step is
     plain linear algebra; useful as an independent check of the implicit
-    gradient, and to warm-start from a known design.
+    gradient, and to warm-start from a known design. The steps run in a
+    ``lax.scan``, so the number of iterations does not grow the program.
     """
     Q, R = _sym(Q), _sym(R)
-    K = K0
-    P = None
-    for _ in range(iterations):
-        Ac = A - B @ K
-        P = _sym(lyapunov(Ac, Q + K.T @ R @ K))
-        K = jnp.linalg.solve(R, B.T @ P)
-    return P
+
+    def step(K, _):
+        P = _sym(lyapunov(A - B @ K, Q + K.T @ R @ K))
+        return jnp.linalg.solve(R, B.T @ P), P
+
+    _, Ps = jax.lax.scan(step, jnp.asarray(K0, A.dtype), None, length=iterations)
+    return Ps[-1]
 
 
-def _dare_primal(A, B, Q, R, max_iter=100):
-    n = A.shape[0]
-    eye = jnp.eye(n, dtype=A.dtype)
-    G0 = B @ jnp.linalg.solve(R, B.T)
-    tol = 10 * n * jnp.finfo(A.dtype).eps
+# ---------------------------------------------------------------- DARE
 
-    def cond(state):
-        *_, k, err = state
-        return (err > tol) & (k < max_iter)
 
-    def body(state):
-        Ak, Gk, Hk, k, _ = state
-        W = jnp.linalg.inv(eye + Gk @ Hk)
-        A_next = Ak @ W @ Ak
-        G_next = Gk + Ak @ W @ Gk @ Ak.T
-        H_next = Hk + Ak.T @ Hk @ W @ Ak
-        err = jnp.sum(jnp.abs(H_next - Hk)) / jnp.sum(jnp.abs(H_next))
-        return A_next, _sym(G_next), _sym(H_next), k + 1, err
-
-    *_, P, _, _ = jax.lax.while_loop(cond, body, (A, _sym(G0), Q, 0, jnp.array(jnp.inf, A.dtype)))
-    # One Hewer (Newton) step polishes the doubling result.
-    K = jnp.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    Ac = A - B @ K
-    return _sym(stein(Ac, Q + K.T @ R @ K))
+def _dare_primal(A, B, Q, R):
+    """Generalised sign function on the Cayley-transformed compressed pencil, in scaled coordinates."""
+    Ps, d, sigma, K = _solve_scaled(A, B, Q, R, discrete=True)
+    return _unscale(Ps, d, sigma), K
 
 
 @jax.custom_jvp
 def _dare(A, B, Q, R):
+    """``(P, K)``: the stabilising DARE solution and its gain ``K = (R + BᵀPB)⁻¹BᵀPA``."""
     return _dare_primal(A, B, Q, R)
 
 
@@ -195,27 +579,53 @@ def _dare(A, B, Q, R):
 def _dare_jvp(primals, tangents):
     A, B, Q, R = primals
     dA, dB, dQ, dR = tangents
-    P = _dare(A, B, Q, R)
-    K = jnp.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    P, K = _dare(A, B, Q, R)
     Ac = A - B @ K
     dAK = dA - dB @ K
     E = dAK.T @ P @ Ac + Ac.T @ P @ dAK + dQ + K.T @ dR @ K
-    return P, stein(Ac, E)
+    dP = _sym(stein(Ac, E))
+    # (R + BᵀPB) K = BᵀPA differentiated.
+    S = R + B.T @ P @ B
+    dS = dR + dB.T @ P @ B + B.T @ dP @ B + B.T @ P @ dB
+    dK = jnp.linalg.solve(S, dB.T @ P @ A + B.T @ dP @ A + B.T @ P @ dA - dS @ K)
+    return (P, K), (dP, dK)
 
 
-def dare(A, B, Q, R):
+def dare_gain(A, B, Q, R, N=None):
+    """``(P, K)``: the stabilising DARE solution of :func:`dare` and the gain ``(R + BᵀPB)⁻¹(BᵀPA + Nᵀ)``.
+
+    K is computed from the Riccati pencil's deflating subspace, as in
+    :func:`care_gain`. Both are differentiable.
+    """
+    A, B, Q, R, N = _prepare(A, B, Q, R, N)
+    P, K = _dare(A, B, Q, R)
+    # u = v - R⁻¹Nᵀx with v = -K̃x: the gain of the original problem is K̃ + R⁻¹Nᵀ.
+    return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
+
+
+def dare(A, B, Q, R, N=None):
     """Stabilising solution P of the discrete algebraic Riccati equation; no checks.
 
-    Same conventions as :func:`care`; check the result with :func:`dare_residual`.
+    ``P = AᵀPA - (AᵀPB + N)(R + BᵀPB)⁻¹(BᵀPA + Nᵀ) + Q``, as
+    ``control.dare(A, B, Q, R, S=N)``. Same conventions as :func:`care`;
+    check the result with :func:`dare_residual`.
     """
-    return _dare(A, B, _sym(Q), _sym(R))
+    return dare_gain(A, B, Q, R, N)[0]
 
 
-def dare_residual(A, B, Q, R, P):
-    """Relative residual of the DARE (Frobenius), as :func:`care_residual`."""
+def dare_residual(A, B, Q, R, P, N=None):
+    """Backward error of a DARE solution, as :func:`care_residual`.
+
+    ``Res = AᵀPA - P - (AᵀPB + N)S⁻¹(BᵀPA + Nᵀ) + Q`` with ``S = R + BᵀPB``,
+    against ``‖Q‖ + (1 + ‖A‖²)‖P‖ + (‖A‖‖P‖‖B‖ + ‖N‖)²‖S⁻¹‖``.
+    """
+    dt = _dtype_of(A, B, Q, R, P)
+    A, B, Q, R, P = (jnp.asarray(M, dt) for M in (A, B, Q, R, P))
     Q, R = _sym(Q), _sym(R)
     S = R + B.T @ P @ B
-    G = A.T @ P @ B @ jnp.linalg.solve(S, B.T @ P @ A)
-    res = A.T @ P @ A - P - G + Q
-    scale = jnp.linalg.norm(Q) + jnp.linalg.norm(A) ** 2 * jnp.linalg.norm(P) + jnp.linalg.norm(P) + jnp.linalg.norm(G)
-    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(P.dtype).tiny)
+    BPA = B.T @ P @ A if N is None else B.T @ P @ A + jnp.asarray(N, dt).T
+    res = A.T @ P @ A - P - BPA.T @ jnp.linalg.solve(S, BPA) + Q
+    nP, nA = jnp.linalg.norm(P), jnp.linalg.norm(A)
+    nBN = nA * nP * jnp.linalg.norm(B) + (0.0 if N is None else jnp.linalg.norm(N))
+    scale = jnp.linalg.norm(Q) + (1 + nA**2) * nP + nBN**2 * jnp.linalg.norm(jnp.linalg.inv(S))
+    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(dt).tiny)
