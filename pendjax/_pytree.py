@@ -18,7 +18,7 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Callable, Sequence
+from typing import Any, Callable, Iterator, Optional, Sequence
 
 import jax
 import jax.numpy as jnp
@@ -54,7 +54,7 @@ def param(
     doc
         One-line description.
     """
-    if constraint not in _CONSTRAINTS:
+    if constraint not in CONSTRAINTS:
         raise ValueError(f"unknown constraint {constraint!r}")
     return dataclasses.field(
         default=default, metadata={"unit": unit, "constraint": constraint, "doc": doc}
@@ -102,13 +102,49 @@ def is_traced(*values: Any) -> bool:
     return any(isinstance(leaf, jax.core.Tracer) for leaf in jax.tree.leaves(values))
 
 
-_CONSTRAINTS = {
-    "finite": (lambda v: True, "finite"),
+#: A :func:`param` constraint: the numpy test of a finite value and the words an error uses.
+CONSTRAINTS = {
+    "finite": (lambda v: np.ones(np.shape(v), bool), "finite"),
     "positive": (lambda v: v > 0, "> 0"),
     "nonnegative": (lambda v: v >= 0, ">= 0"),
     "nonpositive": (lambda v: v <= 0, "<= 0"),
     "nonzero": (lambda v: v != 0, "!= 0"),
 }
+
+
+def real_array(value) -> Optional["np.ndarray"]:
+    """``value`` as a float numpy array, or None when it is not a real number (or an array of them).
+
+    numpy would read ``"0.45"`` as a number; a string leaf is static in a
+    rollout, so it is not one.
+    """
+    try:
+        if isinstance(value, (str, bytes)) or np.asarray(value).dtype.kind not in "biuf":
+            return None
+        return np.asarray(value, dtype=float)
+    except (TypeError, ValueError):
+        return None
+
+
+def constrained_fields(tree) -> Iterator[tuple[Any, "dataclasses.Field", Any]]:
+    """Every ``(node, field, value)`` of a :func:`param` field with a constraint, anywhere in ``tree``.
+
+    Dataclass nodes are searched through their non-static fields, tuples
+    and lists through their items; values are yielded as they are (traced
+    or not), so each caller decides what it can inspect.
+    """
+    if dataclasses.is_dataclass(tree) and not isinstance(tree, type):
+        for f in dataclasses.fields(tree):
+            if f.metadata.get("static"):
+                continue
+            value = getattr(tree, f.name, None)
+            if f.metadata.get("constraint") is None:
+                yield from constrained_fields(value)
+            else:
+                yield tree, f, value
+    elif isinstance(tree, (tuple, list)):
+        for item in tree:
+            yield from constrained_fields(item)
 
 
 def check_fields(obj: Any) -> None:
@@ -120,8 +156,6 @@ def check_fields(obj: Any) -> None:
         Naming the class, the field, its value and what was expected.
         Traced values (inside ``jit``) are skipped: they cannot be inspected.
     """
-    import numpy as np
-
     name = type(obj).__name__
     for f in dataclasses.fields(obj):
         if "constraint" not in f.metadata:
@@ -129,20 +163,15 @@ def check_fields(obj: Any) -> None:
         value = getattr(obj, f.name)
         if is_traced(value):
             continue
-        try:
-            arr = np.asarray(value, dtype=float)
-        except (TypeError, ValueError):
-            raise ValueError(
-                f"{name}.{f.name} must be a real number, got {value!r}"
-            ) from None
+        arr = real_array(value)
+        if arr is None:
+            raise ValueError(f"{name}.{f.name} must be a real number, got {value!r}")
         if not np.all(np.isfinite(arr)):
             raise ValueError(f"{name}.{f.name} must be finite, got {value!r}")
-        test, expected = _CONSTRAINTS[f.metadata["constraint"]]
+        test, expected = CONSTRAINTS[f.metadata["constraint"]]
         if not np.all(test(arr)):
             unit = f" {f.metadata['unit']}" if f.metadata.get("unit") else ""
-            raise ValueError(
-                f"{name}.{f.name} must be {expected}{unit}, got {value!r}"
-            )
+            raise ValueError(f"{name}.{f.name} must be {expected}{unit}, got {value!r}")
 
 
 def stack(trees: Sequence[Any]) -> Any:

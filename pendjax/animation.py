@@ -18,6 +18,7 @@ pendulum with unit length (its parameters fix only ``m l``).
 from __future__ import annotations
 
 import json
+import os
 from pathlib import Path
 from typing import Optional, Sequence
 
@@ -90,9 +91,12 @@ def animate(
     from matplotlib.figure import Figure
     from matplotlib.patches import Circle, Rectangle
 
+    from .storage import writable_folder
+
     path = Path(path)
     if path.suffix.lower() != ".gif":
         raise ValueError(f"path must end in .gif, got {str(path)!r}")
+    writable_folder(path.parent, "path")
     trajectories = list(trajectories)
     if not trajectories:
         raise ValueError("trajectories is empty")
@@ -104,10 +108,19 @@ def animate(
     for i, p in enumerate(plants):
         if not callable(getattr(p, "sketch", None)):
             raise ValueError(f"plants[{i}]: {type(p).__name__} has no sketch(x) method, so it cannot be drawn")
-    if not (isinstance(fps, int) and fps >= 1):
+    if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
-    if not speed > 0:
+    if not _positive(speed):
         raise ValueError(f"speed must be positive, got {speed!r}")
+    if duration is not None and not _positive(duration):
+        raise ValueError(f"duration must be a positive number of seconds or None, got {duration!r}")
+    if isinstance(dpi, (bool, np.bool_)) or not isinstance(dpi, (int, np.integer)) or dpi < 1:
+        raise ValueError(f"dpi must be a positive integer, got {dpi!r}")
+    for i, label in enumerate(labels):
+        if not isinstance(label, str):
+            raise ValueError(f"labels[{i}] must be a string, got {type(label).__name__} {label!r}")
+    if title is not None and not isinstance(title, str):
+        raise ValueError(f"title must be a string or None, got {type(title).__name__}")
     data = [_single(t, f"trajectories[{i}]") for i, t in enumerate(trajectories)]
     t_end = duration if duration is not None else max(d[0][-1] - d[0][0] for d in data)
     frame_times = np.arange(0.0, t_end + 1e-12, speed / fps)
@@ -191,22 +204,42 @@ def animate(
     # Lay out once, then freeze: constrained layout on every frame triples the rendering time.
     fig.canvas.draw()
     fig.set_layout_engine("none")
-    path.parent.mkdir(parents=True, exist_ok=True)
-    tmp = path.with_name(f".{path.stem}.tmp.gif")
+    # A temporary name of this process's own, renamed over the result: a reader (or a second animate to the
+    # same path) never sees half a GIF. Pillow opens it plainly, so it has the user's normal file mode.
+    tmp = path.with_name(f".{path.stem}.{os.getpid()}.tmp.gif")
     # The writer directly, not FuncAnimation.save: that renders every frame twice.
     writer = PillowWriter(fps=fps)
-    with writer.saving(fig, tmp, dpi):
-        for frame in range(len(frame_times)):
-            draw(frame)
-            writer.grab_frame()
-    tmp.replace(path)
+    try:
+        with writer.saving(fig, tmp, dpi):
+            for frame in range(len(frame_times)):
+                draw(frame)
+                writer.grab_frame()
+        tmp.replace(path)
+    finally:
+        if tmp.exists():
+            tmp.unlink()
     return path
+
+
+def _positive(v) -> bool:
+    import math
+    import numbers
+
+    return not isinstance(v, (bool, np.bool_)) and isinstance(v, (numbers.Real, np.floating, np.integer)) \
+        and math.isfinite(float(v)) and float(v) > 0
 
 
 def _plant_record(plant) -> dict:
     import dataclasses
 
-    fields = {f.name: np.asarray(getattr(plant, f.name)).tolist() for f in dataclasses.fields(plant)}
+    if not dataclasses.is_dataclass(plant) or isinstance(plant, type):
+        raise ValueError(f"plant must be a dataclass plant (its fields are what is saved), got {type(plant).__name__}")
+    try:
+        fields = {f.name: np.asarray(getattr(plant, f.name)).tolist() for f in dataclasses.fields(plant)}
+        json.dumps(fields)
+    except (TypeError, ValueError):
+        raise ValueError(f"plant: {type(plant).__name__} has a field that is not a number or array, so it cannot "
+                         "be saved") from None
     return {"type": type(plant).__name__, "fields": fields}
 
 
@@ -217,6 +250,8 @@ def save_trajectory(path, traj, plant, label: str = "") -> Path:
     path = Path(path)
     if path.suffix != ".npz":
         raise ValueError(f"path must end in .npz, got {str(path)!r}")
+    if not isinstance(label, str):
+        raise ValueError(f"label must be a string, got {type(label).__name__}")
     ts, xs, us = _single(traj, "traj")
     buf = _io.BytesIO()
     np.savez(buf, ts=ts, xs=xs, us=us, meta=np.array(json.dumps({"plant": _plant_record(plant), "label": label})))
@@ -238,15 +273,24 @@ def load_trajectory(path, plant_types=()):
             ts, xs, us, meta = f["ts"], f["xs"], f["us"], json.loads(str(f["meta"]))
     except FileNotFoundError:
         raise ValueError(f"{path}: no such file") from None
-    except (KeyError, ValueError, OSError) as e:
-        raise ValueError(f"{path}: not a pendjax trajectory file ({e})") from None
+    except IsADirectoryError:
+        raise ValueError(f"{path}: is a folder, not a trajectory file") from None
+    except Exception as e:  # zipfile, truncation, JSON, missing keys: all mean it is not a file we wrote
+        raise ValueError(f"{path}: not a pendjax trajectory file, or truncated ({type(e).__name__}: {e})") from None
     kinds = {cls.__name__: cls for cls in (CartPole, ReactionWheel, DoublePendulumCart, *plant_types)}
-    record = meta["plant"]
+    record = meta.get("plant") if isinstance(meta, dict) else None
+    if not isinstance(record, dict) or not isinstance(record.get("fields"), dict):
+        raise ValueError(f"{path}: not a pendjax trajectory file (no plant record)")
     if record.get("type") not in kinds:
-        raise ValueError(f"{path}: unknown plant type {record.get('type')!r}")
+        raise ValueError(f"{path}: unknown plant type {record.get('type')!r}; pass its class in plant_types")
     import dataclasses
 
     cls = kinds[record["type"]]
     names = {f.name for f in dataclasses.fields(cls)}
-    plant = cls(**{k: v for k, v in record["fields"].items() if k in names})
+    try:
+        plant = cls(**{k: v for k, v in record["fields"].items() if k in names})
+    except (TypeError, ValueError) as e:
+        raise ValueError(f"{path}: its {record['type']} record does not match the class ({e})") from None
+    if ts.ndim != 1 or xs.ndim != 2 or xs.shape[0] != ts.shape[0] or us.shape[0] not in (ts.shape[0] - 1, ts.shape[0]):
+        raise ValueError(f"{path}: inconsistent trajectory arrays (ts {ts.shape}, xs {xs.shape}, us {us.shape})")
     return Trajectory(ts=ts, xs=xs, us=us), plant, meta.get("label", "")

@@ -45,6 +45,71 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
+def _positive_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
+    if value < 1:
+        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
+    return value
+
+
+def _at_least(minimum):
+    def parse(text):
+        value = _positive_int(text)
+        if value < minimum:
+            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+        return value
+
+    return parse
+
+
+def _finite_float(text):
+    import math
+
+    try:
+        value = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be a number, got {text!r}") from None
+    if not math.isfinite(value):
+        raise argparse.ArgumentTypeError(f"must be a finite number, got {text!r}")
+    return value
+
+
+def _positive_float(text):
+    try:
+        value = _finite_float(text)
+    except argparse.ArgumentTypeError:
+        value = float("nan")
+    if not value > 0:
+        raise argparse.ArgumentTypeError(f"must be a positive number, got {text!r}")
+    return value
+
+
+def _spread(text):
+    """``FIELD=S`` -> ``(FIELD, S)`` with S a finite number >= 0."""
+    import math
+
+    name, sep, value = text.partition("=")
+    if not sep or not name.strip():
+        raise argparse.ArgumentTypeError(f"expected FIELD=S (e.g. m=0.3), got {text!r}")
+    try:
+        s = float(value)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"the spread of {name!r} must be a number, got {value!r}") from None
+    if not (math.isfinite(s) and s >= 0):
+        raise argparse.ArgumentTypeError(f"the spread of {name!r} must be a finite number >= 0, got {value!r}")
+    return name.strip(), s
+
+
+def _given_only_with(parser, args, flags, condition, what):
+    """An argparse error for each flag (default None) that was given where it has no effect."""
+    for flag in flags:
+        if getattr(args, flag.lstrip("-").replace("-", "_")) is not None and not condition:
+            parser.error(f"{flag} applies only {what}")
+
+
 def _info(args) -> int:
     import jax
 
@@ -61,6 +126,10 @@ def _study(args, rest) -> int:
     from .studies import STUDIES, load
 
     if args.action == "list":
+        if args.name or rest:
+            print(f"pendjax study list: takes no arguments, got {' '.join(([args.name] if args.name else []) + rest)}",
+                  file=sys.stderr)
+            return 2
         for name, (_, description) in STUDIES.items():
             print(f"{name:<18} {description}")
         return 0
@@ -81,6 +150,9 @@ def _bench(rest) -> int:
 
     benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin,
                "smooth": bench_smooth}
+    if rest and not rest[0].startswith("-") and rest[0] not in benches:
+        print(f"pendjax bench: unknown benchmark {rest[0]!r}; known: {', '.join(benches)}", file=sys.stderr)
+        return 2
     which = rest[0] if rest and rest[0] in benches else "rollout"
     if rest and rest[0] in benches:
         rest = rest[1:]
@@ -104,6 +176,7 @@ def _tune(rest) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
+    from .storage import run_lock
     from .tune import CheckpointError, ConfigError, TuneConfig, load_config, tune
     from .tune.engine import read_checkpoint_meta
     from .tune.report import write_report
@@ -112,7 +185,8 @@ def _tune(rest) -> int:
                                 "compare it with the classical design on held-out states under hard limits")
     p.add_argument("--config", type=Path, help="TOML file with TuneConfig keys (default: the 000 LQR study); "
                    "plant and family may name factories 'package.module:function'")
-    p.add_argument("--out", type=Path, default=Path("results") / "tune", help="run folder (default results/tune)")
+    p.add_argument("--out", type=Path, default=None, help="run folder (default results/tune); a folder another live "
+                   "run is using is refused")
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR with its stored config")
     p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
                    help="override a config key (VALUE as JSON, e.g. --set steps=50 --set family='\"poles\"')")
@@ -121,46 +195,54 @@ def _tune(rest) -> int:
                    help="measure the gradient's health at the starting parameters instead of tuning "
                         "(finite differences, SNR across draws, horizon and sharpness sweeps); writes "
                         "diagnosis.json, diagnosis.md and diagnosis.png to --out")
-    p.add_argument("--draws", type=int, default=8, help="batch draws for --diagnose (default 8)")
+    p.add_argument("--draws", type=_at_least(2), default=None, help="batch draws for --diagnose (default 8)")
     p.add_argument("--horizons", default=None, metavar="T1,T2,...",
                    help="horizons [s] for --diagnose (default: 10, 25, 50, 75 and 100 %% of the config's)")
     p.add_argument("--sharpness", default=None, metavar="S1,S2,...",
                    help="surrogate sharpness values for --diagnose ('' for none; default: ×¼ … ×4 the config's)")
     args = p.parse_args(rest)
     if args.diagnose and args.resume:
-        print("pendjax tune: --diagnose and --resume do not go together", file=sys.stderr)
-        return 2
+        p.error("--diagnose and --resume do not go together")
+    _given_only_with(p, args, ("--draws", "--horizons", "--sharpness"), args.diagnose, "with --diagnose")
+    if args.resume is not None and args.out is not None and args.out.resolve() != args.resume.resolve():
+        p.error(f"--resume {args.resume} continues the run in that folder; --out {args.out} names another "
+                "(give one of them)")
     try:
         if args.resume:
             if args.config is not None or args.set:
                 raise ConfigError("--resume continues a run with its stored config; --config and --set cannot "
                                   "change it (start a new run with --out instead)")
             out = args.resume
+            if not out.is_dir():
+                raise CheckpointError(f"--resume {out}: no such run folder")
             stored = read_checkpoint_meta(out / "checkpoint.npz").get("identity", {}).get("config")
             if stored is None:
                 raise CheckpointError(f"{out}: this run was started from Python with a Problem, not a config; "
                                       "resume it there with tune(problem, ..., out=..., resume=True)")
             config = TuneConfig.from_dict(stored)
         else:
-            out = args.out
+            out = args.out if args.out is not None else Path("results") / "tune"
             raw = dict(DEFAULT_TUNE) if args.config is None else load_config(args.config).to_dict()
             for item in args.set:
                 key, sep, value = item.partition("=")
-                if not sep:
+                if not sep or not key.strip():
                     raise ConfigError(f"--set {item!r}: expected KEY=VALUE")
                 try:
-                    raw[key] = json.loads(value)
+                    raw[key.strip()] = json.loads(value)
                 except json.JSONDecodeError:
-                    raw[key] = value
+                    raw[key.strip()] = value
             config = TuneConfig.from_dict(raw)
-        if args.diagnose:
-            return _diagnose(config, out, args.draws, _floats(args.horizons, "--horizons"),
-                             _floats(args.sharpness, "--sharpness"))
-        result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
-    except (ConfigError, CheckpointError) as e:
+        horizons, sharpness = _floats(args.horizons, "--horizons"), _floats(args.sharpness, "--sharpness")
+        # The folder is checked and locked before anything runs, and held through the report: a second run
+        # into it is refused, and a file or unwritable path is an error now, not after training.
+        with run_lock(out, "--resume" if args.resume else "--out"):
+            if args.diagnose:
+                return _diagnose(config, out, 8 if args.draws is None else args.draws, horizons, sharpness)
+            result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
+            report = write_report(result, out)
+    except ValueError as e:  # ConfigError, CheckpointError, RunFolderError, and the checks' own
         print(f"pendjax tune: {e}", file=sys.stderr)
         return 2
-    report = write_report(result, out)
     print(report["text"])
     print(f"wrote {out}/summary.json, table.md, loss.png, trajectories.png")
     return 0
@@ -185,18 +267,24 @@ def _diagnose(config, out, draws, horizons=None, sharpness=None) -> int:
     from . import plots, storage
     from .tune import diagnose
 
-    if draws < 2:
-        print("pendjax tune: --draws must be at least 2", file=sys.stderr)
-        return 2
     problem = config.problem()
     d = diagnose(problem, draws=draws, horizons=horizons, sharpness=sharpness)
     storage.save_json(out / "diagnosis.json", {"config": config.to_dict(), **d.to_dict(),
                                                "metadata": storage.run_metadata()})
     storage.save_text(out / "diagnosis.md", d.text())
-    plots.save_figure(plots.plot_diagnosis(d, title=f"gradient health: {problem.describe()}"), out / "diagnosis.png")
+    storage.save_figure(plots.plot_diagnosis(d, title=f"gradient health: {problem.describe()}"), out / "diagnosis.png")
     print(d.text())
     print(f"wrote {out}/diagnosis.json, diagnosis.md, diagnosis.png")
     return 0
+
+
+#: Which flags of ``pendjax robust`` each action reads (the others are errors, not silently ignored).
+_ROBUST_FLAGS = {
+    "basin": {"pole", "resolution", "duration", "chunk_size", "shard", "out"},
+    "montecarlo": {"pole", "n", "spread", "theta0_deg", "duration", "chunk_size", "shard", "out"},
+    "sampling": {"duration", "out"},
+    "margins": {"out"},
+}
 
 
 def _robust(rest) -> int:
@@ -205,71 +293,111 @@ def _robust(rest) -> int:
     import jax
 
     jax.config.update("jax_enable_x64", True)
-    import jax.numpy as jnp
-    import numpy as np
-
-    from . import plots, robust, storage
+    from . import storage
     from .controllers import presets
     from .plants import cartpole_000
 
     p = argparse.ArgumentParser(prog="pendjax robust", description="robustness of the 000 pole-placement design "
-                                "(0.45 N) at scale; margins runs the robustness study")
+                                "(0.45 N) at scale; margins runs the robustness study (its own flags follow)")
     p.add_argument("what", choices=["basin", "montecarlo", "margins", "sampling"])
-    p.add_argument("--pole", type=float, default=-10.0, help="000 design: all poles at this value")
-    p.add_argument("--resolution", type=int, default=128, help="basin grid per axis")
-    p.add_argument("--n", type=int, default=10_000, help="Monte Carlo draws")
-    p.add_argument("--spread", action="append", default=[], metavar="FIELD=S",
+    p.add_argument("--pole", type=_finite_float, default=None, help="000 design: all poles at this value (default -10)")
+    p.add_argument("--resolution", type=_at_least(2), default=None, help="basin grid per axis (default 128)")
+    p.add_argument("--n", type=_positive_int, default=None, help="Monte Carlo draws (default 10000)")
+    p.add_argument("--spread", action="append", type=_spread, default=None, metavar="FIELD=S",
                    help="relative spread of a plant field (default m=0.3 and l=0.3)")
-    p.add_argument("--theta0-deg", type=float, default=30.0)
-    p.add_argument("--duration", type=float, default=3.0)
-    p.add_argument("--chunk-size", type=int, default=16_384)
-    p.add_argument("--shard", action="store_true", help="spread each chunk over all local devices")
-    p.add_argument("--out", type=Path, default=Path("results") / "robust")
+    p.add_argument("--theta0-deg", type=_finite_float, default=None, help="Monte Carlo initial angle (default 30)")
+    p.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds (default 3)")
+    p.add_argument("--chunk-size", type=_positive_int, default=None, help="rollouts per chunk (default 16384)")
+    p.add_argument("--shard", action="store_const", const=True, default=None,
+                   help="spread each chunk over all local devices")
+    p.add_argument("--out", type=Path, default=None, help="output folder (default results/robust)")
     args, extra = p.parse_known_args(rest)
-    if args.what == "margins":
-        from .studies import robustness
+    given = {k for k, v in vars(args).items() if v is not None and k != "what"}
+    unused = sorted(given - _ROBUST_FLAGS[args.what])
+    if unused:
+        p.error(f"{', '.join('--' + k.replace('_', '-') for k in unused)} do(es) not apply to {args.what}")
+    if extra and args.what != "margins":
+        p.error(f"unrecognised arguments: {' '.join(extra)}")
+    out = args.out if args.out is not None else Path("results") / "robust"
+    pole = -10.0 if args.pole is None else args.pole
+    duration = 3.0 if args.duration is None else args.duration
+    try:
+        if args.what == "margins":
+            from .studies import robustness
 
-        robustness.main(["--out", str(args.out)] + extra)
-        return 0
-    kw = dict(duration=args.duration, chunk_size=args.chunk_size, shard=args.shard, progress=True)
-    plant, ctrl = cartpole_000(), presets.pole_placement_000(args.pole)
-    if args.what == "basin":
-        res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
-                           resolution=args.resolution, **kw)
-        storage.save_json(args.out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot,
-                                               "success": res.success, "area_fraction": res.area_fraction,
-                                               "area": res.area, "pole": args.pole, "metadata": storage.run_metadata()})
-        plots.save_figure(plots.plot_basin(res, title=f"000, poles at {args.pole:g}, |F| ≤ 0.45 N"),
-                          args.out / "basin.png")
-        print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {args.out}")
-    elif args.what == "montecarlo":
-        spreads = {k: float(v) for k, v in (s.split("=") for s in args.spread)} or {"m": 0.3, "l": 0.3}
-        x0 = jnp.array([0.0, np.deg2rad(args.theta0_deg), 0.0, 0.0])
-        mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=args.n, **kw)
-        storage.save_json(args.out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
-        plots.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
-                                                       title=f"000 poles at {args.pole:g}, θ0 = {args.theta0_deg:g}°, "
-                                                             f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
-                          args.out / "montecarlo.png")
-        print(f"Monte Carlo over {args.n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
-              f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0]}; wrote {args.out}")
-    else:
-        plant3 = __import__("pendjax.plants", fromlist=["cartpole_003"]).cartpole_003()
-        periods = [0.1, 0.05, 0.02, 0.01, 0.005]
-        res = robust.sampling_sweep(plant3, lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
-                                    jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=args.duration)
-        storage.save_json(args.out / "sampling.json", {"periods": res, "metadata": storage.run_metadata()})
-        fig = plots._figure(1, 1, (5.5, 3.4))[0]
-        ax = fig.axes[0]
-        ax.semilogx(list(res), [r["success_rate"] for r in res.values()], "o-")
-        ax.set_xlabel("sampling period T0 [s]")
-        ax.set_ylabel("holds upright (1) / falls (0)")
-        ax.set_title("003 predictive control, N = 10, λ = 0.1", fontsize=10)
-        ax.grid(True, alpha=0.3)
-        plots.save_figure(fig, args.out / "sampling.png")
-        for T0, r in res.items():
-            print(f"T0 = {T0:g} s: {'holds' if r['success_rate'] == 1 else 'falls'}")
+            with storage.run_lock(out, "--out"):
+                robustness.main(["--out", str(out)] + extra)
+            return 0
+        kw = dict(duration=duration, chunk_size=16_384 if args.chunk_size is None else args.chunk_size,
+                  shard=bool(args.shard), progress=True)
+        plant = cartpole_000()
+        with storage.run_lock(out, "--out"):  # checked (and held) before the rollouts, not found bad after them
+            ctrl = presets.pole_placement_000(pole) if args.what != "sampling" else None
+            if args.what == "basin":
+                _robust_basin(args, out, plant, ctrl, pole, kw)
+            elif args.what == "montecarlo":
+                _robust_montecarlo(args, out, plant, ctrl, pole, kw)
+            else:
+                _robust_sampling(out, duration)
+    except ValueError as e:
+        print(f"pendjax robust: {e}", file=sys.stderr)
+        return 2
     return 0
+
+
+def _robust_basin(args, out, plant, ctrl, pole, kw):
+    from . import plots, robust, storage
+
+    res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
+                       resolution=128 if args.resolution is None else args.resolution, **kw)
+    storage.save_json(out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot, "success": res.success,
+                                           "area_fraction": res.area_fraction, "area": res.area, "pole": pole,
+                                           "metadata": storage.run_metadata()})
+    storage.save_figure(plots.plot_basin(res, title=f"000, poles at {pole:g}, |F| ≤ 0.45 N"), out / "basin.png")
+    print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {out}")
+
+
+def _robust_montecarlo(args, out, plant, ctrl, pole, kw):
+    import jax.numpy as jnp
+    import numpy as np
+
+    from . import plots, robust, storage
+
+    spreads = dict(args.spread) if args.spread else {"m": 0.3, "l": 0.3}
+    theta0 = 30.0 if args.theta0_deg is None else args.theta0_deg
+    n = 10_000 if args.n is None else args.n
+    x0 = jnp.array([0.0, np.deg2rad(theta0), 0.0, 0.0])
+    mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=n, **kw)
+    storage.save_json(out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
+    storage.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
+                                                     title=f"000 poles at {pole:g}, θ0 = {theta0:g}°, "
+                                                           f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
+                        out / "montecarlo.png")
+    print(f"Monte Carlo over {n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
+          f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}; wrote {out}")
+
+
+def _robust_sampling(out, duration):
+    import jax.numpy as jnp
+
+    from . import plots, robust, storage
+    from .controllers import presets
+    from .plants import cartpole_003
+
+    periods = [0.1, 0.05, 0.02, 0.01, 0.005]
+    res = robust.sampling_sweep(cartpole_003(), lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
+                                jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=duration)
+    storage.save_json(out / "sampling.json", {"periods": res, "metadata": storage.run_metadata()})
+    fig = plots._figure(1, 1, (5.5, 3.4))[0]
+    ax = fig.axes[0]
+    ax.semilogx(list(res), [r["success_rate"] for r in res.values()], "o-")
+    ax.set_xlabel("sampling period T0 [s]")
+    ax.set_ylabel("holds upright (1) / falls (0)")
+    ax.set_title("003 predictive control, N = 10, λ = 0.1", fontsize=10)
+    ax.grid(True, alpha=0.3)
+    storage.save_figure(fig, out / "sampling.png")
+    for T0, r in res.items():
+        print(f"T0 = {T0:g} s: {'holds' if r['success_rate'] == 1 else 'falls'}")
 
 
 def _animate(rest) -> int:
@@ -279,15 +407,19 @@ def _animate(rest) -> int:
                                 "pendjax.animation.save_trajectory or any study) side by side as an animated GIF")
     p.add_argument("files", nargs="+", type=Path, help="trajectory files, one panel each")
     p.add_argument("--out", type=Path, default=Path("animation.gif"), help="output GIF (default animation.gif)")
-    p.add_argument("--fps", type=int, default=15)
-    p.add_argument("--speed", type=float, default=1.0, help="playback speed, 2 = twice real time")
-    p.add_argument("--duration", type=float, help="simulated seconds to show (default: the longest)")
+    p.add_argument("--fps", type=_positive_int, default=15)
+    p.add_argument("--speed", type=_positive_float, default=1.0, help="playback speed, 2 = twice real time")
+    p.add_argument("--duration", type=_positive_float, help="simulated seconds to show (default: the longest)")
     p.add_argument("--title", default=None)
     p.add_argument("--input-label", default="u", help="name and unit of the input, e.g. 'F [N]'")
     args = p.parse_args(rest)
     from .animation import animate, load_trajectory
+    from .storage import writable_folder
 
+    if args.out.suffix.lower() != ".gif":
+        p.error(f"--out must end in .gif, got {str(args.out)!r}")
     try:
+        writable_folder(args.out.parent, "--out")  # before the files are read and the frames drawn
         loaded = [load_trajectory(f) for f in args.files]
         labels = [label or f.stem for (_, _, label), f in zip(loaded, args.files)]
         path = animate([t for t, _, _ in loaded], [pl for _, pl, _ in loaded], labels, args.out, fps=args.fps,

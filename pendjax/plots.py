@@ -184,10 +184,11 @@ def plot_diagnosis(diagnosis, *, title: Optional[str] = None):
 
 
 def save_figure(fig, path, dpi: int = 110):
-    """Save a figure as PNG, creating the folder."""
-    from pathlib import Path
+    """Save a figure atomically (PNG unless the suffix names another format), creating the folder.
 
-    path = Path(path)
-    path.parent.mkdir(parents=True, exist_ok=True)
-    fig.savefig(path, dpi=dpi)
-    return path
+    The same as :func:`pendjax.storage.save_figure`: an interrupted save
+    leaves the previous file, never half a PNG.
+    """
+    from .storage import save_figure as _save
+
+    return _save(fig, path, dpi=dpi)

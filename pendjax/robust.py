@@ -15,6 +15,8 @@ from __future__ import annotations
 
 import dataclasses
 import math
+import numbers
+import operator
 from typing import Callable, NamedTuple
 
 import jax
@@ -25,7 +27,7 @@ from . import metrics
 from .plants.base import describe
 from .signals import Impulse, Pulse, Step, Zero
 from .sim import simulate_batch
-from .sim.trajectory import n_steps_for
+from .sim.checks import as_state, check_dtype, member_violations, positive_int, positive_seconds, steps_for
 
 __all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "BasinResult", "basin",
            "MarginResult", "disturbance_margin", "initial_margin", "sampling_sweep"]
@@ -53,7 +55,10 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
     Arguments as :func:`~pendjax.sim.simulate_batch`; the batched axes must
-    be 0. The trajectory is recorded every ``record_every`` steps (the
+    be 0. Every member of the batch is checked before the first chunk runs
+    (parameters in range, initial states finite). The trajectory is recorded
+    every ``record_every`` steps (a positive integer; the largest divisor of
+    the horizon's steps not above it is used; the
     success window and ITAE use that resolution) and dropped after each
     chunk, so memory is ``O(chunk_size · steps / record_every)`` whatever the
     batch. ``success`` is the criterion (:class:`~pendjax.metrics.Upright`;
@@ -68,22 +73,30 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     Outcome
         ``success`` (B,) bool, ``itae`` (B,) of the wrapped angle error, ``final_state`` (B, n).
     """
-    from .sim.batch import batch_parts, batch_size
+    from .sim.batch import check_axes, check_batch
 
-    axes = (plant_axis, controller_axis, x0_axis, disturbance_axis)
-    for name, a in zip(("plant", "controller", "x0", "disturbance"), axes):
-        if a not in (None, 0):
-            raise ValueError(f"{name}_axis must be None or 0, got {a}")
-    if all(a is None for a in axes):
-        raise ValueError("evaluate_batch: batch at least one of plant, controller, x0, disturbance (axis 0)")
-    x0 = jnp.asarray(x0)
+    axes = check_axes((plant_axis, controller_axis, x0_axis, disturbance_axis), allowed={None, 0})
+    plant_axis, controller_axis, x0_axis, disturbance_axis = axes
+    dt = positive_seconds(dt, "dt")
+    n_steps = steps_for(duration, dt)
+    chunk_size = positive_int(chunk_size, "chunk_size")
+    record_every = positive_int(record_every, "record_every")
+    check_dtype(dtype, np.zeros(()))
+    x0 = jnp.asarray(as_state(x0))
     dist = Zero() if disturbance is None else disturbance
-    parts = batch_parts((plant, controller, x0, dist), axes)
-    B = batch_size(parts, axes)
+    if not callable(dist):
+        raise ValueError(f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; "
+                         f"got {type(dist).__name__}")
+    # Every member of the whole batch now, not chunk by chunk after hours of rollouts.
+    parts, B = check_batch(plant, controller, x0, dist, axes)
     criterion = success if success is not None else metrics.Upright(angle_tol, rate_tol, window_s)
-    criterion.indices(plant)  # a clear error now, not after the rollouts
-    n_steps = n_steps_for(duration, dt)
-    record_every = max(1, min(record_every, n_steps))
+    if isinstance(criterion, metrics.Upright):
+        criterion.indices(plant)  # a clear error now, not after the rollouts
+    elif not callable(criterion):
+        raise ValueError(f"success must be a criterion (traj, plant) -> bool per trajectory, e.g. "
+                         f"pendjax.metrics.Upright; got {type(criterion).__name__}")
+    # The largest divisor of the horizon not above the requested recording interval.
+    record_every = min(record_every, n_steps)
     while n_steps % record_every:
         record_every -= 1
 
@@ -91,7 +104,6 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
         leaves, treedef, flags = part
         return treedef.unflatten([leaf[lo:hi] if f else leaf for leaf, f in zip(leaves, flags)])
 
-    chunk_size = max(1, int(chunk_size))
     pieces = []
     starts = range(0, B, chunk_size)
     if progress:
@@ -164,25 +176,67 @@ def monte_carlo(plant, controller, x0, *, spreads: dict, n: int = 1000, key=None
     **evaluate_kw
         Passed to :func:`evaluate_batch` (duration, dt, chunk_size, shard, ...).
     """
-    if not spreads:
-        raise ValueError("spreads: give at least one plant field to vary")
+    if not isinstance(spreads, dict) or not spreads:
+        raise ValueError(f"spreads must be a dict of plant field -> spread with at least one field, e.g. "
+                         f"{{'m': 0.3}}; got {spreads!r}")
+    fields = {f.name: f for f in dataclasses.fields(plant)} if dataclasses.is_dataclass(plant) else {}
     for name, s in spreads.items():
-        if not hasattr(plant, name):
-            raise ValueError(f"spreads: {type(plant).__name__} has no field {name!r}")
-        if not (isinstance(s, (int, float)) and s >= 0 and math.isfinite(s)):
+        if not hasattr(plant, name) or (fields and name not in fields):
+            raise ValueError(f"spreads: {type(plant).__name__} has no field {name!r}"
+                             + (f"; its fields: {sorted(fields)}" if fields else ""))
+        if name in fields and fields[name].metadata.get("static") or not _is_number(getattr(plant, name)):
+            raise ValueError(f"spreads: {type(plant).__name__}.{name} is not a numeric parameter to vary")
+        if not _is_number(s) or not (math.isfinite(float(s)) and float(s) >= 0):
             raise ValueError(f"spreads[{name!r}] must be a finite number >= 0, got {s!r}")
+    spreads = {k: float(v) for k, v in spreads.items()}
     if distribution not in ("uniform", "normal", "grid"):
         raise ValueError(f"distribution must be 'uniform', 'normal' or 'grid', got {distribution!r}")
+    n = positive_int(n, "n")
+    if isinstance(worst_k, (bool, np.bool_)) or not isinstance(worst_k, (int, np.integer)) or worst_k < 0:
+        raise ValueError(f"worst_k must be a non-negative integer, got {worst_k!r}")
+    if not isinstance(relative, (bool, np.bool_)):
+        raise ValueError(f"relative must be True or False, got {relative!r}")
     key = jax.random.PRNGKey(0) if key is None else key
+    try:
+        jax.random.split(key)
+    except Exception:  # anything that is not a key: an int seed, a wrong shape or dtype
+        raise ValueError(f"key must be a JAX random key (jax.random.PRNGKey(seed) or jax.random.key(seed)), got "
+                         f"{type(key).__name__} {key!r}"[:300]) from None
     params = _draws(plant, spreads, n, key, distribution, relative)
     plants = plant.replace(**params)
-    out = evaluate_batch(plants, controller, jnp.asarray(x0), plant_axis=0, **evaluate_kw)
+    _check_draws(plants, spreads, distribution, relative, n)
+    out = evaluate_batch(plants, controller, jnp.asarray(as_state(x0)), plant_axis=0, **evaluate_kw)
     order = np.lexsort((-np.nan_to_num(out.itae, nan=np.inf), out.success))  # failures first, then worst ITAE
     worst = [{"index": int(i), "success": bool(out.success[i]), "itae": float(out.itae[i]),
               **{k: float(np.asarray(v)[i]) for k, v in params.items()}} for i in order[:worst_k]]
     finite = out.itae[np.isfinite(out.itae)]
     q = {f"q{int(p)}": float(np.quantile(finite, p / 100)) for p in (5, 50, 95)} if finite.size else {}
     return MonteCarloResult({k: np.asarray(v) for k, v in params.items()}, out, float(np.mean(out.success)), q, worst)
+
+
+def _is_number(v) -> bool:
+    if isinstance(v, (bool, np.bool_)):
+        return False
+    return isinstance(v, numbers.Real) or (hasattr(v, "dtype") and np.shape(v) == ()
+                                           and np.dtype(v.dtype).kind in "iuf")
+
+
+def _check_draws(plants, spreads, distribution, relative, n):
+    """Drawn plants outside the model's range are an error naming the spreads, not statistics of nonsense."""
+    bad = member_violations(plants, 0)
+    if not bad:
+        return
+    field, expected, found = bad[0]
+    mask, values = found
+    count = int(np.sum(mask)) if np.ndim(mask) else n
+    i = int(np.argmax(mask)) if np.ndim(mask) else 0
+    hint = ("a relative uniform spread of 1 or more reaches 0 and below; use a spread below 1"
+            if distribution == "uniform" and relative else
+            "normal draws are unbounded; use distribution='uniform' with a relative spread below 1, or a smaller "
+            "spread" if distribution == "normal" else "use a smaller spread")
+    raise ValueError(f"spreads={spreads} with distribution={distribution!r} draws plants outside the model's range: "
+                     f"{field} must be {expected}, but {count} of {n} draws are not (draw {i}: "
+                     f"{float(np.ravel(values)[i] if np.ndim(values) else values):.4g}); {hint}")
 
 
 @dataclasses.dataclass
@@ -217,12 +271,30 @@ def basin(plant, controller, *, theta_range=(-0.6, 0.6), theta_dot_range=(-3.0, 
         if not info.angle_indices:
             raise ValueError(f"basin: {info.name} declares no angle_indices; give axes=(i, j)")
         axes = (info.angle_indices[0], info.rate_indices[0])
-    ia, ir = (int(a) for a in axes)
-    n_t, n_w = (resolution, resolution) if isinstance(resolution, int) else resolution
-    theta = np.linspace(*theta_range, n_t)
-    theta_dot = np.linspace(*theta_dot_range, n_w)
+    try:
+        ia, ir = (operator.index(a) for a in axes)
+    except (TypeError, ValueError):
+        raise ValueError(f"axes must be two state indices (i, j), got {axes!r}") from None
+    if not (0 <= ia < info.state_dim and 0 <= ir < info.state_dim) or ia == ir:
+        raise ValueError(f"axes must be two different state indices in [0, {info.state_dim}) of {info.name}, "
+                         f"got {tuple(axes)}")
+    if _is_number(resolution) or isinstance(resolution, (int, np.integer)):
+        resolution = (resolution, resolution)
+    try:
+        n_t, n_w = resolution
+    except (TypeError, ValueError):
+        raise ValueError(f"resolution must be an integer >= 2 or a pair (n_theta, n_theta_dot), got "
+                         f"{resolution!r}") from None
+    for r in (n_t, n_w):
+        if positive_int(r, "resolution") < 2:
+            raise ValueError(f"resolution must be at least 2 points per axis, got {r!r}")
+    theta = np.linspace(*_range(theta_range, "theta_range"), int(n_t))
+    theta_dot = np.linspace(*_range(theta_dot_range, "theta_dot_range"), int(n_w))
     T, W = np.meshgrid(theta, theta_dot)
-    base = np.zeros(info.state_dim) if base_state is None else np.asarray(base_state, float)
+    base = np.zeros(info.state_dim) if base_state is None else np.asarray(as_state(base_state, "base_state"), float)
+    if base.shape != (info.state_dim,) or not np.all(np.isfinite(base)):
+        raise ValueError(f"base_state must be {info.state_dim} finite numbers (one per state of {info.name}), got "
+                         f"{base.tolist()}")
     x0 = np.tile(base, (T.size, 1))
     x0[:, ia] = T.reshape(-1)
     x0[:, ir] = W.reshape(-1)
@@ -239,11 +311,22 @@ class MarginResult:
     bracketed: np.ndarray
 
 
+def _range(value, name):
+    try:
+        lo, hi = (float(v) for v in value)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a pair (low, high) of numbers, got {value!r}") from None
+    if not (math.isfinite(lo) and math.isfinite(hi) and lo < hi):
+        raise ValueError(f"{name} must be finite with low < high, got {value!r}")
+    return lo, hi
+
+
 def _check_margin_args(high, iterations, scan):
-    if not (high > 0 and iterations >= 1):
-        raise ValueError(f"high must be > 0 and iterations >= 1, got high={high!r}, iterations={iterations!r}")
-    if not (isinstance(scan, int) and scan >= 1):
-        raise ValueError(f"scan must be a positive integer, got {scan!r}")
+    if not _is_number(high) or not (math.isfinite(float(high)) and float(high) > 0):
+        raise ValueError(f"high must be a positive number, got {high!r}")
+    if isinstance(iterations, (bool, np.bool_)) or not isinstance(iterations, (int, np.integer)) or iterations < 0:
+        raise ValueError(f"iterations must be a non-negative integer, got {iterations!r}")
+    positive_int(scan, "scan")
 
 
 def _first_failure_margin(survives, B: int, high: float, iterations: int, scan: int) -> MarginResult:
@@ -300,12 +383,29 @@ def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: floa
     is reported with ``survives = high``, ``fails = inf`` and
     ``bracketed = False``; one that fails with no disturbance has ``survives = 0``.
     """
-    if kind not in _KINDS:
+    if not isinstance(kind, str) or kind not in _KINDS:
         raise ValueError(f"kind must be one of {sorted(_KINDS)}, got {kind!r}")
     _check_margin_args(high, iterations, scan)
-    sizes = [int(jnp.shape(l)[0]) for a, t in ((controller_axis, controller), (x0_axis, x0)) if a == 0
-             for l in jax.tree.leaves(t)[:1]]
-    B = sizes[0] if sizes else 1
+    if not _is_number(start) or not (math.isfinite(float(start)) and float(start) >= 0):
+        raise ValueError(f"start must be a non-negative number of seconds, got {start!r}")
+    if kind != "step":
+        positive_seconds(width, "width")
+    for name, a in (("controller_axis", controller_axis), ("x0_axis", x0_axis)):
+        if a not in (None, 0) or isinstance(a, bool):
+            raise ValueError(f"{name} must be None or 0, got {a!r}")
+    x0 = as_state(x0)
+    n = describe(plant).state_dim
+    if np.shape(x0)[-1:] != (n,) or np.ndim(x0) != (2 if x0_axis == 0 else 1):
+        raise ValueError(f"x0 must have shape {'(B, ' if x0_axis == 0 else '('}{n}{')' if x0_axis == 0 else ',)'} "
+                         f"for {describe(plant).name}"
+                         f" (x0_axis={x0_axis}), got shape {np.shape(x0)}")
+    from .sim.batch import batch_parts, batch_size
+
+    if controller_axis == 0 or x0_axis == 0:
+        parts = batch_parts((plant, controller, jnp.asarray(x0), Zero()), (None, controller_axis, x0_axis, None))
+        B = batch_size(parts, (None, controller_axis, x0_axis, None))
+    else:
+        B = 1
     make = _KINDS[kind]
 
     def survives(magnitudes):
@@ -335,8 +435,19 @@ def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iter
             raise ValueError(f"initial_margin: {info.name} declares no angle_indices; give a direction")
         d[info.angle_indices[0]] = 1.0
     else:
-        d = np.asarray(direction, float)
-    B = int(jnp.shape(jax.tree.leaves(controller)[0])[0]) if controller_axis == 0 else 1
+        d = np.asarray(as_state(direction, "direction"), float)
+        if d.shape != (info.state_dim,) or not np.all(np.isfinite(d)) or not np.any(d):
+            raise ValueError(f"direction must be {info.state_dim} finite numbers, not all zero (one per state of "
+                             f"{info.name}), got {d.tolist()}")
+    if controller_axis not in (None, 0) or isinstance(controller_axis, bool):
+        raise ValueError(f"controller_axis must be None or 0, got {controller_axis!r}")
+    if controller_axis == 0:
+        from .sim.batch import batch_parts, batch_size
+
+        axes = (None, 0, None, None)
+        B = batch_size(batch_parts((plant, controller, jnp.zeros(info.state_dim), Zero()), axes), axes)
+    else:
+        B = 1
 
     def survives(a):
         x0 = jnp.asarray(a)[:, None] * jnp.asarray(d)[None, :]
@@ -347,6 +458,14 @@ def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iter
 
 def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x0, **evaluate_kw) -> dict:
     """Success of a sampled controller over sampling periods (one batched evaluation per period)."""
+    if not callable(make_controller):
+        raise ValueError(f"make_controller must be a function T0 -> controller, got {type(make_controller).__name__}")
+    try:
+        periods = [positive_seconds(T0, "periods") for T0 in periods]
+    except TypeError:
+        raise ValueError(f"periods must be a sequence of sampling periods in s, got {periods!r}") from None
+    if not periods:
+        raise ValueError("periods must name at least one sampling period")
     result = {}
     for T0 in periods:
         out = evaluate_batch(plant, make_controller(float(T0)), jnp.atleast_2d(jnp.asarray(x0)), x0_axis=0,

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import sys
 from pathlib import Path
 from typing import Sequence
 
@@ -21,10 +22,25 @@ def parser(name: str, description: str) -> argparse.ArgumentParser:
 
 
 def begin(name: str, doc: str, argv=None) -> argparse.Namespace:
-    """Parse a study's arguments and switch float64 on (every study runs in float64)."""
+    """Parse a study's arguments, lock its output folder and switch float64 on (every study runs in float64).
+
+    The folder is checked (and created) before anything is computed, and
+    held until the process exits (:func:`pendjax.storage.run_lock`): a
+    second study writing into the same live folder is refused, not mixed
+    with the first one's files.
+    """
+    import atexit
+
     import jax
 
+    from pendjax.storage import RunFolderError, run_lock
+
     args = parser(name, doc.splitlines()[0]).parse_args(argv)
+    try:
+        atexit.register(run_lock(args.out, "--out").release)
+    except RunFolderError as e:
+        print(f"pendjax study run {name}: {e}", file=sys.stderr)
+        raise SystemExit(2) from None
     jax.config.update("jax_enable_x64", True)
     return args
 

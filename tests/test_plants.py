@@ -39,6 +39,21 @@ def test_002_linearisation_matches_the_analytic_one():
     np.testing.assert_allclose(B_doc, B_ref, rtol=1e-12, atol=1e-12)
 
 
+@pytest.mark.parametrize("make", [
+    cartpole_000, cartpole_003, lambda: cartpole_002().replace(f_c=0.3, f_p=0.01, force_per_velocity=-0.2),
+    reaction_wheel_004, lambda: reaction_wheel_004().replace(viscous=0.01, coulomb=0.002, coulomb_sharpness=50.0),
+    pj.plants.double_pendulum_cart,
+    lambda: pj.plants.double_pendulum_cart().replace(f_c=0.1, f1=0.01, f2=0.02, links="points"),
+])
+def test_closed_form_linear_model_equals_the_jacobian(make):
+    """linear_model() (numpy, what the simulator's step-size check reads) is linearize's jacfwd, to rounding."""
+    plant = make()
+    A, B = plant.linear_model()
+    A_ref, B_ref = pj.linearize(plant)
+    np.testing.assert_allclose(A, np.asarray(A_ref), rtol=1e-12, atol=1e-12 * np.abs(A).max())
+    np.testing.assert_allclose(B, np.asarray(B_ref), rtol=1e-12, atol=1e-12 * np.abs(B).max())
+
+
 def test_002_nonlinear_model_equals_the_documents_h_and_g():
     """Document (17), (18), (38): θ̈ = h(x) + g(x) u and the cart's ẍ, at random states."""
     M, m, L, g = 6.0, 2.0, 1.0, 9.81

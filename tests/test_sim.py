@@ -212,10 +212,13 @@ def test_controller_with_internal_state_is_integrated_with_the_plant():
 
 def test_nonfinite_result_warns():
     plant = cartpole_002()
-    broken = pj.StateFeedback(K=jnp.array([[jnp.nan, 0.0, 0.0, 0.0]]))
+    # Finite inputs whose rollout overflows (θ̇² of 1e200): a non-finite gain is an error at the boundary instead.
     with pytest.warns(RuntimeWarning, match="NaN or Inf"):
-        traj = pj.simulate(plant, broken, jnp.array([0.0, 0.5, 0.0, 0.0]), duration=0.1)
+        traj = pj.simulate(plant, pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.array([0.0, 0.5, 0.0, 1e200]),
+                           duration=0.1)
     assert not bool(traj.is_finite())
+    with pytest.raises(ValueError, match="StateFeedback.K must be finite"):
+        pj.simulate(plant, pj.StateFeedback(K=jnp.array([[jnp.nan, 0.0, 0.0, 0.0]])), jnp.zeros(4), duration=0.1)
 
 
 @pytest.mark.parametrize(

@@ -110,8 +110,11 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     sets = [f"--set={k}={json.dumps(v)}" for k, v in settings.items()]
     base = [sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", *sets]
     full, killed = tmp_path / "full", tmp_path / "killed"
-    # The uninterrupted reference runs here, in-process, with the CLI's configuration.
-    tune(TuneConfig.from_dict(dict(DEFAULT_TUNE, **settings)), out=full, progress=False)
+    # The uninterrupted reference is the same command in a process of its own, beside the one to be killed: the
+    # pytest worker's state (its device count, what earlier tests switched) is not the CLI's, so an in-process
+    # reference could differ in the last bits for reasons that have nothing to do with resuming.
+    reference = subprocess.Popen([*base, "--out", str(full)], env=env, stdout=subprocess.DEVNULL,
+                                 stderr=subprocess.PIPE, text=True)
     proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = killed / "checkpoint.npz"
     deadline = time.time() + 120
@@ -127,10 +130,55 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     assert step_at_kill < 40, "the run finished before it could be killed"
     subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
                    check=True, env=env, capture_output=True)
+    assert reference.wait(timeout=600) == 0, reference.stderr.read()
+    reference.stderr.close()
     a, b = np.load(full / "checkpoint.npz"), np.load(ckpt)
+    assert json.loads(bytes(a["meta"]).decode())["step"] == 40
     for key in a.files:
         if key != "meta":
             np.testing.assert_array_equal(a[key], b[key])
+
+
+def test_a_second_run_into_a_live_folder_is_refused_and_nothing_is_lost(tmp_path):
+    """Two `pendjax tune` runs into one --out: the second is refused while the first holds the folder (naming
+    its pid), the first finishes with its results intact, and a run started after it is refused too (its
+    checkpoint is never overwritten)."""
+    import contextlib
+    import io
+
+    from pendjax.cli import main
+
+    env = dict(os.environ, JAX_PLATFORMS="cpu", PENDJAX_HOST_DEVICES="1")
+    settings = dict(batch=4, test_batch=4, horizon=0.05, steps=2, eval_every=2, checkpoint_every=2)
+    argv = ["tune", "--no-progress", *[f"--set={k}={json.dumps(v)}" for k, v in settings.items()], "--out",
+            str(tmp_path / "run")]
+    first = subprocess.Popen([sys.executable, "-m", "pendjax.cli", *argv], env=env, stdout=subprocess.DEVNULL,
+                             stderr=subprocess.PIPE, text=True)
+    lock = tmp_path / "run" / ".pendjax-run.lock"
+    deadline = time.time() + 120
+    while time.time() < deadline and first.poll() is None:
+        if lock.exists() and f'"pid": {first.pid}' in lock.read_text():
+            break
+        time.sleep(0.02)
+    assert first.poll() is None, first.stderr.read()
+
+    def second():
+        err = io.StringIO()
+        with contextlib.redirect_stdout(io.StringIO()), contextlib.redirect_stderr(err):
+            return main(argv), err.getvalue()
+
+    code, err = second()
+    assert code == 2 and f"is in use by another run (pid {first.pid}" in err, err
+    assert first.wait(timeout=600) == 0, first.stderr.read()
+    first.stderr.close()
+    summary = json.loads((tmp_path / "run" / "summary.json").read_text())
+    assert summary["config"]["steps"] == 2
+    assert json.loads(bytes(np.load(tmp_path / "run" / "checkpoint.npz")["meta"]).decode())["step"] == 2
+    assert not lock.exists()
+    before = (tmp_path / "run" / "checkpoint.npz").read_bytes()
+    code, err = second()
+    assert code == 2 and "exists: pass resume=True" in err, err
+    assert (tmp_path / "run" / "checkpoint.npz").read_bytes() == before
 
 
 def test_existing_corrupt_or_mismatched_checkpoints_are_clear_errors(tmp_path):

@@ -44,7 +44,8 @@ def pole_placement_000(pole: float = -10.0, spread: bool = False, saturation: bo
     from ..design import place
 
     model = cartpole_000()
-    A, B = linearize(model)
+    # The closed-form linearisation (equal to linearize's jacfwd to rounding): no eager trace on a first call.
+    A, B = model.linear_model()
     poles = [pole - 0.002 * i for i in range(4)] if spread else [pole] * 4
     return StateFeedback(K=place(A, B, poles), saturation=Saturation(U_MAX_000) if saturation else None)
 

@@ -68,6 +68,14 @@ class UpDownSwitch(Controller):
     saturation: Optional[Saturation] = None
     switch_angle: float = param(1.5707963267948966, unit="rad", constraint="positive")
 
+    def check(self):
+        """Validate the gains (finite, real) and the fields; return ``self``."""
+        from .state_feedback import check_gain
+
+        check_gain(self.K_up, "UpDownSwitch.K_up")
+        check_gain(self.K_down, "UpDownSwitch.K_down")
+        return super().check()
+
     def output(self, t, x, z):
         x_up = x.at[THETA_P].set(_wrap(x[THETA_P]))
         x_down = x.at[THETA_P].set(_wrap(x[THETA_P] - jnp.pi))

@@ -6,8 +6,9 @@ from typing import Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
-from .._pytree import pytree_dataclass
+from .._pytree import is_traced, pytree_dataclass
 from ..actuators import Saturation
 from ..fastmath import matvec
 from .base import Controller
@@ -50,8 +51,32 @@ class StateFeedback(Controller):
         return self.x_ref is None and jnp.ndim(self.K) <= 2
 
     def check(self):
-        """Validate shapes and values at the Python boundary; return ``self``."""
-        K = jnp.atleast_2d(jnp.asarray(self.K))
-        if K.ndim != 2:
-            raise ValueError(f"StateFeedback.K must be (m, n), got shape {K.shape}")
+        """Validate shapes and values at the Python boundary (a finite, real gain); return ``self``."""
+        check_gain(self.K, "StateFeedback.K")
+        if self.x_ref is not None and not callable(self.x_ref) and not is_traced(self.x_ref):
+            try:
+                ref = np.asarray(self.x_ref, dtype=float)
+            except (TypeError, ValueError):
+                raise ValueError(f"StateFeedback.x_ref must be a state (array) or a signal, got "
+                                 f"{type(self.x_ref).__name__}") from None
+            if not np.all(np.isfinite(ref)):
+                raise ValueError(f"StateFeedback.x_ref must be finite, got {ref}")
         return super().check()
+
+
+def check_gain(K, name):
+    """A gain is a real (m, n) or (n,) array, finite where its values can be seen."""
+    if isinstance(K, jax.core.Tracer):
+        if jnp.ndim(K) > 2:
+            raise ValueError(f"{name} must be (m, n), got shape {jnp.shape(K)}")
+        return
+    try:
+        arr = np.asarray(K)
+    except (TypeError, ValueError):
+        raise ValueError(f"{name} must be a real (m, n) array, got {type(K).__name__}") from None
+    if arr.dtype.kind not in "iuf":
+        raise ValueError(f"{name} must be a real (m, n) array, got dtype {arr.dtype}")
+    if np.atleast_2d(arr).ndim != 2:
+        raise ValueError(f"{name} must be (m, n), got shape {arr.shape}")
+    if not np.all(np.isfinite(arr)):
+        raise ValueError(f"{name} must be finite, got {arr.tolist()}")

@@ -7,8 +7,11 @@ A plant is any pytree with
 
 and optionally ``angle_indices`` (the pendulum angles, θ = 0 upright, that
 success criteria judge), ``rate_indices``, ``check()`` (validation at the
-Python boundary), ``energy(x)``, ``elementwise``, ``sketch(x)`` (drawing) and
-``input_label`` (the input's name and unit, for figures).
+Python boundary), ``energy(x)``, ``elementwise``, ``sketch(x)`` (drawing),
+``input_label`` (the input's name and unit, for figures) and
+``linear_model() -> (A, B)`` (the linearisation at upright in closed form,
+numpy; the simulator reads it to warn about unstable step sizes, and
+linearises by ``jax.jacfwd`` without it).
 Nothing needs to subclass :class:`Plant`; :func:`describe` reads the
 protocol of any object and says clearly what is missing.
 """
@@ -61,6 +64,26 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
         raise ValueError(f"{name} ({kind}): angle_indices {angles} and rate_indices {rates} must be "
                          f"as many and within the {n} states")
     return PlantInfo(n, m, angles, rates, bool(getattr(type(plant), "elementwise", False)), kind)
+
+
+def mechanical_linearization(D, K, C, e):
+    """``(A, B)`` of ``D q̈ = K q + C q̇ + e u`` with ``x = (q, q̇)``: ``A = [[0, I], [D⁻¹K, D⁻¹C]]``, ``B = [0; D⁻¹e]``.
+
+    The linearisation of a mechanical system at an equilibrium, from its mass
+    matrix ``D``, stiffness ``K`` and damping ``C`` there and the input
+    direction ``e`` (numpy, concrete values).
+    """
+    import numpy as np
+
+    D, K, C, e = (np.asarray(a, dtype=float) for a in (D, K, C, e))
+    q = D.shape[0]
+    A = np.zeros((2 * q, 2 * q))
+    A[:q, q:] = np.eye(q)
+    A[q:, :q] = np.linalg.solve(D, K)
+    A[q:, q:] = np.linalg.solve(D, C)
+    B = np.zeros((2 * q, 1))
+    B[q:, 0] = np.linalg.solve(D, e)
+    return A, B
 
 
 def _scalar_input(u):

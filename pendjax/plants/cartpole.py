@@ -9,7 +9,7 @@ import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass
 from ..fastmath import sincos
-from .base import Plant, _scalar_input
+from .base import Plant, _scalar_input, mechanical_linearization
 
 __all__ = ["CartPole", "X", "THETA", "X_DOT", "THETA_DOT"]
 
@@ -90,6 +90,20 @@ class CartPole(Plant):
         x_ddot = (J_p * r_cart - ml * c * r_pend) / det
         theta_ddot = (m_tot * r_pend - ml * c * r_cart) / det
         return jnp.stack([x_dot, theta_dot, x_ddot, theta_ddot])
+
+    def linear_model(self):
+        """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
+
+        ``D q̈ = K q + C q̇ + e u`` with ``D = [[M + m, m l], [m l, J_p]]``,
+        ``K = diag(0, m g l)``, ``C = diag(p2 - f_c, -f_p)``, ``e = (p1, 0)``;
+        equal to :func:`pendjax.linearize` without tracing.
+        """
+        M, m, l, J, f_c, f_p, g, p1, p2 = (float(getattr(self, k)) for k in
+                                           ("M", "m", "l", "J", "f_c", "f_p", "g", "force_per_input",
+                                            "force_per_velocity"))
+        ml = m * l
+        return mechanical_linearization([[M + m, ml], [ml, J + m * l * l]], [[0.0, 0.0], [0.0, ml * g]],
+                                        [[p2 - f_c, 0.0], [0.0, -f_p]], [p1, 0.0])
 
     def energy(self, x):
         """Total mechanical energy in J, zero at rest upright.

@@ -5,10 +5,11 @@ from __future__ import annotations
 from typing import ClassVar
 
 import jax.numpy as jnp
+import numpy as np
 
 from .._pytree import param, pytree_dataclass, static_field
 from ..fastmath import sincos
-from .base import Plant, _scalar_input
+from .base import Plant, _scalar_input, mechanical_linearization
 
 __all__ = ["DoublePendulumCart", "X", "THETA1", "THETA2", "X_DOT", "THETA1_DOT", "THETA2_DOT"]
 
@@ -139,6 +140,18 @@ class DoublePendulumCart(Plant):
         th1_ddot = (A12 * r0 + A22 * r1 + A23 * r2) / det
         th2_ddot = (A13 * r0 + A23 * r1 + A33 * r2) / det
         return jnp.stack([x_dot, th1_dot, th2_dot, x_ddot, th1_ddot, th2_ddot])
+
+    def linear_model(self):
+        """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
+
+        ``D₀ q̈ = K q + C q̇ + e u`` with ``D₀`` the mass matrix at upright,
+        ``K = diag(0, a1 g, a2 g)``, the friction matrix ``C`` and ``e = (1, 0, 0)``.
+        """
+        a1, a2, b1, b2, b12 = (float(v) for v in self._coefficients())
+        Mt, g, f_c, f1, f2 = (float(v) for v in (self.total_mass, self.g, self.f_c, self.f1, self.f2))
+        D = [[Mt, a1, a2], [a1, b1, b12], [a2, b12, b2]]
+        C = [[-f_c, 0.0, 0.0], [0.0, -(f1 + f2), f2], [0.0, f2, -f2]]
+        return mechanical_linearization(D, np.diag([0.0, a1 * g, a2 * g]), C, [1.0, 0.0, 0.0])
 
     def energy(self, x):
         """Total mechanical energy in J, zero at rest upright: ``½ q̇ᵀ D(q) q̇ + a1 g (cos θ1 - 1) + a2 g (cos θ2 - 1)``."""

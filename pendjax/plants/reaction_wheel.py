@@ -95,6 +95,28 @@ class ReactionWheel(Plant):
         theta_r_ddot = tau / self.J_r
         return jnp.stack([x[THETA_P_DOT], x[THETA_R_DOT], theta_p_ddot, theta_r_ddot])
 
+    def linear_model(self):
+        """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
+
+        The bearing's viscous friction acts on the relative speed; the hard
+        Coulomb term has no slope at rest (as ``jax.jacfwd`` of ``sign``), the
+        smooth one adds ``coulomb · coulomb_sharpness`` to it.
+        """
+        import numpy as np
+
+        J_p, J_r, m, l, k, b, c, g = (float(getattr(self, f)) for f in
+                                      ("J_p", "J_r", "m", "l", "motor_gain", "viscous", "coulomb", "g"))
+        if self.coulomb_sharpness is not None:
+            b += c * float(self.coulomb_sharpness)
+        A = np.zeros((4, 4))
+        A[THETA_P, THETA_P_DOT] = A[THETA_R, THETA_R_DOT] = 1.0
+        A[THETA_P_DOT, THETA_P] = m * g * l / J_p
+        A[THETA_P_DOT, [THETA_P_DOT, THETA_R_DOT]] = -b / J_p, b / J_p
+        A[THETA_R_DOT, [THETA_P_DOT, THETA_R_DOT]] = b / J_r, -b / J_r
+        B = np.zeros((4, 1))
+        B[THETA_P_DOT, 0], B[THETA_R_DOT, 0] = -k / J_p, k / J_r
+        return A, B
+
     def energy(self, x):
         """``½ J_p θ̇_p² + ½ J_r θ̇_r² + m g l (cos θ_p - 1)``, zero at rest upright."""
         return (

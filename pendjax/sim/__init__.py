@@ -10,11 +10,12 @@ component layout and sharding over devices). Disturbances are signals
 
 from ..signals import Impulse, Pulse, Signal, Step, Sum, Zero
 from .batch import simulate_batch
+from .checks import StepSizeWarning, TrajectoryTooLarge
 from .integrators import euler_step, rk4_step
 from .rollout import simulate
 from .trajectory import Trajectory, n_steps_for
 
 __all__ = [
     "Trajectory", "simulate", "simulate_batch", "n_steps_for", "rk4_step", "euler_step",
-    "Signal", "Zero", "Step", "Pulse", "Impulse", "Sum",
+    "Signal", "Zero", "Step", "Pulse", "Impulse", "Sum", "StepSizeWarning", "TrajectoryTooLarge",
 ]

@@ -20,12 +20,13 @@ import numpy as np
 from .. import fastmath
 from .._pytree import filter_jit, is_dynamic, tracing
 from ..plants.base import describe
-from .checks import check_save_every, check_single, resolve
+from .checks import (as_state, check_batched_finite, check_batched_states, check_flag, check_members, check_memory,
+                     check_save_every, check_single, check_t0, resolve)
 from .layout import choose_layout, choose_shards, components_rollout, sharded
-from .rollout import STATIC, cast_and_run, rollout, warn_if_not_finite
+from .rollout import STATIC, cast_and_run, rollout, run_guarded
 from .trajectory import Trajectory
 
-__all__ = ["simulate_batch", "batch_parts", "batch_size"]
+__all__ = ["simulate_batch", "batch_parts", "batch_size", "check_axes", "check_batch"]
 
 _NAMES = ("plant", "controller", "x0", "disturbance")
 #: Per argument: is a 0-d leaf shared by the batch (plant and disturbance parameters are scalars)?
@@ -59,6 +60,44 @@ def batch_size(parts, axes) -> int:
         raise ValueError("the batched arguments must share one batch size, got "
                          + ", ".join(f"{b} ({name})" for b, name in sorted(sizes.items())))
     return next(iter(sizes))
+
+
+def check_axes(axes, allowed=None):
+    """The four batch axes as ints or None; a clear error naming the one that is neither (``allowed``: a set of
+    permitted values, e.g. ``{None, 0}``)."""
+    out = []
+    for name, a in zip(_NAMES, axes):
+        if a is not None:
+            if isinstance(a, (bool, np.bool_)) or not isinstance(a, (int, np.integer)) or a < 0:
+                raise ValueError(f"{name}_axis must be None or a non-negative integer, got {a!r}")
+            a = int(a)
+        if allowed is not None and a not in allowed:
+            raise ValueError(f"{name}_axis must be one of {sorted(allowed, key=str)}, got {a!r}")
+        out.append(a)
+    if all(a is None for a in out):
+        raise ValueError("at least one of plant_axis, controller_axis, x0_axis, disturbance_axis must be set "
+                         "(which arguments carry the batch)")
+    return tuple(out)
+
+
+def check_batch(plant, controller, x0, disturbance, axes):
+    """Batch size and every member's values, before any rollout: ``(parts, B)`` (see :func:`batch_parts`).
+
+    Every member of a batched plant, controller and disturbance has its
+    constrained parameters checked, every member of a batched controller
+    its gains (floating leaves) and every batched initial state its
+    finiteness, by vectorised numpy on concrete values (skipped on tracers);
+    an error names the argument and the first offending member.
+    """
+    parts = batch_parts((plant, controller, x0, disturbance), axes)
+    B = batch_size(parts, axes)
+    if not tracing():
+        for name, tree, axis in (("plant", plant, axes[0]), ("controller", controller, axes[1]),
+                                 ("disturbance", disturbance, axes[3])):
+            check_members(tree, axis, name)
+        check_batched_finite(controller, axes[1], "controller")
+        check_batched_states(x0, axes[2])
+    return parts, B
 
 
 def _first_member(tree, axis, scalars_shared):
@@ -175,34 +214,35 @@ def simulate_batch(
     Raises
     ------
     ValueError
-        As :func:`simulate`, for the batch's first member, and for batched
-        arguments of different batch sizes. Every member of a batched plant
-        is validated (its parameters are checked as arrays).
+        As :func:`simulate` (the structure checks on the batch's first
+        member), for batched arguments of different batch sizes, and for any
+        member of the batch whose parameters are out of range or whose initial
+        state is not finite: every member is checked, by vectorised numpy, and
+        the error names the argument and the first offending member.
+    TrajectoryTooLarge
+        When the batch's recorded trajectories would not fit in memory.
     """
     controller, n_steps, dt, disturbance, dtype = resolve(controller, x0, duration, n_steps, dt, disturbance, dtype)
-    axes = (plant_axis, controller_axis, x0_axis, disturbance_axis)
-    for name, a in zip(_NAMES, axes):
-        if a is not None and (isinstance(a, bool) or not isinstance(a, int) or a < 0):
-            raise ValueError(f"{name}_axis must be None or a non-negative integer, got {a!r}")
-    if all(a is None for a in axes):
-        raise ValueError("simulate_batch: at least one of plant_axis, controller_axis, x0_axis, disturbance_axis "
-                         "must be set")
-    x0 = jnp.asarray(x0)
-    args = (plant, controller, x0, disturbance)
-    parts = batch_parts(args, axes)
-    B = batch_size(parts, axes)
+    axes = check_axes((plant_axis, controller_axis, x0_axis, disturbance_axis))
+    plant_axis, controller_axis, x0_axis, disturbance_axis = axes
+    x0 = jnp.asarray(as_state(x0))
+    if not jnp.issubdtype(x0.dtype, jnp.floating):
+        x0 = x0.astype(dtype)
+    check_t0(t0)
+    parts, B = check_batch(plant, controller, x0, disturbance, axes)
     if plant_axis is not None and callable(getattr(plant, "check", None)) and not tracing():
-        plant.check()  # parameters are checked as arrays: every member of the batch
-    check_single(_first_member(plant, plant_axis, True), _first_member(controller, controller_axis, False),
-                 x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis), dt, n_steps, method,
-                 _first_member(disturbance, disturbance_axis, True), plant_check=plant_axis is None)
-    check_save_every(save_every, n_steps)
+        plant.check()  # a user's own checks, on the parameters as arrays: every member of the batch
+    info = check_single(_first_member(plant, plant_axis, True), _first_member(controller, controller_axis, False),
+                        x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis), dt, n_steps, method,
+                        _first_member(disturbance, disturbance_axis, True), plant_check=plant_axis is None)
+    save_every = check_save_every(save_every, n_steps)
+    checkpoint = check_flag(checkpoint, "checkpoint")
+    check_memory("simulate_batch", n_steps, save_every, info.state_dim, info.input_dim, dtype, batch=B)
     shards = choose_shards(shard, axes, B)
     layout = choose_layout(layout, axes, plant, controller, x0, disturbance, describe(plant).elementwise)
-    traj, finite = _batch_jit(
+    return run_guarded(
+        "simulate_batch", _batch_jit,
         plant, controller, x0, disturbance, t0, axes=axes, shards=shards, layout=layout, dtype=dtype, dt=dt,
-        n_steps=n_steps, method=method, checkpoint=bool(checkpoint), save_every=int(save_every),
+        n_steps=n_steps, method=method, checkpoint=checkpoint, save_every=save_every,
         fast_math=fastmath.switches(),
     )
-    warn_if_not_finite(finite)
-    return traj

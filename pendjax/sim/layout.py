@@ -18,6 +18,7 @@ import numpy as np
 
 from .._pytree import is_dynamic
 from .integrators import INTEGRATORS
+from .rollout import poison_if_invalid
 from .trajectory import Trajectory
 
 __all__ = ["LAYOUTS", "MIN_PER_DEVICE", "choose_layout", "choose_shards", "components_rollout", "sharded"]
@@ -94,6 +95,7 @@ def components_rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, m
     """
     step = INTEGRATORS[method]
     n = x0.shape[-1]
+    x0 = poison_if_invalid(x0, plant, controller, disturbance, batch=x0.shape[0])
     z = controller.init(x0[0])
 
     def advance(x, k):

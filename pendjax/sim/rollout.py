@@ -11,7 +11,8 @@ import jax.numpy as jnp
 
 from .. import fastmath
 from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced
-from .checks import check_save_every, check_single, resolve
+from .checks import (TrajectoryTooLarge, as_state, check_flag, check_memory, check_save_every, check_single, check_t0,
+                     resolve, valid_flags)
 from .integrators import INTEGRATORS
 from .trajectory import Trajectory
 
@@ -32,6 +33,7 @@ def cast(tree, dtype):
 def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1):
     """The scan itself: no checks, traceable and vmappable. ``controller`` follows :class:`~pendjax.controllers.Controller`."""
     step = INTEGRATORS[method]
+    x0 = poison_if_invalid(x0, plant, controller, disturbance)
     z0 = controller.init(x0)
     sampled = controller.period is not None
     hold = int(round(controller.period / dt)) if sampled else 1
@@ -74,6 +76,23 @@ def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, chec
     us = jnp.reshape(us, (n_records, -1))
     ts = t0 + jnp.arange(n_records + 1, dtype=xs.dtype) * (dt * save_every)
     return Trajectory(ts=ts, xs=xs, us=us)
+
+
+def poison_if_invalid(x0, plant, controller, disturbance, batch=None):
+    """``x0`` made NaN where a traced parameter is outside its constraint (:func:`~pendjax.sim.checks.valid_flags`).
+
+    At the Python boundary such a value is an error; inside a trace there is
+    no value to check, and a NaN trajectory is a flag the caller can read
+    where a negative mass would give a plausible-looking one. ``batch``: the
+    component layout, whose ``x0`` is (B, n) and whose plant and disturbance
+    parameters are per member.
+    """
+    ok = valid_flags((plant, disturbance), batch)
+    shared = valid_flags(controller)
+    ok = shared if ok is None else (ok if shared is None else ok & shared)
+    if ok is None:
+        return x0
+    return jnp.where(ok[..., None] if jnp.ndim(ok) else ok, x0, jnp.nan)
 
 
 def cast_and_run(run, dtype, args, fast_math, **kw):
@@ -136,13 +155,29 @@ def prepared(obj):
     return converted
 
 
-def warn_if_not_finite(finite):
+def run_guarded(where, program, *args, **kw):
+    """Run a compiled rollout and read its finiteness flag; XLA running out of memory becomes a clear
+    :class:`~pendjax.sim.checks.TrajectoryTooLarge` with a hint, never a hang or a raw runtime error."""
+    try:
+        traj, finite = program(*args, **kw)
+        warn_if_not_finite(finite, stacklevel=4)
+    except jax.errors.JaxRuntimeError as e:
+        if "RESOURCE_EXHAUSTED" not in str(e) and "out of memory" not in str(e).lower():
+            raise
+        raise TrajectoryTooLarge(
+            f"{where}: the device ran out of memory (n_steps = {kw.get('n_steps')}, save_every = "
+            f"{kw.get('save_every')}); record fewer states with save_every, or split the batch into chunks "
+            f"(pendjax.robust.evaluate_batch(..., chunk_size=...)). XLA said: {str(e)[:300]}") from None
+    return traj
+
+
+def warn_if_not_finite(finite, stacklevel=3):
     if not is_traced(finite) and not bool(finite):
         warnings.warn(
             "simulate: the trajectory contains NaN or Inf (the closed loop diverged, or a "
             "parameter is out of range); check Trajectory.is_finite()",
             RuntimeWarning,
-            stacklevel=3,
+            stacklevel=stacklevel,
         )
 
 
@@ -176,12 +211,13 @@ def simulate(
         its internal state integrated with the plant) or sampled (zero-order
         hold over ``period``, a whole number of steps).
     x0 : array-like, shape (n,)
-        Initial state.
+        Initial state: a list, tuple, numpy or JAX array of real numbers
+        (integers are converted to the rollout's dtype).
     duration, n_steps
         Horizon: exactly one of them (``duration`` in s is rounded to whole
         steps).
     dt : float
-        Integration step in s (static).
+        Integration step in s (static; a Python, numpy or concrete 0-d JAX scalar).
     disturbance : signal, optional
         Exogenous input ``d(t)`` (any callable of t, e.g. :class:`pendjax.Pulse`),
         held over each step at its midpoint value.
@@ -223,23 +259,48 @@ def simulate(
     Raises
     ------
     ValueError
-        For a wrong ``x0`` shape, non-positive ``dt``/``duration``, an invalid
-        plant parameter, an object that is not a plant or a controller, or a
-        controller period that is not a multiple of ``dt``. Inside ``jit``
-        only static checks run; outside it, a non-finite result is reported
-        with a ``RuntimeWarning``.
+        Before anything compiles, naming the argument: a wrong ``x0`` shape or
+        a non-finite or non-numeric one, a ``dt``/``duration``/``n_steps``
+        that is not a positive number (numpy and 0-d JAX scalars pass), a
+        duration shorter than a step, a plant, controller or disturbance
+        parameter outside its range, an object that is not a plant, a
+        controller or a signal, a controller that does not fit the plant, a
+        controller period that is not a multiple of ``dt``, a ``dtype`` that
+        is not floating.
+    TrajectoryTooLarge
+        (a ``MemoryError`` and a ``ValueError``) when the recorded trajectory
+        would not fit in the memory available, with a hint (``save_every``,
+        chunks); also when XLA itself runs out of memory.
+
+    Warns
+    -----
+    StepSizeWarning
+        When ``dt`` is beyond the integrator's stability limit for the loop's
+        fastest linear mode at upright (RK4: ``|λ| dt > 2.785``).
+    RuntimeWarning
+        When the result is not finite (outside ``jit``).
+
+    Notes
+    -----
+    Inside ``jit``/``vmap``/``grad`` only the static checks (shapes, counts,
+    memory) run; a parameter outside its constraint then makes the whole
+    trajectory NaN, so ``Trajectory.is_finite()`` is the flag to read.
     """
     controller, n_steps, dt, disturbance, dtype = resolve(controller, x0, duration, n_steps, dt, disturbance, dtype)
-    check_single(plant, controller, x0, dt, n_steps, method, disturbance)
-    check_save_every(save_every, n_steps)
-    static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=bool(checkpoint),
-                  save_every=int(save_every), fast_math=fastmath.switches())
+    x0 = as_state(x0)
+    check_t0(t0)
+    info = check_single(plant, controller, x0, dt, n_steps, method, disturbance)
+    save_every = check_save_every(save_every, n_steps)
+    checkpoint = check_flag(checkpoint, "checkpoint")
+    check_memory("simulate", n_steps, save_every, info.state_dim, info.input_dim, dtype)
+    static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
+                  save_every=save_every, fast_math=fastmath.switches())
+    x0 = jnp.asarray(x0)
+    if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer states: the scan's carry must be floating
+        x0 = x0.astype(dtype)
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
     if all(p is not None for p in parts):
         (plant, types_p), (controller, types_c), (disturbance, types_d) = parts
-        traj, finite = _simulate_plain(plant, controller, jnp.asarray(x0), disturbance, t0,
-                                       node_types=(types_p, types_c, types_d), **static)
-    else:
-        traj, finite = _simulate_jit(plant, controller, jnp.asarray(x0), disturbance, t0, **static)
-    warn_if_not_finite(finite)
-    return traj
+        return run_guarded("simulate", _simulate_plain, plant, controller, x0, disturbance, t0,
+                           node_types=(types_p, types_c, types_d), **static)
+    return run_guarded("simulate", _simulate_jit, plant, controller, x0, disturbance, t0, **static)

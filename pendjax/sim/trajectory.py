@@ -32,7 +32,12 @@ class Trajectory:
     us: jax.Array
 
     def is_finite(self) -> jax.Array:
-        """True where the whole trajectory (states and inputs) is finite; reduces over time."""
+        """True where the whole trajectory (states and inputs) is finite; reduces over time.
+
+        Also the flag for values that could not be checked: inside ``jit``, a
+        plant, controller or disturbance parameter outside its constraint (a
+        negative mass) makes its rollout NaN.
+        """
         return jnp.all(jnp.isfinite(self.xs), axis=(-2, -1)) & jnp.all(jnp.isfinite(self.us), axis=(-2, -1))
 
     @property

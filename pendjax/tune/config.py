@@ -12,6 +12,7 @@ from __future__ import annotations
 import dataclasses
 import importlib
 import math
+import numbers
 from pathlib import Path
 from typing import Optional
 
@@ -244,6 +245,8 @@ class TuneConfig:
         n = info.state_dim
         need(len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_low)}")
         need(len(self.x0_high) == n, "x0_high", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_high)}")
+        for key in ("x0_low", "x0_high"):
+            need(all(math.isfinite(v) for v in getattr(self, key)), key, f"must be finite, got {list(getattr(self, key))}")
         need(all(lo <= hi for lo, hi in zip(self.x0_low, self.x0_high)), "x0_low",
              "empty initial-state distribution: every x0_low must be <= x0_high")
         for key in ("horizon", "dt", "u_max", "lr", "clip_norm", "sharpness", "success_angle_deg"):
@@ -284,14 +287,16 @@ def _coerce(name, value, default):
     if isinstance(default, bool):
         ok = isinstance(value, bool)
     elif isinstance(default, int) and not isinstance(default, bool):
-        ok = isinstance(value, int) and not isinstance(value, bool)
+        ok = isinstance(value, numbers.Integral) and not isinstance(value, (bool, np.bool_))
+        value = int(value) if ok else value
     elif isinstance(default, float):
-        ok = isinstance(value, (int, float)) and not isinstance(value, bool)
+        ok = isinstance(value, numbers.Real) and not isinstance(value, (bool, np.bool_))
         value = float(value) if ok else value
     elif isinstance(default, str):
         ok = isinstance(value, str)
     elif isinstance(default, tuple):
-        ok = isinstance(value, (list, tuple)) and all(isinstance(v, (int, float)) and not isinstance(v, bool) for v in value)
+        ok = isinstance(value, (list, tuple)) and all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
+                                                      for v in value)
         value = tuple(float(v) for v in value) if ok else value
     elif isinstance(default, dict) or default is None:
         ok = isinstance(value, dict) or value is None
@@ -307,11 +312,11 @@ def load_config(path) -> TuneConfig:
     """Read a TOML file into a checked :class:`TuneConfig`."""
     import tomllib
 
-    path = Path(path)
+    from ..storage import read_text
+
+    text = read_text(path, "TOML config file", ConfigError)
     try:
-        raw = tomllib.loads(path.read_text())
-    except FileNotFoundError:
-        raise ConfigError(f"{path}: no such config file") from None
+        raw = tomllib.loads(text)
     except tomllib.TOMLDecodeError as e:
-        raise ConfigError(f"{path}: not valid TOML ({e})") from None
+        raise ConfigError(f"{Path(path)}: not valid TOML ({e})") from None
     return TuneConfig.from_dict(raw)

@@ -154,8 +154,9 @@ def diagnose(
     """
     if not isinstance(problem, Problem):
         raise ValueError(f"problem must be a pendjax.tune.Problem, got {type(problem).__name__}")
-    if not (isinstance(draws, int) and draws >= 2):
+    if isinstance(draws, (bool, np.bool_)) or not isinstance(draws, (int, np.integer)) or draws < 2:
         raise ValueError(f"draws must be an integer >= 2 (a noise estimate needs two), got {draws!r}")
+    draws = int(draws)
     params = problem.start if params is None else params
     trainable, static = partition(params, is_trainable)
     flat, unravel = ravel_pytree(trainable)

@@ -14,7 +14,8 @@ import numpy as np
 import optax
 
 from .._pytree import combine, is_trainable, partition
-from ..storage import _atomic_write, run_metadata, save_json
+from ..sim.checks import positive_int
+from ..storage import _atomic_write, run_lock, run_metadata, save_json
 from .estimators import Analytic, BatchLoss
 from .problem import Problem
 
@@ -235,7 +236,10 @@ def tune(
     steps : int
         Optimiser steps.
     out : Path, optional
-        Run folder (``checkpoint.npz``, ``history.json``).
+        Run folder (``checkpoint.npz``, ``history.json``), created if needed
+        and locked for the run (:func:`pendjax.storage.run_lock`): a folder
+        another live run is using, a file, or an unwritable path is an error
+        before anything runs.
     resume : bool
         Continue from ``out/checkpoint.npz``. Without it, an existing
         checkpoint there is an error (it is never overwritten silently).
@@ -271,135 +275,151 @@ def tune(
 
     config = None
     if isinstance(problem, TuneConfig):
-        config = problem
-        problem = config.problem()
+        config = problem.validate()  # cheap; building the problem (designs, traces) waits for the run folder
         optimizer = config.optimizer() if optimizer is None else optimizer
         steps, eval_every, checkpoint_every = config.steps, config.eval_every, config.checkpoint_every
-    if not isinstance(problem, Problem):
+    elif not isinstance(problem, Problem):
         raise ValueError(f"problem must be a pendjax.tune.Problem or TuneConfig, got {type(problem).__name__}")
-    for name, v in (("steps", steps), ("eval_every", eval_every), ("checkpoint_every", checkpoint_every)):
-        if isinstance(v, bool) or not isinstance(v, int) or v < 1:
-            raise ValueError(f"{name} must be a positive integer, got {v!r}")
+    steps, eval_every, checkpoint_every = (positive_int(v, name) for name, v in (
+        ("steps", steps), ("eval_every", eval_every), ("checkpoint_every", checkpoint_every)))
     if keep not in ("last", "best"):
         raise ValueError(f"keep must be 'last' or 'best', got {keep!r}")
     if optimizer is not None and not (callable(getattr(optimizer, "init", None))
                                       and callable(getattr(optimizer, "update", None))):
         raise ValueError(f"optimizer must be an optax GradientTransformation, got {type(optimizer).__name__}")
-    out = Path(out) if out is not None else None
-    ckpt = out / "checkpoint.npz" if out is not None else None
-    if ckpt is not None and ckpt.exists() and not resume:
-        raise CheckpointError(f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another folder")
-    if resume and ckpt is None:
-        raise CheckpointError("resume needs the run folder (out)")
-
     if schedule is not None and not isinstance(schedule, Schedule):
         raise ValueError(f"schedule must be a pendjax.tune.Schedule, got {type(schedule).__name__}")
     estimator = Analytic() if gradient is None else gradient
     if not callable(estimator):
         raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
                          f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
-    opt = optax.with_extra_args_support(optimizer if optimizer is not None else default_optimizer(steps))
-    trainable0, static = partition(problem.start, is_trainable)
-    identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
-                "validation_batch": validation_batch, "gradient": repr(estimator),
-                "schedule": repr(schedule), "config": config.to_dict() if config is not None else None}
-    state = {"trainable": trainable0, "opt_state": opt.init(trainable0), "step": 0, "n_rejected": 0, "lr_scale": 1.0,
-             "history": [], "best": None, "best_step": None, "best_score": None}
-    if resume:
-        state = load_checkpoint(ckpt, identity, state)
-
-    def stage_problem(step):
-        """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
-        if schedule is None:
-            return problem, (None, None)
-        horizon, sharpness = schedule.at(step)
-        changes = {}
-        if horizon is not None:
-            changes["horizon"] = horizon
-        if sharpness is not None:
-            changes["family"] = with_sharpness(problem.family, sharpness)
-        return (dataclasses.replace(problem, **changes) if changes else problem), (horizon, sharpness)
-
-    def make_step(stage):
-        @jax.jit
-        def train_step(trainable, opt_state, lr_scale, step):
-            x0, plants = problem.train_batch(step)
-            batch = BatchLoss(stage, static, x0, plants)
-            key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
-            loss, grads = estimator(batch, trainable, key)
-            gnorm = optax.tree.norm(grads)
-            ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
-            updates, new_opt = opt.update(grads, opt_state, trainable, value=loss, grad=grads, value_fn=batch.smooth)
-            new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
-            kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
-            return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
-
-        return train_step
-
-    steps_by_stage: dict = {}
-    per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
-
-    x_test, plants_test = problem.test_set()
-    x_val, plants_val = problem.validation_set(validation_batch) if keep == "best" else (None, None)
-
-    def hard_eval(trainable, x0, plants, family=None):
-        params = combine(trainable, static)
-        fam = problem.family if family is None else family
-        return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
-
-    bar = tqdm(total=steps, initial=state["step"], disable=not progress, desc=f"tune {problem.describe()}",
-               dynamic_ncols=True)
-    last_test, last_test_step = None, None
+    if callback is not None and not callable(callback):
+        raise ValueError(f"callback must be a function of a StepInfo (or None), got {type(callback).__name__}")
+    if validation_batch is not None:
+        validation_batch = positive_int(validation_batch, "validation_batch")
+    if not isinstance(resume, (bool, np.bool_)):
+        raise ValueError(f"resume must be True or False, got {resume!r}")
+    if resume and out is None:
+        raise CheckpointError("resume needs the run folder (out)")
+    # The folder is checked and locked before anything runs: a file, an unwritable path or another live run
+    # there is an error now, not after training (and two runs never write into one folder).
+    lock = run_lock(out, "out") if out is not None else None
+    out = lock.folder if lock is not None else None
     try:
-        while state["step"] < steps:
-            step = state["step"]
-            stage, (horizon, sharpness) = stage_problem(step)
-            key = (horizon, sharpness)
-            if key not in steps_by_stage:
-                steps_by_stage[key] = make_step(stage)
-            trainable, opt_state, loss, gnorm, ok = steps_by_stage[key](state["trainable"], state["opt_state"],
-                                                                         state["lr_scale"], step)
-            ok = bool(ok)
-            if not ok:
-                state["n_rejected"] += 1
-                state["lr_scale"] *= 0.5
-            state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
-            record = {"step": step + 1, "loss": float(loss) if np.isfinite(loss) else None,
-                      "grad_norm": float(gnorm) if np.isfinite(gnorm) else None, "accepted": ok}
-            if per_step_rollouts is not None:
-                record["rollouts"] = per_step_rollouts * (step + 1)
-            if schedule is not None:
-                record["horizon"] = stage.horizon
-                record["sharpness"] = getattr(stage.family, "sharpness", None)
-            if (step + 1) % eval_every == 0 or step + 1 == steps:
-                last_test = hard_eval(state["trainable"], x_test, plants_test, stage.family)
-                last_test_step = step + 1
-                record["test"] = last_test
-                if keep == "best":
-                    val = hard_eval(state["trainable"], x_val, plants_val)
-                    record["validation"] = val
-                    if state["best_score"] is None or _score(val) < state["best_score"]:
-                        state.update(best=state["trainable"], best_step=step + 1, best_score=_score(val))
-            state["history"].append(record)
-            bar.update(1)
-            bar.set_postfix(loss=f"{float(loss):.4g}", gnorm=f"{float(gnorm):.2g}",
-                            test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
-                            rejected=state["n_rejected"])
-            stop = bool(callback(StepInfo(step + 1, combine(state["trainable"], static), record["loss"],
-                                          record["grad_norm"], ok, record))) if callback is not None else False
-            if ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
-                save_checkpoint(ckpt, state, identity)
-                save_json(out / "history.json", state["history"])
-            if stop:
-                break
+        ckpt = out / "checkpoint.npz" if out is not None else None
+        if ckpt is not None and ckpt.exists() and not resume:
+            raise CheckpointError(f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another "
+                                  "folder")
+        if resume and not ckpt.exists():
+            raise CheckpointError(f"{ckpt}: no checkpoint to resume from")
+        if config is not None:
+            problem = config.problem()
+
+        opt = optax.with_extra_args_support(optimizer if optimizer is not None else default_optimizer(steps))
+        trainable0, static = partition(problem.start, is_trainable)
+        identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
+                    "validation_batch": validation_batch, "gradient": repr(estimator),
+                    "schedule": repr(schedule), "config": config.to_dict() if config is not None else None}
+        state = {"trainable": trainable0, "opt_state": opt.init(trainable0), "step": 0, "n_rejected": 0, "lr_scale": 1.0,
+                 "history": [], "best": None, "best_step": None, "best_score": None}
+        if resume:
+            state = load_checkpoint(ckpt, identity, state)
+
+        def stage_problem(step):
+            """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
+            if schedule is None:
+                return problem, (None, None)
+            horizon, sharpness = schedule.at(step)
+            changes = {}
+            if horizon is not None:
+                changes["horizon"] = horizon
+            if sharpness is not None:
+                changes["family"] = with_sharpness(problem.family, sharpness)
+            return (dataclasses.replace(problem, **changes) if changes else problem), (horizon, sharpness)
+
+        def make_step(stage):
+            @jax.jit
+            def train_step(trainable, opt_state, lr_scale, step):
+                x0, plants = problem.train_batch(step)
+                batch = BatchLoss(stage, static, x0, plants)
+                key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
+                loss, grads = estimator(batch, trainable, key)
+                gnorm = optax.tree.norm(grads)
+                ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
+                updates, new_opt = opt.update(grads, opt_state, trainable, value=loss, grad=grads, value_fn=batch.smooth)
+                new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
+                kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
+                return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
+
+            return train_step
+
+        steps_by_stage: dict = {}
+        per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
+
+        x_test, plants_test = problem.test_set()
+        x_val, plants_val = problem.validation_set(validation_batch) if keep == "best" else (None, None)
+
+        def hard_eval(trainable, x0, plants, family=None):
+            params = combine(trainable, static)
+            fam = problem.family if family is None else family
+            return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
+
+        bar = tqdm(total=steps, initial=state["step"], disable=not progress, desc=f"tune {problem.describe()}",
+                   dynamic_ncols=True)
+        last_test, last_test_step = None, None
+        try:
+            while state["step"] < steps:
+                step = state["step"]
+                stage, (horizon, sharpness) = stage_problem(step)
+                key = (horizon, sharpness)
+                if key not in steps_by_stage:
+                    steps_by_stage[key] = make_step(stage)
+                trainable, opt_state, loss, gnorm, ok = steps_by_stage[key](state["trainable"], state["opt_state"],
+                                                                             state["lr_scale"], step)
+                ok = bool(ok)
+                if not ok:
+                    state["n_rejected"] += 1
+                    state["lr_scale"] *= 0.5
+                state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
+                record = {"step": step + 1, "loss": float(loss) if np.isfinite(loss) else None,
+                          "grad_norm": float(gnorm) if np.isfinite(gnorm) else None, "accepted": ok}
+                if per_step_rollouts is not None:
+                    record["rollouts"] = per_step_rollouts * (step + 1)
+                if schedule is not None:
+                    record["horizon"] = stage.horizon
+                    record["sharpness"] = getattr(stage.family, "sharpness", None)
+                if (step + 1) % eval_every == 0 or step + 1 == steps:
+                    last_test = hard_eval(state["trainable"], x_test, plants_test, stage.family)
+                    last_test_step = step + 1
+                    record["test"] = last_test
+                    if keep == "best":
+                        val = hard_eval(state["trainable"], x_val, plants_val)
+                        record["validation"] = val
+                        if state["best_score"] is None or _score(val) < state["best_score"]:
+                            state.update(best=state["trainable"], best_step=step + 1, best_score=_score(val))
+                state["history"].append(record)
+                bar.update(1)
+                bar.set_postfix(loss=f"{float(loss):.4g}", gnorm=f"{float(gnorm):.2g}",
+                                test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
+                                rejected=state["n_rejected"])
+                stop = bool(callback(StepInfo(step + 1, combine(state["trainable"], static), record["loss"],
+                                              record["grad_norm"], ok, record))) if callback is not None else False
+                if ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
+                    save_checkpoint(ckpt, state, identity)
+                    save_json(out / "history.json", state["history"])
+                if stop:
+                    break
+        finally:
+            bar.close()
+        use_best = keep == "best" and state["best"] is not None
+        final = state["best"] if use_best else state["trainable"]
+        params = combine(final, static)
+        fresh = last_test is not None and not use_best and last_test_step == state["step"]
+        test = last_test if fresh else hard_eval(final, x_test, plants_test)
+        physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
+        return TuneResult(params=params, physical=physical, history=state["history"], test=test,
+                          n_rejected=state["n_rejected"], problem=problem, config=config,
+                          best_step=state["best_step"] if keep == "best" else None)
     finally:
-        bar.close()
-    use_best = keep == "best" and state["best"] is not None
-    final = state["best"] if use_best else state["trainable"]
-    params = combine(final, static)
-    fresh = last_test is not None and not use_best and last_test_step == state["step"]
-    test = last_test if fresh else hard_eval(final, x_test, plants_test)
-    physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
-    return TuneResult(params=params, physical=physical, history=state["history"], test=test,
-                      n_rejected=state["n_rejected"], problem=problem, config=config,
-                      best_step=state["best_step"] if keep == "best" else None)
+        if lock is not None:
+            lock.release()

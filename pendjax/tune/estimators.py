@@ -25,6 +25,14 @@ import jax.numpy as jnp
 
 from .._pytree import combine
 
+
+def _real(v) -> bool:
+    """A finite real number (numpy scalars included), not a bool or a string."""
+    import math
+    import numbers
+
+    return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
+
 __all__ = ["BatchLoss", "Analytic", "RobustAggregate", "AntitheticSmoothing"]
 
 
@@ -102,10 +110,10 @@ class RobustAggregate:
     def __post_init__(self):
         if self.method not in ("trimmed", "median", "clip"):
             raise ValueError(f"RobustAggregate.method must be 'trimmed', 'median' or 'clip', got {self.method!r}")
-        if not 0 <= self.fraction < 0.5:
-            raise ValueError(f"RobustAggregate.fraction must be in [0, 0.5), got {self.fraction}")
-        if not self.clip_factor > 0:
-            raise ValueError(f"RobustAggregate.clip_factor must be > 0, got {self.clip_factor}")
+        if not _real(self.fraction) or not 0 <= self.fraction < 0.5:
+            raise ValueError(f"RobustAggregate.fraction must be a number in [0, 0.5), got {self.fraction!r}")
+        if not _real(self.clip_factor) or not self.clip_factor > 0:
+            raise ValueError(f"RobustAggregate.clip_factor must be a number > 0, got {self.clip_factor!r}")
 
     def __call__(self, batch: BatchLoss, trainable, key):
         costs, grads = batch.per_trajectory(trainable)
@@ -143,9 +151,10 @@ class AntitheticSmoothing:
     name: str = "zeroth order"
 
     def __post_init__(self):
-        if not self.sigma > 0 or not (isinstance(self.directions, int) and self.directions >= 1):
-            raise ValueError(f"AntitheticSmoothing needs sigma > 0 and directions >= 1, got {self.sigma}, "
-                             f"{self.directions}")
+        if not _real(self.sigma) or not self.sigma > 0:
+            raise ValueError(f"AntitheticSmoothing.sigma must be a number > 0, got {self.sigma!r}")
+        if isinstance(self.directions, bool) or not isinstance(self.directions, int) or self.directions < 1:
+            raise ValueError(f"AntitheticSmoothing.directions must be an integer >= 1, got {self.directions!r}")
 
     def __call__(self, batch: BatchLoss, trainable, key):
         loss_fn: Callable = batch.hard if self.hard else batch.smooth

@@ -27,7 +27,7 @@ from ..controllers.base import as_controller
 from ..plants.base import describe
 from ..signals import Zero
 from ..sim import simulate_batch
-from ..sim.checks import check_single, positive_seconds
+from ..sim.checks import check_members, check_memory, check_single, positive_seconds
 from .families import as_family
 from .objectives import as_objective
 
@@ -266,10 +266,17 @@ class Problem:
                 jax.eval_shape(lambda k: self.sample_plants(k, 3), key)
             except Exception as e:
                 raise ValueError(f"plants: the sampler failed for (key, 3): {type(e).__name__}: {e}") from None
+            # A few concrete draws: a sampler that leaves the model's range is named now. (Rarer bad draws
+            # inside training make their rollouts NaN, and the step is rejected and counted.)
+            check_members(self.sample_plants(key, 8), 0, "plants")
         for smooth in (True, False):
             controller = as_controller(self.family.build(self.start, smooth), f"family.build(start, smooth={smooth})")
             check_single(self.plant, controller, jnp.zeros(info.state_dim), self.dt, self.n_steps, self.method,
                          Zero())
+        # Rollouts of the larger of the two batches (training is about 2x the forward pass per step, and
+        # reverse mode more: this catches only what cannot fit at all).
+        check_memory("Problem (horizon / dt steps, batch)", self.n_steps, 1, info.state_dim, info.input_dim,
+                     jnp.result_type(float), batch=max(self.batch, self.test_batch))
 
     # ------------------------------------------------------------ sampling
 

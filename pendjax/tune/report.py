@@ -114,7 +114,7 @@ def write_report(result: TuneResult, out: Path, *, input_label: str | None = Non
     ax.set_ylabel(f"{getattr(problem.objective, 'label', 'objective')} objective")
     ax.grid(True, alpha=0.3)
     ax.legend()
-    plots.save_figure(fig, out / "loss.png")
+    pio.save_figure(fig, out / "loss.png")
     # Trajectories: the worst-case held-out state of the classical start, every design.
     designs = problem.designs(result.params)
     x_test, plants_test = problem.test_set()
@@ -136,5 +136,5 @@ def write_report(result: TuneResult, out: Path, *, input_label: str | None = Non
                                                                        if problem.input_limit is not None else ""),
                               input_limit=problem.input_limit, angle_range_deg=(-span, span),
                               input_label=input_label or getattr(problem.plant, "input_label", "u"))
-    plots.save_figure(fig, out / "trajectories.png")
+    pio.save_figure(fig, out / "trajectories.png")
     return {"comparison": comparison, "verdict": verdict, "text": text}

@@ -13,6 +13,8 @@ refinement is the usual way out of a bad basin.
 from __future__ import annotations
 
 import dataclasses
+import math
+import numbers
 from typing import Any, Optional
 
 import jax
@@ -20,6 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import combine, is_dynamic, is_trainable, partition
+from ..sim.checks import positive_int
 from .problem import Problem
 
 __all__ = ["SearchResult", "perturb", "search"]
@@ -41,6 +44,10 @@ class SearchResult:
         return jax.tree.map(lambda a: a[idx] if hasattr(a, "ndim") and a.ndim else a, candidates)
 
 
+def _nonnegative(v) -> bool:
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v) and v >= 0
+
+
 def perturb(params, n: int, scale=0.5, key=None):
     """``n`` candidates around ``params``: every trainable array plus uniform noise in ``±scale``.
 
@@ -49,8 +56,13 @@ def perturb(params, n: int, scale=0.5, key=None):
     so ``scale = 0.5`` is a factor of e^±0.5). The first candidate is
     ``params`` itself. Returns a pytree with a leading axis of ``n``.
     """
-    if not (isinstance(n, int) and n >= 1):
-        raise ValueError(f"n must be a positive integer, got {n!r}")
+    n = positive_int(n, "n")
+    if isinstance(scale, dict):
+        bad = {k: v for k, v in scale.items() if not _nonnegative(v)}
+        if bad:
+            raise ValueError(f"scale: every value must be a finite number >= 0, got {bad}")
+    elif not _nonnegative(scale):
+        raise ValueError(f"scale must be a finite number >= 0 or a dict of them by parameter, got {scale!r}")
     key = jax.random.PRNGKey(0) if key is None else key
     trainable, static = partition(params, is_trainable)
     # Scales per leaf: by the leaf's top-level key when params is a dict.
@@ -80,11 +92,18 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
     """
     from ..sim import simulate_batch
 
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a pendjax.tune.Problem, got {type(problem).__name__}")
     leaves = [a for a in jax.tree.leaves(partition(candidates, is_trainable)[0])]
     if not leaves:
         raise ValueError("candidates: no floating-point arrays (a batched params pytree, e.g. from perturb)")
-    C = int(leaves[0].shape[0])
-    n_states = problem.batch if n_states is None else int(n_states)
+    sizes = {int(a.shape[0]) if a.ndim else None for a in leaves}
+    if None in sizes or len(sizes) != 1:
+        raise ValueError(f"candidates: every floating-point array needs the same leading (candidate) axis, got "
+                         f"shapes {[tuple(a.shape) for a in leaves]}")
+    C = sizes.pop()
+    n_states = problem.batch if n_states is None else positive_int(n_states, "n_states")
+    chunk = positive_int(chunk, "chunk")
     key = jax.random.PRNGKey(problem.seed + 40_000) if key is None else key
     x0 = problem.sample_x0(key, n_states)
     plants = problem.sample_plants(jax.random.fold_in(key, 1), n_states)
