@@ -8,12 +8,14 @@
 ``pendjax tune --resume DIR``               continue an interrupted run
 ``pendjax tune --diagnose [...]``           the gradient's health at the start, instead of tuning
 ``pendjax robust basin|montecarlo|margins|sampling``  robustness at scale, JSON + PNG
+``pendjax robust|tune ... --distributed``  one run over several processes (docs/distributed.md)
 ``pendjax animate FILE.npz [...] --out X.gif``  saved trajectories side by side as a GIF
 """
 
 from __future__ import annotations
 
 import argparse
+import contextlib
 import os
 import sys
 
@@ -110,6 +112,57 @@ def _given_only_with(parser, args, flags, condition, what):
             parser.error(f"{flag} applies only {what}")
 
 
+def _host_port(text):
+    host, sep, port = text.rpartition(":")
+    if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
+        raise argparse.ArgumentTypeError(f"expected HOST:PORT with a port in 1..65535 (e.g. 10.0.0.1:1234), got "
+                                         f"{text!r}")
+    return text
+
+
+def _non_negative_int(text):
+    try:
+        value = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
+    if value < 0:
+        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
+    return value
+
+
+def _add_distributed_flags(p) -> None:
+    """``--distributed`` and the layout flags (default: what JAX finds, SLURM and Open MPI included)."""
+    p.add_argument("--distributed", action="store_const", const=True, default=None,
+                   help="join a multi-process run (jax.distributed; start the same command in every process): "
+                        "the batch is split over every device of every process and process 0 writes the results")
+    p.add_argument("--coordinator", type=_host_port, default=None, metavar="HOST:PORT",
+                   help="with --distributed: address of process 0 (default: JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)")
+    p.add_argument("--num-processes", type=_positive_int, default=None, metavar="N",
+                   help="with --distributed: number of processes (default: found by JAX)")
+    p.add_argument("--process-id", type=_non_negative_int, default=None, metavar="I",
+                   help="with --distributed: this process's index, 0 .. N-1 (default: found by JAX)")
+
+
+def _start_distributed(p, args) -> bool:
+    """Join the multi-process run if ``--distributed``; True if this process writes (process 0, or alone)."""
+    _given_only_with(p, args, ("--coordinator", "--num-processes", "--process-id"), args.distributed,
+                     "with --distributed")
+    if not args.distributed:
+        return True
+    if args.num_processes is not None and args.process_id is not None and args.process_id >= args.num_processes:
+        p.error(f"--process-id must be below --num-processes ({args.num_processes}), got {args.process_id}")
+    from . import distributed
+
+    try:
+        info = distributed.initialize(args.coordinator, args.num_processes, args.process_id)
+    except ValueError as e:
+        p.error(str(e).replace("coordinator_address", "--coordinator").replace("num_processes", "--num-processes")
+                .replace("process_id", "--process-id"))
+    print(f"{p.prog}: process {info.process_id} of {info.process_count} ({info.local_device_count} of "
+          f"{info.device_count} devices here)", file=sys.stderr)
+    return info.process_id == 0
+
+
 def _info(args) -> int:
     import jax
 
@@ -200,9 +253,13 @@ def _tune(rest) -> int:
                    help="horizons [s] for --diagnose (default: 10, 25, 50, 75 and 100 %% of the config's)")
     p.add_argument("--sharpness", default=None, metavar="S1,S2,...",
                    help="surrogate sharpness values for --diagnose ('' for none; default: ×¼ … ×4 the config's)")
+    _add_distributed_flags(p)
     args = p.parse_args(rest)
     if args.diagnose and args.resume:
         p.error("--diagnose and --resume do not go together")
+    if args.diagnose and args.distributed:
+        p.error("--distributed applies to tuning, not to --diagnose (run the diagnosis in one process)")
+    primary = _start_distributed(p, args)  # before anything starts JAX's devices
     _given_only_with(p, args, ("--draws", "--horizons", "--sharpness"), args.diagnose, "with --diagnose")
     if args.resume is not None and args.out is not None and args.out.resolve() != args.resume.resolve():
         p.error(f"--resume {args.resume} continues the run in that folder; --out {args.out} names another "
@@ -235,10 +292,14 @@ def _tune(rest) -> int:
         horizons, sharpness = _floats(args.horizons, "--horizons"), _floats(args.sharpness, "--sharpness")
         # The folder is checked and locked before anything runs, and held through the report: a second run
         # into it is refused, and a file or unwritable path is an error now, not after training.
-        with run_lock(out, "--resume" if args.resume else "--out"):
+        # With --distributed only process 0 locks and writes; the others compute their part and read the same
+        # folder on --resume (a filesystem every process sees).
+        with run_lock(out, "--resume" if args.resume else "--out") if primary else contextlib.nullcontext():
             if args.diagnose:
                 return _diagnose(config, out, 8 if args.draws is None else args.draws, horizons, sharpness)
             result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
+            if not primary:
+                return 0
             report = write_report(result, out)
     except ValueError as e:  # ConfigError, CheckpointError, RunFolderError, and the checks' own
         print(f"pendjax tune: {e}", file=sys.stderr)
@@ -279,11 +340,12 @@ def _diagnose(config, out, draws, horizons=None, sharpness=None) -> int:
 
 
 #: Which flags of ``pendjax robust`` each action reads (the others are errors, not silently ignored).
+_DISTRIBUTED_FLAGS = {"distributed", "coordinator", "num_processes", "process_id"}
 _ROBUST_FLAGS = {
-    "basin": {"pole", "resolution", "duration", "chunk_size", "shard", "out"},
-    "montecarlo": {"pole", "n", "spread", "theta0_deg", "duration", "chunk_size", "shard", "out"},
-    "sampling": {"duration", "out"},
-    "margins": {"out"},
+    "basin": {"pole", "resolution", "duration", "chunk_size", "shard", "out"} | _DISTRIBUTED_FLAGS,
+    "montecarlo": {"pole", "n", "spread", "theta0_deg", "duration", "chunk_size", "shard", "out"} | _DISTRIBUTED_FLAGS,
+    "sampling": {"duration", "out"} | _DISTRIBUTED_FLAGS,
+    "margins": {"out"} | _DISTRIBUTED_FLAGS,
 }
 
 
@@ -311,6 +373,7 @@ def _robust(rest) -> int:
     p.add_argument("--shard", action="store_const", const=True, default=None,
                    help="spread each chunk over all local devices")
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/robust)")
+    _add_distributed_flags(p)
     args, extra = p.parse_known_args(rest)
     given = {k for k, v in vars(args).items() if v is not None and k != "what"}
     unused = sorted(given - _ROBUST_FLAGS[args.what])
@@ -318,38 +381,49 @@ def _robust(rest) -> int:
         p.error(f"{', '.join('--' + k.replace('_', '-') for k in unused)} do(es) not apply to {args.what}")
     if extra and args.what != "margins":
         p.error(f"unrecognised arguments: {' '.join(extra)}")
+    primary = _start_distributed(p, args)  # before anything starts JAX's devices
     out = args.out if args.out is not None else Path("results") / "robust"
     pole = -10.0 if args.pole is None else args.pole
     duration = 3.0 if args.duration is None else args.duration
     try:
         if args.what == "margins":
+            import tempfile
+
             from .studies import robustness
 
+            if not primary:  # the study writes its files itself: the other processes' copies are thrown away
+                with tempfile.TemporaryDirectory() as scratch, contextlib.redirect_stdout(None):
+                    robustness.main(["--out", scratch] + extra)
+                return 0
             with storage.run_lock(out, "--out"):
                 robustness.main(["--out", str(out)] + extra)
             return 0
         kw = dict(duration=duration, chunk_size=16_384 if args.chunk_size is None else args.chunk_size,
                   shard=bool(args.shard), progress=True)
         plant = cartpole_000()
-        with storage.run_lock(out, "--out"):  # checked (and held) before the rollouts, not found bad after them
+        # Checked (and held) before the rollouts, not found bad after them; with --distributed by process 0,
+        # the one that writes.
+        with storage.run_lock(out, "--out") if primary else contextlib.nullcontext():
             ctrl = presets.pole_placement_000(pole) if args.what != "sampling" else None
             if args.what == "basin":
-                _robust_basin(args, out, plant, ctrl, pole, kw)
+                _robust_basin(args, out, plant, ctrl, pole, kw, primary)
             elif args.what == "montecarlo":
-                _robust_montecarlo(args, out, plant, ctrl, pole, kw)
+                _robust_montecarlo(args, out, plant, ctrl, pole, kw, primary)
             else:
-                _robust_sampling(out, duration)
+                _robust_sampling(out, duration, primary)
     except ValueError as e:
         print(f"pendjax robust: {e}", file=sys.stderr)
         return 2
     return 0
 
 
-def _robust_basin(args, out, plant, ctrl, pole, kw):
+def _robust_basin(args, out, plant, ctrl, pole, kw, primary=True):
     from . import plots, robust, storage
 
     res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
                        resolution=128 if args.resolution is None else args.resolution, **kw)
+    if not primary:
+        return
     storage.save_json(out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot, "success": res.success,
                                            "area_fraction": res.area_fraction, "area": res.area, "pole": pole,
                                            "metadata": storage.run_metadata()})
@@ -357,7 +431,7 @@ def _robust_basin(args, out, plant, ctrl, pole, kw):
     print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {out}")
 
 
-def _robust_montecarlo(args, out, plant, ctrl, pole, kw):
+def _robust_montecarlo(args, out, plant, ctrl, pole, kw, primary=True):
     import jax.numpy as jnp
     import numpy as np
 
@@ -368,6 +442,8 @@ def _robust_montecarlo(args, out, plant, ctrl, pole, kw):
     n = 10_000 if args.n is None else args.n
     x0 = jnp.array([0.0, np.deg2rad(theta0), 0.0, 0.0])
     mc = robust.monte_carlo(plant, ctrl, x0, spreads=spreads, n=n, **kw)
+    if not primary:
+        return
     storage.save_json(out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
     storage.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
                                                      title=f"000 poles at {pole:g}, θ0 = {theta0:g}°, "
@@ -377,7 +453,7 @@ def _robust_montecarlo(args, out, plant, ctrl, pole, kw):
           f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}; wrote {out}")
 
 
-def _robust_sampling(out, duration):
+def _robust_sampling(out, duration, primary=True):
     import jax.numpy as jnp
 
     from . import plots, robust, storage
@@ -387,6 +463,8 @@ def _robust_sampling(out, duration):
     periods = [0.1, 0.05, 0.02, 0.01, 0.005]
     res = robust.sampling_sweep(cartpole_003(), lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
                                 jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=duration)
+    if not primary:
+        return
     storage.save_json(out / "sampling.json", {"periods": res, "metadata": storage.run_metadata()})
     fig = plots._figure(1, 1, (5.5, 3.4))[0]
     ax = fig.axes[0]

@@ -5,7 +5,10 @@ into chunks of ``chunk_size`` rollouts so memory stays bounded for any batch
 size, each chunk split over the local devices as
 :func:`pendjax.simulate_batch` does (``shard``; on CPU,
 ``XLA_FLAGS=--xla_force_host_platform_device_count=N`` makes N devices, and the
-``pendjax`` command sets it). Success is judged on the *hard* closed loop by a
+``pendjax`` command sets it). With several processes
+(:mod:`pendjax.distributed`) each computes its span of the batch and every
+process gets the whole result; everything here goes through
+:func:`evaluate_batch`, so all of it runs on several processes. Success is judged on the *hard* closed loop by a
 criterion stated for any plant (:class:`~pendjax.metrics.Upright`: every
 pendulum angle near upright and slow over the last seconds). Plants and
 controllers are read through their protocols, so a user's own pass as ours do.
@@ -23,7 +26,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from . import metrics
+from . import distributed, metrics
 from .plants.base import describe
 from .signals import Impulse, Pulse, Step, Zero
 from .sim import simulate_batch
@@ -68,6 +71,13 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     None: automatic, as :func:`~pendjax.simulate_batch`) splits each chunk
     over the local devices; ``progress`` shows a bar over the chunks.
 
+    With several processes (:func:`pendjax.distributed.initialize`), every
+    process checks the whole batch, computes its own contiguous span of it
+    (:func:`~pendjax.distributed.process_span`; chunks of ``chunk_size``
+    on its local devices, so memory stays bounded per process) and the
+    spans are gathered: every process returns the whole outcome, the same
+    as a one-process run. Every process must make the call.
+
     Returns
     -------
     Outcome
@@ -104,21 +114,32 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
         leaves, treedef, flags = part
         return treedef.unflatten([leaf[lo:hi] if f else leaf for leaf, f in zip(leaves, flags)])
 
+    # Several processes (pendjax.distributed): each runs its own contiguous span of the batch, chunk by chunk
+    # on its own devices, and the spans are gathered in process order. One process: the whole batch, as ever.
+    several = jax.process_count() > 1
+    first, last = (0, B) if not several else distributed.process_span(B)
+    # An empty span (more processes than rows) still runs one row, thrown away, so every process reaches the
+    # gather with the same dtypes and the same compiled chunk.
+    run_first, run_last = (first, last) if last > first else (0, 1)
     pieces = []
-    starts = range(0, B, chunk_size)
-    if progress:
+    starts = range(run_first, run_last, chunk_size)
+    if progress and (not several or distributed.is_primary()):
         from tqdm.auto import tqdm
 
-        starts = tqdm(starts, desc="rollouts", unit="chunk")
+        starts = tqdm(starts, desc="rollouts" if not several else f"rollouts (process 0 of {jax.process_count()})",
+                      unit="chunk")
     for lo in starts:
-        hi = min(B, lo + chunk_size)
+        hi = min(run_last, lo + chunk_size)
         args = [take(part, lo, hi) for part in parts]
         traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
                               x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
                               n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype, shard=shard)
         out = _summarise(traj, plant, criterion)
         pieces.append(jax.tree.map(np.asarray, out))
-    return Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
+    out = Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
+    if several:
+        out = Outcome(*distributed.gather(tuple(a[:last - first] for a in out), B))
+    return out
 
 
 @dataclasses.dataclass

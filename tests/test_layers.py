@@ -7,7 +7,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "pendjax"
 
 #: Rank of each top-level module or subpackage; a module may import only equal or lower ranks.
 RANKS = {
-    "_pytree": 0, "fastmath": 0, "signals": 0, "storage": 0, "compilation_cache": 0,
+    "_pytree": 0, "fastmath": 0, "signals": 0, "storage": 0, "compilation_cache": 0, "distributed": 0,
     "actuators": 1,
     "plants": 2,
     "plots": 3,

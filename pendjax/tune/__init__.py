@@ -8,7 +8,8 @@ CLI) is a thin adapter that builds a Problem.
 """
 
 from .config import ConfigError, TuneConfig, load_config, resolve_factory
-from .engine import CheckpointError, Schedule, StepInfo, TuneResult, default_optimizer, tune, with_sharpness
+from .engine import (CheckpointError, Schedule, StepInfo, TuneResult, default_optimizer, step_gradient, tune,
+                     with_sharpness)
 from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
 from .diagnose import Diagnosis, diagnose
 from .families import (
@@ -22,7 +23,7 @@ from .search import SearchResult, perturb, search
 
 __all__ = [
     "Problem", "Box", "RelativeSpread", "Design", "evaluate", "search", "perturb", "SearchResult", "tune", "TuneResult", "StepInfo",
-    "default_optimizer", "CheckpointError", "Schedule", "with_sharpness",
+    "default_optimizer", "CheckpointError", "Schedule", "with_sharpness", "step_gradient",
     "diagnose", "Diagnosis", "Analytic", "RobustAggregate", "AntitheticSmoothing", "BatchLoss", "SwingUpFamily", "WheelSwingUpFamily", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
     "Objective", "FunctionObjective", "as_objective", "aggregate",
     "Family", "FunctionFamily", "as_family", "FAMILIES", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",

@@ -13,13 +13,15 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
+from .. import distributed
 from .._pytree import combine, is_trainable, partition
 from ..sim.checks import positive_int
 from ..storage import _atomic_write, run_lock, run_metadata, save_json
 from .estimators import Analytic, BatchLoss
 from .problem import Problem
 
-__all__ = ["TuneResult", "StepInfo", "Schedule", "with_sharpness", "tune", "default_optimizer", "CheckpointError"]
+__all__ = ["TuneResult", "StepInfo", "Schedule", "with_sharpness", "tune", "step_gradient", "default_optimizer",
+           "CheckpointError"]
 
 
 class CheckpointError(ValueError):
@@ -188,6 +190,61 @@ def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
 # ------------------------------------------------------------------ the loop
 
 
+def _step_batch(problem, stage, static, step):
+    """The training draw of ``step`` as a :class:`BatchLoss` of ``stage``, and the step's estimator key.
+
+    With several processes (:mod:`pendjax.distributed`) the draw is laid
+    over every device of every process, so XLA splits the rollouts and
+    all-reduces the loss and gradient: each process holds the one-process
+    values (to rounding) whatever the objective's aggregation or the
+    estimator. With one process the draw is left as it is.
+    """
+    x0, plants = distributed.constrain_batch(problem.train_batch(step), problem.batch)
+    key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
+    return BatchLoss(stage, static, x0, plants), key
+
+
+def step_gradient(problem, step: int = 0, params=None, gradient=None):
+    """The loss and gradient a tuning step sees: the training draw of ``step`` at ``params``.
+
+    What :func:`tune` computes at that step before the optimiser update
+    (without a :class:`Schedule`), with the same estimator and the same
+    layout over processes; for checking a gradient, or one step of a
+    multi-process run against a one-process run.
+
+    Parameters
+    ----------
+    problem : Problem
+    step : int
+        Which training draw (``fold_in(seed, step)``).
+    params : pytree, optional
+        Default: ``problem.start``.
+    gradient : estimator, optional
+        Default :class:`~pendjax.tune.Analytic`.
+
+    Returns
+    -------
+    (loss, grads)
+        ``grads`` has the structure of the trainable part of ``params``.
+    """
+    if not isinstance(problem, Problem):
+        raise ValueError(f"problem must be a pendjax.tune.Problem, got {type(problem).__name__}")
+    if isinstance(step, bool) or not isinstance(step, (int, np.integer)) or step < 0:
+        raise ValueError(f"step must be a non-negative integer, got {step!r}")
+    estimator = Analytic() if gradient is None else gradient
+    if not callable(estimator):
+        raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
+                         f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
+    trainable, static = partition(problem.start if params is None else params, is_trainable)
+
+    @jax.jit
+    def value_and_grad(trainable, step):
+        batch, key = _step_batch(problem, problem, static, step)
+        return estimator(batch, trainable, key)
+
+    return value_and_grad(trainable, step)
+
+
 def _score(metrics: dict) -> list:
     """Validation score, lower is better: success first, then the hard objective (non-finite is worst)."""
     obj = metrics["objective_hard"]
@@ -223,6 +280,14 @@ def tune(
     ``resume=True`` continues from it to the same final parameters an
     uninterrupted run reaches.
 
+    With several processes (:func:`pendjax.distributed.initialize`; every
+    process calls ``tune`` with the same arguments) each training draw is
+    laid over every device of every process: each computes its part of the
+    rollouts, the loss and gradient are reduced over all of them, and every
+    process applies the same update, so the parameters stay identical and
+    equal a one-process run's to rounding. The held-out evaluations are
+    computed on every process alike.
+
     Parameters
     ----------
     problem : Problem or TuneConfig
@@ -239,7 +304,9 @@ def tune(
         Run folder (``checkpoint.npz``, ``history.json``), created if needed
         and locked for the run (:func:`pendjax.storage.run_lock`): a folder
         another live run is using, a file, or an unwritable path is an error
-        before anything runs.
+        before anything runs. With several processes only process 0 locks
+        and writes it, and every process reads it on ``resume`` (so it must
+        be on a shared filesystem).
     resume : bool
         Continue from ``out/checkpoint.npz``. Without it, an existing
         checkpoint there is an error (it is never overwritten silently).
@@ -261,7 +328,9 @@ def tune(
         stage of every step, and each evaluation's smooth–hard gap at it).
     callback : callable, optional
         Called with a :class:`StepInfo` after every step; returning ``True``
-        stops the run (after a checkpoint, so it can be resumed).
+        stops the run (after a checkpoint, so it can be resumed). With
+        several processes it runs on each, and the run stops when any
+        process's call returns ``True``.
     progress : bool
         Show a tqdm progress bar.
 
@@ -303,8 +372,12 @@ def tune(
         raise CheckpointError("resume needs the run folder (out)")
     # The folder is checked and locked before anything runs: a file, an unwritable path or another live run
     # there is an error now, not after training (and two runs never write into one folder).
-    lock = run_lock(out, "out") if out is not None else None
-    out = lock.folder if lock is not None else None
+    # With several processes only process 0 locks and writes; the others read the same folder on resume (it
+    # must be on a filesystem they all see).
+    several = jax.process_count() > 1
+    primary = not several or distributed.is_primary()
+    lock = run_lock(out, "out") if out is not None and primary else None
+    out = lock.folder if lock is not None else (Path(out) if out is not None else None)
     try:
         ckpt = out / "checkpoint.npz" if out is not None else None
         if ckpt is not None and ckpt.exists() and not resume:
@@ -324,6 +397,13 @@ def tune(
                  "history": [], "best": None, "best_step": None, "best_score": None}
         if resume:
             state = load_checkpoint(ckpt, identity, state)
+        if several:
+            from jax.experimental import multihost_utils
+
+            seen = np.asarray(multihost_utils.process_allgather(np.asarray(state["step"])))
+            if np.any(seen != seen[0]):
+                raise CheckpointError(f"{ckpt}: the processes resume from different steps {seen.tolist()}; the run "
+                                      "folder must be on a filesystem every process sees")
 
         def stage_problem(step):
             """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
@@ -340,9 +420,7 @@ def tune(
         def make_step(stage):
             @jax.jit
             def train_step(trainable, opt_state, lr_scale, step):
-                x0, plants = problem.train_batch(step)
-                batch = BatchLoss(stage, static, x0, plants)
-                key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
+                batch, key = _step_batch(problem, stage, static, step)
                 loss, grads = estimator(batch, trainable, key)
                 gnorm = optax.tree.norm(grads)
                 ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
@@ -364,7 +442,7 @@ def tune(
             fam = problem.family if family is None else family
             return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
 
-        bar = tqdm(total=steps, initial=state["step"], disable=not progress, desc=f"tune {problem.describe()}",
+        bar = tqdm(total=steps, initial=state["step"], disable=not progress or not primary, desc=f"tune {problem.describe()}",
                    dynamic_ncols=True)
         last_test, last_test_step = None, None
         try:
@@ -404,7 +482,9 @@ def tune(
                                 rejected=state["n_rejected"])
                 stop = bool(callback(StepInfo(step + 1, combine(state["trainable"], static), record["loss"],
                                               record["grad_norm"], ok, record))) if callback is not None else False
-                if ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
+                if callback is not None and several:
+                    stop = distributed.any_process(stop)  # all processes stop together, or the others would hang
+                if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
                     save_checkpoint(ckpt, state, identity)
                     save_json(out / "history.json", state["history"])
                 if stop:

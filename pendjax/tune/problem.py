@@ -315,11 +315,14 @@ class Problem:
 
     def rollouts(self, controller, x0, plants=None, checkpoint=False):
         """Hard or smooth rollouts of ``controller`` from ``x0`` (B, n), on ``plants`` (batched) or the nominal plant."""
+        # Several processes: the batch is laid over the global mesh by the caller (pendjax.distributed), and a
+        # shard_map over this process's devices alone would fight that layout; XLA splits the batch instead.
+        shard = False if jax.process_count() > 1 else None
         if plants is None:
             return simulate_batch(self.plant, controller, x0, n_steps=self.n_steps, dt=self.dt, method=self.method,
-                                  checkpoint=checkpoint)
+                                  checkpoint=checkpoint, shard=shard)
         return simulate_batch(plants, controller, x0, plant_axis=0, x0_axis=0, n_steps=self.n_steps, dt=self.dt,
-                              method=self.method, checkpoint=checkpoint)
+                              method=self.method, checkpoint=checkpoint, shard=shard)
 
     def rollout_one(self, controller, x0, plant=None, checkpoint=False):
         """One rollout from ``x0`` (n,) on ``plant`` (default: the nominal plant); traceable, vmappable."""
