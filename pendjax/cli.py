@@ -47,24 +47,24 @@ def _use_all_cores() -> None:
         os.environ["XLA_FLAGS"] = f"{flags} --xla_force_host_platform_device_count={n}".strip()
 
 
-def _positive_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}") from None
-    if value < 1:
-        raise argparse.ArgumentTypeError(f"must be a positive integer, got {text!r}")
-    return value
+def _at_least(minimum: int, words: str = ""):
+    """An argparse type: an integer >= ``minimum``, the error saying ``must be WORDS`` (default "an integer >= M")."""
+    words = words or f"an integer >= {minimum}"
 
-
-def _at_least(minimum):
     def parse(text):
-        value = _positive_int(text)
+        try:
+            value = int(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"must be {words}, got {text!r}") from None
         if value < minimum:
-            raise argparse.ArgumentTypeError(f"must be an integer >= {minimum}, got {text!r}")
+            raise argparse.ArgumentTypeError(f"must be {words}, got {text!r}")
         return value
 
     return parse
+
+
+_positive_int = _at_least(1, "a positive integer")
+_non_negative_int = _at_least(0)
 
 
 def _finite_float(text):
@@ -118,16 +118,6 @@ def _host_port(text):
         raise argparse.ArgumentTypeError(f"expected HOST:PORT with a port in 1..65535 (e.g. 10.0.0.1:1234), got "
                                          f"{text!r}")
     return text
-
-
-def _non_negative_int(text):
-    try:
-        value = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}") from None
-    if value < 0:
-        raise argparse.ArgumentTypeError(f"must be an integer >= 0, got {text!r}")
-    return value
 
 
 def _add_distributed_flags(p) -> None:
