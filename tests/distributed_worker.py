@@ -34,6 +34,13 @@ def main(argv):
     # Odd batch sizes and a chunk smaller than a span: uneven spans, several chunks per process.
     mc = robust.monte_carlo(plant, ctrl, np.array([0.0, 0.5, 0.0, 0.0]), spreads={"m": 0.3, "l": 0.3}, n=7, **kw)
     bas = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10), resolution=(3, 3), **kw)
+    # A user's plant and controller (tests/user_rig.py, not pendjax's): the same path, nothing of their own.
+    sys.path.insert(0, os.path.dirname(os.path.abspath(__file__)))
+    import user_rig
+
+    family = user_rig.PDFamily(0.4)
+    user = robust.evaluate_batch(user_rig.MotorPendulum(), family.build(family.init(kp=2.0, kd=0.1), False),
+                                 np.linspace([-1.2, 0.0], [1.2, 0.0], 5), x0_axis=0, duration=1.0, chunk_size=2)
     problem = TuneConfig(family="poles", init={"poles": [-10.0, -10.002, -10.004, -10.006]}, horizon=0.3, batch=5,
                          test_batch=4, plant_spreads={"m": 0.2}).problem()
     loss, grad = step_gradient(problem, 0)
@@ -44,6 +51,7 @@ def main(argv):
         "mc": {"success": mc.outcome.success.tolist(), "itae": mc.outcome.itae.tolist(),
                "final_state": mc.outcome.final_state.tolist(), "success_rate": mc.success_rate},
         "basin": bas.success.tolist(),
+        "user": {"success": user.success.tolist(), "itae": user.itae.tolist()},
         "loss": float(loss), "grad": leaves(grad),
         "tuned": leaves(res.params), "history": [[h["loss"], h["grad_norm"]] for h in res.history],
         "test": res.test["objective_hard"],

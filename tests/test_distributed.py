@@ -70,6 +70,8 @@ def test_two_processes_run_as_one_and_each_holds_the_whole_result(runs):
         _close(two["mc"]["final_state"], one["mc"]["final_state"])
         assert two["mc"]["success_rate"] == one["mc"]["success_rate"]
         assert two["basin"] == one["basin"]
+        assert two["user"]["success"] == one["user"]["success"]  # a user's plant and controller, same path
+        _close(two["user"]["itae"], one["user"]["itae"])
         # Tuning: the gradient of a step's draw, reduced over the global mesh, then a short run's history and
         # parameters (every process applies the same update).
         _close(two["loss"], one["loss"])
