@@ -56,7 +56,8 @@ def _alarm(signum, frame):
     raise ProbeTimeout(f"the probe ran past {LIMIT_S} s")
 
 
-def _run(probe: Probe):
+def _run(probe: Probe) -> str:
+    """Run ``probe`` and check what pendjax owed; returns which of the three it was checked as."""
     if probe.raises is not None:
         exc, pattern = probe.raises
         with pytest.raises(exc) as info:
@@ -64,6 +65,7 @@ def _run(probe: Probe):
         message = str(info.value)
         assert re.search(pattern, message, re.S), f"{probe.id}: {type(info.value).__name__}: {message!r}\n" \
                                                   f"does not match {pattern!r}"
+        return "raises"
     elif probe.warns is not None:
         category, pattern = probe.warns
         with warnings.catch_warnings(record=True) as caught:
@@ -72,9 +74,11 @@ def _run(probe: Probe):
         messages = [str(w.message) for w in caught if issubclass(w.category, category)]
         assert any(re.search(pattern, m, re.S) for m in messages), \
             f"{probe.id}: no {category.__name__} matching {pattern!r}; got {[str(w.message) for w in caught]}"
+        return "warns"
     else:
         result = probe.call()
         assert probe.check(result), f"{probe.id}: accepted, but the check fails on {result!r}"[:2000]
+        return "accepts"
 
 
 @pytest.mark.parametrize("entry", PROBES, ids=[f"{p.id}" for _, p in PROBES])
@@ -87,12 +91,15 @@ def test_probe(entry):
         signal.setitimer(signal.ITIMER_REAL, LIMIT_S)
     faulthandler.dump_traceback_later(LIMIT_S + 30, exit=False, file=sys.stderr)
     try:
-        _run(probe)
+        checked = _run(probe)
     finally:
         if main:
             signal.setitimer(signal.ITIMER_REAL, 0)
             signal.signal(signal.SIGALRM, previous)
         faulthandler.cancel_dump_traceback_later()
+    # A probe states exactly one expectation (Probe refuses otherwise); that one, and no other, was checked.
+    expected = "raises" if probe.raises is not None else "warns" if probe.warns is not None else "accepts"
+    assert checked == expected, (probe.id, expected, checked)
 
 
 def test_every_probe_module_imports():
