@@ -334,3 +334,72 @@ def test_state_feedback_follows_a_step_reference():
     traj = pj.simulate(plant, StateFeedback(K=K, x_ref=ref), jnp.zeros(4), duration=20.0)
     assert float(jnp.max(jnp.abs(traj.xs[:1000, 0]))) < 1e-12  # nothing before the step
     assert float(traj.final_state[0]) == pytest.approx(1.0, abs=1e-2)
+
+
+# ------------------------------------------------------------------ every preset in float32
+
+
+def _double_pendulum_lqr():
+    from pendjax.design import lqr
+    from pendjax.plants import double_pendulum_cart
+
+    plant = double_pendulum_cart()
+    A, B = pj.linearize(plant)
+    return plant, StateFeedback(K=lqr(A, B, np.eye(6), np.eye(1)).K, saturation=pj.Saturation(20.0))
+
+
+_SMALL, _WHEEL_SMALL = (0.0, 0.1, 0.0, 0.0), (0.1, 0.0, 0.0, 0.0)
+#: Every controller preset on its document's plant, from a state the loop handles over a short horizon
+#: (swing-ups from near hanging), and the double pendulum's LQR; (plant, controller, x0).
+_FLOAT32_CASES = {
+    "pole_placement_000": lambda: (cartpole_000(), presets.pole_placement_000(), _SMALL),
+    "hybrid_000": lambda: (cartpole_000(), presets.hybrid_000(), (0.0, 3.0, 0.0, 0.5)),
+    "smc_002": lambda: (cartpole_002(), presets.smc_002(), _SMALL),
+    "smc_002_reference": lambda: (cartpole_002(), presets.smc_002(reference=SmoothStep(0.05, 0.02, 0.05)), _SMALL),
+    "fl_002": lambda: (cartpole_002(), presets.fl_002(), _SMALL),
+    "fl_002_reference": lambda: (cartpole_002(), presets.fl_002(reference=SmoothStep(0.05, 0.02, 0.05)), _SMALL),
+    "lqr_003": lambda: (cartpole_003(), presets.lqr_003(), _SMALL),
+    "energy_swing_up_003": lambda: (cartpole_003(), presets.energy_swing_up_003(), (0.0, 3.0, 0.0, 0.0)),
+    "predictive_003": lambda: (cartpole_003(), presets.predictive_003(), _SMALL),
+    "up_controller_004": lambda: (reaction_wheel_004(), presets.up_controller_004(), _WHEEL_SMALL),
+    "switching_004": lambda: (reaction_wheel_004(), presets.switching_004(), _WHEEL_SMALL),
+    "swing_up_004": lambda: (reaction_wheel_004(), presets.swing_up_004(), (3.0, 0.0, 0.0, 0.0)),
+    "observer_feedback_004": lambda: (reaction_wheel_004(), presets.observer_feedback_004(), _WHEEL_SMALL),
+    # Static fields holding numpy floats (a Python float is weak, an np.float64 is not).
+    "predictive_003_np_period": lambda: (cartpole_003(), presets.predictive_003(period=np.float64(0.01)), _SMALL),
+    "wheel_np_coulomb_sharpness": lambda: (reaction_wheel_004(coulomb_sharpness=np.float64(50.0)),
+                                           presets.up_controller_004(), _WHEEL_SMALL),
+    "double_pendulum_lqr": lambda: _double_pendulum_lqr() + ((0.0, 0.05, -0.03, 0.0, 0.0, 0.0),),
+}
+
+
+def test_float32_cases_cover_every_controller_preset():
+    makers = {name for name in presets.__all__ if callable(getattr(presets, name)) and not name.isupper()}
+    assert makers <= set(_FLOAT32_CASES)
+
+
+def _assert_float32_close(t32, t64):
+    for field in ("ts", "xs", "us"):
+        a, b = getattr(t32, field), getattr(t64, field)
+        assert a.dtype == jnp.float32, f"{field} is {a.dtype}"
+        assert bool(jnp.all(jnp.isfinite(a))), field
+        scale = float(jnp.max(jnp.abs(b))) + 1e-6
+        err = float(jnp.max(jnp.abs(a.astype(jnp.float64) - b)))
+        assert err <= 1e-3 * scale, f"{field}: max |float32 - float64| = {err:.3g} against a scale of {scale:.3g}"
+
+
+_BATCH_TOO = ("smc_002", "energy_swing_up_003", "predictive_003", "double_pendulum_lqr")
+
+
+@pytest.mark.parametrize("name", sorted(_FLOAT32_CASES))
+def test_every_preset_runs_in_float32_close_to_float64(name):
+    plant, ctrl, x0 = _FLOAT32_CASES[name]()
+    x0 = jnp.asarray(x0, dtype=jnp.float64)
+    t64 = pj.simulate(plant, ctrl, x0, duration=0.1)
+    assert t64.xs.dtype == jnp.float64
+    _assert_float32_close(pj.simulate(plant, ctrl, x0, duration=0.1, dtype=jnp.float32), t64)
+    if name not in _BATCH_TOO:  # the laws are shared; the batched path is checked on a few (compile time)
+        return
+    batch = pj.simulate_batch(plant, ctrl, jnp.stack([x0, 0.5 * x0]), duration=0.1, dtype=jnp.float32)
+    _assert_float32_close(jax.tree.map(lambda a: a[0], batch), t64)
+    assert batch.xs.dtype == jnp.float32 and bool(jnp.all(jnp.isfinite(batch.xs)))

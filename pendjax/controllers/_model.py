@@ -10,8 +10,11 @@ from ..actuators import smooth_sign, saturate
 
 def affine_split(model, x):
     """``ẋ = f(x) + g(x) u`` of a single-input plant model, from two evaluations (exact: the models are affine in u)."""
-    f0 = model.dynamics(x, jnp.zeros(1))
-    return f0, model.dynamics(x, jnp.ones(1)) - f0
+    # The probe inputs take x's dtype: a default-dtype zeros(1) is float64 under x64 and would promote a
+    # float32 rollout to float64 (the scan carry then changes type).
+    dtype = jnp.result_type(x, float)
+    f0 = model.dynamics(x, jnp.zeros(1, dtype))
+    return f0, model.dynamics(x, jnp.ones(1, dtype)) - f0
 
 
 def guarded(gain, floor):

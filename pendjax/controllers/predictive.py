@@ -75,12 +75,14 @@ class PredictiveControl(Controller):
     def prediction_matrices(self):
         """``(P, H)`` of (35) for the augmented model."""
         A, B = self.linear_model()
-        Ad, Bd = c2d(A, B, self.period)
-        At = jnp.block([[Ad, Bd], [jnp.zeros((1, 2)), jnp.ones((1, 1))]])
-        Bt = jnp.concatenate([Bd, jnp.ones((1, 1))], axis=0)
-        Ct = jnp.array([[1.0, 0.0, 0.0]])
+        Ad, Bd = c2d(A, B, float(self.period))  # float(): a static np.float64 period would promote to float64
+        # Constants in the model's dtype (float32 in a float32 rollout): default-dtype ones would be float64 under x64.
+        dtype = Ad.dtype
+        At = jnp.block([[Ad, Bd], [jnp.zeros((1, 2), dtype), jnp.ones((1, 1), dtype)]])
+        Bt = jnp.concatenate([Bd, jnp.ones((1, 1), dtype)], axis=0)
+        Ct = jnp.array([[1.0, 0.0, 0.0]], dtype)
         rows, markov = [], []
-        Ai = jnp.eye(3)
+        Ai = jnp.eye(3, dtype=dtype)
         for _ in range(self.horizon):
             markov.append((Ct @ Ai @ Bt)[0, 0])  # C Ã^i B̃, i = 0..N-1
             Ai = At @ Ai
@@ -94,7 +96,7 @@ class PredictiveControl(Controller):
     def gain(self):
         """The first row of ``(HᵀH + λI)⁻¹ Hᵀ`` and ``P``: ``Δa = row @ (r - P x̂)``."""
         P, H = self.prediction_matrices()
-        M = H.T @ H + self.lam * jnp.eye(self.horizon)
+        M = H.T @ H + self.lam * jnp.eye(self.horizon, dtype=H.dtype)
         return jnp.linalg.solve(M, H.T)[0], P
 
     def init(self, x0):

@@ -84,7 +84,8 @@ class ReactionWheel(Plant):
         if self.coulomb_sharpness is None:
             coulomb = jnp.sign(omega)
         else:
-            coulomb = fastmath.tanh(self.coulomb_sharpness * omega)
+            # float(): a static np.float64 would promote a float32 rollout to float64 (a Python float is weak).
+            coulomb = fastmath.tanh(float(self.coulomb_sharpness) * omega)
         return self.motor_gain * _scalar_input(u) - self.viscous * omega - self.coulomb * coulomb
 
     def dynamics(self, x, u, disturbance=0.0):
