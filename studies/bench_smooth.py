@@ -16,8 +16,9 @@ Measured in one process, side by side (``pendjax bench smooth``):
    (``jacfwd``) against reverse mode, and the whole optimiser step, each
    beside the hard-clip forward pass of the same batch (final state only)
    and the smooth loss alone.
-3. **Call overhead.** Eager ``simulate`` at batch 1 against the plain
-   ``jit`` of the same loop and pendjax inside the user's ``jit``.
+3. **Call overhead.** Eager ``simulate`` at batch 1, by default and with
+   ``fold_parameters=True``, against the plain ``jit`` of the same loop and
+   pendjax inside the user's ``jit``.
 
 The second-run speed-up of the compilation cache is measured by
 ``--cache`` (two ``pendjax tune`` processes on a fresh cache folder, and one
@@ -41,7 +42,7 @@ import numpy as np
 
 U_MAX = 0.45
 DT = 1e-3
-KINDS = (("hard", None), ("tanh", 1.0), ("softplus", 20.0), ("algebraic", 20.0))
+KINDS = (("hard", None), ("tanh", 1.0), ("softplus", 20.0), ("algebraic", 20.0), ("polynomial", 20.0))
 
 
 def _median(fn, repeats):
@@ -184,11 +185,15 @@ def call_overhead(n_steps, repeats):
                                                    save_every=n_steps).xs)
         x = x0[0]
         t_eager = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps).xs, repeats)
+        t_folded = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps,
+                                               fold_parameters=True).xs, repeats)
         t_plain = _median(lambda: plain(x0), repeats)
         t_inside = _median(lambda: inside(K, x), repeats)
         out[jnp.dtype(dtype).name] = {"eager_simulate_ms": 1e3 * t_eager, "plain_jit_ms": 1e3 * t_plain,
+                                      "eager_folded_ms": 1e3 * t_folded,
                                       "inside_user_jit_ms": 1e3 * t_inside,
-                                      "eager_minus_plain_ms": 1e3 * (t_eager - t_plain)}
+                                      "eager_minus_plain_ms": 1e3 * (t_eager - t_plain),
+                                      "folded_minus_plain_ms": 1e3 * (t_folded - t_plain)}
     return out
 
 
@@ -226,8 +231,10 @@ def _print(res):
     if "overhead" in res:
         print("\nbatch-1 rollout, 2000 steps (ms):")
         for dt, o in res["overhead"].items():
-            print(f"  {dt}: eager simulate {o['eager_simulate_ms']:.3f}, plain jit {o['plain_jit_ms']:.3f}, "
-                  f"inside the user's jit {o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}")
+            print(f"  {dt}: eager simulate {o['eager_simulate_ms']:.3f}, with fold_parameters=True "
+                  f"{o['eager_folded_ms']:.3f}, plain jit {o['plain_jit_ms']:.3f}, inside the user's jit "
+                  f"{o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}, folded - plain "
+                  f"{o['folded_minus_plain_ms']:+.3f}")
     if "cache" in res:
         print("\npendjax tune, wall time of the whole process (s):")
         for k, v in res["cache"].items():

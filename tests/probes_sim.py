@@ -185,6 +185,8 @@ PROBES = [
     raises("method/upper-case", lambda: sim(method="RK4"), V, r"method must be one of .* got 'RK4'"),
     raises("method/none", lambda: sim(method=None), V, r"method must be one of .* got None"),
     raises("checkpoint/string", lambda: sim(checkpoint="yes"), V, r"checkpoint must be True or False, got str"),
+    raises("fold_parameters/string", lambda: sim(fold_parameters="yes"), V,
+           r"fold_parameters must be True or False, got str"),
     raises("t0/string", lambda: sim(t0="0"), V, r"t0 must be a finite number of seconds, got '0'"),
     raises("t0/nan", lambda: sim(t0=float("nan")), V, r"t0 must be a finite number of seconds, got nan"),
     raises("t0/array", lambda: sim(t0=np.zeros(2)), V, r"t0 must be a finite number of seconds"),

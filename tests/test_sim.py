@@ -410,3 +410,75 @@ def test_eager_calls_remember_frozen_objects_and_see_a_mutable_controller_change
     pulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Pulse(0.1, 0.05, 0.01)).xs
     impulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Impulse(0.1, 0.05, 0.01)).xs
     assert not np.array_equal(pulse, impulse)
+
+
+def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
+    """simulate(..., fold_parameters=True) compiles the values in as constants: the same rollout to a few ulp
+    per step (the oracle is the default program), one program per set of values (equal values share it, a
+    mutable controller changed between calls gets a new one), and inside jit it is the default."""
+    from pendjax.controllers import presets
+    from pendjax.sim import rollout
+
+    cases = [(cartpole_000(), presets.pole_placement_000(-10.0), [0.0, 0.3, 0.0, 0.0], None),
+             (cartpole_000(), presets.hybrid_000(smooth=True), [0.0, 0.5, 0.0, 0.0], pj.Pulse(0.2, 0.1, 0.05)),
+             (reaction_wheel_004(), presets.observer_feedback_004(), [0.1, 0.0, 0.0, 0.0], None)]
+    for plant, ctrl, x0, push in cases:
+        for dtype, rtol in ((jnp.float64, 1e-11), (jnp.float32, 2e-4)):
+            kw = dict(duration=0.5, disturbance=push, dtype=dtype)
+            ref = pj.simulate(plant, ctrl, jnp.asarray(x0), **kw)
+            got = pj.simulate(plant, ctrl, jnp.asarray(x0), fold_parameters=True, **kw)
+            assert got.xs.dtype == ref.xs.dtype
+            scale = 1.0 + np.max(np.abs(np.asarray(ref.xs, float)), axis=0)
+            np.testing.assert_allclose(np.asarray(got.xs, float) / scale, np.asarray(ref.xs, float) / scale,
+                                       rtol=0, atol=rtol)
+            np.testing.assert_allclose(np.asarray(got.us, float), np.asarray(ref.us, float), rtol=rtol,
+                                       atol=rtol * float(np.max(np.abs(np.asarray(ref.us, float)))))
+
+    plant, x0 = cartpole_000(), jnp.array([0.0, 0.2, 0.0, 0.0])
+    before = len(rollout._FOLDED)
+    a = pj.simulate(plant, presets.pole_placement_000(-9.0), x0, duration=0.2, fold_parameters=True).xs
+    b = pj.simulate(plant, presets.pole_placement_000(-9.0), x0, duration=0.2, fold_parameters=True).xs
+    assert len(rollout._FOLDED) == before + 1  # equal values, distinct objects: one program
+    np.testing.assert_array_equal(a, b)
+
+    class Mutable:
+        period = None
+
+        def __init__(self, kp):
+            self.kp = kp
+
+        def output(self, t, x, z):
+            return -(self.kp * x[1] + 0.5 * x[3]) * jnp.ones(1)
+
+    jax.tree_util.register_pytree_node(Mutable, lambda c: ((c.kp,), None), lambda _, ch: Mutable(*ch))
+    law = Mutable(1.0)
+    first = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
+    law.kp = 0.2
+    second = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
+    np.testing.assert_allclose(second, pj.simulate(plant, Mutable(0.2), x0, duration=0.2).xs, rtol=1e-12, atol=1e-14)
+    assert not np.allclose(first, second)
+
+    ctrl = presets.pole_placement_000(-10.0)
+    inside = jax.jit(lambda x: pj.simulate(plant, ctrl, x, duration=0.2, fold_parameters=True).xs)(x0)
+    np.testing.assert_array_equal(inside, jax.jit(lambda x: pj.simulate(plant, ctrl, x, duration=0.2).xs)(x0))
+    with pytest.raises(ValueError, match="fold_parameters=True needs"):
+        pj.simulate(plant, _StaticLeafLaw(), x0, duration=0.2, fold_parameters=True)
+
+
+@jax.tree_util.register_pytree_node_class
+class _StaticLeafLaw:
+    """A law with a static (non-array) leaf: the activation function."""
+    period = None
+
+    def __init__(self, act=jnp.tanh):
+        self.act = act
+
+    def output(self, t, x, z):
+        return -self.act(x[1:2])
+
+    def tree_flatten(self):
+        return (self.act,), None
+
+    @classmethod
+    def tree_unflatten(cls, aux, children):
+        return cls(*children)

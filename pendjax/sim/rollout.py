@@ -2,12 +2,14 @@
 
 from __future__ import annotations
 
+import collections
 import warnings
 import weakref
 from typing import Any, Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import fastmath
 from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced
@@ -141,7 +143,8 @@ def prepared(obj):
     leaves, treedef = jax.tree.flatten(obj)
     if not all(is_dynamic(leaf) for leaf in leaves) or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
         return None
-    converted = (treedef.unflatten([jnp.asarray(leaf) for leaf in leaves]), _node_types(treedef))
+    with jax.ensure_compile_time_eval():  # inside a user's jit too: concrete arrays, never its tracers
+        converted = (treedef.unflatten([jnp.asarray(leaf) for leaf in leaves]), _node_types(treedef))
     if not is_frozen(obj):  # a mutable object may change between calls: converted every call
         return converted
     key = id(obj)
@@ -153,6 +156,63 @@ def prepared(obj):
         _PREPARED.clear()
     _PREPARED[key] = (ref,) + converted
     return converted
+
+
+#: How many programs with folded parameters (``simulate(..., fold_parameters=True)``) are kept, least
+#: recently used dropped first.
+FOLDED_PROGRAMS = 32
+
+#: key (the values of the plant, controller and disturbance, and the static arguments) -> program.
+_FOLDED: "collections.OrderedDict" = collections.OrderedDict()
+
+
+#: id(obj) -> (weakref(obj), its value key, its numpy copy): :func:`_value_key` of frozen objects, remembered.
+_VALUE_KEYS: dict = {}
+
+
+def _value_key(obj, original):
+    """A hashable key of a pytree whose leaves are all arrays (its structure, node types and leaf bytes), and
+    the tree with numpy leaves. ``original``: the user's object, by whose identity a frozen one is remembered."""
+    entry = _VALUE_KEYS.get(id(original))
+    if entry is not None and entry[0]() is original:
+        return entry[1], entry[2]
+    leaves, treedef = jax.tree.flatten(obj)
+    arrays = [np.asarray(leaf) for leaf in leaves]
+    key = (treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays))
+    if id(original) in _PREPARED:  # frozen and weakly referable: its values cannot change
+        if len(_VALUE_KEYS) > 4096:
+            _VALUE_KEYS.clear()
+        ident = id(original)
+        _VALUE_KEYS[ident] = (weakref.ref(original, lambda _: _VALUE_KEYS.pop(ident, None)), key,
+                              treedef.unflatten(arrays))
+    return key, treedef.unflatten(arrays)
+
+
+def folded(objects, originals, x0, static):
+    """The rollout compiled with these objects' values as constants: ``(x0, t0) -> (Trajectory, finite)``.
+
+    With the parameters as arguments, XLA on the CPU threads them through the loop and, at batch 1, runs the
+    loop body as separate kernels (about 1 µs a step for the 000 cart-rod); with them as constants it folds
+    them and runs the whole loop as one small kernel (0.15 µs a step), which is what a user's ``jit``
+    closing over the plant gets. Programs are keyed on the values (not the objects), so a mutable object
+    changed between calls gets a new program. Folding changes the order of a few roundings: results agree
+    with the unfolded program to a few ulp per step, not bit for bit.
+    """
+    keys, consts = zip(*(_value_key(obj, original) for obj, original in zip(objects, originals)))
+    key = keys + (x0.shape, x0.dtype.str, tuple(sorted(static.items(), key=lambda kv: kv[0])))
+    program = _FOLDED.get(key)
+    if program is not None:
+        _FOLDED.move_to_end(key)
+        return program
+    plant_c, controller_c, disturbance_c = consts  # numpy leaves: constants of the traced program
+    kw = dict(static)
+    dtype = kw.pop("dtype")
+    program = jax.jit(lambda x0_, t0_: cast_and_run(rollout, dtype, (plant_c, controller_c, x0_, disturbance_c, t0_),
+                                                    **kw))
+    _FOLDED[key] = program
+    while len(_FOLDED) > FOLDED_PROGRAMS:
+        _FOLDED.popitem(last=False)
+    return program
 
 
 def run_guarded(where, program, *args, **kw):
@@ -195,6 +255,7 @@ def simulate(
     checkpoint: bool = False,
     save_every: int = 1,
     dtype: Any = None,
+    fold_parameters: bool = False,
 ) -> Trajectory:
     """Simulate one closed loop ``ẋ = f(x, u, d(t))``.
 
@@ -237,6 +298,16 @@ def simulate(
     dtype : dtype, optional
         Floating dtype of the rollout; parameters and ``x0`` are cast to it.
         Default: ``x0``'s dtype (float64 when x64 is enabled).
+    fold_parameters : bool
+        Compile the values of the plant, controller and disturbance into the
+        program as constants, as a ``jit`` closing over them would. At batch 1
+        on a CPU the loop then runs several times faster (0.3 against 2 ms for
+        2000 steps of the 000 cart-rod, docs/benchmarks.md); each new set of
+        values compiles a new program (the last ``FOLDED_PROGRAMS`` are kept),
+        so it pays for repeated calls with the same objects, not for sweeps.
+        Results agree with the default to a few ulp per step, not bit for bit
+        (XLA orders a few roundings differently around constants). Ignored
+        inside ``jit``, where the objects are traced or already constants.
 
     Returns
     -------
@@ -292,13 +363,22 @@ def simulate(
     info = check_single(plant, controller, x0, dt, n_steps, method, disturbance)
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
+    fold_parameters = check_flag(fold_parameters, "fold_parameters")
     check_memory("simulate", n_steps, save_every, info.state_dim, info.input_dim, dtype)
     static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
                   save_every=save_every, fast_math=fastmath.switches())
-    x0 = jnp.asarray(x0)
+    if not isinstance(x0, jax.Array):
+        x0 = jnp.asarray(x0)
     if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer states: the scan's carry must be floating
         x0 = x0.astype(dtype)
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
+    if fold_parameters and not (is_traced(x0) or is_traced(t0)):
+        if not all(p is not None for p in parts):
+            raise ValueError("fold_parameters=True needs a plant, controller and disturbance whose leaves are all "
+                             "numbers or arrays, and no traced ones (inside jit, close over them instead)")
+        program = folded([p[0] for p in parts], (plant, controller, disturbance), x0, static)
+        return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps,
+                           save_every=save_every)
     if all(p is not None for p in parts):
         (plant, types_p), (controller, types_c), (disturbance, types_d) = parts
         return run_guarded("simulate", _simulate_plain, plant, controller, x0, disturbance, t0,
