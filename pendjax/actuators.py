@@ -3,10 +3,13 @@
 Smooth for gradients, hard for truth: every non-smooth element has a smooth
 version with a ``sharpness`` that converges to the hard one as the sharpness
 grows, and whose derivative is non-zero over the whole operating range (so
-gradient descent is never stuck on a flat piece).
+gradient descent is never stuck on a flat piece); the polynomial clip, the
+cheapest, is flat from just past its limit, as the hard clip is.
 """
 
 from __future__ import annotations
+
+import math
 
 import jax
 import jax.numpy as jnp
@@ -19,6 +22,7 @@ __all__ = [
     "saturate_tanh",
     "saturate_softplus",
     "saturate_algebraic",
+    "saturate_polynomial",
     "smooth_sign",
     "step",
     "smooth_step",
@@ -166,6 +170,33 @@ def saturate_algebraic(u, u_max, sharpness=20.0):
     return jnp.copysign(jnp.where(outside, outside_part, inside_part), u)
 
 
+def saturate_polynomial(u, u_max, sharpness=20.0):
+    r"""A piecewise-polynomial smooth clip: exactly linear inside, exactly the limit outside, C² between.
+
+    ``sign(u) [min(r, u_max + h) - 2h t³ (1 - t/2)]`` with ``r = |u|``,
+    ``t = clip((r - u_max + h)/(2h), 0, 1)`` and ``h = 16 log(2) u_max /
+    (3 sharpness)``: ``u`` itself for ``|u| ≤ u_max - h``, ``±u_max`` for
+    ``|u| ≥ u_max + h``, and between them the slope falls from 1 to 0 as the
+    smoothstep ``1 - 3t² + 2t³``, so value, slope and curvature are continuous
+    (C², not C∞: the third derivative jumps at the two knots). The largest gap
+    to the hard clip, ``3h/16 = log(2) u_max / sharpness`` at ``|u| = u_max``,
+    is the softplus clip's at the same sharpness. Unlike the other smooth
+    kinds its slope is exactly 0 beyond ``u_max + h`` (the softplus clip's is
+    ``e^{-sharpness(|u|/u_max - 1)}`` there, below 1e-8 from ``1.9 u_max`` at
+    sharpness 20): a gradient through a deeply saturated input is zero, as
+    with the hard clip. No transcendental function, about ten arithmetic
+    operations: the cheapest of the smooth kinds (docs/benchmarks.md).
+    Sharpness below ``16 log(2)/3 ≈ 3.70`` is treated as that value (``h ≤ u_max``,
+    so the function stays odd and linear at 0).
+    """
+    h = jnp.minimum((16.0 * math.log(2.0) / 3.0) / sharpness, 1.0) * u_max
+    r = jnp.abs(u)
+    t = jnp.clip((r - u_max + h) / (2.0 * h), 0.0, 1.0)
+    bent = jnp.minimum(r, u_max + h) - 2.0 * h * (t * t * t) * (1.0 - 0.5 * t)
+    # The limit itself outside (the expression above rounds to u_max + 1 ulp there).
+    return jnp.copysign(jnp.where(t < 1.0, bent, u_max), u)
+
+
 def smooth_sign(z, sharpness):
     """``tanh(sharpness · z)``, the smooth ``sign(z)`` (:func:`pendjax.fastmath.tanh`)."""
     return fastmath.tanh(sharpness * z)
@@ -186,7 +217,7 @@ def blend(weight, a, b):
     return jax.tree.map(lambda x, y: weight * x + (1.0 - weight) * y, a, b)
 
 
-_SATURATIONS = ("hard", "tanh", "softplus", "algebraic", "none")
+_SATURATIONS = ("hard", "tanh", "softplus", "algebraic", "polynomial", "none")
 
 
 @pytree_dataclass
@@ -197,12 +228,14 @@ class Saturation:
     ----------
     u_max : float
         The limit, in the units of the input (N for a cart force).
-    kind : {"hard", "tanh", "softplus", "algebraic", "none"}
+    kind : {"hard", "tanh", "softplus", "algebraic", "polynomial", "none"}
         Static. ``"hard"`` is the real actuator; ``"tanh"``
-        (:func:`saturate_tanh`), ``"softplus"`` (:func:`saturate_softplus`)
-        and ``"algebraic"`` (:func:`saturate_algebraic`, the softplus clip's
-        shape from square roots, cheaper) are smooth surrogates; ``"none"``
-        disables the limit.
+        (:func:`saturate_tanh`), ``"softplus"`` (:func:`saturate_softplus`),
+        ``"algebraic"`` (:func:`saturate_algebraic`, the softplus clip's
+        shape from square roots, cheaper) and ``"polynomial"``
+        (:func:`saturate_polynomial`, a C² piecewise polynomial with the same
+        corner gap, the cheapest, flat beyond its corner) are smooth
+        surrogates; ``"none"`` disables the limit.
     sharpness : float
         Sharpness of the smooth forms (ignored by ``"hard"`` and ``"none"``).
     """
@@ -224,6 +257,8 @@ class Saturation:
             return saturate_softplus(u, self.u_max, self.sharpness)
         if self.kind == "algebraic":
             return saturate_algebraic(u, self.u_max, self.sharpness)
+        if self.kind == "polynomial":
+            return saturate_polynomial(u, self.u_max, self.sharpness)
         return u
 
     def check(self) -> "Saturation":

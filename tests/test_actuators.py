@@ -19,7 +19,8 @@ def test_tanh_with_sharpness_one_is_the_classical_law():
                                rtol=1e-12, atol=1e-15)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic])
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic,
+                                act.saturate_polynomial])
 def test_smooth_saturations_converge_to_the_hard_one(fn):
     hard = np.clip(np.asarray(GRID), -U_MAX, U_MAX)
     errors = [float(np.max(np.abs(fn(GRID, U_MAX, k) - hard))) for k in (2.0, 8.0, 32.0, 128.0, 512.0)]
@@ -46,7 +47,8 @@ def test_smooth_saturations_have_nonzero_gradient_across_the_range(fn, sharpness
     assert np.all(np.asarray(fn(GRID, U_MAX, sharpness)) <= U_MAX + 1e-15)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic])
+@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic,
+                                act.saturate_polynomial])
 def test_smooth_saturations_are_finite_far_outside(fn):
     u = jnp.array([-1e12, -1e6, 1e6, 1e12])
     out = fn(u, U_MAX, 200.0)
@@ -108,3 +110,44 @@ def test_saturation_object():
         Saturation(U_MAX, "cubic")
     with pytest.raises(ValueError, match=r"Saturation\.u_max"):
         Saturation(-1.0).check()
+
+
+def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
+    """Linear up to u_max - h, the limit from u_max + h, the smoothstep slope between (an independent longdouble
+    evaluation of the stated formula), the softplus clip's corner gap, odd, C² at the knots, second derivatives."""
+    from jax.test_util import check_grads
+
+    L = np.longdouble
+    u = np.linspace(-3.0, 3.0, 6001)
+    for sharpness in (4.0, 20.0, 200.0):
+        h = 16 * np.log(2.0) / 3 * U_MAX / sharpness
+        got = np.asarray(act.saturate_polynomial(jnp.asarray(u), U_MAX, sharpness))
+        r = np.abs(u).astype(L)
+        t = np.clip((r - L(U_MAX) + L(h)) / (2 * L(h)), 0, 1)
+        ref = np.sign(u) * (np.minimum(r, L(U_MAX) + L(h)) - 2 * L(h) * (t**3 - t**4 / 2))
+        assert float(np.max(np.abs(got.astype(L) - ref))) < 4e-16
+        inside, outside = np.abs(u) <= U_MAX - h, np.abs(u) >= U_MAX + h
+        np.testing.assert_array_equal(got[inside], u[inside])
+        np.testing.assert_array_equal(got[outside], np.sign(u[outside]) * U_MAX)
+        # The softplus clip's stated gap (its own is that up to e^{-2 sharpness}).
+        assert U_MAX - float(act.saturate_polynomial(U_MAX, U_MAX, sharpness)) == pytest.approx(
+            np.log(2) * U_MAX / sharpness, rel=1e-12)
+        slope = jax.vmap(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, sharpness)))(jnp.asarray(u))
+        assert np.all((np.asarray(slope) >= 0) & (np.asarray(slope) <= 1))
+        # C²: slope and curvature continuous at the knots (one-sided values 1e-9 apart agree), third derivative not.
+        d1 = jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, sharpness))
+        d2 = jax.grad(d1)
+        for knot in (U_MAX - h, U_MAX + h):
+            for d in (d1, d2):
+                assert abs(float(d(knot - 1e-9)) - float(d(knot + 1e-9))) < 1e-6 / h
+            assert float(jax.grad(d2)(U_MAX - h + 1e-9)) == pytest.approx(-6 / (2 * h) ** 2 * 2 * h / 2 / h, rel=1e-6)
+    np.testing.assert_array_equal(act.saturate_polynomial(-GRID, U_MAX, 20.0), -act.saturate_polynomial(GRID, U_MAX, 20.0))
+    assert float(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, 20.0))(0.0)) == 1.0
+    # Below the smallest sharpness h would exceed u_max: it is clamped, the function stays odd with slope 1 at 0.
+    small = act.saturate_polynomial(jnp.array([0.0, 1e-3, -1e-3]), U_MAX, 1.0)
+    assert float(small[0]) == 0.0 and float(small[1]) == -float(small[2]) == pytest.approx(1e-3, rel=1e-5)
+    assert float(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, 1.0))(0.0)) == 1.0
+    # A small step: the third derivative is large (~1/h²) and jumps at the knots, which the default step feels.
+    check_grads(jax.jit(lambda v, m, k: jnp.sum(act.saturate_polynomial(v, m, k) ** 2)),
+                (jnp.linspace(-1.5, 1.5, 31), 1.3, 30.0), order=2, modes=("fwd", "rev"), eps=1e-6)
+    assert Saturation(U_MAX, "polynomial", 20.0)(0.4) == act.saturate_polynomial(0.4, U_MAX, 20.0)
