@@ -141,29 +141,74 @@ def held_out_sets(n: int, angle_index: int, rate_index: int, n_states: int, name
     return sets
 
 
-def evaluate_sets(plant, controller, sets, *, duration=10.0, plants=None, position_index=0, criterion=None) -> dict:
-    """Per held-out set, hard at 1 ms: catch rate, time to catch (median of the caught), cart excursion, effort."""
+def _rollouts(plant, controller, sets, duration, plants) -> list:
+    """The held-out sets' rollouts, hard at 1 ms: ``[(trajectories, [(name, rows), ...]), ...]``.
+
+    Sets with and without pushes run as one batch, one compiled program instead of one per kind: the sets
+    without a push get pulses of zero magnitude, whose force is the 0.0 a rollout without a disturbance
+    adds: the same trajectories, bit for bit (checked against ``merge_sets = False``, one batch per set, on the
+    quick run's sets: ts, xs and us byte-equal, nominal and perturbed plants).
+    """
+    import jax
+    import jax.numpy as jnp
+
     import pendjax as pj
 
+    kw = dict(duration=duration, dt=1e-3, save_every=10)
+
+    def run(x0, **more):
+        if plants is None:
+            return pj.simulate_batch(plant, controller, x0, **kw, **more)
+        return pj.simulate_batch(plants, controller, x0, plant_axis=0, **kw, **more)
+
+    pushes = [push for _, push in sets.values() if push is not None]
+    if not merge_sets or not pushes or len(sets) == 1:
+        return [(run(x0) if push is None else run(x0, disturbance=push, disturbance_axis=0),
+                 [(name, slice(None))]) for name, (x0, push) in sets.items()]
+    names = list(sets)
+    sizes = [int(sets[k][0].shape[0]) for k in names]
+    like = pushes[0]
+
+    def members(push, n):
+        if push is None:  # no push: a pulse of no force
+            push = dataclasses.replace(like, magnitude=jnp.zeros(n), start=jnp.zeros(n))
+        return jax.tree.map(lambda a: jnp.broadcast_to(jnp.asarray(a), (n,)), push)
+
+    disturbance = jax.tree.map(lambda *a: jnp.concatenate(a), *[members(sets[k][1], n) for k, n in zip(names, sizes)])
+    x0 = jnp.concatenate([sets[k][0] for k in names])
+    if plants is not None:  # the same plants for every set
+        if len(set(sizes)) != 1:
+            raise ValueError(f"the held-out sets must have one size with batched plants, got {sizes}")
+        tiled = jax.tree.map(lambda a: jnp.concatenate([a] * len(names)) if np.ndim(a) else a, plants)
+        traj = pj.simulate_batch(tiled, controller, x0, plant_axis=0, disturbance=disturbance, disturbance_axis=0,
+                                 **kw)
+    else:
+        traj = run(x0, disturbance=disturbance, disturbance_axis=0)
+    rows = np.cumsum([0] + sizes)
+    return [(traj, [(k, slice(int(rows[i]), int(rows[i + 1]))) for i, k in enumerate(names)])]
+
+
+#: Run the held-out sets of one design as one batch (see :func:`_rollouts`); False: one batch per set.
+merge_sets = True
+
+
+def evaluate_sets(plant, controller, sets, *, duration=10.0, plants=None, position_index=0, criterion=None) -> dict:
+    """Per held-out set, hard at 1 ms: catch rate, time to catch (median of the caught), cart excursion, effort."""
     crit = success() if criterion is None else criterion
     out = {}
-    for name, (x0, push) in sets.items():
-        kw = dict(duration=duration, dt=1e-3, save_every=10)
-        if push is not None:
-            kw.update(disturbance=push, disturbance_axis=0)
-        if plants is None:
-            traj = pj.simulate_batch(plant, controller, x0, **kw)
-        else:
-            traj = pj.simulate_batch(plants, controller, x0, plant_axis=0, **kw)
-        ok = np.asarray(crit(traj, plant))
-        t_catch = np.asarray(crit.settling_time(traj, plant))
-        xs = np.asarray(traj.xs)
-        excursion = np.max(np.abs(xs[..., position_index]), axis=-1) if position_index is not None else np.zeros(len(ok))
-        out[name] = {"catch_rate": float(np.mean(ok)),
-                     "time_to_catch_s": float(np.median(t_catch[ok])) if ok.any() else None,
-                     "excursion_95_m": float(np.quantile(excursion[np.isfinite(excursion)], 0.95))
-                     if np.isfinite(excursion).any() else None,
-                     "effort": float(np.mean(np.sum(np.asarray(traj.us) ** 2, axis=(-2, -1)) * 1e-2))}
+    for traj, parts in _rollouts(plant, controller, sets, duration, plants):
+        ok_all = np.asarray(crit(traj, plant))
+        t_all = np.asarray(crit.settling_time(traj, plant))
+        xs_all, us_all = np.asarray(traj.xs), np.asarray(traj.us)
+        for name, rows in parts:
+            ok, t_catch, xs, us = ok_all[rows], t_all[rows], xs_all[rows], us_all[rows]
+            excursion = (np.max(np.abs(xs[..., position_index]), axis=-1) if position_index is not None
+                         else np.zeros(len(ok)))
+            out[name] = {"catch_rate": float(np.mean(ok)),
+                         "time_to_catch_s": float(np.median(t_catch[ok])) if ok.any() else None,
+                         "excursion_95_m": float(np.quantile(excursion[np.isfinite(excursion)], 0.95))
+                         if np.isfinite(excursion).any() else None,
+                         "effort": float(np.mean(np.sum(us ** 2, axis=(-2, -1)) * 1e-2))}
     return out
 
 
