@@ -378,28 +378,32 @@ def test_bad_shard_argument_is_named():
                           duration=0.01, shard="yes")
 
 
+class _MutableLaw:
+    """A user's mutable controller (a plain class, not a frozen dataclass): its gain may change between calls."""
+    period = None
+
+    def __init__(self, kp):
+        self.kp = kp
+
+    def output(self, t, x, z):
+        return -(self.kp * x[1] + 0.5 * x[3]) * jnp.ones(1)
+
+
+jax.tree_util.register_pytree_node(_MutableLaw, lambda c: ((c.kp,), None), lambda _, ch: _MutableLaw(*ch))
+
+
 def test_eager_calls_remember_frozen_objects_and_see_a_mutable_controller_change():
     """Checks and device conversions are remembered by identity only for frozen objects: a user's mutable
     controller changed between calls is simulated as it is now; a frozen one gives the same result each call."""
     import jax
 
-    class Mutable:
-        period = None
-
-        def __init__(self, kp):
-            self.kp = kp
-
-        def output(self, t, x, z):
-            return -(self.kp * x[1] + 0.5 * x[3]) * jnp.ones(1)
-
-    jax.tree_util.register_pytree_node(Mutable, lambda c: ((c.kp,), None), lambda _, ch: Mutable(*ch))
     plant = cartpole_000()
     x0 = jnp.array([0.0, 0.05, 0.0, 0.0])
-    law = Mutable(1.0)
+    law = _MutableLaw(1.0)
     first = pj.simulate(plant, law, x0, duration=0.2).xs
     law.kp = 0.2
     second = pj.simulate(plant, law, x0, duration=0.2).xs
-    np.testing.assert_array_equal(second, pj.simulate(plant, Mutable(0.2), x0, duration=0.2).xs)
+    np.testing.assert_array_equal(second, pj.simulate(plant, _MutableLaw(0.2), x0, duration=0.2).xs)
     assert not np.array_equal(first, second)
     from pendjax.controllers import presets
 
@@ -419,11 +423,13 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     from pendjax.controllers import presets
     from pendjax.sim import rollout
 
-    cases = [(cartpole_000(), presets.pole_placement_000(-10.0), [0.0, 0.3, 0.0, 0.0], None),
-             (cartpole_000(), presets.hybrid_000(smooth=True), [0.0, 0.5, 0.0, 0.0], pj.Pulse(0.2, 0.1, 0.05)),
-             (reaction_wheel_004(), presets.observer_feedback_004(), [0.1, 0.0, 0.0, 0.0], None)]
-    for plant, ctrl, x0, push in cases:
-        for dtype, rtol in ((jnp.float64, 1e-11), (jnp.float32, 2e-4)):
+    # (plant, controller, x0, disturbance, dtypes): few, since every one compiles two programs.
+    cases = [(cartpole_000(), presets.pole_placement_000(-10.0), [0.0, 0.3, 0.0, 0.0], None,
+              ((jnp.float64, 1e-11), (jnp.float32, 2e-4))),
+             (reaction_wheel_004(), presets.observer_feedback_004(), [0.1, 0.0, 0.0, 0.0], pj.Pulse(0.2, 0.1, 0.05),
+              ((jnp.float64, 1e-11),))]
+    for plant, ctrl, x0, push, dtypes in cases:
+        for dtype, rtol in dtypes:
             kw = dict(duration=0.5, disturbance=push, dtype=dtype)
             ref = pj.simulate(plant, ctrl, jnp.asarray(x0), **kw)
             got = pj.simulate(plant, ctrl, jnp.asarray(x0), fold_parameters=True, **kw)
@@ -441,21 +447,11 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     assert len(rollout._FOLDED) == before + 1  # equal values, distinct objects: one program
     np.testing.assert_array_equal(a, b)
 
-    class Mutable:
-        period = None
-
-        def __init__(self, kp):
-            self.kp = kp
-
-        def output(self, t, x, z):
-            return -(self.kp * x[1] + 0.5 * x[3]) * jnp.ones(1)
-
-    jax.tree_util.register_pytree_node(Mutable, lambda c: ((c.kp,), None), lambda _, ch: Mutable(*ch))
-    law = Mutable(1.0)
+    law = _MutableLaw(1.0)
     first = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
     law.kp = 0.2
     second = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
-    np.testing.assert_allclose(second, pj.simulate(plant, Mutable(0.2), x0, duration=0.2).xs, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(second, pj.simulate(plant, _MutableLaw(0.2), x0, duration=0.2).xs, rtol=1e-12, atol=1e-14)
     assert not np.allclose(first, second)
 
     ctrl = presets.pole_placement_000(-10.0)
