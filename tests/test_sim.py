@@ -460,6 +460,18 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     with pytest.raises(ValueError, match="fold_parameters=True needs"):
         pj.simulate(plant, _StaticLeafLaw(), x0, duration=0.2, fold_parameters=True)
 
+    # A user's own plant and law (tests/user_rig.py, no pendjax inside): folded eagerly, and inside a jit that
+    # traces the plant (concrete state) it is the default program.
+    import user_rig
+
+    rig, pd = user_rig.MotorPendulum(), user_rig.PDLaw(kp=3.0, kd=0.5)
+    s0 = jnp.array([0.3, 0.0])
+    ref = pj.simulate(rig, pd, s0, duration=1.0).xs
+    np.testing.assert_allclose(pj.simulate(rig, pd, s0, duration=1.0, fold_parameters=True).xs, ref,
+                               rtol=0, atol=1e-12)
+    traced = jax.jit(lambda p: pj.simulate(p, pd, s0, duration=1.0, fold_parameters=True).xs)(rig)
+    np.testing.assert_allclose(traced, ref, rtol=0, atol=1e-13)
+
 
 @jax.tree_util.register_pytree_node_class
 class _StaticLeafLaw:

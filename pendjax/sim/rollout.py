@@ -131,7 +131,8 @@ _simulate_plain = jax.jit(
     static_argnames=STATIC + ("node_types",),
 )
 
-#: id(obj) -> (weakref(obj), obj with device-array leaves, node types); frozen objects with all-dynamic leaves.
+#: id(obj) -> [weakref(obj), obj with device-array leaves, node types, value key or None (:func:`_value_key`)];
+#: frozen objects with all-dynamic leaves.
 _PREPARED: dict = {}
 
 
@@ -154,7 +155,7 @@ def prepared(obj):
         return converted
     if len(_PREPARED) > 4096:
         _PREPARED.clear()
-    _PREPARED[key] = (ref,) + converted
+    _PREPARED[key] = [ref, *converted, None]
     return converted
 
 
@@ -166,26 +167,20 @@ FOLDED_PROGRAMS = 32
 _FOLDED: "collections.OrderedDict" = collections.OrderedDict()
 
 
-#: id(obj) -> (weakref(obj), its value key, its numpy copy): :func:`_value_key` of frozen objects, remembered.
-_VALUE_KEYS: dict = {}
-
-
 def _value_key(obj, original):
     """A hashable key of a pytree whose leaves are all arrays (its structure, node types and leaf bytes), and
-    the tree with numpy leaves. ``original``: the user's object, by whose identity a frozen one is remembered."""
-    entry = _VALUE_KEYS.get(id(original))
-    if entry is not None and entry[0]() is original:
-        return entry[1], entry[2]
+    the tree with numpy leaves. ``original``: the user's object; a frozen one's key is remembered in its
+    :data:`_PREPARED` entry (its values cannot change)."""
+    entry = _PREPARED.get(id(original))
+    if entry is not None and entry[0]() is original and entry[3] is not None:
+        return entry[3]
     leaves, treedef = jax.tree.flatten(obj)
     arrays = [np.asarray(leaf) for leaf in leaves]
-    key = (treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays))
-    if id(original) in _PREPARED:  # frozen and weakly referable: its values cannot change
-        if len(_VALUE_KEYS) > 4096:
-            _VALUE_KEYS.clear()
-        ident = id(original)
-        _VALUE_KEYS[ident] = (weakref.ref(original, lambda _: _VALUE_KEYS.pop(ident, None)), key,
-                              treedef.unflatten(arrays))
-    return key, treedef.unflatten(arrays)
+    result = ((treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)),
+              treedef.unflatten(arrays))
+    if entry is not None and entry[0]() is original:
+        entry[3] = result
+    return result
 
 
 def folded(objects, originals, x0, static):
@@ -301,13 +296,14 @@ def simulate(
     fold_parameters : bool
         Compile the values of the plant, controller and disturbance into the
         program as constants, as a ``jit`` closing over them would. At batch 1
-        on a CPU the loop then runs several times faster (0.3 against 2 ms for
-        2000 steps of the 000 cart-rod, docs/benchmarks.md); each new set of
+        on a CPU the call then runs several times faster (0.6 against 2.4 ms
+        for 2000 steps of the 000 cart-rod, docs/benchmarks.md); each new set of
         values compiles a new program (the last ``FOLDED_PROGRAMS`` are kept),
         so it pays for repeated calls with the same objects, not for sweeps.
         Results agree with the default to a few ulp per step, not bit for bit
         (XLA orders a few roundings differently around constants). Ignored
-        inside ``jit``, where the objects are traced or already constants.
+        inside ``jit`` (a traced state, time or parameter), where the objects
+        are traced or already constants.
 
     Returns
     -------
@@ -372,10 +368,10 @@ def simulate(
     if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer states: the scan's carry must be floating
         x0 = x0.astype(dtype)
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
-    if fold_parameters and not (is_traced(x0) or is_traced(t0)):
+    if fold_parameters and not any(is_traced(leaf) for leaf in jax.tree.leaves((x0, t0, plant, controller, disturbance))):
         if not all(p is not None for p in parts):
             raise ValueError("fold_parameters=True needs a plant, controller and disturbance whose leaves are all "
-                             "numbers or arrays, and no traced ones (inside jit, close over them instead)")
+                             "numbers or arrays (a static leaf such as a function cannot be folded)")
         program = folded([p[0] for p in parts], (plant, controller, disturbance), x0, static)
         return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps,
                            save_every=save_every)
