@@ -60,7 +60,9 @@ class TuneConfig:
         called as ``factory(plant, **family_args)`` that returns a family.
     family_args : dict
         Keyword arguments of the family (for the presets: added to the
-        limit and sharpness, e.g. ``{"k_x": 1.0}`` for "energy").
+        limit and sharpness, e.g. ``{"k_x": 1.0}`` for "energy", or
+        ``{"saturation_kind": "polynomial"}`` for another smooth actuator
+        limit than the softplus clip).
     init : dict
         Classical parameters the family starts from, ``family.init(**init)``
         (e.g. ``{"poles": [-1, -1, -1, -1]}``; complex pole pairs as

@@ -19,7 +19,12 @@ multiplicative steps are natural for gains), poles by
 scaled sigmoid. Each works on any plant of the kind it needs (any
 single-input plant for poles, any plant for LQR, any cart-pole model for
 the sliding mode and the energy swing-up) and builds what it needs from
-that plant's own linearisation.
+that plant's own linearisation. Each has ``sharpness`` and
+``saturation_kind`` (default ``"softplus"``): the smooth actuator limit
+its ``build(params, smooth=True)`` uses, any of :data:`SMOOTH_SATURATIONS`
+(``"polynomial"`` is the cheapest, but its slope is exactly 0 beyond
+``u_max (1 + 3.70/sharpness)``, so a start that saturates hard gets no
+gradient through the limit; the softplus clip's is tiny but positive).
 """
 
 from __future__ import annotations
@@ -39,13 +44,26 @@ from ..linear import linearize
 from ..plants.base import describe
 
 __all__ = ["Family", "FunctionFamily", "as_family", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
-           "EnergyFamily", "FAMILIES"]
+           "EnergyFamily", "FAMILIES", "SMOOTH_SATURATIONS"]
 
 
-def _saturation(u_max, smooth, sharpness):
+#: The :class:`~pendjax.actuators.Saturation` kinds a family may use for its smooth limit.
+SMOOTH_SATURATIONS = ("softplus", "tanh", "algebraic", "polynomial")
+
+
+def _saturation(u_max, smooth, sharpness, kind="softplus"):
+    """The actuator limit of a built controller: ``Saturation(u_max, kind, sharpness)`` if smooth, else the hard clip."""
     if u_max is None:
         return None
-    return Saturation(u_max, "softplus", sharpness) if smooth else Saturation(u_max)
+    return Saturation(u_max, kind, sharpness) if smooth else Saturation(u_max)
+
+
+def check_saturation_kind(family) -> None:
+    """Raise a ``ValueError`` naming ``family``'s ``saturation_kind`` unless it is one of :data:`SMOOTH_SATURATIONS`."""
+    kind = getattr(family, "saturation_kind", "softplus")
+    if kind not in SMOOTH_SATURATIONS:
+        raise ValueError(f"{type(family).__name__}.saturation_kind must be one of {SMOOTH_SATURATIONS} (the smooth "
+                         f"actuator limit used for gradients; validation always uses the hard clip), got {kind!r}")
 
 
 def _scalar(value):
@@ -141,9 +159,11 @@ class PolePlacementFamily(Family):
     n_pairs: int = 0
     sharpness: float = 20.0
     pole_kind: str = "independent"
+    saturation_kind: str = "softplus"
     name = "poles"
 
     def __post_init__(self):
+        check_saturation_kind(self)
         info = _single_input(self.model, "PolePlacementFamily")
         n_real = info.state_dim - 2 * self.n_pairs if self.n_real is None else self.n_real
         if n_real < 0 or n_real + 2 * self.n_pairs != info.state_dim:
@@ -173,7 +193,7 @@ class PolePlacementFamily(Family):
         return acker(A, B, self.parametrization.to_poles(params["theta"]))
 
     def build(self, params, smooth):
-        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness))
+        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
 
     def physical(self, params):
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
@@ -192,7 +212,11 @@ class LQRFamily(Family):
     model: Any
     u_max: Optional[float] = None
     sharpness: float = 20.0
+    saturation_kind: str = "softplus"
     name = "lqr"
+
+    def __post_init__(self):
+        check_saturation_kind(self)
 
     def init(self, Q_diag=None, R_diag=None) -> dict:
         """From diagonal weights (default: identities)."""
@@ -212,7 +236,7 @@ class LQRFamily(Family):
         return lqr(A, B, jnp.diag(jnp.exp(params["log_q"])), jnp.diag(jnp.exp(params["log_r"]))).K
 
     def build(self, params, smooth):
-        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness))
+        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
 
     def physical(self, params):
         return {"Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
@@ -237,7 +261,7 @@ _SMC_FIELDS = ("lam", "beta", "K_theta", "K_x", "eps")
 class SlidingModeFamily(Family):
     """002's sliding mode on any cart-pole model, all of λ, β, K_θ, K_x, ε > 0 as log-parameters.
 
-    Smooth: ``tanh(s/ε)`` switching and a softplus actuator limit; hard: the
+    Smooth: ``tanh(s/ε)`` switching and the ``saturation_kind`` limit; hard: the
     classical boundary layer ``sat(s/ε)`` and the hard limit. The equivalent
     control comes from the model's own dynamics.
     """
@@ -246,9 +270,11 @@ class SlidingModeFamily(Family):
     u_max: Optional[float] = 1e9
     sampled_period: float = 1e-3
     sharpness: float = 20.0
+    saturation_kind: str = "softplus"
     name = "smc"
 
     def __post_init__(self):
+        check_saturation_kind(self)
         _cartpole(self.model, "SlidingModeFamily")
 
     def init(self, lam=3.0, beta=5.0, K_theta=20.0, K_x=0.5, eps=0.7) -> dict:
@@ -260,7 +286,7 @@ class SlidingModeFamily(Family):
 
     def build(self, params, smooth):
         law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
-                          saturation=_saturation(self.u_max, smooth, self.sharpness),
+                          saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind),
                           **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})
         return Sampled(law, self.sampled_period)
 
@@ -280,7 +306,7 @@ class EnergyFamily(Family):
     """003's supervisor on any cart-pole model: energy gain k > 0, acceleration limit n > 0, capture angle in (0, π/2).
 
     The stabiliser is fixed: by default :func:`default_stabilizer` built for
-    *this* model. Smooth: tanh sign, softplus limits and sigmoid blends with
+    *this* model. Smooth: tanh sign, ``saturation_kind`` limits and sigmoid blends with
     ``sharpness``; hard: sign and switches.
     """
 
@@ -290,9 +316,11 @@ class EnergyFamily(Family):
     k_x: float = 2.0
     k_v: float = 2.0
     sharpness: float = 20.0
+    saturation_kind: str = "softplus"
     name = "energy"
 
     def __post_init__(self):
+        check_saturation_kind(self)
         _cartpole(self.model, "EnergyFamily", energy=True)
         if self.stabilizer is None:
             object.__setattr__(self, "stabilizer", default_stabilizer(self.model, self.u_max))
@@ -307,10 +335,10 @@ class EnergyFamily(Family):
     def build(self, params, smooth):
         pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
                              k_x=self.k_x, k_v=self.k_v, smooth=smooth, sharpness=self.sharpness)
-        stabilizer = self.stabilizer.replace(saturation=_saturation(self.u_max, smooth, self.sharpness))
+        stabilizer = self.stabilizer.replace(saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
         return EnergySupervisor(model=self.model, stabilizer=stabilizer, pump=pump,
                                 capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=_saturation(self.u_max, smooth, self.sharpness))
+                                sharpness=self.sharpness * 2.5, saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
 
     def physical(self, params):
         return {"k": float(np.exp(params["log_k"])), "n": float(np.exp(params["log_n"])),

@@ -1,7 +1,8 @@
 """Tunable hybrid families: swing-up, coast, capture and stabilisation as one set of parameters.
 
 Smooth for gradients, hard for truth: ``build(params, smooth=True)`` blends
-the modes with sigmoids and uses tanh signs and softplus limits;
+the modes with sigmoids and uses tanh signs and smooth limits (softplus
+unless ``saturation_kind`` says otherwise);
 ``smooth=False`` is the real supervisor with hard switches, signs and the
 hard actuator limit. As the sharpness grows the two converge
 (``tests/test_hybrid.py``).
@@ -16,20 +17,15 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ..actuators import Saturation
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
-from .families import Family, _cartpole, _logit, _scalar
+from .families import Family, _cartpole, _logit, _saturation, _scalar, check_saturation_kind
 
 __all__ = ["SwingUpFamily", "WheelSwingUpFamily"]
 
 _PUMPS = ("energy", "bangbang")
 _STABILIZERS = ("poles", "lqr")
-
-
-def _sat(u_max, smooth, sharpness):
-    return Saturation(u_max, "softplus", sharpness) if smooth else Saturation(u_max)
 
 
 def _angle(raw, top):
@@ -67,6 +63,9 @@ class SwingUpFamily(Family):
         Actuator limit (the hard limit of the real actuator).
     sharpness : float
         Of the smooth surrogates (the supervisor's sigmoids use 2.5 times it).
+    saturation_kind : str
+        The smooth actuator limit's :class:`~pendjax.actuators.Saturation`
+        kind, one of :data:`~pendjax.tune.families.SMOOTH_SATURATIONS`.
     """
 
     model: Any
@@ -74,9 +73,11 @@ class SwingUpFamily(Family):
     pump: str = "energy"
     stabilizer: str = "poles"
     sharpness: float = 20.0
+    saturation_kind: str = "softplus"
     name = "swing-up"
 
     def __post_init__(self):
+        check_saturation_kind(self)
         _cartpole(self.model, "SwingUpFamily", energy=True)
         if self.pump not in _PUMPS:
             raise ValueError(f"SwingUpFamily.pump must be one of {_PUMPS}, got {self.pump!r}")
@@ -133,7 +134,7 @@ class SwingUpFamily(Family):
         return EnergySupervisor(model=self.model, stabilizer=StateFeedback(K=self.gain(params)), pump=pump,
                                 capture_angle=_angle(params["capture"], jnp.pi / 2),
                                 E_coast=params["coast"] * self.mgl, energy_scale=0.05 * self.mgl, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=_sat(self.u_max, smooth, self.sharpness))
+                                sharpness=self.sharpness * 2.5, saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
 
     def physical(self, params):
         out = {"capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
@@ -167,7 +168,11 @@ class WheelSwingUpFamily(Family):
     model: Any
     u_max: float
     sharpness: float = 20.0
+    saturation_kind: str = "softplus"
     name = "wheel swing-up"
+
+    def __post_init__(self):
+        check_saturation_kind(self)
 
     @property
     def _up(self):
@@ -197,7 +202,7 @@ class WheelSwingUpFamily(Family):
     def build(self, params, smooth):
         K_up, K_down = self.gains(params)
         return UpDownSwitch(K_up=K_up, K_down=K_down, model=self.model, smooth=smooth, sharpness=self.sharpness,
-                            switch_angle=_angle(params["switch"], jnp.pi), saturation=_sat(self.u_max, smooth, self.sharpness))
+                            switch_angle=_angle(params["switch"], jnp.pi), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
 
     def physical(self, params):
         K_up, K_down = self.gains(params)
