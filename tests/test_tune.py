@@ -24,7 +24,7 @@ def test_tuning_loss_gradient_matches_central_differences():
         params = problem.start
         x0 = problem.sample_x0(jax.random.PRNGKey(0), 8)
         loss = jax.jit(problem.loss)
-        grads = jax.grad(problem.loss)(params, x0)
+        grads = jax.jit(jax.grad(problem.loss))(params, x0)  # one program, as a tuning step computes it
         for name, value in params.items():
             for i in range(value.shape[0]):
                 h = 1e-6
@@ -115,6 +115,16 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     # reference could differ in the last bits for reasons that have nothing to do with resuming.
     reference = subprocess.Popen([*base, "--out", str(full)], env=env, stdout=subprocess.DEVNULL,
                                  stderr=subprocess.PIPE, text=True)
+
+    def step_of(ckpt):
+        return json.loads(bytes(np.load(ckpt)["meta"]).decode())["step"] if ckpt.exists() else 0
+
+    # The run to be killed starts once the reference has taken a step, and the resumed run once the reference
+    # has finished: both then load the reference's compiled programs from the session's compilation cache
+    # (conftest.py) instead of compiling them again (the same executables, so the same arithmetic).
+    deadline = time.time() + 300
+    while time.time() < deadline and reference.poll() is None and step_of(full / "checkpoint.npz") < 2:
+        time.sleep(0.05)
     proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
     ckpt = killed / "checkpoint.npz"
     deadline = time.time() + 120
@@ -128,10 +138,10 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     proc.wait()
     step_at_kill = json.loads(bytes(np.load(ckpt)["meta"]).decode())["step"]
     assert step_at_kill < 40, "the run finished before it could be killed"
-    subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
-                   check=True, env=env, capture_output=True)
     assert reference.wait(timeout=600) == 0, reference.stderr.read()
     reference.stderr.close()
+    subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
+                   check=True, env=env, capture_output=True)
     a, b = np.load(full / "checkpoint.npz"), np.load(ckpt)
     assert json.loads(bytes(a["meta"]).decode())["step"] == 40
     for key in a.files:

@@ -199,8 +199,15 @@ def diagnose(
     snr, snr_per = _snr(G)
 
     # Per-trajectory gradients: how much the largest few carry.
-    costs, per = BatchLoss(problem, static, *batches[0]).per_trajectory(trainable)
-    per_flat = np.stack([np.asarray(ravel_pytree(jax.tree.map(lambda a, i=i: a[i], per))[0]) for i in range(len(costs))])
+    # One compiled program: called eagerly, vmap(grad) of the rollout dispatched ~200 small programs, each
+    # compiled on first use (the rollout inside was jitted already), and so did the per-row ravel below.
+    @jax.jit
+    def per_trajectory(t, x0, plants):
+        costs, per = BatchLoss(problem, static, x0, plants).per_trajectory(t)
+        return costs, jax.vmap(lambda tree: ravel_pytree(tree)[0])(per)
+
+    costs, per_flat = per_trajectory(trainable, *batches[0])
+    per_flat = np.asarray(per_flat)
     norms = np.linalg.norm(per_flat, axis=1)
     norms = np.where(np.isfinite(norms), norms, np.inf)
     top_count = max(1, int(np.ceil(0.05 * len(norms))))
