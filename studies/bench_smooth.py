@@ -14,11 +14,14 @@ Measured in one process, side by side (``pendjax bench smooth``):
    default: 000 LQR weights, ITAE, softplus limit) at batch 1024, 2 s at
    1 ms, checkpointed: ``value_and_grad`` of its loss, forward mode
    (``jacfwd``) against reverse mode, and the whole optimiser step, each
-   beside the hard-clip forward pass of the same batch (final state only)
-   and the smooth loss alone.
+   beside the hard-clip forward pass of the same batch (final state only),
+   the smooth forward pass alone (twice it is the floor of a checkpointed
+   gradient) and the smooth loss; and the gradient with the polynomial
+   limit (``family_args = {"saturation_kind": "polynomial"}``).
 3. **Call overhead.** Eager ``simulate`` at batch 1, by default and with
-   ``fold_parameters=True``, against the plain ``jit`` of the same loop and
-   pendjax inside the user's ``jit``.
+   ``fold_parameters=True``, against plain ``jit`` loops with the values as
+   constants and as arguments, ``jit(simulate)`` with the plant and
+   controller as arguments, and pendjax inside the user's ``jit``.
 
 The second-run speed-up of the compilation cache is measured by
 ``--cache`` (two ``pendjax tune`` processes on a fresh cache folder, and one
@@ -126,10 +129,20 @@ def gradient_step(batch, horizon, repeats):
 
     timed("hard_forward_final_state", lambda: pj.simulate_batch(problem.plant, hard, x0, n_steps=n_steps,
                                                                 save_every=n_steps, dt=problem.dt).xs)
+    # The smooth step alone: a checkpointed reverse pass runs it twice (forward, then rematerialised) before
+    # its transpose, so twice this over the hard forward pass is a floor for the gradient's ratio.
+    smooth = problem.family.build(params, smooth=True)
+    timed("smooth_forward_final_state", lambda: pj.simulate_batch(problem.plant, smooth, x0, n_steps=n_steps,
+                                                                  save_every=n_steps, dt=problem.dt).xs)
     loss = jax.jit(problem.loss)
     timed("smooth_loss", lambda: loss(params, x0))
     value_and_grad = jax.jit(jax.value_and_grad(problem.loss))
     timed("value_and_grad_reverse", lambda: value_and_grad(params, x0))
+    # The same with the cheapest smooth limit (the family's saturation_kind), same parameters and states.
+    problem_poly = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=batch, horizon=horizon,
+                                             family_args={"saturation_kind": "polynomial"})).problem()
+    value_and_grad_poly = jax.jit(jax.value_and_grad(problem_poly.loss))
+    timed("value_and_grad_reverse_polynomial", lambda: value_and_grad_poly(params, x0))
     jacfwd = jax.jit(jax.jacfwd(problem.loss))
     timed("grad_forward_mode", lambda: jacfwd(params, x0))
     opt = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(cfg.lr))
@@ -159,9 +172,11 @@ def gradient_step(batch, horizon, repeats):
         layout.MIN_PER_DEVICE = threshold
     out["tuning_step_speedup"] = out["tuning_step_previous_defaults"]["seconds"] / out["tuning_step"]["seconds"]
     ref = out["hard_forward_final_state"]["seconds"]
-    for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step",
+    for key in ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
+                "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
                 "tuning_step_previous_defaults"):
         out[key]["over_hard_forward"] = out[key]["seconds"] / ref
+    out["checkpointed_gradient_floor_over_hard_forward"] = 2.0 * out["smooth_forward_final_state"]["over_hard_forward"]
     g_rev = value_and_grad(params, x0)[1]
     g_fwd = jacfwd(params, x0)
     out["forward_vs_reverse_max_rel_diff"] = float(max(
@@ -170,8 +185,37 @@ def gradient_step(batch, horizon, repeats):
     return out
 
 
+def _plain_rollout_with_arguments(n_steps):
+    """:func:`bench_rollout._plain_rollout`'s loop with the plant's values and K as arguments, not constants."""
+    def run(M, m, l, J, g, K, x0):
+        def f(x):
+            u = jnp.clip(-(K @ x), -U_MAX, U_MAX)
+            s, c = jnp.sin(x[1]), jnp.cos(x[1])
+            ml, Jp, mt = m * l, J + m * l * l, M + m
+            r1 = u + ml * s * x[3] ** 2
+            r2 = ml * g * s
+            det = mt * Jp - (ml * c) ** 2
+            return jnp.stack([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
+
+        def step(x, _):
+            k1 = f(x)
+            k2 = f(x + 0.5 * DT * k1)
+            k3 = f(x + 0.5 * DT * k2)
+            k4 = f(x + DT * k3)
+            return x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
+
+        return jax.vmap(lambda x: jax.lax.scan(step, x, None, length=n_steps)[0])(x0)
+
+    return jax.jit(run)
+
+
 def call_overhead(n_steps, repeats):
-    """Eager ``simulate`` at batch 1 against a plain ``jit`` of the same loop and pendjax inside the user's ``jit``."""
+    """Eager ``simulate`` at batch 1 against plain ``jit`` loops (values as constants, values as arguments).
+
+    "values as arguments" is what any jitted loop that takes the plant and gain as inputs compiles to: XLA's
+    CPU backend then threads them through the while loop and runs it step by step (see docs/benchmarks.md);
+    the eager call's own checks and dispatch are the difference to ``jit(simulate)`` with the same arguments.
+    """
     import pendjax as pj
 
     from .bench_rollout import _plain_rollout
@@ -181,18 +225,27 @@ def call_overhead(n_steps, repeats):
         plant, K, x0 = _loop(dtype, 1)
         ctrl = pj.StateFeedback(K=K, saturation=pj.Saturation(U_MAX))
         plain = _plain_rollout(plant, K.astype(dtype), n_steps)
+        plain_args = _plain_rollout_with_arguments(n_steps)
+        values = [jnp.asarray(getattr(plant, name), dtype) for name in ("M", "m", "l", "J", "g")]
+        K_row = jnp.asarray(K, dtype)[0]
         inside = jax.jit(lambda K_, x: pj.simulate(plant, ctrl.replace(K=K_), x, n_steps=n_steps,
                                                    save_every=n_steps).xs)
+        jit_args = jax.jit(lambda p, c, x: pj.simulate(p, c, x, n_steps=n_steps, save_every=n_steps).xs)
         x = x0[0]
         t_eager = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps).xs, repeats)
         t_folded = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps,
                                                fold_parameters=True).xs, repeats)
         t_plain = _median(lambda: plain(x0), repeats)
+        t_plain_args = _median(lambda: plain_args(*values, K_row, x0), repeats)
+        t_jit_args = _median(lambda: jit_args(plant, ctrl, x), repeats)
         t_inside = _median(lambda: inside(K, x), repeats)
         out[jnp.dtype(dtype).name] = {"eager_simulate_ms": 1e3 * t_eager, "plain_jit_ms": 1e3 * t_plain,
+                                      "plain_jit_arguments_ms": 1e3 * t_plain_args,
+                                      "jit_simulate_arguments_ms": 1e3 * t_jit_args,
                                       "eager_folded_ms": 1e3 * t_folded,
                                       "inside_user_jit_ms": 1e3 * t_inside,
                                       "eager_minus_plain_ms": 1e3 * (t_eager - t_plain),
+                                      "eager_minus_jit_simulate_arguments_ms": 1e3 * (t_eager - t_jit_args),
                                       "folded_minus_plain_ms": 1e3 * (t_folded - t_plain)}
     return out
 
@@ -223,17 +276,23 @@ def _print(res):
         g = res["gradient"]
         print(f"\nmain job's loss, batch {g['batch']}, {g['n_steps']} steps (medians, s; ÷ hard forward):")
         print(f"  hard forward, final state   {g['hard_forward_final_state']['seconds']:.4f}")
-        for key in ("smooth_loss", "value_and_grad_reverse", "grad_forward_mode", "tuning_step",
+        for key in ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
+                    "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
                     "tuning_step_previous_defaults"):
-            print(f"  {key:<29} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
+            print(f"  {key:<34} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
+        print(f"  a checkpointed gradient runs the smooth step twice: floor "
+              f"{g['checkpointed_gradient_floor_over_hard_forward']:.2f}× the hard forward pass")
         print(f"  tuning step, previous defaults / now: {g['tuning_step_speedup']:.2f}×")
         print(f"  forward vs reverse gradient: {g['forward_vs_reverse_max_rel_diff']:.1e} max relative difference")
     if "overhead" in res:
         print("\nbatch-1 rollout, 2000 steps (ms):")
         for dt, o in res["overhead"].items():
             print(f"  {dt}: eager simulate {o['eager_simulate_ms']:.3f}, with fold_parameters=True "
-                  f"{o['eager_folded_ms']:.3f}, plain jit {o['plain_jit_ms']:.3f}, inside the user's jit "
-                  f"{o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}, folded - plain "
+                  f"{o['eager_folded_ms']:.3f}, plain jit (values as constants) {o['plain_jit_ms']:.3f}, plain jit "
+                  f"(values as arguments) {o['plain_jit_arguments_ms']:.3f}, jit(simulate) (plant and controller "
+                  f"as arguments) {o['jit_simulate_arguments_ms']:.3f}, inside the user's jit "
+                  f"{o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}, eager - "
+                  f"jit(simulate) {o['eager_minus_jit_simulate_arguments_ms']:+.3f}, folded - plain "
                   f"{o['folded_minus_plain_ms']:+.3f}")
     if "cache" in res:
         print("\npendjax tune, wall time of the whole process (s):")

@@ -25,6 +25,7 @@ eager path pays for none of it twice.
 from __future__ import annotations
 
 import dataclasses
+import functools
 import math
 import numbers
 import operator
@@ -151,10 +152,17 @@ def as_state(x0, name: str = "x0"):
     return arr
 
 
+@functools.lru_cache(maxsize=64)
+def _floating_dtype(x0_dtype, x64: bool):
+    # jnp.result_type walks JAX's type lattice in Python (tens of microseconds): remembered per (dtype, x64 flag).
+    return jnp.dtype(jnp.result_type(x0_dtype, float))
+
+
 def check_dtype(dtype, x0):
     """The rollout's floating dtype: ``dtype`` if given (checked), else ``x0``'s promoted to floating."""
     if dtype is None:
-        return jnp.dtype(jnp.result_type(x0.dtype if hasattr(x0, "dtype") else jnp.asarray(x0).dtype, float))
+        x0_dtype = x0.dtype if hasattr(x0, "dtype") else jnp.asarray(x0).dtype
+        return _floating_dtype(np.dtype(x0_dtype), bool(jax.config.jax_enable_x64))
     try:
         dt = jnp.dtype(dtype)
     except TypeError:
