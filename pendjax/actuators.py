@@ -185,16 +185,49 @@ def saturate_polynomial(u, u_max, sharpness=20.0):
     ``e^{-sharpness(|u|/u_max - 1)}`` there, below 1e-8 from ``1.9 u_max`` at
     sharpness 20): a gradient through a deeply saturated input is zero, as
     with the hard clip. No transcendental function, about ten arithmetic
-    operations: the cheapest of the smooth kinds (docs/benchmarks.md).
-    Sharpness below ``16 log(2)/3 ≈ 3.70`` is treated as that value (``h ≤ u_max``,
+    operations: the cheapest of the smooth kinds (docs/benchmarks.md); its
+    derivatives are written out (custom JVP, also with respect to ``u_max``
+    and the sharpness). Sharpness below ``16 log(2)/3 ≈ 3.70`` is treated as that value (``h ≤ u_max``,
     so the function stays odd and linear at 0).
     """
     h = jnp.minimum((16.0 * math.log(2.0) / 3.0) / sharpness, 1.0) * u_max
+    return _polynomial_clip(u, u_max, h)
+
+
+def _polynomial_t(u, u_max, h):
+    return jnp.clip((jnp.abs(u) - u_max + h) / (2.0 * h), 0.0, 1.0)
+
+
+@jax.custom_jvp
+def _polynomial_clip(u, u_max, h):
     r = jnp.abs(u)
-    t = jnp.clip((r - u_max + h) / (2.0 * h), 0.0, 1.0)
+    t = _polynomial_t(u, u_max, h)
     bent = jnp.minimum(r, u_max + h) - 2.0 * h * (t * t * t) * (1.0 - 0.5 * t)
     # The limit itself outside (the expression above rounds to u_max + 1 ulp there).
     return jnp.copysign(jnp.where(t < 1.0, bent, u_max), u)
+
+
+def _polynomial_clip_jvp(primals, tangents):
+    # Written out, as for the softplus clip: JAX's own derivative of the clip, the cube and the selects costs
+    # more in the reverse pass than the function itself. With g(r) the clip for r = |u| ≥ 0 and s = 1 - 3t² + 2t³:
+    # ∂g/∂r = s, ∂g/∂u_max = 1 - s, ∂g/∂h = -3t²(1 - t)² (each 0 or 1 on the linear and flat pieces).
+    u, u_max, h = primals
+    du, du_max, dh = tangents
+    out = _polynomial_clip(u, u_max, h)
+    t = _polynomial_t(u, u_max, h)
+    slope = 1.0 - t * t * (3.0 - 2.0 * t)
+    tangent = jnp.zeros_like(out) if _zero(du) else slope * du
+    if _zero(du_max) and _zero(dh):  # the usual case (a fixed limit): skip the other partials
+        return out, tangent
+    sign = jnp.where(u >= 0, 1.0, -1.0)
+    if not _zero(du_max):
+        tangent = tangent + sign * (1.0 - slope) * du_max
+    if not _zero(dh):
+        tangent = tangent - sign * (3.0 * t * t * (1.0 - t) ** 2) * dh
+    return out, tangent
+
+
+_polynomial_clip.defjvp(_polynomial_clip_jvp, symbolic_zeros=True)
 
 
 def smooth_sign(z, sharpness):
