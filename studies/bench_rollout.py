@@ -62,11 +62,8 @@ def _setup(dtype, batch, seed=0):
     return plant, controller, x0
 
 
-def _plain_rollout(plant, K, n_steps):
-    """The hand-written baseline: the cart-pole equations inline, jit(vmap(scan))."""
-    M, m, l, J, g = plant.M, plant.m, plant.l, plant.J, plant.g
-    K = jnp.asarray(K)[0]
-
+def _plain_step(M, m, l, J, g, K):
+    """One RK4 step of the cart-pole under ``u = clip(-K x)``, the equations inline (``K``: shape (4,))."""
     def f(x):
         u = jnp.clip(-(K @ x), -U_MAX, U_MAX)
         s, c = jnp.sin(x[1]), jnp.cos(x[1])
@@ -83,6 +80,12 @@ def _plain_rollout(plant, K, n_steps):
         k4 = f(x + DT * k3)
         return x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
 
+    return step
+
+
+def _plain_rollout(plant, K, n_steps):
+    """The hand-written baseline: the cart-pole equations inline, jit(vmap(scan)), the values as constants."""
+    step = _plain_step(plant.M, plant.m, plant.l, plant.J, plant.g, jnp.asarray(K)[0])
     return jax.jit(jax.vmap(lambda x0: jax.lax.scan(step, x0, None, length=n_steps)[0]))
 
 

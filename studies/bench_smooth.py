@@ -187,23 +187,10 @@ def gradient_step(batch, horizon, repeats):
 
 def _plain_rollout_with_arguments(n_steps):
     """:func:`bench_rollout._plain_rollout`'s loop with the plant's values and K as arguments, not constants."""
+    from .bench_rollout import _plain_step
+
     def run(M, m, l, J, g, K, x0):
-        def f(x):
-            u = jnp.clip(-(K @ x), -U_MAX, U_MAX)
-            s, c = jnp.sin(x[1]), jnp.cos(x[1])
-            ml, Jp, mt = m * l, J + m * l * l, M + m
-            r1 = u + ml * s * x[3] ** 2
-            r2 = ml * g * s
-            det = mt * Jp - (ml * c) ** 2
-            return jnp.stack([x[2], x[3], (Jp * r1 - ml * c * r2) / det, (mt * r2 - ml * c * r1) / det])
-
-        def step(x, _):
-            k1 = f(x)
-            k2 = f(x + 0.5 * DT * k1)
-            k3 = f(x + 0.5 * DT * k2)
-            k4 = f(x + DT * k3)
-            return x + DT / 6 * (k1 + 2 * k2 + 2 * k3 + k4), None
-
+        step = _plain_step(M, m, l, J, g, K)
         return jax.vmap(lambda x: jax.lax.scan(step, x, None, length=n_steps)[0])(x0)
 
     return jax.jit(run)
