@@ -48,6 +48,12 @@ DT = 1e-3
 KINDS = (("hard", None), ("tanh", 1.0), ("softplus", 20.0), ("algebraic", 20.0), ("polynomial", 20.0))
 
 
+#: The timed rows of the gradient part, each also given over the hard forward pass.
+_GRADIENT_ROWS = ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
+                  "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
+                  "tuning_step_previous_defaults")
+
+
 def _median(fn, repeats):
     """Median seconds of ``repeats`` calls after one warm-up call."""
     from .bench_rollout import _median_time
@@ -172,9 +178,7 @@ def gradient_step(batch, horizon, repeats):
         layout.MIN_PER_DEVICE = threshold
     out["tuning_step_speedup"] = out["tuning_step_previous_defaults"]["seconds"] / out["tuning_step"]["seconds"]
     ref = out["hard_forward_final_state"]["seconds"]
-    for key in ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
-                "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
-                "tuning_step_previous_defaults"):
+    for key in _GRADIENT_ROWS:
         out[key]["over_hard_forward"] = out[key]["seconds"] / ref
     out["checkpointed_gradient_floor_over_hard_forward"] = 2.0 * out["smooth_forward_final_state"]["over_hard_forward"]
     g_rev = value_and_grad(params, x0)[1]
@@ -263,9 +267,7 @@ def _print(res):
         g = res["gradient"]
         print(f"\nmain job's loss, batch {g['batch']}, {g['n_steps']} steps (medians, s; ÷ hard forward):")
         print(f"  hard forward, final state   {g['hard_forward_final_state']['seconds']:.4f}")
-        for key in ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
-                    "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
-                    "tuning_step_previous_defaults"):
+        for key in _GRADIENT_ROWS:
             print(f"  {key:<34} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
         print(f"  a checkpointed gradient runs the smooth step twice: floor "
               f"{g['checkpointed_gradient_floor_over_hard_forward']:.2f}× the hard forward pass")

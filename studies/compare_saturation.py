@@ -32,18 +32,18 @@ DEFAULT_STUDIES = ("doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "do
 @contextlib.contextmanager
 def default_kind(kind: str):
     """Every family built inside uses ``kind`` where it would use its default, the softplus clip."""
-    from pendjax.tune import families, hybrid
+    from pendjax.tune import families
 
     original = families._saturation
 
     def replaced(u_max, smooth, sharpness, family_kind="softplus"):
         return original(u_max, smooth, sharpness, kind if family_kind == "softplus" else family_kind)
 
-    families._saturation = hybrid._saturation = replaced
+    families._saturation = replaced  # Family.limit, which every family builds its limit with, calls it
     try:
         yield
     finally:
-        families._saturation = hybrid._saturation = original
+        families._saturation = original
 
 
 def tuned_results(summary, path=()):

@@ -96,6 +96,14 @@ class Family:
     def physical(self, params) -> dict:
         return {}
 
+    def limit(self, smooth: bool):
+        """The actuator limit of a built controller: the ``saturation_kind`` surrogate if ``smooth``, else the hard clip.
+
+        From the family's ``u_max`` (``None``: no limit), ``sharpness`` and
+        ``saturation_kind`` (default ``"softplus"``).
+        """
+        return _saturation(self.u_max, smooth, self.sharpness, getattr(self, "saturation_kind", "softplus"))
+
 
 @dataclasses.dataclass(frozen=True)
 class FunctionFamily(Family):
@@ -193,7 +201,7 @@ class PolePlacementFamily(Family):
         return acker(A, B, self.parametrization.to_poles(params["theta"]))
 
     def build(self, params, smooth):
-        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+        return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
 
     def physical(self, params):
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
@@ -236,7 +244,7 @@ class LQRFamily(Family):
         return lqr(A, B, jnp.diag(jnp.exp(params["log_q"])), jnp.diag(jnp.exp(params["log_r"]))).K
 
     def build(self, params, smooth):
-        return StateFeedback(K=self.gain(params), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+        return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
 
     def physical(self, params):
         return {"Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
@@ -286,7 +294,7 @@ class SlidingModeFamily(Family):
 
     def build(self, params, smooth):
         law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
-                          saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind),
+                          saturation=self.limit(smooth),
                           **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})
         return Sampled(law, self.sampled_period)
 
@@ -335,10 +343,10 @@ class EnergyFamily(Family):
     def build(self, params, smooth):
         pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
                              k_x=self.k_x, k_v=self.k_v, smooth=smooth, sharpness=self.sharpness)
-        stabilizer = self.stabilizer.replace(saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+        stabilizer = self.stabilizer.replace(saturation=self.limit(smooth))
         return EnergySupervisor(model=self.model, stabilizer=stabilizer, pump=pump,
                                 capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+                                sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
 
     def physical(self, params):
         return {"k": float(np.exp(params["log_k"])), "n": float(np.exp(params["log_n"])),

@@ -20,7 +20,7 @@ import numpy as np
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
-from .families import Family, _cartpole, _logit, _saturation, _scalar, check_saturation_kind
+from .families import Family, _cartpole, _logit, _scalar, check_saturation_kind
 
 __all__ = ["SwingUpFamily", "WheelSwingUpFamily"]
 
@@ -134,7 +134,7 @@ class SwingUpFamily(Family):
         return EnergySupervisor(model=self.model, stabilizer=StateFeedback(K=self.gain(params)), pump=pump,
                                 capture_angle=_angle(params["capture"], jnp.pi / 2),
                                 E_coast=params["coast"] * self.mgl, energy_scale=0.05 * self.mgl, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+                                sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
 
     def physical(self, params):
         out = {"capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
@@ -202,7 +202,7 @@ class WheelSwingUpFamily(Family):
     def build(self, params, smooth):
         K_up, K_down = self.gains(params)
         return UpDownSwitch(K_up=K_up, K_down=K_down, model=self.model, smooth=smooth, sharpness=self.sharpness,
-                            switch_angle=_angle(params["switch"], jnp.pi), saturation=_saturation(self.u_max, smooth, self.sharpness, self.saturation_kind))
+                            switch_angle=_angle(params["switch"], jnp.pi), saturation=self.limit(smooth))
 
     def physical(self, params):
         K_up, K_down = self.gains(params)
