@@ -15,6 +15,7 @@ import numpy as np
 
 from .cartpole import CartPole
 from .double_pendulum import DoublePendulumCart
+from .furuta import FurutaPendulum
 from .reaction_wheel import ReactionWheel
 
 __all__ = [
@@ -28,6 +29,7 @@ __all__ = [
     "cartpole_003",
     "reaction_wheel_004",
     "double_pendulum_cart",
+    "qube_servo2",
     "PRESETS",
     "preset",
 ]
@@ -184,17 +186,37 @@ def double_pendulum_cart(links: str = "rods", f1: float = 0.0, f2: float = 0.0) 
     return DoublePendulumCart(M=1.5, m1=0.5, m2=0.75, l1=0.5, l2=0.75, f1=f1, f2=f2, g=9.81, links=links).check()
 
 
+def qube_servo2() -> FurutaPendulum:
+    """The Quanser QUBE-Servo 2 rotary pendulum (no source document; its published parameters).
+
+    Motor ``Rm = 8.4 Ω``, ``kt = 0.042 N m/A``, ``km = 0.042 V s/rad``; arm
+    ``mr = 0.095 kg``, ``Lr = 0.085 m`` (a uniform rod about one end,
+    ``mr Lr²/3``); pendulum ``mp = 0.024 kg``, ``Lp = 0.129 m`` (a uniform
+    rod, ``mp Lp²/12`` about its centre, pivoted at one end); viscous damping
+    ``Dr = Dp = 0.0005 N m s/rad``; ``g = 9.81``. The input is the motor
+    voltage; the rig's amplifier limits it to ±10 V (a controller's
+    saturation, not stored in the plant).
+    """
+    return FurutaPendulum(Rm=8.4, kt=0.042, km=0.042, mr=0.095, Lr=0.085, mp=0.024, Lp=0.129,
+                          Dr=0.0005, Dp=0.0005, g=9.81).check()
+
+
 PRESETS: dict[str, Callable[[], object]] = {
     "000": cartpole_000,
     "002": cartpole_002,
     "003": cartpole_003,
     "004": reaction_wheel_004,
     "double_pendulum": double_pendulum_cart,
+    "qube": qube_servo2,
 }
 
 
 def preset(name: str):
-    """A plant preset by name: a source document's number (``"000"`` ... ``"004"``) or ``"double_pendulum"``."""
+    """A plant preset by name: ``"000"`` ... ``"004"``, ``"double_pendulum"`` or ``"qube"``.
+
+    The numbers are the source documents'; ``"qube"`` is the Quanser
+    QUBE-Servo 2 rotary pendulum (:func:`qube_servo2`).
+    """
     try:
         return PRESETS[name]()
     except KeyError:
