@@ -24,8 +24,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["pytree_dataclass", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen", "is_dynamic",
-           "is_trainable", "partition", "combine", "filter_jit", "tracing"]
+__all__ = ["pytree_dataclass", "static_by_type", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen",
+           "is_dynamic", "is_trainable", "partition", "combine", "filter_jit", "tracing"]
 
 
 def static_field(default: Any = dataclasses.MISSING, **metadata: Any):
@@ -61,17 +61,121 @@ def param(
     )
 
 
-def pytree_dataclass(cls):
+def pytree_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str] = (), infer_static: bool = False):
     """Turn ``cls`` into a frozen dataclass registered as a pytree.
 
     Fields made with :func:`static_field` become pytree metadata (hashable,
     part of the jit cache key); all others are leaves.
+
+    A class that is already a dataclass is registered as it is.
+
+    Parameters
+    ----------
+    cls : type
+        The class (usable as a bare decorator, or with keywords only).
+    static : sequence of str
+        More fields to keep static.
+    data : sequence of str
+        Fields to keep as leaves whatever :func:`static_by_type` would say.
+    infer_static : bool
+        Also keep static every field whose annotation or default is not a
+        number (see :func:`static_by_type`); pendjax's own classes mark each
+        static field and leave this off.
+
+    Raises
+    ------
+    ValueError
+        When ``static`` or ``data`` names a field the class does not have,
+        or a field is named in both.
     """
-    cls = dataclasses.dataclass(frozen=True)(cls)
-    data, meta = [], []
+    if cls is None:
+        return functools.partial(pytree_dataclass, static=static, data=data, infer_static=infer_static)
+    static, data = set(static), set(data)
+    # A dataclass already keeps its own options (and decorating it twice would fail).
+    if "__dataclass_fields__" not in cls.__dict__:
+        cls = dataclasses.dataclass(frozen=True)(cls)
+    fields = dataclasses.fields(cls)
+    names = {f.name for f in fields}
+    for arg, given in (("static", static), ("data", data)):
+        if given - names:
+            raise ValueError(f"{arg}: {cls.__name__} has no field(s) {sorted(given - names)}; its fields are "
+                             f"{sorted(names)}")
+    if static & data:
+        raise ValueError(f"static and data both name {sorted(static & data)}")
+    inferred = set(static_by_type(cls)) if infer_static else set()
+    meta = [f.name for f in fields
+            if f.metadata.get("static") or f.name in static or (f.name in inferred and f.name not in data)]
+    leaves = [f.name for f in fields if f.name not in meta]
+    return jax.tree_util.register_dataclass(cls, data_fields=leaves, meta_fields=meta)
+
+
+#: Annotations (by name, as written) of fields that name or select, never hold numbers.
+_STATIC_NAMES = {"str", "bool", "bytes", "type", "Callable", "callable", "Literal"}
+
+
+def static_by_type(cls) -> list:
+    """The fields of dataclass ``cls`` that are not numbers, by annotation or default: what stays static.
+
+    A field is static when it is annotated ``str``, ``bool``, ``bytes``, a
+    ``Callable``, a ``type``, a ``Literal``, an ``Optional`` of one of these,
+    or a ``tuple`` of ints, strings or bools (indices, names); or, whatever
+    its annotation says, when its default is such a value (a string, a bool,
+    a function, a tuple of ints or strings). Everything else (``float``,
+    ``int``, arrays, ``Any``, nested pytrees, no annotation) is a leaf.
+    """
+    import typing
+
+    try:
+        hints = typing.get_type_hints(cls)
+    except Exception:  # an annotation that names something not importable here: read it as written
+        hints = {}
+    out = []
     for f in dataclasses.fields(cls):
-        (meta if f.metadata.get("static") else data).append(f.name)
-    return jax.tree_util.register_dataclass(cls, data_fields=data, meta_fields=meta)
+        tp = hints.get(f.name, f.type)
+        default = f.default if f.default is not dataclasses.MISSING else None
+        if _static_annotation(tp) or (default is not None and _static_value(default)):
+            out.append(f.name)
+    return out
+
+
+def _static_annotation(tp) -> bool:
+    import collections.abc
+    import types
+    import typing
+
+    if isinstance(tp, str):  # unresolved (from __future__ import annotations): judge the outer name
+        outer = tp.replace(" ", "").split("[", 1)[0].rsplit(".", 1)[-1]
+        if outer == "Optional":
+            return _static_annotation(tp.split("[", 1)[1].rsplit("]", 1)[0])
+        if outer in ("tuple", "Tuple") and "[" in tp:
+            inner = tp.split("[", 1)[1].rsplit("]", 1)[0].replace(" ", "")
+            return all(part in ("int", "str", "bool", "...") for part in inner.split(","))
+        if "|" in tp and "[" not in tp:
+            parts = [part.strip() for part in tp.split("|") if part.strip() != "None"]
+            return bool(parts) and all(_static_annotation(part) for part in parts)
+        return outer in _STATIC_NAMES
+    if tp in (str, bool, bytes, type) or tp is collections.abc.Callable or tp is typing.Callable:
+        return True
+    origin, args = typing.get_origin(tp), typing.get_args(tp)
+    if origin in (collections.abc.Callable, type, typing.Literal):
+        return True
+    if origin in (typing.Union, types.UnionType):
+        rest = [a for a in args if a is not type(None)]
+        return bool(rest) and all(_static_annotation(a) for a in rest)
+    if origin is tuple:
+        return bool(args) and all(a in (int, str, bool, Ellipsis) for a in args)
+    return False
+
+
+def _static_value(value) -> bool:
+    import types
+
+    if isinstance(value, (str, bytes, bool, np.bool_, type)):
+        return True
+    if isinstance(value, tuple):
+        return all(isinstance(v, (int, str, np.integer)) and not isinstance(v, float) for v in value)
+    # Functions only: a callable module (an equinox MLP) holds weights, which are leaves.
+    return isinstance(value, (types.FunctionType, types.BuiltinFunctionType, types.MethodType, functools.partial))
 
 
 def tracing() -> bool:

@@ -12,7 +12,15 @@ tip in m; ``cart``, the cart's position (or ``None``); ``wheel``, the angle
 of a wheel at the tip (or ``None``); ``length``, a typical size for the
 axes; and ``to_scale``. The plants' own conventions: θ = 0 is upright, a
 cart-pole's rod is drawn to twice its centre-of-mass distance, 004's wheel
-pendulum with unit length (its parameters fix only ``m l``).
+pendulum with unit length (its parameters fix only ``m l``). A plant
+without ``sketch`` is drawn generically, not to scale: each of its
+``angle_indices`` a unit link from the end of the previous one, at that
+angle from upright (θ = 0 up, positive clockwise as pendjax's own plants).
+
+A saved trajectory records its plant's class as ``"module:QualName"``;
+:func:`load_trajectory` imports that module to rebuild a plant that is not
+pendjax's own (so the module must be importable where the file is read,
+or the class passed in ``plant_types``).
 """
 
 from __future__ import annotations
@@ -24,11 +32,11 @@ from typing import Optional, Sequence
 
 import numpy as np
 
-from .plants import CartPole, DoublePendulumCart, ReactionWheel
+from .plants import CartPole, DoublePendulumCart, FurutaPendulum, ReactionWheel
 from .plants.base import describe
 from .storage import _atomic_write
 
-__all__ = ["animate", "save_trajectory", "load_trajectory"]
+__all__ = ["animate", "save_trajectory", "load_trajectory", "import_plant_class", "generic_sketch"]
 
 _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
 
@@ -63,8 +71,9 @@ def animate(
     trajectories : sequence of Trajectory
         Single rollouts (no batch axis), drawn in one panel each.
     plants : plant or sequence of plants
-        The plant of each rollout (or one for all); each must have a
-        ``sketch(x)`` method (see the module's description).
+        The plant of each rollout (or one for all), drawn by its
+        ``sketch(x)`` method, or by :func:`generic_sketch` when it has none
+        (see the module's description).
     labels : sequence of str
         Panel titles, one per rollout.
     path : str or Path
@@ -105,9 +114,7 @@ def animate(
     if len(plants) != len(trajectories) or len(labels) != len(trajectories):
         raise ValueError(f"need one plant and one label per trajectory: got {len(trajectories)} trajectories, "
                          f"{len(plants)} plants, {len(labels)} labels")
-    for i, p in enumerate(plants):
-        if not callable(getattr(p, "sketch", None)):
-            raise ValueError(f"plants[{i}]: {type(p).__name__} has no sketch(x) method, so it cannot be drawn")
+    sketches = [_sketcher(p, f"plants[{i}]") for i, p in enumerate(plants)]
     if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
     if not _positive(speed):
@@ -134,13 +141,13 @@ def animate(
     if title:
         fig.suptitle(title, fontsize=10)
     artists = []
-    for k, (ax, (ts, xs, us), plant, label) in enumerate(zip(axes, data, plants, labels)):
+    for k, (ax, (ts, xs, us), plant, sketch, label) in enumerate(zip(axes, data, plants, sketches, labels)):
         colour = _COLOURS[k % len(_COLOURS)]
         ax.set_title(label, fontsize=9)
         ax.set_aspect("equal", adjustable="box")
         ax.tick_params(labelsize=7)
         idx = np.minimum(np.searchsorted(ts - ts[0], frame_times), len(ts) - 1)
-        geoms = [plant.sketch(xs[i]) for i in idx]
+        geoms = [sketch(xs[i]) for i in idx]
         size = float(geoms[0]["length"])
         carts = np.array([g["cart"] for g in geoms]) if geoms[0]["cart"] is not None else None
         if geoms[0]["to_scale"]:
@@ -229,18 +236,102 @@ def _positive(v) -> bool:
         and math.isfinite(float(v)) and float(v) > 0
 
 
+def generic_sketch(plant, name: str = "plant"):
+    """A ``sketch(x)`` for a plant that has none: its angles as a chain of unit links, not to scale.
+
+    Each of ``angle_indices`` (θ = 0 upright) is a link of length 1 from the
+    end of the previous one, from a fixed pivot; other states are not drawn.
+
+    Raises
+    ------
+    ValueError
+        When ``plant`` is not a plant, or has no ``angle_indices``: there is nothing to draw.
+    """
+    if not callable(getattr(plant, "dynamics", None)):
+        raise ValueError(f"{name}: {type(plant).__name__} has no sketch(x) method and is not a plant (it has no "
+                         "dynamics), so it cannot be drawn")
+    angles = describe(plant, name).angle_indices
+    if not angles:
+        raise ValueError(f"{name}: {type(plant).__name__} has no sketch(x) method and no angle_indices, so it "
+                         "cannot be drawn; give it a sketch(x) returning points, cart, wheel, length and to_scale "
+                         "(see pendjax.animation)")
+
+    def sketch(x):
+        x = np.asarray(x, dtype=float)
+        theta = x[list(angles)]
+        steps = np.stack([np.sin(theta), np.cos(theta)], axis=1)
+        points = np.vstack([np.zeros((1, 2)), np.cumsum(steps, axis=0)])
+        return {"points": points, "cart": None, "wheel": None, "length": float(len(angles)), "to_scale": False}
+
+    return sketch
+
+
+def _sketcher(plant, name):
+    sketch = getattr(plant, "sketch", None)
+    return sketch if callable(sketch) else generic_sketch(plant, name)
+
+
 def _plant_record(plant) -> dict:
     import dataclasses
 
     if not dataclasses.is_dataclass(plant) or isinstance(plant, type):
-        raise ValueError(f"plant must be a dataclass plant (its fields are what is saved), got {type(plant).__name__}")
+        raise ValueError(f"plant must be a dataclass plant (its fields are what is saved), got {type(plant).__name__}; "
+                         "make its class one with @pendjax.plant_dataclass")
+    values = {f.name: getattr(plant, f.name) for f in dataclasses.fields(plant)}
     try:
-        fields = {f.name: np.asarray(getattr(plant, f.name)).tolist() for f in dataclasses.fields(plant)}
+        fields = {k: np.asarray(v).tolist() for k, v in values.items()}
         json.dumps(fields)
     except (TypeError, ValueError):
         raise ValueError(f"plant: {type(plant).__name__} has a field that is not a number or array, so it cannot "
                          "be saved") from None
-    return {"type": type(plant).__name__, "fields": fields}
+    cls = type(plant)
+    # JSON has lists only: the tuples (static indices, names) are named so that they come back hashable.
+    return {"type": cls.__name__, "class": f"{cls.__module__}:{cls.__qualname__}", "fields": fields,
+            "tuples": sorted(k for k, v in values.items() if isinstance(v, tuple))}
+
+
+def import_plant_class(spec: str, name: str = "plant type", hint: Optional[str] = None):
+    """The plant class named ``"module:QualName"`` (e.g. ``"user_rig:MotorPendulum"``), imported.
+
+    The class must be a dataclass with a ``dynamics`` method: a file (or a
+    command line) names it, so nothing else is called. ``hint`` ends the
+    error when the module does not import or lacks the class (default: how
+    to make it importable, or to pass the class in ``plant_types``).
+
+    Raises
+    ------
+    ValueError
+        Naming ``name`` and the module when it cannot be imported, has no
+        such class, or the class is not a dataclass plant.
+    """
+    import dataclasses
+    import importlib
+
+    module_name, sep, qualname = spec.partition(":") if isinstance(spec, str) else ("", "", "")
+    if not sep or not module_name or not qualname:
+        raise ValueError(f"{name} must be 'module:Class' (e.g. 'user_rig:MotorPendulum'), got {spec!r}")
+    if hint is None:
+        hint = (f"make {module_name!r} importable (PYTHONPATH) or pass the class itself in plant_types= "
+                "(pendjax animate: --plant-type MODULE:CLASS)")
+    hint = f"; {hint}" if hint else ""
+    if module_name == "__main__" or "<locals>" in qualname:
+        raise ValueError(f"{name} {spec!r} was defined in a script or inside a function, so it cannot be "
+                         "imported; pass the class itself in plant_types=")
+    try:
+        obj = importlib.import_module(module_name)
+    except ImportError as e:
+        raise ValueError(f"{name} {spec!r}: cannot import module {module_name!r} ({e}){hint}") from None
+    for part in qualname.split("."):
+        if not hasattr(obj, part):
+            raise ValueError(f"{name} {spec!r}: module {module_name!r} has no {qualname!r}{hint}")
+        obj = getattr(obj, part)
+    if not (isinstance(obj, type) and dataclasses.is_dataclass(obj) and callable(getattr(obj, "dynamics", None))):
+        raise ValueError(f"{name} {spec!r} is not a plant class (a dataclass with dynamics(x, u, disturbance))")
+    return obj
+
+
+def _as_tuple(value):
+    return tuple(_as_tuple(v) for v in value) if isinstance(value, list) else value
 
 
 def save_trajectory(path, traj, plant, label: str = "") -> Path:
@@ -262,8 +353,28 @@ def save_trajectory(path, traj, plant, label: str = "") -> Path:
 def load_trajectory(path, plant_types=()):
     """Read a file written by :func:`save_trajectory`: ``(trajectory, plant, label)``.
 
-    pendjax's plants are rebuilt by their type name; pass a user's plant
-    classes (dataclasses) in ``plant_types`` to rebuild those too.
+    The plant is rebuilt from its class, recorded as ``"module:QualName"``:
+    a class in ``plant_types`` of that name first, else the recorded
+    module, imported (load only files you trust: their plant's module is
+    imported); files written before the class was recorded name pendjax's
+    plants by their type name. Array fields come back as numpy arrays,
+    tuples as tuples.
+
+    Parameters
+    ----------
+    path : str or Path
+        The ``.npz`` file.
+    plant_types : sequence of type
+        Plant classes (dataclasses) to rebuild by name without importing
+        the recorded module: one defined in a script, or in a module that is
+        not importable here.
+
+    Raises
+    ------
+    ValueError
+        For a missing, truncated or foreign file, and for a plant class that
+        cannot be found: naming the module that does not import, and
+        suggesting ``plant_types``.
     """
     from .sim import Trajectory
 
@@ -277,18 +388,35 @@ def load_trajectory(path, plant_types=()):
         raise ValueError(f"{path}: is a folder, not a trajectory file") from None
     except Exception as e:  # zipfile, truncation, JSON, missing keys: all mean it is not a file we wrote
         raise ValueError(f"{path}: not a pendjax trajectory file, or truncated ({type(e).__name__}: {e})") from None
-    kinds = {cls.__name__: cls for cls in (CartPole, ReactionWheel, DoublePendulumCart, *plant_types)}
+    import dataclasses
+
+    plant_types = tuple(plant_types)
+    for i, cls in enumerate(plant_types):
+        if not (isinstance(cls, type) and dataclasses.is_dataclass(cls)):
+            raise ValueError(f"plant_types[{i}] must be a dataclass plant class, got {cls!r}")
     record = meta.get("plant") if isinstance(meta, dict) else None
     if not isinstance(record, dict) or not isinstance(record.get("fields"), dict):
         raise ValueError(f"{path}: not a pendjax trajectory file (no plant record)")
-    if record.get("type") not in kinds:
-        raise ValueError(f"{path}: unknown plant type {record.get('type')!r}; pass its class in plant_types")
-    import dataclasses
-
-    cls = kinds[record["type"]]
+    given = {**{c.__name__: c for c in plant_types}, **{f"{c.__module__}:{c.__qualname__}": c for c in plant_types}}
+    spec = record.get("class")
+    if spec in given or record.get("type") in given:
+        cls = given.get(spec) or given[record["type"]]
+    elif isinstance(spec, str):
+        try:
+            cls = import_plant_class(spec, "its plant class")
+        except ValueError as e:
+            raise ValueError(f"{path}: {e}") from None
+    else:  # written before the class was recorded: pendjax's own, by name
+        kinds = {cls.__name__: cls for cls in (CartPole, ReactionWheel, DoublePendulumCart, FurutaPendulum)}
+        if record.get("type") not in kinds:
+            raise ValueError(f"{path}: unknown plant type {record.get('type')!r}; pass its class in plant_types")
+        cls = kinds[record["type"]]
     names = {f.name for f in dataclasses.fields(cls)}
+    tuples = set(record.get("tuples", ()))
+    values = {k: _as_tuple(v) if k in tuples else (np.asarray(v) if isinstance(v, list) else v)
+              for k, v in record["fields"].items() if k in names}
     try:
-        plant = cls(**{k: v for k, v in record["fields"].items() if k in names})
+        plant = cls(**values)
     except (TypeError, ValueError) as e:
         raise ValueError(f"{path}: its {record['type']} record does not match the class ({e})") from None
     if ts.ndim != 1 or xs.ndim != 2 or xs.shape[0] != ts.shape[0] or us.shape[0] not in (ts.shape[0] - 1, ts.shape[0]):

@@ -10,6 +10,9 @@
 ``pendjax robust basin|montecarlo|margins|sampling``  robustness at scale, JSON + PNG
 ``pendjax robust|tune ... --distributed``  one run over several processes (docs/distributed.md)
 ``pendjax animate FILE.npz [...] --out X.gif``  saved trajectories side by side as a GIF
+
+Each command ends by naming every file it wrote (found in its output
+folder: new or changed since it started).
 """
 
 from __future__ import annotations
@@ -153,6 +156,33 @@ def _start_distributed(p, args) -> bool:
     return info.process_id == 0
 
 
+def _files(folder) -> dict:
+    """Every file under ``folder`` (relative path -> identity), to tell later which ones a command wrote."""
+    from pathlib import Path
+
+    from .storage import LOCK_NAME
+
+    folder = Path(folder)
+    found = {}
+    if folder.is_dir():
+        for path in folder.rglob("*"):
+            # Temporaries of the atomic writes start with a dot, like the lock: neither is a result.
+            if path.is_file() and not path.name.startswith(".") and path.name != LOCK_NAME:
+                st = path.stat()
+                # Atomic writes replace the file: a new inode, even within the clock's resolution.
+                found[path.relative_to(folder).as_posix()] = (st.st_ino, st.st_mtime_ns, st.st_size)
+    return found
+
+
+def _wrote(folder, before: dict) -> str:
+    """``"wrote DIR/a.json, b.png"``: the files under ``folder`` that are new or changed since ``before``."""
+    after = _files(folder)
+    names = sorted(k for k, v in after.items() if before.get(k) != v)
+    if not names:
+        return f"wrote nothing to {folder}"
+    return f"wrote {folder}/" + ", ".join(names)
+
+
 def _info(args) -> int:
     import jax
 
@@ -284,9 +314,10 @@ def _tune(rest) -> int:
         # into it is refused, and a file or unwritable path is an error now, not after training.
         # With --distributed only process 0 locks and writes; the others compute their part and read the same
         # folder on --resume (a filesystem every process sees).
+        before = _files(out)
         with run_lock(out, "--resume" if args.resume else "--out") if primary else contextlib.nullcontext():
             if args.diagnose:
-                return _diagnose(config, out, 8 if args.draws is None else args.draws, horizons, sharpness)
+                return _diagnose(config, out, 8 if args.draws is None else args.draws, horizons, sharpness, before)
             result = tune(config, out=out, resume=bool(args.resume), progress=not args.no_progress)
             if not primary:
                 return 0
@@ -295,7 +326,7 @@ def _tune(rest) -> int:
         print(f"pendjax tune: {e}", file=sys.stderr)
         return 2
     print(report["text"])
-    print(f"wrote {out}/summary.json, table.md, loss.png, trajectories.png")
+    print(_wrote(out, before))
     return 0
 
 
@@ -314,7 +345,7 @@ def _floats(text, flag):
     return values
 
 
-def _diagnose(config, out, draws, horizons=None, sharpness=None) -> int:
+def _diagnose(config, out, draws, horizons=None, sharpness=None, before=None) -> int:
     from . import plots, storage
     from .tune import diagnose
 
@@ -325,7 +356,7 @@ def _diagnose(config, out, draws, horizons=None, sharpness=None) -> int:
     storage.save_text(out / "diagnosis.md", d.text())
     storage.save_figure(plots.plot_diagnosis(d, title=f"gradient health: {problem.describe()}"), out / "diagnosis.png")
     print(d.text())
-    print(f"wrote {out}/diagnosis.json, diagnosis.md, diagnosis.png")
+    print(_wrote(out, {} if before is None else before))
     return 0
 
 
@@ -385,14 +416,17 @@ def _robust(rest) -> int:
                 with tempfile.TemporaryDirectory() as scratch, contextlib.redirect_stdout(None):
                     robustness.main(["--out", scratch] + extra)
                 return 0
+            before = _files(out)
             with storage.run_lock(out, "--out"):
                 robustness.main(["--out", str(out)] + extra)
+            print(_wrote(out, before))
             return 0
         kw = dict(duration=duration, chunk_size=16_384 if args.chunk_size is None else args.chunk_size,
                   shard=bool(args.shard), progress=True)
         plant = cartpole_000()
         # Checked (and held) before the rollouts, not found bad after them; with --distributed by process 0,
         # the one that writes.
+        before = _files(out)
         with storage.run_lock(out, "--out") if primary else contextlib.nullcontext():
             ctrl = presets.pole_placement_000(pole) if args.what != "sampling" else None
             if args.what == "basin":
@@ -404,6 +438,8 @@ def _robust(rest) -> int:
     except ValueError as e:
         print(f"pendjax robust: {e}", file=sys.stderr)
         return 2
+    if primary:
+        print(_wrote(out, before))
     return 0
 
 
@@ -418,7 +454,7 @@ def _robust_basin(args, out, plant, ctrl, pole, kw, primary=True):
                                            "area_fraction": res.area_fraction, "area": res.area, "pole": pole,
                                            "metadata": storage.run_metadata()})
     storage.save_figure(plots.plot_basin(res, title=f"000, poles at {pole:g}, |F| ≤ 0.45 N"), out / "basin.png")
-    print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s; wrote {out}")
+    print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s")
 
 
 def _robust_montecarlo(args, out, plant, ctrl, pole, kw, primary=True):
@@ -435,12 +471,12 @@ def _robust_montecarlo(args, out, plant, ctrl, pole, kw, primary=True):
     if not primary:
         return
     storage.save_json(out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
-    storage.save_figure(plots.plot_outcome_histogram(mc.outcome.itae, mc.outcome.success,
+    storage.save_figure(plots.plot_outcome_histogram(mc.outcome.angle_itae, mc.outcome.success,
                                                      title=f"000 poles at {pole:g}, θ0 = {theta0:g}°, "
                                                            f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
                         out / "montecarlo.png")
     print(f"Monte Carlo over {n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
-          f"ITAE quantiles {mc.itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}; wrote {out}")
+          f"angle ITAE quantiles {mc.angle_itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}")
 
 
 def _robust_sampling(out, duration, primary=True):
@@ -480,15 +516,20 @@ def _animate(rest) -> int:
     p.add_argument("--duration", type=_positive_float, help="simulated seconds to show (default: the longest)")
     p.add_argument("--title", default=None)
     p.add_argument("--input-label", default="u", help="name and unit of the input, e.g. 'F [N]'")
+    p.add_argument("--plant-type", action="append", default=[], metavar="MODULE:CLASS",
+                   help="a plant class to rebuild the files' plants with (repeatable), e.g. user_rig:MotorPendulum; "
+                        "needed only when the module a file records is not importable as it is named")
     args = p.parse_args(rest)
-    from .animation import animate, load_trajectory
+    from .animation import animate, import_plant_class, load_trajectory
     from .storage import writable_folder
 
     if args.out.suffix.lower() != ".gif":
         p.error(f"--out must end in .gif, got {str(args.out)!r}")
     try:
         writable_folder(args.out.parent, "--out")  # before the files are read and the frames drawn
-        loaded = [load_trajectory(f) for f in args.files]
+        types = [import_plant_class(spec, "--plant-type", hint="make the module importable (PYTHONPATH, or run "
+                                    "python -m pendjax.cli from its folder)") for spec in args.plant_type]
+        loaded = [load_trajectory(f, plant_types=types) for f in args.files]
         labels = [label or f.stem for (_, _, label), f in zip(loaded, args.files)]
         path = animate([t for t, _, _ in loaded], [pl for _, pl, _ in loaded], labels, args.out, fps=args.fps,
                        speed=args.speed, duration=args.duration, title=args.title, input_label=args.input_label)

@@ -128,7 +128,7 @@ PROBES = [
     raises("margin/controller-axis-1", lambda: margin(controller_axis=1), V, r"controller_axis must be None or 0"),
     raises("margin/mismatched-batches", lambda: robust.disturbance_margin(
         plant(), jax.tree.map(lambda a: jnp.stack([a] * 2), ctrl()), jnp.zeros((3, 4)), controller_axis=0, x0_axis=0,
-        high=1.0, **KW), V, r"the batched arguments must share one batch size, got 2 \(controller\), 3 \(x0\)"),
+        high=1.0, **KW), V, r"the batched arguments must share one batch size, got 2 \(controller\.K\), 3 \(x0\)"),
     raises("initial-margin/zero-direction", lambda: robust.initial_margin(plant(), ctrl(), direction=[0, 0, 0, 0],
                                                                           **KW), V,
            r"direction must be 4 finite numbers, not all zero"),

@@ -13,20 +13,134 @@ Python boundary), ``energy(x)``, ``elementwise``, ``sketch(x)`` (drawing),
 numpy; the simulator reads it to warn about unstable step sizes, and
 linearises by ``jax.jacfwd`` without it).
 Nothing needs to subclass :class:`Plant`; :func:`describe` reads the
-protocol of any object and says clearly what is missing.
+protocol of any object and says clearly what is missing, and warns once
+per class when a plant is not a pytree of its parameters.
+:func:`plant_dataclass` makes a user's plain class one in a line.
 """
 
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, ClassVar, NamedTuple
+import warnings
+import weakref
+from typing import Any, ClassVar, NamedTuple, Sequence
 
 import jax
 import jax.numpy as jnp
 
-from .._pytree import check_fields
+from .._pytree import check_fields, is_dynamic, pytree_dataclass
 
-__all__ = ["Plant", "PlantInfo", "describe"]
+__all__ = ["Plant", "PlantInfo", "describe", "plant_dataclass", "NotAPytreeWarning"]
+
+#: Protocol attributes that are structure, never parameters: static in :func:`plant_dataclass` whatever the
+#: annotation (an ``int`` state_dim traced by ``jit`` would no longer be an ``int``).
+PROTOCOL_STATIC = ("state_dim", "input_dim", "angle_indices", "rate_indices", "state_names", "input_names",
+                   "output_names", "elementwise", "input_label")
+
+
+class NotAPytreeWarning(UserWarning):
+    """A plant is not a JAX pytree of its parameters: they cannot be sampled, differentiated or batched."""
+
+
+def plant_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str] = ()):
+    """Make a plain plant class a frozen dataclass registered as a JAX pytree, in one line.
+
+    Its annotated fields become dataclass fields: numbers (``float``,
+    ``int``, arrays, ``Any``, nested pytrees, unannotated) are pytree leaves,
+    so ``jit``, ``vmap`` and ``grad`` see them and pendjax can sample,
+    differentiate and batch them; strings, bools, functions, types and
+    tuples of ints or strings (by annotation or by default) are static, as
+    are the protocol attributes (``state_dim``, ``input_dim``,
+    ``angle_indices``, ...) when they are fields. Class attributes without
+    an annotation, and ``ClassVar`` ones, stay class attributes. A class
+    that is already a dataclass keeps its options (frozen or not). A
+    ``replace(**changes)`` method is added if the class has none.
+
+    Parameters
+    ----------
+    cls : type
+        The plant class (use as ``@plant_dataclass`` or ``@plant_dataclass(static=...)``).
+    static : sequence of str
+        More fields to keep static.
+    data : sequence of str
+        Fields to keep as leaves although their annotation or default looks
+        static (a tuple of integer parameters, say).
+
+    Returns
+    -------
+    type
+        The class, now a frozen dataclass and a registered pytree.
+
+    Raises
+    ------
+    ValueError
+        When ``static`` or ``data`` names a field the class does not have.
+
+    Examples
+    --------
+    >>> @plant_dataclass
+    ... class Rod:
+    ...     g: float = 9.81
+    ...     l: float = 0.5
+    ...     state_dim = 2
+    ...     input_dim = 1
+    ...     angle_indices = (0,)
+    ...     def dynamics(self, x, u, disturbance=0.0):
+    ...         return jnp.stack([x[1], self.g / self.l * jnp.sin(x[0]) + u[0] + disturbance])
+    >>> jax.tree.leaves(Rod())
+    [9.81, 0.5]
+    """
+    if cls is None:
+        return lambda c: plant_dataclass(c, static=static, data=data)
+    if not isinstance(cls, type):
+        raise ValueError(f"plant_dataclass decorates a class, got {type(cls).__name__} {cls!r}")
+    if "__dataclass_fields__" not in cls.__dict__:
+        cls = dataclasses.dataclass(frozen=True)(cls)
+    fields = {f.name for f in dataclasses.fields(cls)}
+    protocol = tuple(n for n in PROTOCOL_STATIC if n in fields and n not in data and n not in static)
+    cls = pytree_dataclass(cls, static=tuple(static) + protocol, data=data, infer_static=True)
+    if not callable(getattr(cls, "replace", None)):
+        def replace(self, **changes):
+            """A copy with some fields changed (``dataclasses.replace``)."""
+            return dataclasses.replace(self, **changes)
+
+        replace.__qualname__ = f"{cls.__qualname__}.replace"
+        cls.replace = replace
+    return cls
+
+
+#: Plant classes :func:`describe` has looked at for being a pytree (it warns once per class, not per call).
+_PYTREE_CHECKED: "weakref.WeakSet[type]" = weakref.WeakSet()
+
+
+def _has_parameters(plant) -> bool:
+    """Whether the plant holds values of its own (fields, instance attributes): a plant with none has nothing to
+    sample or differentiate, and a pytree without leaves is then right."""
+    if dataclasses.is_dataclass(plant):
+        return bool(dataclasses.fields(plant))
+    return bool(getattr(plant, "__dict__", None)) or bool(getattr(type(plant), "__slots__", ()))
+
+
+def _warn_if_not_a_pytree(plant, name: str) -> None:
+    cls = type(plant)
+    if cls in _PYTREE_CHECKED:
+        return
+    _PYTREE_CHECKED.add(cls)
+    leaves = jax.tree.leaves(plant)
+    if len(leaves) == 1 and leaves[0] is plant:
+        what = "is not a registered JAX pytree, so JAX sees it as one opaque constant"
+    elif not any(is_dynamic(leaf) for leaf in leaves) and _has_parameters(plant):
+        what = "is a JAX pytree without a numeric leaf: all its parameters are static"
+    else:
+        return
+    warnings.warn(
+        f"{name}: {cls.__module__}.{cls.__qualname__} {what}. Simulating this one plant works, "
+        "but these do not: sampling its parameters (Problem(plants=...), RelativeSpread, robust.monte_carlo), "
+        "gradients with respect to its parameters, and batches of plants in simulate_batch(plant_axis=...). "
+        "Make its parameters leaves with the class decorator @pendjax.plant_dataclass (annotated numeric "
+        "fields become leaves), or register it yourself (jax.tree_util.register_dataclass). "
+        "(Warned once per class.)",
+        NotAPytreeWarning, stacklevel=3)
 
 
 class PlantInfo(NamedTuple):
@@ -45,6 +159,12 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
 
     ``rate_indices`` default to ``angle + n/2`` (states are positions then
     velocities); a plant that orders its states otherwise sets them.
+
+    Warns
+    -----
+    NotAPytreeWarning
+        Once per class, when the plant is not a pytree with numeric leaves
+        (see :func:`plant_dataclass`).
     """
     kind = type(plant).__name__
     if not callable(getattr(plant, "dynamics", None)):
@@ -63,6 +183,7 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
     if len(rates) != len(angles) or any(not 0 <= i < n for i in angles + rates):
         raise ValueError(f"{name} ({kind}): angle_indices {angles} and rate_indices {rates} must be "
                          f"as many and within the {n} states")
+    _warn_if_not_a_pytree(plant, name)
     return PlantInfo(n, m, angles, rates, bool(getattr(type(plant), "elementwise", False)), kind)
 
 

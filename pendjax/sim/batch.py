@@ -45,21 +45,56 @@ def batch_parts(args, axes):
 
 
 def batch_size(parts, axes) -> int:
-    """The common batch size ``B`` of the batched leaves; a clear error if they disagree."""
-    sizes = {}
-    for name, axis, (leaves, _, flags) in zip(_NAMES, axes, parts):
-        for leaf, f in zip(leaves, flags):
+    """The common batch size ``B`` of the batched leaves; a clear error, naming the leaf, if they disagree."""
+    sizes, short = {}, []
+    for name, axis, (leaves, treedef, flags) in zip(_NAMES, axes, parts):
+        for i, (leaf, f) in enumerate(zip(leaves, flags)):
             if f:
                 shape = np.shape(leaf)
                 if len(shape) <= axis:
-                    raise ValueError(f"{name} is batched along axis {axis} but has a leaf of shape {shape}")
-                sizes.setdefault(int(shape[axis]), name)
+                    short.append((name, axis, treedef, leaves, i, shape))
+                else:
+                    sizes.setdefault(int(shape[axis]), _leaf_name(name, treedef, leaves, i))
+    if short:
+        name, axis, treedef, leaves, i, shape = short[0]
+        expected = (f"; expected an axis {axis} of length {next(iter(sizes))} (the batch size, from "
+                    f"{next(iter(sizes.values()))})" if len(sizes) == 1 else "")
+        raise ValueError(f"{name} is batched along axis {axis} but its leaf {_leaf_name(name, treedef, leaves, i)} "
+                         f"has shape {shape}{expected}; give every array leaf of a batched {name} the batch axis, "
+                         f"or pass {name}_axis=None to share it")
     if not sizes:
-        raise ValueError("simulate_batch: no batched leaf: the batched arguments hold no arrays to batch over")
+        raise ValueError("simulate_batch: no batched leaf: the batched arguments hold no arrays to batch over"
+                         + _opaque_hint(parts, axes))
     if len(sizes) > 1:
         raise ValueError("the batched arguments must share one batch size, got "
-                         + ", ".join(f"{b} ({name})" for b, name in sorted(sizes.items())))
+                         + ", ".join(f"{b} ({leaf})" for b, leaf in sorted(sizes.items())))
     return next(iter(sizes))
+
+
+def _leaf_name(name, treedef, leaves, i) -> str:
+    """Leaf ``i`` of an argument by its pytree path, e.g. ``controller.K`` (only on the error path: it rebuilds the
+    tree)."""
+    try:
+        paths = [p for p, _ in jax.tree_util.tree_flatten_with_path(treedef.unflatten(leaves))[0]]
+        return name + jax.tree_util.keystr(paths[i])
+    except Exception:  # a node type that cannot be rebuilt from these leaves: its position still tells which
+        return f"{name} (leaf {i})"
+
+
+def _opaque_hint(parts, axes) -> str:
+    """Why a batched argument has nothing to batch: a class that is not a pytree is one opaque leaf."""
+    for name, axis, (leaves, treedef, _) in zip(_NAMES, axes, parts):
+        if axis is not None and treedef.num_leaves == 1 and treedef.num_nodes == 1 and not is_dynamic(leaves[0]):
+            cls = type(leaves[0])
+            return (f": {name} ({cls.__module__}.{cls.__qualname__}) is not a registered JAX pytree, so JAX sees "
+                    f"one opaque object, not its parameters. Make the class a pytree (the class decorator "
+                    f"@pendjax.plant_dataclass, or jax.tree_util.register_dataclass) to batch over {name}s, "
+                    f"or pass {name}_axis=None")
+    for name, axis, (leaves, _, _) in zip(_NAMES, axes, parts):
+        if axis is not None and _SCALARS_SHARED[_NAMES.index(name)] and any(is_dynamic(leaf) for leaf in leaves):
+            return (f": every numeric leaf of {name} is a scalar, shared by the batch (batch a parameter by giving "
+                    f"it an array, e.g. {name}.replace(m=masses))")
+    return ""
 
 
 def check_axes(axes, allowed=None):
