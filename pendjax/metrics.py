@@ -13,7 +13,11 @@ from typing import Optional
 import jax.numpy as jnp
 
 __all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at_end", "wrap_angle",
-           "angle_error", "Upright"]
+           "angle_error", "Upright", "ANGLE_TOL"]
+
+#: The angle tolerance of "upright" that every layer shares (tuning, the robustness layer, the reports): 2°, in rad.
+#: One number, so that a success rate means the same thing wherever it is printed.
+ANGLE_TOL = math.radians(2.0)
 
 
 def wrap_angle(theta):
@@ -60,7 +64,7 @@ def settling_time(ts, e, band):
     return jnp.where(last_outside == T1 - 1, jnp.inf, t)
 
 
-def upright_at_end(xs, angle_index, velocity_index, angle_tol=0.05, rate_tol=0.5, window=100):
+def upright_at_end(xs, angle_index, velocity_index, angle_tol=ANGLE_TOL, rate_tol=0.5, window=100):
     """True where the pendulum stayed near upright over the last ``window`` samples.
 
     ``|wrap(θ)| < angle_tol`` rad and ``|θ̇| < rate_tol`` rad/s throughout the
@@ -91,6 +95,10 @@ class Upright:
     (:func:`pendjax.plants.describe`): the pendulum of a cart-pole, both
     links of a double pendulum, the pendulum but not the wheel of 004.
 
+    The defaults are the criterion of every layer (:func:`pendjax.tune.tune`,
+    :mod:`pendjax.robust`, the reports): 2° (:data:`ANGLE_TOL`), 0.5 rad/s,
+    over the last 0.5 s.
+
     Parameters
     ----------
     angle_tol : float
@@ -108,7 +116,7 @@ class Upright:
         (a finite rail); m.
     """
 
-    angle_tol: float = 0.05
+    angle_tol: float = ANGLE_TOL
     rate_tol: float = 0.5
     window: float = 0.5
     angles: Optional[tuple] = None

@@ -40,7 +40,7 @@ class Outcome(NamedTuple):
     """Per-rollout summary, each of shape (B,)."""
 
     success: jax.Array
-    itae: jax.Array
+    angle_itae: jax.Array
     final_state: jax.Array
 
 
@@ -53,7 +53,7 @@ def _summarise(traj, plant, criterion: metrics.Upright) -> Outcome:
 
 def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
                    disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
-                   shard=None, angle_tol=0.05, rate_tol=0.5, window_s=0.5, success=None, record_every=10,
+                   shard=None, angle_tol=metrics.ANGLE_TOL, rate_tol=0.5, window_s=0.5, success=None, record_every=10,
                    progress=False, dtype=None) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
@@ -81,7 +81,7 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     Returns
     -------
     Outcome
-        ``success`` (B,) bool, ``itae`` (B,) of the wrapped angle error, ``final_state`` (B, n).
+        ``success`` (B,) bool, ``angle_itae`` (B,) the ITAE of the wrapped angle error (not a tuning objective: see :class:`~pendjax.tune.Objective`), ``final_state`` (B, n).
     """
     from .sim.batch import check_axes, check_batch
 
@@ -149,11 +149,11 @@ class MonteCarloResult:
     parameters: dict
     outcome: Outcome
     success_rate: float
-    itae_quantiles: dict
+    angle_itae_quantiles: dict
     worst: list
 
     def summary(self) -> dict:
-        return {"success_rate": self.success_rate, "itae_quantiles": self.itae_quantiles, "worst": self.worst,
+        return {"success_rate": self.success_rate, "angle_itae_quantiles": self.angle_itae_quantiles, "worst": self.worst,
                 "n": int(self.outcome.success.shape[0])}
 
 
@@ -227,10 +227,10 @@ def monte_carlo(plant, controller, x0, *, spreads: dict, n: int = 1000, key=None
     plants = plant.replace(**params)
     _check_draws(plants, spreads, distribution, relative, n)
     out = evaluate_batch(plants, controller, jnp.asarray(as_state(x0)), plant_axis=0, **evaluate_kw)
-    order = np.lexsort((-np.nan_to_num(out.itae, nan=np.inf), out.success))  # failures first, then worst ITAE
-    worst = [{"index": int(i), "success": bool(out.success[i]), "itae": float(out.itae[i]),
+    order = np.lexsort((-np.nan_to_num(out.angle_itae, nan=np.inf), out.success))  # failures first, then worst ITAE
+    worst = [{"index": int(i), "success": bool(out.success[i]), "angle_itae": float(out.angle_itae[i]),
               **{k: float(np.asarray(v)[i]) for k, v in params.items()}} for i in order[:worst_k]]
-    finite = out.itae[np.isfinite(out.itae)]
+    finite = out.angle_itae[np.isfinite(out.angle_itae)]
     q = {f"q{int(p)}": float(np.quantile(finite, p / 100)) for p in (5, 50, 95)} if finite.size else {}
     return MonteCarloResult({k: np.asarray(v) for k, v in params.items()}, out, float(np.mean(out.success)), q, worst)
 
@@ -491,5 +491,5 @@ def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x
     for T0 in periods:
         out = evaluate_batch(plant, make_controller(float(T0)), jnp.atleast_2d(jnp.asarray(x0)), x0_axis=0,
                              **evaluate_kw)
-        result[float(T0)] = {"success_rate": float(np.mean(out.success)), "itae": float(np.mean(out.itae))}
+        result[float(T0)] = {"success_rate": float(np.mean(out.success)), "angle_itae": float(np.mean(out.angle_itae))}
     return result

@@ -25,6 +25,7 @@ STUDIES = {
                  "swing-up and catch tuned: the 000 rod (gradient health, remedies vs zeroth order), 003, 004"),
     "robustness": ("pendjax.studies.robustness",
                    "000 push margins, a 004-style robustness table and a basin map, by vectorised bisection"),
+    "zoo": ("pendjax.studies.zoo", "plant zoo: the default LQR and pole tuning on every shipped plant and users' (--with)"),
 }
 
 

@@ -48,10 +48,10 @@ def main(argv):
     leaves = lambda tree: [np.asarray(v).tolist() for v in jax.tree.leaves(tree)]  # noqa: E731
     result = {
         "process_count": jax.process_count(),
-        "mc": {"success": mc.outcome.success.tolist(), "itae": mc.outcome.itae.tolist(),
+        "mc": {"success": mc.outcome.success.tolist(), "itae": mc.outcome.angle_itae.tolist(),
                "final_state": mc.outcome.final_state.tolist(), "success_rate": mc.success_rate},
         "basin": bas.success.tolist(),
-        "user": {"success": user.success.tolist(), "itae": user.itae.tolist()},
+        "user": {"success": user.success.tolist(), "itae": user.angle_itae.tolist()},
         "loss": float(loss), "grad": leaves(grad),
         "tuned": leaves(res.params), "history": [[h["loss"], h["grad_norm"]] for h in res.history],
         "test": res.test["objective_hard"],

@@ -31,7 +31,7 @@ def test_vmapped_monte_carlo_equals_a_python_loop_over_the_same_draws():
         traj = pj.simulate(p, CTRL, x0, duration=2.0, save_every=10)
         assert _upright_numpy(traj.xs, 1, 3, 50) == bool(mc.outcome.success[i])
         np.testing.assert_allclose(mc.outcome.final_state[i], traj.final_state, rtol=1e-9, atol=1e-11)
-    assert mc.worst[0]["success"] is False and set(mc.worst[0]) >= {"m", "l", "itae"}
+    assert mc.worst[0]["success"] is False and set(mc.worst[0]) >= {"m", "l", "angle_itae"}
 
 
 def test_monte_carlo_bad_spreads():
@@ -62,11 +62,12 @@ def test_basin_of_the_000_design_agrees_with_scipy_at_sampled_points():
 
 
 def _upright_numpy(xs, ia, ir, window):
-    """The success rule, written out independently: finite, and |wrap θ| < 0.05, |θ̇| < 0.5 over the last samples."""
+    """The success rule, written out independently: finite, and |wrap θ| < 2°, |θ̇| < 0.5 over the last samples."""
     xs = np.asarray(xs)
     tail = xs[-window:]
     wrapped = (tail[:, ia] + np.pi) % (2 * np.pi) - np.pi
-    return bool(np.all(np.isfinite(xs)) and np.all(np.abs(wrapped) < 0.05) and np.all(np.abs(tail[:, ir]) < 0.5))
+    return bool(np.all(np.isfinite(xs)) and np.all(np.abs(wrapped) < np.deg2rad(2.0))
+                and np.all(np.abs(tail[:, ir]) < 0.5))
 
 
 def test_disturbance_margins_are_bracketed_by_separate_rollouts():

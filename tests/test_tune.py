@@ -80,7 +80,9 @@ def test_non_finite_steps_are_rejected_and_counted_whatever_the_cause():
     poisoned = {s + 1 for s in range(SMALL["steps"]) if not np.all(np.isfinite(np.asarray(problem.train_batch(s)[0])))}
     assert 1 <= len(poisoned) < SMALL["steps"]
     seen = []
-    result = tune(problem, steps=SMALL["steps"], eval_every=6, progress=False,
+    # keep="last" and no step control: nothing is validated (the poisoned sampler would poison that draw too,
+    # and a broken validation draw is an error before the first step) and no other rule rejects steps.
+    result = tune(problem, steps=SMALL["steps"], eval_every=6, progress=False, keep="last", step_control=None,
                   callback=lambda info: seen.append((info.step, info.accepted, jax.tree.map(np.asarray, info.params))))
     assert result.n_rejected == len(poisoned)
     assert {h["step"] for h in result.history if not h["accepted"]} == poisoned

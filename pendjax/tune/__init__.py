@@ -10,6 +10,7 @@ CLI) is a thin adapter that builds a Problem.
 from .config import ConfigError, TuneConfig, load_config, resolve_factory
 from .engine import (CheckpointError, Schedule, StepInfo, TuneResult, default_optimizer, step_gradient, tune,
                      with_sharpness)
+from .step_control import StepControl
 from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
 from .diagnose import Diagnosis, diagnose
 from .families import (
@@ -23,7 +24,7 @@ from .search import SearchResult, perturb, search
 
 __all__ = [
     "Problem", "Box", "RelativeSpread", "Design", "evaluate", "search", "perturb", "SearchResult", "tune", "TuneResult", "StepInfo",
-    "default_optimizer", "CheckpointError", "Schedule", "with_sharpness", "step_gradient",
+    "default_optimizer", "CheckpointError", "Schedule", "StepControl", "with_sharpness", "step_gradient",
     "diagnose", "Diagnosis", "Analytic", "RobustAggregate", "AntitheticSmoothing", "BatchLoss", "SwingUpFamily", "WheelSwingUpFamily", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
     "Objective", "FunctionObjective", "as_objective", "aggregate",
     "Family", "FunctionFamily", "as_family", "FAMILIES", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",

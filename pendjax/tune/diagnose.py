@@ -12,7 +12,10 @@
   per-trajectory gradients (a few chaotic rollouts can dominate a step);
 * degenerate directions: parameters that always get the same gradient
   (equal poles of a symmetric start) and dead ones that get none;
-* the smooth–hard gap of the objective against the surrogate sharpness.
+* the smooth–hard gap of the objective against the surrogate sharpness;
+* descent itself: the optimiser's first steps, taken as a run would take
+  them, on the smooth and on the hard loss, and at smaller step sizes when
+  its own climbs (an accurate gradient with too long a step still climbs).
 
 The verdicts name what to do about each finding (a horizon curriculum, a
 sharpness homotopy, robust aggregation, a larger batch, another start or
@@ -59,6 +62,7 @@ class Diagnosis:
     equal_pairs: list
     dead: list
     verdicts: list
+    descent: list = dataclasses.field(default_factory=list)
 
     def to_dict(self) -> dict:
         d = dataclasses.asdict(self)
@@ -71,6 +75,10 @@ class Diagnosis:
         lines += ["", "| horizon [s] | gradient norm | SNR | finite-difference error |", "|---|---|---|---|"]
         lines += [f"| {h['horizon']:g} | {h['grad_norm']:.3g} | {h['snr']:.2f} | {h['fd_error']:.2g} |"
                   for h in self.horizons]
+        if self.descent:
+            lines += ["", "| step scale | steps | smooth loss: start → end | hard loss: start → end |", "|---|---|---|---|"]
+            lines += [f"| ×{r['scale']:g} | {r['steps']} | {r['smooth'][0]:.4g} → {r['smooth'][-1]:.4g} | "
+                      f"{r['hard'][0]:.4g} → {r['hard'][-1]:.4g} |" for r in self.descent]
         if self.sharpness:
             lines += ["", "| sharpness | smooth loss | smooth − hard gap |", "|---|---|---|"]
             lines += [f"| {s['sharpness']:g} | {s['loss']:.4g} | {s['gap']:.3g} |" for s in self.sharpness]
@@ -124,6 +132,8 @@ def diagnose(
     fd_directions: int = 6,
     max_coordinates: int = 16,
     seed: int = 0,
+    optimizer=None,
+    descent_steps: int = 10,
 ) -> Diagnosis:
     """Measure the gradient of ``problem``'s smooth loss at ``params`` (default: ``problem.start``).
 
@@ -147,6 +157,16 @@ def diagnose(
         has more than ``max_coordinates`` parameters (else every coordinate).
     seed : int
         Key of the random directions.
+    optimizer : optax.GradientTransformation, optional
+        The optimiser whose first steps are tried (default: what :func:`tune`
+        uses, :func:`~pendjax.tune.default_optimizer` for 150 steps). It
+        runs on the flattened trainable parameters.
+    descent_steps : int
+        Its first steps, taken as :func:`tune` takes them (the training draw
+        of each step), without step control; the smooth and the hard loss
+        are measured on the first draw before and after each. When they
+        climb, the same steps are tried at ×¼ and ×1/16 of the step size.
+        0 skips this.
 
     Returns
     -------
@@ -157,6 +177,12 @@ def diagnose(
     if isinstance(draws, (bool, np.bool_)) or not isinstance(draws, (int, np.integer)) or draws < 2:
         raise ValueError(f"draws must be an integer >= 2 (a noise estimate needs two), got {draws!r}")
     draws = int(draws)
+    if isinstance(descent_steps, (bool, np.bool_)) or not isinstance(descent_steps, (int, np.integer)) or \
+            descent_steps < 0:
+        raise ValueError(f"descent_steps must be a non-negative integer, got {descent_steps!r}")
+    if optimizer is not None and not (callable(getattr(optimizer, "init", None))
+                                      and callable(getattr(optimizer, "update", None))):
+        raise ValueError(f"optimizer must be an optax GradientTransformation, got {type(optimizer).__name__}")
     params = problem.start if params is None else params
     trainable, static = partition(params, is_trainable)
     flat, unravel = ravel_pytree(trainable)
@@ -268,13 +294,54 @@ def diagnose(
             if np.max(np.abs(G[:, i] - G[:, j])) <= 1e-6 * max(colnorm[i], colnorm[j]) / np.sqrt(draws):
                 equal_pairs.append((i, j))
 
+    descent = _descent(problem, flat, unravel, static, f_full, g_full, batches[0],
+                       optimizer, int(descent_steps)) if descent_steps else []
+
     diag = Diagnosis(names=names, gradient=grad0, finite_difference=fd, fd_mode=fd_mode, fd_error=fd_error,
                      fd_settled=fd_settled, draws=G,
                      snr=snr, snr_per_parameter=snr_per, horizons=horizon_rows, useful_horizon=useful_horizon,
                      sharpness=sharp_rows, top_share=top_share, top_count=top_count, batch_size=int(len(norms)),
-                     equal_pairs=equal_pairs, dead=dead, verdicts=[])
+                     equal_pairs=equal_pairs, dead=dead, verdicts=[], descent=descent)
     diag.verdicts = _verdicts(diag, problem)
     return diag
+
+
+def _descent(problem, flat, unravel, static, f, g, first, optimizer, n_steps) -> list:
+    """The optimiser's first ``n_steps`` steps at step scale 1, and at ¼ and 1/16 when scale 1 climbs.
+
+    Each row: ``scale``, ``steps``, and the smooth and hard losses on the
+    first draw at the start and after every step (``smooth``, ``hard``).
+    """
+    import optax
+
+    from .engine import default_optimizer
+
+    opt = optimizer if optimizer is not None else default_optimizer(150)
+
+    def hard(v):
+        return problem.score(problem.family.build(combine(unravel(v), static), False), *first)["objective_hard"]
+
+    smooth0, hard0 = float(f(flat, *first)), hard(flat)
+    rows = []
+    for scale in (1.0, 0.25, 0.0625):
+        v, state = flat, opt.init(flat)
+        smooth, hards = [smooth0], [hard0]
+        for step in range(n_steps):
+            grad = g(v, *problem.train_batch(step))
+            updates, state = opt.update(grad, state, v)
+            v = optax.apply_updates(v, scale * updates)
+            smooth.append(float(f(v, *first)))
+            hards.append(hard(v))
+        rows.append({"scale": scale, "steps": n_steps, "smooth": smooth, "hard": hards,
+                     "default_optimizer": optimizer is None})
+        if not _climbs(rows[-1]):
+            break
+    return rows
+
+
+def _climbs(row) -> bool:
+    """The smooth or the hard loss ends higher than it started (or not finite)."""
+    return any(not (np.isfinite(v[-1]) and v[-1] <= v[0]) for v in (row["smooth"], row["hard"]))
 
 
 def _groups(pairs) -> list:
@@ -354,8 +421,29 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
             out.append(f"the smooth objective is {100 * rel:.0f} % off the hard one at sharpness {here['sharpness']:g} "
                        f"(min {100 * min(gaps):.0f} % over the sharpness tried): the surrogate misleads; a sharpness "
                        "homotopy, Schedule(sharpness=...), ends on the sharp one")
+    if d.descent:
+        first = d.descent[0]
+        k = first["steps"]
+
+        def moved(row):
+            return (f"the smooth loss {row['smooth'][0]:.4g} → {row['smooth'][-1]:.4g}, the hard loss "
+                    f"{row['hard'][0]:.4g} → {row['hard'][-1]:.4g}")
+
+        if not _climbs(first):
+            out.append(f"the optimiser's first {k} steps descend ({moved(first)})")
+        else:
+            good = next((r for r in d.descent[1:] if not _climbs(r)), None)
+            lr = f" (lr = {0.2 * good['scale']:g} for the default optimiser)" if good is not None and \
+                good.get("default_optimizer") else ""
+            advice = (f"at ×{good['scale']:g} of it they descend ({moved(good)}): use a step size {1 / good['scale']:g}× "
+                      f"smaller{lr}" if good is not None else
+                      f"and still at ×{d.descent[-1]['scale']:g} of it ({moved(d.descent[-1])}): look at the "
+                      "objective and the start before the step size")
+            out.append(f"the step size CLIMBS here: the optimiser's first {k} steps raise the loss ({moved(first)}); "
+                       + advice + " (tune's StepControl lowers the step scale by itself when the first step climbs)")
     if not any(("NOT" in v or "noise" in v or "dominated" in v or "stop being" in v or "same gradient" in v
-                or "dead" in v or "misleads" in v or "rough" in v or "not useful" in v or "not finite" in v)
+                or "dead" in v or "misleads" in v or "rough" in v or "not useful" in v or "not finite" in v
+                or "CLIMBS" in v)
                for v in out):
         out.append("healthy: plain gradient descent should work here")
     return out

@@ -19,9 +19,10 @@ from ..sim.checks import positive_int
 from ..storage import _atomic_write, run_lock, run_metadata, save_json
 from .estimators import Analytic, BatchLoss
 from .problem import Problem
+from .step_control import StepControl
 
-__all__ = ["TuneResult", "StepInfo", "Schedule", "with_sharpness", "tune", "step_gradient", "default_optimizer",
-           "CheckpointError"]
+__all__ = ["TuneResult", "StepInfo", "Schedule", "StepControl", "with_sharpness", "tune", "step_gradient",
+           "default_optimizer", "CheckpointError"]
 
 
 class CheckpointError(ValueError):
@@ -100,8 +101,25 @@ class StepInfo(NamedTuple):
 class TuneResult:
     """Tuned parameters, their physical values, the history and the held-out comparison.
 
-    ``params`` are the last parameters, or the best on the validation draw
-    with ``keep="best"`` (``best_step`` says which step they are from).
+    ``params`` are the best candidate on the validation draw with
+    ``keep="best"`` (``best_step`` says which step they are from; 0 is the
+    start), or the last parameters with ``keep="last"``.
+
+    Attributes
+    ----------
+    improved : bool or None
+        ``keep="best"``: whether the returned design is a step's rather than
+        the start's (``False``: nothing better was found, and the start is
+        returned). ``None`` with ``keep="last"``.
+    n_diverged : int
+        Divergences answered by the step control.
+    events : list of str
+        What the step control and the selection did, in words (the first
+        step's scale, each divergence, why the start was returned).
+    step_scale : float
+        The factor on the optimiser's updates at the end of the run.
+    stopped_early : bool
+        The run stopped after too many divergences.
     """
 
     params: Any
@@ -112,6 +130,23 @@ class TuneResult:
     problem: Problem
     config: Any = None
     best_step: Optional[int] = None
+    improved: Optional[bool] = None
+    n_diverged: int = 0
+    events: list = dataclasses.field(default_factory=list)
+    step_scale: float = 1.0
+    stopped_early: bool = False
+
+    @property
+    def summary(self) -> str:
+        """One paragraph: which parameters were returned and why, and what the step control did."""
+        if self.improved is None:
+            head = "The last parameters are returned (keep='last')."
+        elif self.improved:
+            head = f"The parameters of step {self.best_step}, the best on the validation draw, are returned."
+        else:
+            head = "No better design than the start was found: the start is returned."
+        tail = f" {self.n_diverged} divergence(s) answered; {self.n_rejected} non-finite step(s) rejected."
+        return head + tail + ("" if not self.events else " " + "; ".join(e.rstrip(".") for e in self.events) + ".")
 
     def controller(self, smooth: bool = False):
         """The tuned controller, hard (default) or smooth."""
@@ -128,15 +163,28 @@ def _leaves(tree):
 def save_checkpoint(path: Path, state: dict, identity: dict):
     """Atomically write the trainable parameters, optimiser state and loop state with the run's identity."""
     groups = {"p": _leaves(state["trainable"]), "o": _leaves(state["opt_state"]),
-              "b": _leaves(state["best"]) if state["best"] is not None else []}
+              "b": _leaves(state["best"]) if state["best"] is not None else [],
+              "bo": _leaves(state["best_opt"]) if state.get("best_opt") is not None else [],
+              "a": _leaves(state["anchor"]) if state.get("anchor") is not None else [],
+              "ao": _leaves(state["anchor_opt"]) if state.get("anchor_opt") is not None else []}
+    loop = {k: state.get(k) for k in _LOOP_SCALARS}
+    # Which optional trees exist (one with no leaves, an sgd state say, is still a tree to restore).
+    loop["present"] = [g for g, key in _OPTIONAL.items() if state.get(key) is not None]
     meta = {"identity": identity, "step": state["step"], "n_rejected": state["n_rejected"],
             "lr_scale": state["lr_scale"], "history": state["history"], "best_step": state["best_step"],
-            "best_score": state["best_score"], "counts": {k: len(v) for k, v in groups.items()},
+            "best_score": state["best_score"], "loop": loop, "counts": {k: len(v) for k, v in groups.items()},
             "metadata": run_metadata()}
     buf = _io.BytesIO()
     arrays = {f"{g}{i}": a for g, leaves in groups.items() for i, a in enumerate(leaves)}
     np.savez(buf, meta=np.frombuffer(json.dumps(meta, default=float).encode(), dtype=np.uint8), **arrays)
     _atomic_write(path, buf.getvalue())
+
+
+#: The optional trees of a checkpoint: group -> state key.
+_OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
+
+#: Step-control scalars a checkpoint carries, so that a resumed run decides as the uninterrupted one.
+_LOOP_SCALARS = ("anchor_loss", "anchor_step", "best_median", "since", "n_diverged", "events", "start_score")
 
 
 def read_checkpoint_meta(path: Path) -> dict:
@@ -180,11 +228,21 @@ def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
             raise CheckpointError(f"{path}: parameter or optimiser structure does not match this problem")
         return treedef.unflatten([jnp.asarray(a) for a in leaves])
 
-    best = restore(template["trainable"], groups["b"]) if groups.get("b") else None
+    stored_loop = dict(meta.get("loop", {}))
+    present = stored_loop.pop("present", [g for g in _OPTIONAL if groups.get(g)])
+
+    def optional(tree, group):
+        return restore(tree, groups.get(group, [])) if group in present else None
+
+    loop = {k: template.get(k) for k in _LOOP_SCALARS}
+    loop.update(stored_loop)
     return {"trainable": restore(template["trainable"], groups["p"]),
-            "opt_state": restore(template["opt_state"], groups["o"]), "best": best,
+            "opt_state": restore(template["opt_state"], groups["o"]),
+            "best": optional(template["trainable"], "b"), "best_opt": optional(template["opt_state"], "bo"),
+            "anchor": optional(template["trainable"], "a"), "anchor_opt": optional(template["opt_state"], "ao"),
             "step": meta["step"], "n_rejected": meta["n_rejected"], "lr_scale": meta["lr_scale"],
-            "history": meta["history"], "best_step": meta.get("best_step"), "best_score": meta.get("best_score")}
+            "history": meta["history"], "best_step": meta.get("best_step"), "best_score": meta.get("best_score"),
+            **loop}
 
 
 # ------------------------------------------------------------------ the loop
@@ -251,6 +309,41 @@ def _score(metrics: dict) -> list:
     return [-metrics["success_rate"], obj if obj is not None and np.isfinite(obj) else float("inf")]
 
 
+def _fmt(value) -> str:
+    return "—" if value is None else f"{value:.4g}"
+
+
+def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
+    """Try the first update at the step scales of ``control``; return the chosen ``(scale, outcome, text)``.
+
+    ``outcome`` is the train step's output at that scale. The probe of a
+    candidate is the same compiled step at scale 0 from the candidate's
+    parameters on the first draw: its loss is the candidate's, so nothing new
+    is compiled.
+    """
+    tried = []
+    chosen = None
+    for scale in control.first_scales():
+        out = at_one if scale == 1.0 else train_step(state["trainable"], state["opt_state"], scale, 0)
+        probe = float(train_step(out[0], out[1], 0.0, 0)[2])
+        tried.append((scale, probe))
+        if np.isfinite(probe) and probe < loss0:
+            chosen = (scale, out)
+            break
+    if chosen is None:
+        scale = tried[-1][0]
+        chosen = (scale, train_step(state["trainable"], state["opt_state"], scale, 0))
+        text = (f"first step: no step scale down to ×{scale:.3g} of the optimiser's lowered the first draw's loss "
+                f"({loss0:.4g} → " + ", ".join(_fmt(p) for _, p in tried) + f"); the run goes on at ×{scale:.3g}")
+    elif len(tried) == 1:
+        text = f"first step: the optimiser's step lowered the first draw's loss ({loss0:.4g} → {tried[0][1]:.4g})"
+    else:
+        raised = ", ".join(f"×{s:.3g} to {_fmt(p)}" for s, p in tried[:-1])
+        text = (f"first step: the optimiser's step raised the first draw's loss from {loss0:.4g} ({raised}); "
+                f"×{chosen[0]:.3g} lowered it to {tried[-1][1]:.4g}, and the run uses ×{chosen[0]:.3g}")
+    return chosen[0], chosen[1], text
+
+
 def tune(
     problem,
     optimizer: Optional[optax.GradientTransformation] = None,
@@ -260,10 +353,11 @@ def tune(
     resume: bool = False,
     eval_every: int = 25,
     checkpoint_every: int = 25,
-    keep: str = "last",
+    keep: str = "best",
     validation_batch: Optional[int] = None,
     gradient=None,
     schedule: Optional[Schedule] = None,
+    step_control: Optional[StepControl] = StepControl(),
     callback: Optional[Callable[[StepInfo], Optional[bool]]] = None,
     progress: bool = True,
 ) -> TuneResult:
@@ -272,13 +366,29 @@ def tune(
     Each step draws ``problem.batch`` initial states (and plants) with
     ``fold_in(seed, step)``, rolls out the *smooth* controller, and takes an
     optax step. Every ``eval_every`` steps the *hard* controller is
-    evaluated on the held-out test set. A step whose loss or gradient is not
-    finite is rejected, whatever the optimiser: parameters and optimiser
-    state stay at the last good ones, later updates are scaled down by half,
-    and the event is counted. With ``out``, a checkpoint is written
-    atomically every ``checkpoint_every`` steps and at the end;
-    ``resume=True`` continues from it to the same final parameters an
-    uninterrupted run reaches.
+    evaluated on the held-out test set and on a validation draw. A step whose
+    loss or gradient is not finite is rejected, whatever the optimiser:
+    parameters and optimiser state stay at the last good ones, later updates
+    are scaled down by half, and the event is counted. With ``out``, a
+    checkpoint is written atomically every ``checkpoint_every`` steps and at
+    the end; ``resume=True`` continues from it to the same final parameters
+    an uninterrupted run reaches.
+
+    **Never worse than the start.** With ``keep="best"`` (the default) the
+    start is evaluated on the validation draw before the first step and is a
+    candidate like every evaluated step; the best candidate (success rate
+    first, then the hard objective) is returned, and only if it is also no
+    worse than the start on the held-out test set: otherwise the start is
+    returned. ``TuneResult.improved`` and ``TuneResult.events`` say which
+    (the test set decides only this one question, tuned or start).
+
+    **Step control** (:class:`~pendjax.tune.StepControl`, on by default):
+    the first update is tried at the optimiser's step size and at halvings,
+    and the largest that lowers the first draw's loss sets the run's step
+    scale; a loss that rises well above its best, a jump in the gradient norm
+    or a falling validation sends the run back to its best parameters with
+    smaller steps. Each event is stated in words in ``TuneResult.events``.
+    ``step_control=None`` runs the optimiser as it is.
 
     With several processes (:func:`pendjax.distributed.initialize`; every
     process calls ``tune`` with the same arguments) each training draw is
@@ -312,10 +422,10 @@ def tune(
         checkpoint there is an error (it is never overwritten silently).
     eval_every, checkpoint_every : int
         Hard held-out evaluation and checkpoint periods, in steps.
-    keep : {"last", "best"}
-        Return the last parameters, or those that were best on a validation
-        draw (independent of the test set; evaluated hard every
-        ``eval_every`` steps; success rate first, then the objective).
+    keep : {"best", "last"}
+        ``"best"``: the candidate best on the validation draw, the start
+        included, guarded by the test set as above. ``"last"``: the last
+        parameters, whatever they are worth.
     validation_batch : int, optional
         Size of the validation draw (default: ``problem.test_batch``).
     gradient : estimator, optional
@@ -326,6 +436,9 @@ def tune(
     schedule : Schedule, optional
         Horizon curriculum and sharpness homotopy (the history records the
         stage of every step, and each evaluation's smooth–hard gap at it).
+        The loss-rise test restarts at each stage (the loss changes scale).
+    step_control : StepControl or None
+        First-step search and divergence handling (default: ``StepControl()``).
     callback : callable, optional
         Called with a :class:`StepInfo` after every step; returning ``True``
         stops the run (after a checkpoint, so it can be resumed). With
@@ -358,6 +471,8 @@ def tune(
         raise ValueError(f"optimizer must be an optax GradientTransformation, got {type(optimizer).__name__}")
     if schedule is not None and not isinstance(schedule, Schedule):
         raise ValueError(f"schedule must be a pendjax.tune.Schedule, got {type(schedule).__name__}")
+    if step_control is not None and not isinstance(step_control, StepControl):
+        raise ValueError(f"step_control must be a pendjax.tune.StepControl or None, got {type(step_control).__name__}")
     estimator = Analytic() if gradient is None else gradient
     if not callable(estimator):
         raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
@@ -392,9 +507,13 @@ def tune(
         trainable0, static = partition(problem.start, is_trainable)
         identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
                     "validation_batch": validation_batch, "gradient": repr(estimator),
-                    "schedule": repr(schedule), "config": config.to_dict() if config is not None else None}
-        state = {"trainable": trainable0, "opt_state": opt.init(trainable0), "step": 0, "n_rejected": 0, "lr_scale": 1.0,
-                 "history": [], "best": None, "best_step": None, "best_score": None}
+                    "schedule": repr(schedule), "step_control": repr(step_control),
+                    "config": config.to_dict() if config is not None else None}
+        opt_state0 = opt.init(trainable0)
+        state = {"trainable": trainable0, "opt_state": opt_state0, "step": 0, "n_rejected": 0, "lr_scale": 1.0,
+                 "history": [], "best": None, "best_opt": None, "best_step": None, "best_score": None,
+                 "anchor": trainable0, "anchor_opt": opt_state0, "anchor_loss": None, "anchor_step": 0,
+                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None}
         if resume:
             state = load_checkpoint(ckpt, identity, state)
         if several:
@@ -435,16 +554,43 @@ def tune(
         per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
 
         x_test, plants_test = problem.test_set()
-        x_val, plants_val = problem.validation_set(validation_batch) if keep == "best" else (None, None)
+        validate = keep == "best" or step_control is not None
+        x_val, plants_val = problem.validation_set(validation_batch) if validate else (None, None)
+        if validate and not np.all(np.isfinite(np.asarray(x_val))):
+            raise ValueError("initial_states: the validation draw (Problem.validation_set) holds non-finite states; "
+                             "the sampler must return finite initial states (or run with keep='last' and "
+                             "step_control=None, which validate nothing)")
 
         def hard_eval(trainable, x0, plants, family=None):
             params = combine(trainable, static)
             fam = problem.family if family is None else family
             return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
 
+        def val_score(trainable):
+            return problem.score(problem.family.build(combine(trainable, static), False), x_val, plants_val)
+
+        def diverged(reason, to_best=False):
+            """Back to the best parameters with a smaller step scale; the event in words."""
+            back, back_opt, back_step = (state["best"], state["best_opt"], state["best_step"]) if to_best else \
+                (state["anchor"], state["anchor_opt"], state["anchor_step"])
+            state["n_diverged"] += 1
+            state["lr_scale"] *= step_control.shrink
+            state.update(trainable=back, opt_state=back_opt, since=state["step"], best_median=None)
+            text = (f"step {state['step']}: {reason}; back to the parameters of step {back_step} with the step "
+                    f"scale ×{state['lr_scale']:.3g}")
+            state["events"].append(text)
+            return text
+
+        if validate and state["start_score"] is None:
+            # The start is a candidate: evaluated before any step, on the same validation draw as every step.
+            start_val = val_score(trainable0)
+            state.update(start_score=_score(start_val), best=trainable0, best_opt=opt_state0, best_step=0,
+                         best_score=_score(start_val))
+
         bar = tqdm(total=steps, initial=state["step"], disable=not progress or not primary, desc=f"tune {problem.describe()}",
                    dynamic_ncols=True)
         last_test, last_test_step = None, None
+        stopped_early = False
         try:
             while state["step"] < steps:
                 step = state["step"]
@@ -452,38 +598,86 @@ def tune(
                 key = (horizon, sharpness)
                 if key not in steps_by_stage:
                     steps_by_stage[key] = make_step(stage)
-                trainable, opt_state, loss, gnorm, ok = steps_by_stage[key](state["trainable"], state["opt_state"],
-                                                                             state["lr_scale"], step)
+                    if step > state["since"] and step_control is not None:
+                        # A new stage changes the loss's scale: the rise test starts again from here.
+                        state.update(since=step, best_median=None, anchor_loss=None)
+                train_step = steps_by_stage[key]
+                before, before_opt = state["trainable"], state["opt_state"]
+                outcome = train_step(before, before_opt, state["lr_scale"], step)
+                loss0 = float(outcome[2])
+                if step == 0 and step_control is not None and step_control.first_step_tries > 1 and bool(outcome[4]):
+                    scale, outcome, text = _first_step(train_step, state, step_control, loss0, outcome)
+                    state["lr_scale"] *= scale
+                    state["events"].append(text)
+                trainable, opt_state, loss, gnorm, ok = outcome
                 ok = bool(ok)
+                loss, gnorm = float(loss), float(gnorm)
+                record = {"step": step + 1, "loss": loss if np.isfinite(loss) else None,
+                          "grad_norm": gnorm if np.isfinite(gnorm) else None, "accepted": ok}
+                event = None
                 if not ok:
                     state["n_rejected"] += 1
                     state["lr_scale"] *= 0.5
-                state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
-                record = {"step": step + 1, "loss": float(loss) if np.isfinite(loss) else None,
-                          "grad_norm": float(gnorm) if np.isfinite(gnorm) else None, "accepted": ok}
+                    state.update(step=step + 1)
+                elif step_control is not None and step_control.gradient_jumped(gnorm, state["history"], state["since"]):
+                    record["accepted"] = False
+                    state.update(step=step + 1)
+                    event = diverged(f"the gradient norm jumped to {gnorm:.3g}, over {step_control.grad_jump:g}× its "
+                                     "recent median (the step was not applied)")
+                else:
+                    if state["anchor_loss"] is None or loss < state["anchor_loss"]:
+                        # The parameters at which the lowest loss was seen, with the optimiser state they had then.
+                        state.update(anchor=before, anchor_opt=before_opt, anchor_loss=loss, anchor_step=step)
+                    state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
                 if per_step_rollouts is not None:
                     record["rollouts"] = per_step_rollouts * (step + 1)
                 if schedule is not None:
                     record["horizon"] = stage.horizon
                     record["sharpness"] = getattr(stage.family, "sharpness", None)
+                state["history"].append(record)
+                if step_control is not None and event is None and record["accepted"]:
+                    median = step_control.window_median(state["history"], state["since"])
+                    if step_control.loss_rose(median, state["best_median"]):
+                        event = diverged(f"the loss rose to a median of {median:.4g} over the last "
+                                         f"{step_control.window} steps, over {1 + step_control.rise:g}× its best "
+                                         f"{state['best_median']:.4g}")
+                    elif median is not None and (state["best_median"] is None or median < state["best_median"]):
+                        state["best_median"] = median
                 if (step + 1) % eval_every == 0 or step + 1 == steps:
                     last_test = hard_eval(state["trainable"], x_test, plants_test, stage.family)
                     last_test_step = step + 1
                     record["test"] = last_test
-                    if keep == "best":
-                        val = hard_eval(state["trainable"], x_val, plants_val)
+                    if validate:
+                        val = val_score(state["trainable"])
                         record["validation"] = val
-                        if state["best_score"] is None or _score(val) < state["best_score"]:
-                            state.update(best=state["trainable"], best_step=step + 1, best_score=_score(val))
-                state["history"].append(record)
+                        score = _score(val)
+                        if state["best_score"] is None or score < state["best_score"]:
+                            state.update(best=state["trainable"], best_opt=state["opt_state"], best_step=step + 1,
+                                         best_score=score)
+                        elif step_control is not None and event is None and \
+                                step_control.validation_fell(score, state["best_score"]):
+                            event = diverged(f"the hard validation fell to success {100 * val['success_rate']:.0f} % "
+                                             f"and objective {_fmt(val['objective_hard'])} (best: step "
+                                             f"{state['best_step']}, {100 * -state['best_score'][0]:.0f} % and "
+                                             f"{state['best_score'][1]:.4g})", to_best=True)
+                if event is not None:
+                    record["event"] = event
                 bar.update(1)
-                bar.set_postfix(loss=f"{float(loss):.4g}", gnorm=f"{float(gnorm):.2g}",
+                bar.set_postfix(loss=f"{loss:.4g}", gnorm=f"{gnorm:.2g}",
                                 test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
+                                scale=f"{state['lr_scale']:.3g}", diverged=state["n_diverged"],
                                 rejected=state["n_rejected"])
                 stop = bool(callback(StepInfo(step + 1, combine(state["trainable"], static), record["loss"],
-                                              record["grad_norm"], ok, record))) if callback is not None else False
+                                              record["grad_norm"], record["accepted"], record))) \
+                    if callback is not None else False
                 if callback is not None and several:
                     stop = distributed.any_process(stop)  # all processes stop together, or the others would hang
+                if step_control is not None and state["n_diverged"] > step_control.max_divergences and \
+                        state["step"] < steps:
+                    state["events"].append(f"step {state['step']}: stopped after {state['n_diverged']} divergences "
+                                           f"(step scale ×{state['lr_scale']:.3g}): smaller steps do not help here; "
+                                           "look at pendjax.tune.diagnose")
+                    stop = stopped_early = True
                 if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
                     save_checkpoint(ckpt, state, identity)
                     save_json(out / "history.json", state["history"])
@@ -491,15 +685,32 @@ def tune(
                     break
         finally:
             bar.close()
-        use_best = keep == "best" and state["best"] is not None
-        final = state["best"] if use_best else state["trainable"]
+        final, test, improved, final_step = state["trainable"], None, None, state["step"]
+        if keep == "best" and state["best"] is not None:
+            final, final_step = state["best"], state["best_step"]
+            improved = final_step != 0
+            if not improved:
+                state["events"].append("no step beat the start on the hard validation draw: the start is returned")
+            else:
+                test = last_test if last_test_step == final_step else hard_eval(final, x_test, plants_test)
+                start_test = hard_eval(trainable0, x_test, plants_test)
+                if _score(test) > _score(start_test):
+                    state["events"].append(
+                        f"step {final_step}, the best on the validation draw, is worse than the start on the held-out "
+                        f"test set (success {100 * test['success_rate']:.0f} % vs {100 * start_test['success_rate']:.0f} %, "
+                        f"objective {_fmt(test['objective_hard'])} vs {_fmt(start_test['objective_hard'])}): the start "
+                        "is returned")
+                    final, final_step, test, improved = trainable0, 0, start_test, False
         params = combine(final, static)
-        fresh = last_test is not None and not use_best and last_test_step == state["step"]
-        test = last_test if fresh else hard_eval(final, x_test, plants_test)
+        if test is None:
+            fresh = last_test is not None and last_test_step == state["step"] and final_step == state["step"]
+            test = last_test if fresh else hard_eval(final, x_test, plants_test)
         physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
         return TuneResult(params=params, physical=physical, history=state["history"], test=test,
                           n_rejected=state["n_rejected"], problem=problem, config=config,
-                          best_step=state["best_step"] if keep == "best" else None)
+                          best_step=final_step if keep == "best" else None, improved=improved,
+                          n_diverged=state["n_diverged"], events=list(state["events"]), step_scale=state["lr_scale"],
+                          stopped_early=stopped_early)
     finally:
         if lock is not None:
             lock.release()

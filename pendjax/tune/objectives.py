@@ -9,14 +9,16 @@ ISE/IAE/ITAE of a weighted state norm, swing-up time, effort, input variation.
 from __future__ import annotations
 
 import dataclasses
+import numbers
 from typing import Any, Callable, Optional
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 
 from .. import fastmath, metrics
 
-__all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate"]
+__all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate", "hold_falls"]
 
 _KINDS = ("itae", "ise", "iae", "swing_up_time")
 _AGGREGATES = ("mean", "cvar", "softmax")
@@ -38,7 +40,8 @@ class Objective:
     * ``"ise" | "iae" | "itae"``: of the weighted state error
       ``e = sqrt(Σ w_i x_i²)`` (``state_weights``, one per state; default:
       1 on every position, 0 on every velocity; |e| is smoothed as
-      ``sqrt(e² + δ²)`` in smooth mode);
+      ``sqrt(e² + δ²)`` in smooth mode), with the plant's pendulum angles
+      wrapped to ``[-π, π)`` and falls held (see below);
     * ``"swing_up_time"``: time spent outside the capture cone
       ``∫ [cos θ < cos θ_up] dt`` of the angle ``angle_index`` (default: the
       plant's first angle; smooth: a sigmoid of the margin).
@@ -48,6 +51,26 @@ class Objective:
     fraction) or a soft maximum ``τ log mean exp(J/τ)`` (``temperature τ``).
     The plant-dependent defaults are filled in by :meth:`bind`, which a
     :class:`~pendjax.tune.Problem` calls with its plant.
+
+    **Falls cost a bounded penalty.** A trajectory that starts within
+    ``fall_angle`` of upright (every angle of ``angles``, by default the
+    plant's ``angle_indices``) and later leaves it has fallen: from then on
+    its error is held at ``fall_weight`` times the value it had when it
+    fell, instead of growing with the spinning pendulum or the cart running
+    off. A fall from error ``e_f`` at ``t_f`` thus costs ``fall_weight e_f
+    (T² - t_f²) / 2`` of ITAE: bounded, so a fallen trajectory's gradient
+    does not dominate the batch, and (with the default weight 10) dearer
+    than lowering the other trajectories' errors usually pays for, so
+    descent does not trade successes for a lower mean. (Measured on the
+    QUBE-Servo 2 at ±5 V from ±20°: with weight 1 the tuned weights lowered
+    the ITAE by 2/3 but lost states the start held; with 10 they held every
+    held-out state.) Formally, with
+    ``F(t)`` the running maximum of the fall indicator (hard: ``|θ| >
+    fall_angle``; smooth: a sigmoid of the margin, slope ``fall_sharpness``
+    per rad), the error is ``(1 - F(t)) e(t) + w Σ_{s≤t} e(s) ΔF(s)`` (``w`` the
+    ``fall_weight``): ``e`` before the fall, ``w e(t_f)`` after it (and exactly ``e`` for a trajectory
+    that never falls). Trajectories that start outside the cone (swing-ups)
+    are not held. ``fall_angle=None`` turns this off (the plain integral).
     """
 
     kind: str = "itae"
@@ -60,6 +83,10 @@ class Objective:
     angle_index: Optional[int] = None
     upright_angle: float = 0.35
     delta: float = 1e-3
+    fall_angle: Optional[float] = float(np.pi / 2)
+    fall_sharpness: float = 20.0
+    fall_weight: float = 10.0
+    angles: Optional[tuple] = None
 
     def __post_init__(self):
         if self.kind not in _KINDS:
@@ -67,6 +94,20 @@ class Objective:
         _check_aggregate(self.aggregate, self.alpha)
         if self.state_weights is not None:
             object.__setattr__(self, "state_weights", tuple(float(w) for w in self.state_weights))
+        if self.fall_angle is not None:
+            if isinstance(self.fall_angle, bool) or not isinstance(self.fall_angle, numbers.Real) or \
+                    not 0 < float(self.fall_angle) <= np.pi:
+                raise ValueError(f"objective.fall_angle must be an angle in (0, π] rad (or None: falls not held), "
+                                 f"got {self.fall_angle!r}")
+            object.__setattr__(self, "fall_angle", float(self.fall_angle))
+        if isinstance(self.fall_sharpness, bool) or not isinstance(self.fall_sharpness, numbers.Real) or \
+                not self.fall_sharpness > 0:
+            raise ValueError(f"objective.fall_sharpness must be a positive number (1/rad), got {self.fall_sharpness!r}")
+        if isinstance(self.fall_weight, bool) or not isinstance(self.fall_weight, numbers.Real) or \
+                not self.fall_weight > 0:
+            raise ValueError(f"objective.fall_weight must be a positive number, got {self.fall_weight!r}")
+        if self.angles is not None:
+            object.__setattr__(self, "angles", tuple(int(i) for i in self.angles))
 
     def bind(self, plant) -> "Objective":
         """A copy with the defaults that depend on the plant filled in (weights on the positions, the first angle)."""
@@ -85,7 +126,27 @@ class Objective:
                 raise ValueError(f"objective: swing_up_time needs an angle; {info.name} declares none, "
                                  "give angle_index")
             angle = info.angle_indices[0]
-        return dataclasses.replace(self, state_weights=weights, angle_index=angle)
+        angles = info.angle_indices if self.angles is None else self.angles
+        if any(not 0 <= i < info.state_dim for i in angles):
+            raise ValueError(f"objective.angles: {angles} are not all states of {info.name} "
+                             f"({info.state_dim} states)")
+        return dataclasses.replace(self, state_weights=weights, angle_index=angle, angles=tuple(angles))
+
+    def error(self, xs, smooth: bool):
+        """The weighted error ``e`` of every sample, angles wrapped and falls held: shape ``xs.shape[:-1]``."""
+        n = xs.shape[-1]
+        weights = self.state_weights or tuple(1.0 if i < n // 2 else 0.0 for i in range(n))
+        w = jnp.asarray(weights, dtype=xs.dtype)
+        angles = self.angles or ()
+        if angles:
+            idx = jnp.asarray(angles)
+            xs = xs.at[..., idx].set(metrics.wrap_angle(xs[..., idx]))
+        e2 = jnp.sum(w * xs**2, axis=-1)
+        e = jnp.sqrt(e2 + self.delta**2) - self.delta if smooth else jnp.sqrt(e2)
+        if angles and self.fall_angle is not None:
+            e = hold_falls(e, xs[..., jnp.asarray(angles)], self.fall_angle, self.fall_sharpness if smooth else None,
+                           self.fall_weight)
+        return e
 
     def per_trajectory(self, traj, smooth: bool):
         """Cost of each trajectory, shape (B,)."""
@@ -97,12 +158,8 @@ class Objective:
             away = fastmath.sigmoid(-50.0 * margin) if smooth else (margin <= 0).astype(xs.dtype)
             cost = metrics._trapezoid(away, ts)
         else:
-            n = xs.shape[-1]
-            weights = self.state_weights or tuple(1.0 if i < n // 2 else 0.0 for i in range(n))
-            w = jnp.asarray(weights, dtype=xs.dtype)
-            e2 = jnp.sum(w * xs**2, axis=-1)
-            e = jnp.sqrt(e2 + self.delta**2) - self.delta if smooth else jnp.sqrt(e2)
-            cost = {"ise": lambda: metrics.ise(ts, jnp.sqrt(e2)), "iae": lambda: metrics.iae(ts, e),
+            e = self.error(xs, smooth)
+            cost = {"ise": lambda: metrics.ise(ts, e), "iae": lambda: metrics.iae(ts, e),
                     "itae": lambda: metrics.itae(ts, e)}[self.kind]()
         if self.effort_weight:
             dt = ts[..., 1] - ts[..., 0]
@@ -147,6 +204,26 @@ class FunctionObjective:
 
     def __call__(self, traj, smooth: bool):
         return self.reduce(self.per_trajectory(traj, smooth))
+
+
+def hold_falls(e, angles, fall_angle: float, sharpness: Optional[float] = None, weight: float = 1.0):
+    """The error ``e`` (..., T+1) held at ``weight`` times its value when the pendulum fell: ``(1 - F) e + w Σ_{s≤t} e(s) ΔF(s)``.
+
+    ``angles`` (..., T+1, k) are the wrapped pendulum angles; ``F(t)`` is the
+    running maximum over time of the fall indicator: ``any |θ_i| >
+    fall_angle`` (hard, ``sharpness=None``) or the largest
+    ``sigmoid(sharpness (|θ_i| - fall_angle))`` (smooth). Only trajectories
+    that start inside the cone are held (a swing-up starts outside it).
+    """
+    magnitude = jnp.max(jnp.abs(angles), axis=-1)
+    if sharpness is None:
+        indicator = (magnitude > fall_angle).astype(e.dtype)
+    else:
+        indicator = jax.nn.sigmoid(sharpness * (magnitude - fall_angle))
+    starts_up = (magnitude[..., :1] <= fall_angle).astype(e.dtype)
+    fallen = jax.lax.cummax(indicator, axis=indicator.ndim - 1) * starts_up
+    rise = jnp.diff(fallen, axis=-1, prepend=jnp.zeros_like(fallen[..., :1]))
+    return (1.0 - fallen) * e + weight * jnp.cumsum(e * rise, axis=-1)
 
 
 def as_objective(obj: Any, plant=None):

@@ -190,7 +190,7 @@ class Problem:
     test_batch: int = 256
     seed: int = 0
     test_seed: int = 1
-    success: metrics.Upright = metrics.Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5)
+    success: metrics.Upright = metrics.Upright()
     baselines: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     input_limit: Optional[float] = None
     method: str = "rk4"
@@ -341,6 +341,21 @@ class Problem:
         if x0 is None:
             x0, plants = self.test_set()
         return evaluate(self, hard, hard if smooth is None else smooth, x0, plants)
+
+    def score(self, hard, x0=None, plants=None) -> dict:
+        """Success rate and hard objective of the hard controller ``hard`` (default: on the test set).
+
+        The two numbers a tuning run ranks its candidates by (see
+        :func:`evaluate` for the full set of metrics); one batch of hard
+        rollouts.
+        """
+        if x0 is None:
+            x0, plants = self.test_set()
+        traj = self.rollouts(hard, x0, plants=plants)
+        cost = self.objective.per_trajectory(traj, False)
+        finite = jnp.isfinite(cost)
+        return {"success_rate": float(jnp.mean(self.success(traj, self.plant))),
+                "objective_hard": float(jnp.mean(jnp.where(finite, cost, jnp.nan))), "finite": bool(jnp.all(finite))}
 
     def designs(self, params=None) -> dict:
         """label -> :class:`Design`: ``"tuned"`` (for ``params``), ``"classical (start)"``, then the baselines."""

@@ -92,15 +92,15 @@ def write_report(result: TuneResult, out: Path, *, input_label: str | None = Non
     table = _table(comparison)
     steps = result.history[-1]["step"] if result.history else 0
     limit = f", |u| ≤ {problem.input_limit:g}" if problem.input_limit is not None else ""
-    best = f" Parameters of step {result.best_step} (best on the validation draw)." if result.best_step else ""
     text = (f"# Tuning {problem.describe()}\n\n{steps} steps, batch {problem.batch}, held-out "
-            f"{problem.test_batch} states, {problem.horizon:g} s at {problem.dt * 1e3:g} ms{limit}; "
-            f"{result.n_rejected} rejected steps.{best}\n\n" + table + "\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
+            f"{problem.test_batch} states, {problem.horizon:g} s at {problem.dt * 1e3:g} ms{limit}.\n\n"
+            f"{result.summary}\n\n" + table + "\n" + "\n".join(f"- {v}" for v in verdict) + "\n")
     pio.save_text(out / "table.md", text)
     summary = {"problem": problem.describe(), "fingerprint": problem.fingerprint(),
                "config": result.config.to_dict() if result.config is not None else None,
                "comparison": comparison, "verdict": verdict, "n_rejected": result.n_rejected,
-               "best_step": result.best_step, "metadata": pio.run_metadata()}
+               "best_step": result.best_step, "improved": result.improved, "n_diverged": result.n_diverged,
+               "events": result.events, "step_scale": result.step_scale, "metadata": pio.run_metadata()}
     pio.save_json(out / "summary.json", summary)
     pio.save_json(out / "history.json", result.history)
     # Loss curve.
