@@ -60,6 +60,13 @@ SIZES = {
 }
 
 
+#: The study's tuning runs as published (README, docs): the last iterate of each method and no step control.
+#: Its methods table compares the raw estimators on one budget; the guarded defaults of ``tune`` (the best
+#: validated candidate, step control) would change what each method's row measures. Re-run it with the
+#: defaults by setting this to ``{}``.
+_AS_PUBLISHED = dict(keep="last", step_control=None)
+
+
 def _cost(angle_index: int, position_index):
     """Time outside the cone plus a soft cart-rail penalty; smooth: the cone's indicator as a sigmoid."""
     import jax
@@ -247,7 +254,7 @@ def methods_000(quick: bool, progress: bool) -> dict:
     for label, kw in runs.items():
         steps = zo_steps if label == "zeroth order" else g_steps
         t0 = time.perf_counter()
-        r = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, progress=progress, **kw)
+        r = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress, **kw)
         out[label] = {"result": r, "params": r.params, "rollouts": r.history[-1].get("rollouts", steps * B),
                       "steps": steps, "wall_s": time.perf_counter() - t0, "test": r.test}
     n_states = z["search_states"] if quick else 40
@@ -299,7 +306,7 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
     if quick:
         nom = methods["zeroth order"]["result"]
     else:
-        nom = tune(nominal, optax.adam(0.02), steps=steps, eval_every=steps, progress=progress,
+        nom = tune(nominal, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress,
                    gradient=AntitheticSmoothing(0.05, 4, hard=True))
     t_nom = time.perf_counter() - t0
     robust = problem_000(quick, plants=SPREADS)
@@ -311,6 +318,7 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
         rob = _Found(robust.family, found.best)
     else:
         rob = tune(dc.replace(robust, start=found.best, batch=48), optax.adam(0.02), steps=steps, eval_every=steps,
+                   **_AS_PUBLISHED,
                    progress=progress, gradient=AntitheticSmoothing(0.05, 8, hard=True))
     t_rob = time.perf_counter() - t0
     return {"nominal": nom, "robust": rob, "search_rollouts": found.rollouts, "wall_s": {"nominal": t_nom, "robust": t_rob}}
@@ -354,7 +362,7 @@ def _other(quick: bool, progress: bool, which: str) -> dict:
                       name=f"swing-up on plant {which}")
     steps = z["zo_other"]
     t0 = time.perf_counter()
-    result = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, progress=progress,
+    result = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress,
                   gradient=AntitheticSmoothing(0.05, 4, hard=True))
     wall = time.perf_counter() - t0
     sets = held_out_sets(z["held_out"], angle, rate, 4, [("near hanging", np.pi)])

@@ -470,7 +470,7 @@ def findings(r) -> list[str]:
     low = [row for row in rows if row["metrics"]["tuned"]["success_rate"] < 1.0]
     if low:
         out.append("Not every held-out state ends upright with the returned design: " + ", ".join(
-            f"{row['family']} on {row['entry']} {100 * row['metrics']['tuned']['success_rate']:.0f} %" for row in low)
+            f"{row['family']} on {row['entry']} {100 * row['metrics']['tuned']['success_rate']:.1f} %" for row in low)
             + ".")
     div = sum(row["n_diverged"] for row in rows)
     stopped = [row for row in rows if row["stopped_early"]]

@@ -14,7 +14,7 @@ import pytest
 import pendjax as pj
 from pendjax import metrics, robust
 from pendjax.tune import Box, LQRFamily, Objective, Problem, StepControl, diagnose, tune
-from pendjax.tune.objectives import hold_falls
+from pendjax.tune.objectives import fall_indicator
 from user_plants import UserQube
 from user_rig import MotorPendulum, PDFamily
 
@@ -125,20 +125,29 @@ def test_resume_after_a_divergence_equals_the_uninterrupted_run(tmp_path):
 # ---------------------------------------------------------------- one bounded, failure-aware objective
 
 
-def test_fall_holds_the_error_and_bounds_the_cost():
+def test_a_fall_holds_the_error_and_bounds_the_cost():
+    """x runs away and θ passes ±π/2 at t = 0.5 s: from then on the error is held at fall_weight times its value
+    then, however far the cart runs or the rod spins; a trajectory that never falls is untouched."""
     ts = jnp.linspace(0.0, 2.0, 201)
-    up = jnp.full_like(ts, 0.1)
-    fall = jnp.where(ts < 1.0, 0.1 + ts, 0.1 + ts + 10 * (ts - 1.0))   # leaves π/2 near t = 1.3 s and spins on
-    e = jnp.stack([up, fall])
-    held = hold_falls(e, e[..., None], np.pi / 2, weight=1.0)
-    np.testing.assert_array_equal(held[0], up)                         # never fell: untouched
-    k = int(np.argmax(np.asarray(fall) > np.pi / 2))
-    np.testing.assert_array_equal(held[1, :k], fall[:k])               # before the fall: the error itself
-    np.testing.assert_allclose(held[1, k:], fall[k])                   # after: held at its value when it fell
-    weighted = hold_falls(e, e[..., None], np.pi / 2, weight=10.0)
-    np.testing.assert_allclose(weighted[1, k:], 10 * fall[k])
-    # A swing-up starts outside the cone: not held.
-    np.testing.assert_array_equal(hold_falls(e + np.pi, e[..., None] + np.pi, np.pi / 2)[1], (e + np.pi)[1])
+    theta = 0.2 + 3 * ts                                                     # 1.7 rad at 0.5 s, on to 6.2 rad
+    x = 5 * ts**2                                                            # a cart running off
+    up = jnp.stack([0.1 * jnp.cos(ts), 0.1 * jnp.exp(-ts), 0 * ts, 0 * ts], axis=-1)
+    down = jnp.stack([x, theta, 0 * ts, 0 * ts], axis=-1)
+    traj = pj.Trajectory(ts=ts, xs=jnp.stack([up, down]), us=jnp.zeros((2, 200, 1)))
+    obj = Objective(fall_weight=3.0).bind(pj.preset("000"))
+    e = np.asarray(obj.error(traj.xs, smooth=False))
+    np.testing.assert_allclose(e[0], np.hypot(up[:, 0], up[:, 1]), rtol=1e-14)
+    k = int(np.argmax(np.abs(np.asarray(theta)) > np.pi / 2))              # the first sample past π/2
+    np.testing.assert_allclose(e[1, :k], np.hypot(x[:k], theta[:k]), rtol=1e-14)
+    np.testing.assert_allclose(e[1, k:], 3.0 * np.hypot(float(x[k]), float(theta[k])), rtol=1e-14)
+    # A swing-up starts outside the cone: nothing is held.
+    hanging = traj.xs.at[..., 1].add(np.pi)
+    assert np.asarray(fall_indicator(traj.xs[..., 1:2], np.pi / 2))[1, -1] == 1
+    assert np.asarray(fall_indicator(hanging[..., 1:2], np.pi / 2)).max() == 0
+    # Smooth: the same, up to the onset's width (the cart moves while the sigmoid rises).
+    es = np.asarray(obj.error(traj.xs, smooth=True))
+    np.testing.assert_allclose(es[1, k + 20:], e[1, k + 20:], rtol=3e-2)
+    np.testing.assert_allclose(es[0], e[0], atol=2e-3)                      # only the |e| smoothing δ
 
 
 def test_objective_wraps_angles_and_its_smooth_gradient_matches_finite_differences():

@@ -52,7 +52,7 @@ class TuneConfig:
     ----------
     plant : str
         A plant preset (``pendjax.plants.PRESETS``: "000", "002", "003",
-        "004", "double_pendulum") or a factory ``"package.module:function"``.
+        "004", "double_pendulum", "qube") or a factory ``"package.module:function"``.
     plant_args : dict
         Keyword arguments of the plant factory.
     family : str

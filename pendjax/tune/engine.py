@@ -184,7 +184,8 @@ def save_checkpoint(path: Path, state: dict, identity: dict):
 _OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
 
 #: Step-control scalars a checkpoint carries, so that a resumed run decides as the uninterrupted one.
-_LOOP_SCALARS = ("anchor_loss", "anchor_step", "best_median", "since", "n_diverged", "events", "start_score")
+_LOOP_SCALARS = ("anchor_loss", "anchor_step", "best_median", "since", "n_diverged", "events", "start_score",
+                 "stage")
 
 
 def read_checkpoint_meta(path: Path) -> dict:
@@ -513,7 +514,7 @@ def tune(
         state = {"trainable": trainable0, "opt_state": opt_state0, "step": 0, "n_rejected": 0, "lr_scale": 1.0,
                  "history": [], "best": None, "best_opt": None, "best_step": None, "best_score": None,
                  "anchor": trainable0, "anchor_opt": opt_state0, "anchor_loss": None, "anchor_step": 0,
-                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None}
+                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None, "stage": None}
         if resume:
             state = load_checkpoint(ckpt, identity, state)
         if several:
@@ -598,9 +599,11 @@ def tune(
                 key = (horizon, sharpness)
                 if key not in steps_by_stage:
                     steps_by_stage[key] = make_step(stage)
-                    if step > state["since"] and step_control is not None:
+                if step_control is not None and list(key) != state["stage"]:
+                    if state["stage"] is not None:
                         # A new stage changes the loss's scale: the rise test starts again from here.
                         state.update(since=step, best_median=None, anchor_loss=None)
+                    state["stage"] = list(key)
                 train_step = steps_by_stage[key]
                 before, before_opt = state["trainable"], state["opt_state"]
                 outcome = train_step(before, before_opt, state["lr_scale"], step)

@@ -18,7 +18,7 @@ import numpy as np
 
 from .. import fastmath, metrics
 
-__all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate", "hold_falls"]
+__all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate", "fall_indicator"]
 
 _KINDS = ("itae", "ise", "iae", "swing_up_time")
 _AGGREGATES = ("mean", "cvar", "softmax")
@@ -71,6 +71,14 @@ class Objective:
     ``fall_weight``): ``e`` before the fall, ``w e(t_f)`` after it (and exactly ``e`` for a trajectory
     that never falls). Trajectories that start outside the cone (swing-ups)
     are not held. ``fall_angle=None`` turns this off (the plain integral).
+
+    The trade-off, measured: held falls keep a few falling states from
+    steering a batch of good ones (the QUBE-Servo 2 case above), but when
+    most of the batch falls they make a later fall nearly as good as a catch:
+    tuning the 000 poles from -1 (84 % of the ±30° states fall) reaches 18 %
+    success with them and 100 % with ``fall_angle=None``, whose unbounded
+    integral keeps pulling the falling states. For a rescue from a start that
+    mostly fails, use ``Objective(fall_angle=None)``.
     """
 
     kind: str = "itae"
@@ -144,8 +152,12 @@ class Objective:
         e2 = jnp.sum(w * xs**2, axis=-1)
         e = jnp.sqrt(e2 + self.delta**2) - self.delta if smooth else jnp.sqrt(e2)
         if angles and self.fall_angle is not None:
-            e = hold_falls(e, xs[..., jnp.asarray(angles)], self.fall_angle, self.fall_sharpness if smooth else None,
-                           self.fall_weight)
+            fallen = fall_indicator(xs[..., jnp.asarray(angles)], self.fall_angle,
+                                    self.fall_sharpness if smooth else None)
+            rise = jnp.diff(fallen, axis=-1, prepend=jnp.zeros_like(fallen[..., :1]))
+            # Before the fall e itself; from the fall on fall_weight times e(t_f) (with a smooth F, e averaged over
+            # the fall's onset).
+            e = (1.0 - fallen) * e + self.fall_weight * jnp.cumsum(e * rise, axis=-1)
         return e
 
     def per_trajectory(self, traj, smooth: bool):
@@ -206,24 +218,21 @@ class FunctionObjective:
         return self.reduce(self.per_trajectory(traj, smooth))
 
 
-def hold_falls(e, angles, fall_angle: float, sharpness: Optional[float] = None, weight: float = 1.0):
-    """The error ``e`` (..., T+1) held at ``weight`` times its value when the pendulum fell: ``(1 - F) e + w Σ_{s≤t} e(s) ΔF(s)``.
+def fall_indicator(angles, fall_angle: float, sharpness: Optional[float] = None):
+    """``F(t)`` (..., T+1): 1 from the moment a pendulum angle left ``±fall_angle`` (its running maximum), else 0.
 
-    ``angles`` (..., T+1, k) are the wrapped pendulum angles; ``F(t)`` is the
-    running maximum over time of the fall indicator: ``any |θ_i| >
-    fall_angle`` (hard, ``sharpness=None``) or the largest
-    ``sigmoid(sharpness (|θ_i| - fall_angle))`` (smooth). Only trajectories
-    that start inside the cone are held (a swing-up starts outside it).
+    ``angles`` (..., T+1, k) are the wrapped pendulum angles. Hard
+    (``sharpness=None``): ``any |θ_i| > fall_angle`` so far; smooth: the running
+    maximum of ``sigmoid(sharpness (max_i |θ_i| - fall_angle))``. Trajectories
+    that start outside the cone (swing-ups) have ``F = 0`` throughout.
     """
     magnitude = jnp.max(jnp.abs(angles), axis=-1)
     if sharpness is None:
-        indicator = (magnitude > fall_angle).astype(e.dtype)
+        indicator = (magnitude > fall_angle).astype(angles.dtype)
     else:
         indicator = jax.nn.sigmoid(sharpness * (magnitude - fall_angle))
-    starts_up = (magnitude[..., :1] <= fall_angle).astype(e.dtype)
-    fallen = jax.lax.cummax(indicator, axis=indicator.ndim - 1) * starts_up
-    rise = jnp.diff(fallen, axis=-1, prepend=jnp.zeros_like(fallen[..., :1]))
-    return (1.0 - fallen) * e + weight * jnp.cumsum(e * rise, axis=-1)
+    starts_up = (magnitude[..., :1] <= fall_angle).astype(angles.dtype)
+    return jax.lax.cummax(indicator, axis=indicator.ndim - 1) * starts_up
 
 
 def as_objective(obj: Any, plant=None):
