@@ -107,6 +107,18 @@ def test_step_control_rejects_bad_settings():
         StepControl(window=0)
     with pytest.raises(ValueError, match="step_control must be a pendjax.tune.StepControl"):
         tune(_motor_problem(), steps=1, step_control="on", progress=False)
+    with pytest.raises(ValueError, match=r"objective.fall_angle must be an angle in \(0, π\)"):
+        Objective(fall_angle=np.pi)
+
+
+def test_a_run_stopped_for_divergences_stays_stopped_when_resumed(tmp_path):
+    problem = _motor_problem()
+    control = StepControl(first_step_tries=1, window=3, max_divergences=1)
+    kw = dict(steps=30, eval_every=5, checkpoint_every=5, step_control=control, progress=False)
+    first = tune(problem, optax.sgd(-2.0), out=tmp_path, **kw)
+    assert first.stopped_early and "stopped after 2 divergences" in " ".join(first.events)
+    again = tune(problem, optax.sgd(-2.0), out=tmp_path, resume=True, **kw)
+    assert again.stopped_early and len(again.history) == len(first.history) and again.events == first.events
 
 
 def test_resume_after_a_divergence_equals_the_uninterrupted_run(tmp_path):

@@ -316,7 +316,7 @@ def _descent(problem, flat, unravel, static, f, g, first, optimizer, n_steps) ->
 
     from .engine import default_optimizer
 
-    opt = optimizer if optimizer is not None else default_optimizer(150)
+    opt = optax.with_extra_args_support(optimizer if optimizer is not None else default_optimizer(150))
 
     def hard(v):
         return problem.score(problem.family.build(combine(unravel(v), static), False), *first)["objective_hard"]
@@ -327,8 +327,11 @@ def _descent(problem, flat, unravel, static, f, g, first, optimizer, n_steps) ->
         v, state = flat, opt.init(flat)
         smooth, hards = [smooth0], [hard0]
         for step in range(n_steps):
-            grad = g(v, *problem.train_batch(step))
-            updates, state = opt.update(grad, state, v)
+            batch = problem.train_batch(step)
+            grad = g(v, *batch)
+            # As tune passes them: the step's loss, its gradient and its loss function (optax.lbfgs uses them).
+            updates, state = opt.update(grad, state, v, value=f(v, *batch), grad=grad,
+                                        value_fn=lambda w, batch=batch: f(w, *batch))
             v = optax.apply_updates(v, scale * updates)
             smooth.append(float(f(v, *first)))
             hards.append(hard(v))
@@ -439,8 +442,9 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
                       f"smaller{lr}" if good is not None else
                       f"and still at ×{d.descent[-1]['scale']:g} of it ({moved(d.descent[-1])}): look at the "
                       "objective and the start before the step size")
-            out.append(f"the step size CLIMBS here: the optimiser's first {k} steps raise the loss ({moved(first)}); "
-                       + advice + " (tune's StepControl lowers the step scale by itself when the first step climbs)")
+            out.append(f"the loss CLIMBS at the optimiser's step size: its first {k} steps raise it ({moved(first)}); "
+                       + advice + " (tune's StepControl halves the step when the first step climbs or the loss runs "
+                       "away, but a step size that works from the start saves those steps)")
     if not any(("NOT" in v or "noise" in v or "dominated" in v or "stop being" in v or "same gradient" in v
                 or "dead" in v or "misleads" in v or "rough" in v or "not useful" in v or "not finite" in v
                 or "CLIMBS" in v)

@@ -146,7 +146,7 @@ class TuneResult:
         else:
             head = "No better design than the start was found: the start is returned."
         tail = f" {self.n_diverged} divergence(s) answered; {self.n_rejected} non-finite step(s) rejected."
-        return head + tail + ("" if not self.events else " " + "; ".join(e.rstrip(".") for e in self.events) + ".")
+        return head + tail + "".join(f" {e[0].upper()}{e[1:].rstrip('.')}." for e in self.events)
 
     def controller(self, smooth: bool = False):
         """The tuned controller, hard (default) or smooth."""
@@ -185,7 +185,7 @@ _OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
 
 #: Step-control scalars a checkpoint carries, so that a resumed run decides as the uninterrupted one.
 _LOOP_SCALARS = ("anchor_loss", "anchor_step", "best_median", "since", "n_diverged", "events", "start_score",
-                 "stage")
+                 "stage", "stopped_early")
 
 
 def read_checkpoint_meta(path: Path) -> dict:
@@ -514,7 +514,8 @@ def tune(
         state = {"trainable": trainable0, "opt_state": opt_state0, "step": 0, "n_rejected": 0, "lr_scale": 1.0,
                  "history": [], "best": None, "best_opt": None, "best_step": None, "best_score": None,
                  "anchor": trainable0, "anchor_opt": opt_state0, "anchor_loss": None, "anchor_step": 0,
-                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None, "stage": None}
+                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None, "stage": None,
+                 "stopped_early": False}
         if resume:
             state = load_checkpoint(ckpt, identity, state)
         if several:
@@ -570,6 +571,11 @@ def tune(
         def val_score(trainable):
             return problem.score(problem.family.build(combine(trainable, static), False), x_val, plants_val)
 
+        def final_stage(step):
+            """No schedule, or its last stage: only then is the full-horizon hard validation a fair judge of a step
+            (a curriculum's short or soft stages are expected to look worse there)."""
+            return schedule is None or schedule.at(step) == schedule.at(steps - 1)
+
         def diverged(reason, to_best=False):
             """Back to the best parameters with a smaller step scale; the event in words."""
             back, back_opt, back_step = (state["best"], state["best_opt"], state["best_step"]) if to_best else \
@@ -591,9 +597,8 @@ def tune(
         bar = tqdm(total=steps, initial=state["step"], disable=not progress or not primary, desc=f"tune {problem.describe()}",
                    dynamic_ncols=True)
         last_test, last_test_step = None, None
-        stopped_early = False
         try:
-            while state["step"] < steps:
+            while state["step"] < steps and not state["stopped_early"]:
                 step = state["step"]
                 stage, (horizon, sharpness) = stage_problem(step)
                 key = (horizon, sharpness)
@@ -657,7 +662,7 @@ def tune(
                         if state["best_score"] is None or score < state["best_score"]:
                             state.update(best=state["trainable"], best_opt=state["opt_state"], best_step=step + 1,
                                          best_score=score)
-                        elif step_control is not None and event is None and \
+                        elif step_control is not None and event is None and final_stage(step) and \
                                 step_control.validation_fell(score, state["best_score"]):
                             event = diverged(f"the hard validation fell to success {100 * val['success_rate']:.0f} % "
                                              f"and objective {_fmt(val['objective_hard'])} (best: step "
@@ -665,6 +670,8 @@ def tune(
                                              f"{state['best_score'][1]:.4g})", to_best=True)
                 if event is not None:
                     record["event"] = event
+                    if last_test_step == step + 1:
+                        last_test_step = None  # taken before the revert: not the parameters the run goes on with
                 bar.update(1)
                 bar.set_postfix(loss=f"{loss:.4g}", gnorm=f"{gnorm:.2g}",
                                 test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
@@ -680,7 +687,7 @@ def tune(
                     state["events"].append(f"step {state['step']}: stopped after {state['n_diverged']} divergences "
                                            f"(step scale ×{state['lr_scale']:.3g}): smaller steps do not help here; "
                                            "look at pendjax.tune.diagnose")
-                    stop = stopped_early = True
+                    stop = state["stopped_early"] = True
                 if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
                     save_checkpoint(ckpt, state, identity)
                     save_json(out / "history.json", state["history"])
@@ -713,7 +720,7 @@ def tune(
                           n_rejected=state["n_rejected"], problem=problem, config=config,
                           best_step=final_step if keep == "best" else None, improved=improved,
                           n_diverged=state["n_diverged"], events=list(state["events"]), step_scale=state["lr_scale"],
-                          stopped_early=stopped_early)
+                          stopped_early=bool(state["stopped_early"]))
     finally:
         if lock is not None:
             lock.release()

@@ -104,8 +104,8 @@ class Objective:
             object.__setattr__(self, "state_weights", tuple(float(w) for w in self.state_weights))
         if self.fall_angle is not None:
             if isinstance(self.fall_angle, bool) or not isinstance(self.fall_angle, numbers.Real) or \
-                    not 0 < float(self.fall_angle) <= np.pi:
-                raise ValueError(f"objective.fall_angle must be an angle in (0, π] rad (or None: falls not held), "
+                    not 0 < float(self.fall_angle) < np.pi:
+                raise ValueError(f"objective.fall_angle must be an angle in (0, π) rad (or None: falls not held), "
                                  f"got {self.fall_angle!r}")
             object.__setattr__(self, "fall_angle", float(self.fall_angle))
         if isinstance(self.fall_sharpness, bool) or not isinstance(self.fall_sharpness, numbers.Real) or \

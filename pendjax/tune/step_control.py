@@ -56,18 +56,25 @@ class StepControl:
         fell). The step is not applied.
     validation_drop : float
         Divergence when a held-out validation's success rate falls this far
-        (a fraction) below the best validation's, or its hard objective rises
-        above ``(1 + rise)`` times the best at the same success rate.
+        below the best validation's (an absolute difference of rates: 0.1 is
+        ten points), or its hard objective rises above ``(1 + rise)`` times
+        the best at no better success rate. With a :class:`Schedule`, only in
+        its last stage (a curriculum's earlier stages are expected to look
+        worse on the full-horizon hard validation).
     shrink : float
-        Factor on the step scale after each divergence, in (0, 1).
+        Factor on the step scale after each divergence, in (0, 1). The
+        optimiser state comes back as it was at the parameters returned to,
+        its schedule's position included: after a late return to an early
+        step a decaying schedule steps larger again, times the shrunk scale.
     first_step_tries : int
         Step scales tried on the first step: 1, ``shrink``, ``shrink²``, ...
         (1 turns the search off). The first that lowers the first draw's loss
         is kept; if none does, the smallest.
     max_divergences : int
-        The run stops (and says so) after this many divergences: the step
-        scale is then ``shrink ** max_divergences`` of the optimiser's, and
-        descent is not what is failing.
+        The run stops (and says so) at the first divergence beyond this many:
+        the step scale is then ``shrink ** (max_divergences + 1)`` of the
+        optimiser's, and descent is not what is failing. A resumed run that
+        had stopped stays stopped.
     """
 
     window: int = 10
