@@ -142,10 +142,11 @@ def test_pendjax_plants_and_the_suites_user_plants_do_not_warn():
     plants += [pj.LinearPlant(A=np.eye(2), B=np.ones((2, 1))), user_rig.MotorPendulum(), _rod_class()()]
     for plant in plants:
         plants_base._PYTREE_CHECKED.discard(type(plant))  # checked afresh, whatever ran before in this process
-    with warnings.catch_warnings():
-        warnings.simplefilter("error", NotAPytreeWarning)
+    with warnings.catch_warnings(record=True) as seen:
+        warnings.simplefilter("always", NotAPytreeWarning)
         for plant in plants:
             describe(plant)
+    assert [str(w.message) for w in seen if issubclass(w.category, NotAPytreeWarning)] == []
 
 
 def test_batching_a_plant_that_is_not_a_pytree_names_its_class_and_the_fix():
