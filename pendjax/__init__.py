@@ -13,6 +13,7 @@ the ones the core does not need are imported on first use (PEP 562), so
 from ._pytree import combine, filter_jit, partition, stack, unstack
 from . import actuators, controllers, fastmath, linear, plants, signals, sim
 from .compilation_cache import enable_compilation_cache
+from .compiles import CompileLog, count_compiles
 from .actuators import Saturation
 from .controllers import Controller, Policy, Sampled, StateFeedback
 from .linear import c2d, controllability, ctrb, from_statespace, linearize, observability, obsv, to_statespace
@@ -25,6 +26,7 @@ __version__ = "0.1.0"
 __all__ = [
     "__version__", "stack", "unstack", "partition", "combine", "filter_jit",
     "actuators", "controllers", "fastmath", "linear", "plants", "signals", "sim", "enable_compilation_cache",
+    "count_compiles", "CompileLog",
     "Saturation", "Controller", "Policy", "Sampled", "StateFeedback",
     "linearize", "ctrb", "obsv", "controllability", "observability", "c2d", "to_statespace", "from_statespace",
     "CartPole", "ReactionWheel", "DoublePendulumCart", "FurutaPendulum", "LinearPlant", "preset", "plant_dataclass",

@@ -24,7 +24,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["pytree_dataclass", "static_by_type", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen",
+__all__ = ["pytree_dataclass", "register_fields", "static_by_type", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen",
            "is_dynamic", "is_trainable", "partition", "combine", "filter_jit", "tracing"]
 
 
@@ -107,6 +107,59 @@ def pytree_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str
             if f.metadata.get("static") or f.name in static or (f.name in inferred and f.name not in data)]
     leaves = [f.name for f in fields if f.name not in meta]
     return jax.tree_util.register_dataclass(cls, data_fields=leaves, meta_fields=meta)
+
+
+def register_fields(cls=None, *, meta: Sequence[str] = ()):
+    """Register the frozen dataclass ``cls`` as a pytree of its fields, rebuilt without running ``__init__``.
+
+    For objects whose construction checks and normalises their arguments
+    (a :class:`~pendjax.tune.Problem`, a family): the check ran when the
+    object was made, and a pytree rebuilt by JAX (with tracers, or with the
+    placeholders JAX's tree utilities use) must not run it again. Every
+    field is a child except those named in ``meta``, which are part of the
+    structure (hashable: counts, names, periods that size a program). At a
+    transform boundary the children's arrays and numbers are traced and
+    their other leaves (functions, strings, bools) are static, as
+    :func:`partition` says; so two objects that differ only in values share
+    one compiled program.
+
+    Parameters
+    ----------
+    cls : type
+        A dataclass (usable as a bare decorator, or with ``meta=`` only).
+    meta : sequence of str
+        Fields that are structure, not values.
+
+    Returns
+    -------
+    type
+        ``cls``, registered.
+    """
+    if cls is None:
+        return functools.partial(register_fields, meta=meta)
+    names = [f.name for f in dataclasses.fields(cls)]
+    meta = tuple(meta)
+    unknown = set(meta) - set(names)
+    if unknown:
+        raise ValueError(f"meta: {cls.__name__} has no field(s) {sorted(unknown)}; its fields are {names}")
+    data = tuple(n for n in names if n not in meta)
+
+    def flatten_with_keys(obj):
+        return [(jax.tree_util.GetAttrKey(n), getattr(obj, n)) for n in data], tuple(getattr(obj, n) for n in meta)
+
+    def flatten(obj):
+        return [getattr(obj, n) for n in data], tuple(getattr(obj, n) for n in meta)
+
+    def unflatten(aux, children):
+        obj = object.__new__(cls)
+        for n, v in zip(data, children):
+            object.__setattr__(obj, n, v)
+        for n, v in zip(meta, aux):
+            object.__setattr__(obj, n, v)
+        return obj
+
+    jax.tree_util.register_pytree_with_keys(cls, flatten_with_keys, unflatten, flatten)
+    return cls
 
 
 #: Annotations (by name, as written) of fields that name or select, never hold numbers.
@@ -396,10 +449,14 @@ def filter_jit(fun: Callable | None = None, *, static_argnames: Sequence[str] = 
         return functools.partial(filter_jit, static_argnames=static_argnames)
     static_argnames = tuple(static_argnames)
 
-    @functools.partial(jax.jit, static_argnames=("_static",) + static_argnames)
     def _inner(dynamic, *, _static, **static_kw):
         args, kw = combine(dynamic, _static)
         return fun(*args, **kw, **static_kw)
+
+    # The program is named after the function (compilation logs, profiles, pendjax.count_compiles).
+    _inner.__name__ = getattr(fun, "__name__", "filter_jit")
+    _inner.__qualname__ = getattr(fun, "__qualname__", _inner.__name__)
+    _inner = jax.jit(_inner, static_argnames=("_static",) + static_argnames)
 
     def split(args, kwargs):
         kwargs = dict(kwargs)

@@ -233,13 +233,14 @@ def _bench(rest) -> int:
     return 0
 
 
-#: The default study of ``pendjax tune``: 000 cart-rod, θ0 uniform in ±30°, 0.45 N hard limit;
-#: LQR weights tuned from Q = I, R = 1, compared with the document's best fixed poles (-10).
-DEFAULT_TUNE = {
-    "plant": "000", "family": "lqr", "init": {"Q_diag": [1.0, 1.0, 1.0, 1.0], "R_diag": [1.0]},
-    "reference": {"family": "poles", "init": {"poles": [-10.0, -10.002, -10.004, -10.006]},
-                  "label": "document poles at -10"},
-}
+def __getattr__(name):
+    # The main job's configuration lives with the configurations (pendjax.tune.DEFAULT_TUNE); this name stays
+    # importable from here for code written before it moved.
+    if name == "DEFAULT_TUNE":
+        from .tune.config import DEFAULT_TUNE
+
+        return DEFAULT_TUNE
+    raise AttributeError(f"module {__name__!r} has no attribute {name!r}")
 
 
 def _tune(rest) -> int:
@@ -250,7 +251,7 @@ def _tune(rest) -> int:
 
     jax.config.update("jax_enable_x64", True)
     from .storage import run_lock
-    from .tune import CheckpointError, ConfigError, TuneConfig, load_config, tune
+    from .tune import DEFAULT_TUNE, CheckpointError, ConfigError, TuneConfig, load_config, tune
     from .tune.engine import read_checkpoint_meta
     from .tune.report import write_report
 

@@ -7,9 +7,9 @@ evaluation, checkpoints and exact resume. :class:`TuneConfig` (TOML, the
 CLI) is a thin adapter that builds a Problem.
 """
 
-from .config import ConfigError, TuneConfig, load_config, resolve_factory
-from .engine import (CheckpointError, Schedule, StepInfo, TuneResult, default_optimizer, step_gradient, tune,
-                     with_sharpness)
+from .config import DEFAULT_TUNE, ConfigError, TuneConfig, load_config, resolve_factory
+from .engine import CheckpointError, Schedule, StepInfo, TuneResult, step_gradient, tune, with_sharpness
+from .optimizers import default_optimizer
 from .step_control import StepControl
 from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
 from .diagnose import Diagnosis, diagnose
@@ -25,7 +25,7 @@ from .search import SearchResult, perturb, search
 __all__ = [
     "Problem", "Box", "RelativeSpread", "Design", "evaluate", "search", "perturb", "SearchResult", "tune", "TuneResult", "StepInfo",
     "default_optimizer", "CheckpointError", "Schedule", "StepControl", "with_sharpness", "step_gradient",
-    "diagnose", "Diagnosis", "Analytic", "RobustAggregate", "AntitheticSmoothing", "BatchLoss", "SwingUpFamily", "WheelSwingUpFamily", "TuneConfig", "load_config", "ConfigError", "resolve_factory",
+    "diagnose", "Diagnosis", "Analytic", "RobustAggregate", "AntitheticSmoothing", "BatchLoss", "SwingUpFamily", "WheelSwingUpFamily", "TuneConfig", "load_config", "ConfigError", "resolve_factory", "DEFAULT_TUNE",
     "Objective", "FunctionObjective", "as_objective", "aggregate",
     "Family", "FunctionFamily", "as_family", "FAMILIES", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
     "EnergyFamily", "default_stabilizer",

@@ -18,7 +18,15 @@ from typing import Optional
 
 import numpy as np
 
-__all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory"]
+__all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory", "DEFAULT_TUNE"]
+
+#: The main job, ``pendjax tune`` without a config: the 000 cart-rod, θ0 uniform in ±30°, 0.45 N hard limit;
+#: LQR weights tuned from Q = I, R = 1, compared with the document's best fixed poles (-10).
+DEFAULT_TUNE = {
+    "plant": "000", "family": "lqr", "init": {"Q_diag": [1.0, 1.0, 1.0, 1.0], "R_diag": [1.0]},
+    "reference": {"family": "poles", "init": {"poles": [-10.0, -10.002, -10.004, -10.006]},
+                  "label": "document poles at -10"},
+}
 
 
 class ConfigError(ValueError):
@@ -219,7 +227,7 @@ class TuneConfig:
 
     def optimizer(self):
         """The configured optax transformation (:func:`~pendjax.tune.default_optimizer`)."""
-        from .engine import default_optimizer
+        from .optimizers import default_optimizer
 
         return default_optimizer(self.steps, self.lr, self.clip_norm)
 

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import dataclasses
+import functools
 import io as _io
 import json
 from pathlib import Path
@@ -14,10 +15,11 @@ import numpy as np
 import optax
 
 from .. import distributed
-from .._pytree import combine, is_trainable, partition
+from .._pytree import combine, filter_jit, is_trainable, partition
 from ..sim.checks import positive_int
 from ..storage import _atomic_write, run_lock, run_metadata, save_json
 from .estimators import Analytic, BatchLoss
+from .optimizers import default_optimizer
 from .problem import Problem
 from .step_control import StepControl
 
@@ -29,13 +31,20 @@ class CheckpointError(ValueError):
     """A checkpoint is corrupt, or was written by a different problem or configuration."""
 
 
-def default_optimizer(steps: int, lr: float = 0.2, clip_norm: float = 1.0) -> optax.GradientTransformation:
-    """Adam with global-norm clipping and a step size decaying from ``lr`` to ``0.05 lr`` along a cosine.
+_EXTRA_ARGS: dict = {}
 
-    Large early steps through the log-parameters of pendjax's families, then settling.
-    """
-    schedule = optax.cosine_decay_schedule(lr, steps, alpha=0.05)
-    return optax.chain(optax.clip_by_global_norm(clip_norm), optax.adam(schedule))
+
+def _with_extra_args(optimizer):
+    """``optax.with_extra_args_support``, wrapping each optimiser object once (the wrapper's ``update`` keys the
+    compiled training step, so a fresh wrapper per run would compile it again)."""
+    if isinstance(optimizer, optax.GradientTransformationExtraArgs):
+        return optimizer
+    entry = _EXTRA_ARGS.get(id(optimizer))
+    if entry is None or entry[0] is not optimizer:
+        if len(_EXTRA_ARGS) > 64:
+            _EXTRA_ARGS.clear()
+        entry = _EXTRA_ARGS[id(optimizer)] = (optimizer, optax.with_extra_args_support(optimizer))
+    return entry[1]
 
 
 def with_sharpness(family, sharpness: float):
@@ -249,8 +258,8 @@ def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
 # ------------------------------------------------------------------ the loop
 
 
-def _step_batch(problem, stage, static, step):
-    """The training draw of ``step`` as a :class:`BatchLoss` of ``stage``, and the step's estimator key.
+def _step_batch(problem, static, step):
+    """The training draw of ``step`` as a :class:`BatchLoss` of ``problem``, and the step's estimator key.
 
     With several processes (:mod:`pendjax.distributed`) the draw is laid
     over every device of every process, so XLA splits the rollouts and
@@ -260,7 +269,31 @@ def _step_batch(problem, stage, static, step):
     """
     x0, plants = distributed.constrain_batch(problem.train_batch(step), problem.batch)
     key = jax.random.fold_in(jax.random.PRNGKey(problem.seed + 20_000), step)
-    return BatchLoss(stage, static, x0, plants), key
+    return BatchLoss(problem, static, x0, plants), key
+
+
+@filter_jit
+def _value_and_grad(problem, static, estimator, trainable, step):
+    batch, key = _step_batch(problem, static, step)
+    return estimator(batch, trainable, key)
+
+
+@filter_jit
+def _train_step(problem, static, estimator, update, trainable, opt_state, lr_scale, step):
+    """One optimiser step on the training draw of ``step``; a non-finite loss or gradient leaves everything as it was.
+
+    A module-level program with the problem as an argument: every tuning run
+    of the same structure (shapes, horizon, dt, the kinds of its objects,
+    the optimiser's ``update`` and the estimator) shares it, whatever its values.
+    """
+    batch, key = _step_batch(problem, static, step)
+    loss, grads = estimator(batch, trainable, key)
+    gnorm = optax.tree.norm(grads)
+    ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
+    updates, new_opt = update(grads, opt_state, trainable, value=loss, grad=grads, value_fn=batch.smooth)
+    new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
+    kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
+    return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
 
 
 def step_gradient(problem, step: int = 0, params=None, gradient=None):
@@ -295,13 +328,7 @@ def step_gradient(problem, step: int = 0, params=None, gradient=None):
         raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
                          f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
     trainable, static = partition(problem.start if params is None else params, is_trainable)
-
-    @jax.jit
-    def value_and_grad(trainable, step):
-        batch, key = _step_batch(problem, problem, static, step)
-        return estimator(batch, trainable, key)
-
-    return value_and_grad(trainable, step)
+    return _value_and_grad(problem, static, estimator, trainable, step)
 
 
 def _score(metrics: dict) -> list:
@@ -504,7 +531,7 @@ def tune(
         if config is not None:
             problem = config.problem()
 
-        opt = optax.with_extra_args_support(optimizer if optimizer is not None else default_optimizer(steps))
+        opt = _with_extra_args(optimizer if optimizer is not None else default_optimizer(steps))
         trainable0, static = partition(problem.start, is_trainable)
         identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
                     "validation_batch": validation_batch, "gradient": repr(estimator),
@@ -539,18 +566,7 @@ def tune(
             return (dataclasses.replace(problem, **changes) if changes else problem), (horizon, sharpness)
 
         def make_step(stage):
-            @jax.jit
-            def train_step(trainable, opt_state, lr_scale, step):
-                batch, key = _step_batch(problem, stage, static, step)
-                loss, grads = estimator(batch, trainable, key)
-                gnorm = optax.tree.norm(grads)
-                ok = jnp.isfinite(loss) & jnp.isfinite(gnorm)
-                updates, new_opt = opt.update(grads, opt_state, trainable, value=loss, grad=grads, value_fn=batch.smooth)
-                new = optax.apply_updates(trainable, jax.tree.map(lambda u: lr_scale * u, updates))
-                kept = lambda a, b: jax.tree.map(lambda x, y: jnp.where(ok, x, y), a, b)  # noqa: E731
-                return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
-
-            return train_step
+            return functools.partial(_train_step, stage, static, estimator, opt.update)
 
         steps_by_stage: dict = {}
         per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
@@ -564,12 +580,10 @@ def tune(
                              "step_control=None, which validate nothing)")
 
         def hard_eval(trainable, x0, plants, family=None):
-            params = combine(trainable, static)
-            fam = problem.family if family is None else family
-            return problem.evaluate(fam.build(params, False), fam.build(params, True), x0, plants)
+            return problem.evaluate_params(combine(trainable, static), x0, plants, family)
 
         def val_score(trainable):
-            return problem.score(problem.family.build(combine(trainable, static), False), x_val, plants_val)
+            return problem.score_params(combine(trainable, static), x_val, plants_val)
 
         def final_stage(step):
             """No schedule, or its last stage: only then is the full-horizon hard validation a fair judge of a step

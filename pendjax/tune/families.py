@@ -37,6 +37,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._pytree import register_fields
 from ..actuators import Saturation
 from ..controllers import EnergySupervisor, EnergySwingUp, Sampled, SlidingMode, StateFeedback
 from ..design import PoleParametrization, acker, lqr
@@ -105,6 +106,7 @@ class Family:
         return _saturation(self.u_max, smooth, self.sharpness, getattr(self, "saturation_kind", "softplus"))
 
 
+@register_fields(meta=("name",))
 @dataclasses.dataclass(frozen=True)
 class FunctionFamily(Family):
     """A family given as a function ``fn(params) -> controller`` or ``fn(params, smooth) -> controller``.
@@ -148,6 +150,7 @@ def _single_input(model, family):
     return info
 
 
+@register_fields(meta=("n_real", "n_pairs", "pole_kind", "saturation_kind"))
 @dataclasses.dataclass(frozen=True)
 class PolePlacementFamily(Family):
     """State feedback ``K = acker(A, B, poles)`` on the model linearised upright; poles stable by construction.
@@ -209,6 +212,7 @@ class PolePlacementFamily(Family):
                 "K": _gain_rows(self.gain(params))}
 
 
+@register_fields(meta=("saturation_kind",))
 @dataclasses.dataclass(frozen=True)
 class LQRFamily(Family):
     """State feedback from ``lqr(A, B, diag(e^q), diag(e^r))``: log-diagonal weights, implicit gradients.
@@ -265,6 +269,7 @@ def _cartpole(model, family, energy=False):
 _SMC_FIELDS = ("lam", "beta", "K_theta", "K_x", "eps")
 
 
+@register_fields(meta=("sampled_period", "saturation_kind"))
 @dataclasses.dataclass(frozen=True)
 class SlidingModeFamily(Family):
     """002's sliding mode on any cart-pole model, all of λ, β, K_θ, K_x, ε > 0 as log-parameters.
@@ -309,6 +314,7 @@ def default_stabilizer(model, u_max: Optional[float] = None) -> StateFeedback:
     return StateFeedback(K=K, saturation=None if u_max is None else Saturation(u_max))
 
 
+@register_fields(meta=("saturation_kind",))
 @dataclasses.dataclass(frozen=True)
 class EnergyFamily(Family):
     """003's supervisor on any cart-pole model: energy gain k > 0, acceleration limit n > 0, capture angle in (0, π/2).

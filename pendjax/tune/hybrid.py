@@ -17,6 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._pytree import register_fields
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
@@ -33,6 +34,7 @@ def _angle(raw, top):
     return jax.nn.sigmoid(raw) * top
 
 
+@register_fields(meta=("pump", "stabilizer", "saturation_kind"))
 @dataclasses.dataclass(frozen=True)
 class SwingUpFamily(Family):
     r"""Pump + coast + capture + stabiliser for any cart-pole model, every parameter tunable.
@@ -153,6 +155,7 @@ class SwingUpFamily(Family):
         return out
 
 
+@register_fields(meta=("saturation_kind",))
 @dataclasses.dataclass(frozen=True)
 class WheelSwingUpFamily(Family):
     r"""004's swing-up as one tunable family: up and down state feedback switched on the pendulum angle.

@@ -11,6 +11,7 @@ factories named ``"package.module:function"``).
 from __future__ import annotations
 
 import dataclasses
+import functools
 import hashlib
 import math
 import numbers
@@ -22,7 +23,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .. import metrics
-from .._pytree import is_trainable, partition
+from .._pytree import combine, filter_jit, is_trainable, partition, register_fields
 from ..controllers.base import as_controller
 from ..plants.base import describe
 from ..signals import Zero
@@ -34,6 +35,7 @@ from .objectives import as_objective
 __all__ = ["Problem", "Box", "RelativeSpread", "Design", "evaluate"]
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class Box:
     """Initial states drawn uniformly in the box ``low ≤ x ≤ high`` (one bound per state)."""
@@ -58,6 +60,7 @@ class Box:
         return lo + (hi - lo) * jax.random.uniform(key, (n, lo.shape[0]))
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class RelativeSpread:
     """Plants drawn around ``nominal``: each named field uniform in ``p (1 ± s)``, one plant per draw.
@@ -86,6 +89,7 @@ class RelativeSpread:
             for (name, s), k in zip(self.spreads.items(), keys)})
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class Design:
     """A design to evaluate: its hard controller, optionally its smooth counterpart and physical values.
@@ -134,6 +138,7 @@ def _positive_int(value, name):
     return int(value)
 
 
+@register_fields(meta=("horizon", "dt", "batch", "test_batch", "method", "name"))
 @dataclasses.dataclass(frozen=True)
 class Problem:
     """Everything a tuning run needs, as objects.
@@ -297,19 +302,14 @@ class Problem:
         key = jax.random.fold_in(jax.random.PRNGKey(self.seed), step)
         return self.sample_x0(key, self.batch), self.sample_plants(jax.random.fold_in(key, 1), self.batch)
 
-    def _held_out_key(self):
-        return jax.random.PRNGKey(self.test_seed + 10_000)
-
     def test_set(self):
         """The held-out initial states (and plants, when robust), from ``test_seed``."""
-        key = self._held_out_key()
-        return self.sample_x0(key, self.test_batch), self.sample_plants(jax.random.fold_in(key, 1), self.test_batch)
+        return _held_out(self, n=self.test_batch, validation=False)
 
     def validation_set(self, n: Optional[int] = None):
         """A second held-out draw, independent of the test set, for choosing the best parameters of a run."""
         n = self.test_batch if n is None else _positive_int(n, "validation_batch")
-        key = self._held_out_key()
-        return self.sample_x0(jax.random.fold_in(key, 2), n), self.sample_plants(jax.random.fold_in(key, 3), n)
+        return _held_out(self, n=n, validation=True)
 
     # ------------------------------------------------------------ rollouts and costs
 
@@ -351,11 +351,26 @@ class Problem:
         """
         if x0 is None:
             x0, plants = self.test_set()
-        traj = self.rollouts(hard, x0, plants=plants)
-        cost = self.objective.per_trajectory(traj, False)
-        finite = jnp.isfinite(cost)
-        return {"success_rate": float(jnp.mean(self.success(traj, self.plant))),
-                "objective_hard": float(jnp.mean(jnp.where(finite, cost, jnp.nan))), "finite": bool(jnp.all(finite))}
+        return _score_floats(_controller_score(self, hard, x0, plants))
+
+    def evaluate_params(self, params, x0=None, plants=None, family=None) -> dict:
+        """:meth:`evaluate` of the family's design at ``params`` (built inside one compiled program).
+
+        ``family`` defaults to the problem's (a schedule's stage passes its
+        own sharpness).
+        """
+        if x0 is None:
+            x0, plants = self.test_set()
+        trainable, static = partition(params, is_trainable)
+        family = self.family if family is None else family
+        return _metric_floats(_family_metrics(self, family, trainable, static, x0, plants), self.input_limit)
+
+    def score_params(self, params, x0=None, plants=None) -> dict:
+        """:meth:`score` of the family's hard design at ``params`` (built inside one compiled program)."""
+        if x0 is None:
+            x0, plants = self.test_set()
+        trainable, static = partition(params, is_trainable)
+        return _score_floats(_family_score(self, trainable, static, x0, plants))
 
     def designs(self, params=None) -> dict:
         """label -> :class:`Design`: ``"tuned"`` (for ``params``), ``"classical (start)"``, then the baselines."""
@@ -385,25 +400,75 @@ def evaluate(problem: Problem, controller_hard, controller_smooth, x0, plants=No
 
     The success criterion and the objective are the problem's; every number
     but ``objective_smooth`` and the gap comes from the hard closed loop.
+    One compiled program per structure (plant, controllers, batch shape):
+    the values of the problem and of the controllers are its arguments.
     """
+    return _metric_floats(_controller_metrics(problem, controller_hard, controller_smooth, x0, plants),
+                          problem.input_limit)
+
+
+# ------------------------------------------------------------------ compiled parts
+# Module-level programs with the problem as an argument: its values (plant parameters, bounds, seeds, limits)
+# are traced, its structure (horizon, dt, batch, method, the kinds of its objects) is the compilation key.
+
+
+@functools.partial(filter_jit, static_argnames=("n", "validation"))
+def _held_out(problem, *, n, validation):
+    key = jax.random.PRNGKey(problem.test_seed + 10_000)
+    if validation:
+        return problem.sample_x0(jax.random.fold_in(key, 2), n), problem.sample_plants(jax.random.fold_in(key, 3), n)
+    return problem.sample_x0(key, n), problem.sample_plants(jax.random.fold_in(key, 1), n)
+
+
+def _metric_arrays(problem, controller_hard, controller_smooth, x0, plants):
     hard = problem.rollouts(controller_hard, x0, plants=plants)
     smooth = problem.rollouts(controller_smooth, x0, plants=plants)
     cost_hard = problem.objective.per_trajectory(hard, False)
     cost_smooth = problem.objective.per_trajectory(smooth, True)
-    success = problem.success
-    ok = success(hard, problem.plant)
-    dt = problem.dt
+    ok = problem.success(hard, problem.plant)
     finite = jnp.isfinite(cost_hard)
     limit = problem.input_limit
     return {
-        "objective_hard": float(jnp.mean(jnp.where(finite, cost_hard, jnp.nan))),
-        "objective_smooth": float(jnp.mean(cost_smooth)),
-        "smooth_hard_gap": float(jnp.mean(cost_smooth - cost_hard)),
-        "success_rate": float(jnp.mean(ok)),
-        "effort": float(jnp.mean(jnp.sum(hard.us**2, axis=(-2, -1)) * dt)),
-        "chattering_tv": float(jnp.mean(metrics.total_variation(hard.us))),
-        "time_saturated": None if limit is None else float(jnp.mean(jnp.abs(hard.us) >= limit * (1 - 1e-9))),
-        "finite": bool(jnp.all(finite)),
-        "cvar90_hard": float(jnp.mean(jax.lax.top_k(jnp.where(finite, cost_hard, jnp.inf),
-                                                     max(1, cost_hard.shape[0] // 10))[0])),
+        "objective_hard": jnp.mean(jnp.where(finite, cost_hard, jnp.nan)),
+        "objective_smooth": jnp.mean(cost_smooth),
+        "smooth_hard_gap": jnp.mean(cost_smooth - cost_hard),
+        "success_rate": jnp.mean(ok),
+        "effort": jnp.mean(jnp.sum(hard.us**2, axis=(-2, -1)) * problem.dt),
+        "chattering_tv": jnp.mean(metrics.total_variation(hard.us)),
+        "time_saturated": None if limit is None else jnp.mean(jnp.abs(hard.us) >= limit * (1 - 1e-9)),
+        "finite": jnp.all(finite),
+        "cvar90_hard": jnp.mean(jax.lax.top_k(jnp.where(finite, cost_hard, jnp.inf),
+                                              max(1, cost_hard.shape[0] // 10))[0]),
     }
+
+
+def _metric_floats(arrays, limit) -> dict:
+    return {k: (None if v is None else bool(v) if k == "finite" else float(v)) for k, v in arrays.items()}
+
+
+def _score_arrays(problem, controller_hard, x0, plants):
+    traj = problem.rollouts(controller_hard, x0, plants=plants)
+    cost = problem.objective.per_trajectory(traj, False)
+    finite = jnp.isfinite(cost)
+    return {"success_rate": jnp.mean(problem.success(traj, problem.plant)),
+            "objective_hard": jnp.mean(jnp.where(finite, cost, jnp.nan)), "finite": jnp.all(finite)}
+
+
+def _score_floats(arrays) -> dict:
+    return {"success_rate": float(arrays["success_rate"]), "objective_hard": float(arrays["objective_hard"]),
+            "finite": bool(arrays["finite"])}
+
+
+_controller_metrics = filter_jit(_metric_arrays)
+_controller_score = filter_jit(_score_arrays)
+
+
+@filter_jit
+def _family_metrics(problem, family, trainable, static, x0, plants):
+    params = combine(trainable, static)
+    return _metric_arrays(problem, family.build(params, False), family.build(params, True), x0, plants)
+
+
+@filter_jit
+def _family_score(problem, trainable, static, x0, plants):
+    return _score_arrays(problem, problem.family.build(combine(trainable, static), False), x0, plants)
