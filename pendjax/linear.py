@@ -4,13 +4,13 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import NamedTuple, Optional
+from typing import NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from ._pytree import is_traced
+from ._pytree import filter_jit, is_dynamic, is_traced
 
 __all__ = [
     "Linearization",
@@ -60,20 +60,66 @@ def linearize(plant, x_eq=None, u_eq=None) -> Linearization:
     Linearization
         ``A`` (n, n), ``B`` (n, m). Exact to rounding (no finite differences),
         and differentiable with respect to the plant's parameters.
+
+    Notes
+    -----
+    A plant that is a pytree of numbers and arrays (pendjax's own, and any
+    :func:`~pendjax.plants.plant_dataclass`) is linearised by one jitted
+    program per plant structure, its parameters traced: the first call
+    compiles that one small program (a tenth of a second for the cart-pole),
+    where running ``jacfwd`` eagerly compiled each of its ~80 operations
+    (4.7 s in a fresh process). Inside a caller's ``jit``/``vmap``/``grad``
+    the program is inlined as any jitted function is. A plant with static
+    leaves (a function, an opaque object) is linearised eagerly, as before:
+    a compiled program keyed on such a leaf could outlive a change to it;
+    so are dynamics that read values in Python, which ``jit`` cannot trace.
     """
     from .plants.base import describe
 
     info = describe(plant)
     n, m = info.state_dim, info.input_dim
+    x_eq, u_eq = _as_point(x_eq), _as_point(u_eq)
+    if x_eq is not None and np.shape(x_eq) != (n,):
+        raise ValueError(f"x_eq must have shape ({n},), got {np.shape(x_eq)}")
+    if all(is_dynamic(leaf) for leaf in jax.tree.leaves(plant)):
+        try:
+            return _linearize_jit(plant, x_eq, u_eq, n=n, m=m)
+        except (jax.errors.ConcretizationTypeError, jax.errors.TracerArrayConversionError):
+            # Dynamics that read values in Python (if x[1] > 0, np.asarray(...)) cannot be traced by jit; eager
+            # jacfwd works on them (its primal values are concrete), as it always did.
+            if is_traced(plant, x_eq, u_eq):
+                raise
+    return _linearize(plant, x_eq, u_eq, n=n, m=m)
+
+
+def _as_point(v):
+    """An operating point given as a list or tuple of numbers becomes one numpy array (one jit argument, not
+    one per entry); arrays and anything else pass as they are."""
+    if isinstance(v, (list, tuple)):
+        try:
+            arr = np.asarray(v)
+        except (TypeError, ValueError):
+            return v
+        return arr if arr.dtype.kind in "biuf" else v
+    return v
+
+
+def _linearize(plant, x_eq, u_eq, *, n, m):
+    """The Jacobians at ``(x_eq, u_eq)`` (None: the defaults); traceable, jitted by :data:`_linearize_jit`."""
     if x_eq is None:
         x_eq = plant.upright() if callable(getattr(plant, "upright", None)) else jnp.zeros(n)
     x_eq = jnp.asarray(x_eq, dtype=float)
     u_eq = jnp.zeros(m) if u_eq is None else jnp.reshape(jnp.asarray(u_eq, dtype=float), (m,))
     if x_eq.shape != (n,):
         raise ValueError(f"x_eq must have shape ({n},), got {x_eq.shape}")
-    A = jax.jacfwd(lambda x: plant.dynamics(x, u_eq))(x_eq)
-    B = jax.jacfwd(lambda u: plant.dynamics(x_eq, u))(u_eq)
+    # One forward-mode pass for both (n + m tangents): half the program of a jacfwd for each.
+    A, B = jax.jacfwd(lambda x, u: plant.dynamics(x, u), argnums=(0, 1))(x_eq, u_eq)
     return Linearization(A, B)
+
+
+#: One program per plant structure (filter semantics: the node types are part of the key, which plain
+#: jit's PyTreeDef equality ignores for registered dataclasses).
+_linearize_jit = filter_jit(_linearize, static_argnames=("n", "m"))
 
 
 def _check_pair(A, B, name_b="B"):
@@ -102,7 +148,7 @@ def obsv(A, C) -> jax.Array:
     return ctrb(jnp.asarray(A).T, C.T).T
 
 
-def _rank_report(M, tol: Optional[float] = None) -> RankReport:
+def _rank_report(M, tol: float | None = None) -> RankReport:
     s = jnp.linalg.svd(M, compute_uv=False)
     if tol is None:
         tol = s[0] * max(M.shape) * jnp.finfo(M.dtype).eps
@@ -110,12 +156,12 @@ def _rank_report(M, tol: Optional[float] = None) -> RankReport:
     return RankReport(M, rank, s[0] / s[-1])
 
 
-def controllability(A, B, tol: Optional[float] = None) -> RankReport:
+def controllability(A, B, tol: float | None = None) -> RankReport:
     """Controllability matrix, its rank (SVD, numpy's default tolerance) and condition number."""
     return _rank_report(ctrb(A, B), tol)
 
 
-def observability(A, C, tol: Optional[float] = None) -> RankReport:
+def observability(A, C, tol: float | None = None) -> RankReport:
     """Observability matrix, its rank and condition number."""
     return _rank_report(obsv(A, C), tol)
 

@@ -9,8 +9,22 @@ from jax.test_util import check_grads
 
 import pendjax as pj
 from pendjax.design import (
-    PoleParametrization, acker, block_observer_gain, care, care_newton, dare, dlqr, dlqr_diagnostics, lqe, lqr,
-    lqr_diagnostics, observer_gain, observer_gain_dyadic, place, place_dyadic, poly_from_roots,
+    PoleParametrization,
+    acker,
+    block_observer_gain,
+    care,
+    care_newton,
+    dare,
+    dlqr,
+    dlqr_diagnostics,
+    lqe,
+    lqr,
+    lqr_diagnostics,
+    observer_gain,
+    observer_gain_dyadic,
+    place,
+    place_dyadic,
+    poly_from_roots,
 )
 from pendjax.plants import FRAME_004, cartpole_000, reaction_wheel_004
 
@@ -690,3 +704,92 @@ def test_no_n_squared_by_n_squared_arrays_are_built():
     for fn, args in ((pj.design.lyapunov, (F, E)), (pj.design.stein, (0.5 * F, E)), (care, (F, B, E, R)),
                      (dare, (0.5 * F, B, E, R)), (jax.grad(lambda F_: jnp.sum(care(F_, B, E, R))), (F,))):
         assert largest(fn, *args) <= limit
+
+
+# ---------------------------------------------------------------- the eager (numpy) and the jitted solve
+
+
+def _compiles():
+    """A list that collects the XLA compilations while the returned context is open."""
+    import contextlib
+
+    @contextlib.contextmanager
+    def counting():
+        seen = []
+
+        def listener(event, duration, **_):
+            if event == "/jax/core/compile/backend_compile_duration":
+                seen.append(duration)
+
+        jax.monitoring.register_event_duration_secs_listener(listener)
+        try:
+            yield seen
+        finally:
+            jax.monitoring.unregister_event_duration_listener(listener)
+
+    return counting()
+
+
+def _agree(eager, traced, rtol):
+    """K, P and E of two LQRResults equal to ``rtol`` relative to each one's largest entry."""
+    for name in ("K", "P"):
+        assert _rel(getattr(eager, name), getattr(traced, name)) < rtol, name
+    e, t = np.sort_complex(np.asarray(eager.E)), np.sort_complex(np.asarray(traced.E))
+    assert np.max(np.abs(e - t)) < rtol * np.max(np.abs(t)), "E"
+
+
+@pytest.mark.parametrize("name", PRESET_NAMES)
+def test_eager_lqr_dlqr_lqe_equal_the_jitted_solve_to_rounding(name):
+    """Concrete inputs are solved in numpy, traced ones by the jitted solve: the same algorithm, so the same
+    K, P and E to rounding, in float64 and float32, with a cross weight too (measured: 1e-14 relative or
+    better, 7e-12 on 004 with the cross weight, whose Q - N R⁻¹ Nᵀ is nearly singular); and the eager call
+    compiles nothing (a first call in a fresh process costs milliseconds)."""
+    A, B = _preset_model(name)
+    n, m = B.shape
+    Ad, Bd = (np.asarray(M) for M in pj.c2d(A, B, 0.01))
+    Q, R, N = np.diag(np.linspace(1.0, 3.0, n)), np.eye(m), 0.1 * np.ones((n, m))
+    C, G = np.eye(n)[: n // 2], np.eye(n)  # the positions
+    cases = [(lqr, (A, B, Q, R)), (lqr, (A, B, Q, R, N)), (dlqr, (Ad, Bd, Q, R)), (dlqr, (Ad, Bd, Q, R, N)),
+             (lqe, (A, G, C, np.eye(n), np.eye(n // 2)))]
+    for solve, args in cases:
+        with _compiles() as seen:
+            eager = solve(*args)
+        assert not seen, f"{solve.__name__}: the eager path compiled {len(seen)} program(s)"
+        assert isinstance(eager.K, jax.Array) and eager.E.dtype == jnp.complex128
+        traced = jax.jit(solve)(*args)
+        _agree(eager, traced, 1e-10)
+    eager32 = lqr(*(np.asarray(M, np.float32) for M in (A, B, Q, R)))
+    traced32 = jax.jit(lqr)(*(np.asarray(M, np.float32) for M in (A, B, Q, R)))
+    assert eager32.K.dtype == jnp.float32 and eager32.E.dtype == jnp.complex64
+    _agree(eager32, traced32, 1e-4)
+
+
+def test_eager_lqr_on_random_systems_equals_the_jitted_solve_and_fails_alike():
+    rng = np.random.default_rng(26)
+    jitted = jax.jit(lambda *a: lqr(*a))
+    for trial in range(40):
+        A, B, Q, R = _random_lqr_problem(rng, 2 + trial % 5, 1 + trial % 3)
+        _agree(lqr(A, B, Q, R), jitted(A, B, Q, R), 1e-10)
+    # A problem without a stabilising solution: the eager path flags it as the jitted one does.
+    import importlib
+
+    L = importlib.import_module("pendjax.design.lqr")
+    A, B, Q, R = np.diag([1.0, -1.0]), np.array([[0.0], [1.0]]), np.eye(2), np.eye(1)  # the mode at 1 is unreachable
+    _, d_eager = L._solve_numpy(A, B, Q, R, None, False)
+    _, d_jit = L._lqr_core(*(jnp.asarray(M) for M in (A, B, Q, R)), None)
+    assert not bool(d_eager.ok) and not bool(d_jit.ok)
+    with pytest.raises(ValueError, match="not stabilizable"):
+        lqr(A, B, Q, R)
+
+
+def test_eager_place_compiles_one_program_and_is_the_jitted_one():
+    """place on concrete inputs runs Ackermann's formula as one jitted program (its operations eagerly would each
+    compile): once per shape and dtype, and the gain is the one a traced call gets, bit for bit."""
+    A, B = (np.asarray(M) for M in cartpole_000().linear_model())
+    poles = np.array([-3.0, -3.5, -4.0, -4.5])  # poles no other test uses: the program may be compiled already
+    with _compiles() as seen:
+        K = place(A, B, poles)
+        K_again = place(A, B, poles + 0.25)
+    assert len(seen) <= 1
+    np.testing.assert_array_equal(K, jax.jit(place)(A, B, poles))
+    np.testing.assert_array_equal(K_again, acker(A, B, poles + 0.25))

@@ -1,6 +1,6 @@
 import contextlib
-import io
 import functools
+import io
 import re
 from pathlib import Path
 
@@ -92,6 +92,75 @@ def test_linearize_is_differentiable_in_plant_parameters():
 def test_linearize_rejects_a_wrong_operating_point():
     with pytest.raises(ValueError, match="x_eq"):
         pj.linearize(pj.plants.cartpole_000(), x_eq=jnp.zeros(3))
+
+
+class _OpaqueRod:
+    """A plant that is not a pytree (its parameters are attributes JAX does not see): linearised eagerly."""
+    state_dim, input_dim, angle_indices = 2, 1, (0,)
+
+    def __init__(self, g_over_l):
+        self.g_over_l = g_over_l
+
+    def dynamics(self, x, u, disturbance=0.0):
+        return jnp.stack([x[1], self.g_over_l * jnp.sin(x[0]) + u[0]])
+
+
+@pj.plant_dataclass
+class _BranchingRod:
+    """A pytree plant whose dynamics read a parameter in Python (jit cannot trace it; eager jacfwd can)."""
+    g_over_l: float = 10.0
+    state_dim = 2
+    input_dim = 1
+    angle_indices = (0,)
+
+    def dynamics(self, x, u, disturbance=0.0):
+        gain = 2.0 if float(self.g_over_l) > 5.0 else 1.0
+        return jnp.stack([x[1], gain * self.g_over_l * jnp.sin(x[0]) + u[0]])
+
+
+def test_linearize_jitted_and_eager_paths_agree_and_compile_one_program_per_structure():
+    """A pytree plant is linearised by one jitted program per structure (its parameters traced: new values
+    reuse it), equal to the eager jacfwd to rounding and inside a caller's jit and vmap; a plant with static
+    leaves takes the eager jacfwd, so a change to it is seen, and so do dynamics that read values in Python."""
+    import warnings
+
+    from pendjax.linear import _linearize
+
+    seen = []
+
+    def listener(event, duration, **_):
+        if event == "/jax/core/compile/backend_compile_duration":
+            seen.append(duration)
+
+    plants = [pj.plants.cartpole_003(), pj.plants.reaction_wheel_004(), pj.plants.double_pendulum_cart(),
+              pj.plants.qube_servo2()]
+    for plant in plants:
+        n, m = plant.state_dim, plant.input_dim
+        x = jnp.asarray(np.random.default_rng(n).normal(size=n))
+        for args in ((None, None), (x, [0.2] * m)):
+            A, B = pj.linearize(plant, *args)
+            A0, B0 = _linearize(plant, *args, n=n, m=m)  # the same function, run eagerly
+            np.testing.assert_allclose(A, A0, rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(A0))))
+            np.testing.assert_allclose(B, B0, rtol=1e-13, atol=1e-13 * float(jnp.max(jnp.abs(B0))))
+        # New parameter values: the same program.
+        jax.monitoring.register_event_duration_secs_listener(listener)
+        try:
+            pj.linearize(plant.replace(g=9.0))
+        finally:
+            jax.monitoring.unregister_event_duration_listener(listener)
+        assert not seen, type(plant).__name__
+    plant = pj.plants.cartpole_000()
+    ms = jnp.array([0.03, 0.04])
+    batched = jax.jit(jax.vmap(lambda m_: pj.linearize(plant.replace(m=m_)).A))(ms)
+    for i, m_ in enumerate(ms):
+        np.testing.assert_allclose(batched[i], pj.linearize(plant.replace(m=float(m_))).A, rtol=1e-14, atol=1e-12)
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", pj.plants.NotAPytreeWarning)
+        rod = _OpaqueRod(10.0)
+        assert float(pj.linearize(rod).A[1, 0]) == 10.0
+        rod.g_over_l = 20.0
+        assert float(pj.linearize(rod).A[1, 0]) == 20.0
+    assert float(pj.linearize(_BranchingRod()).A[1, 0]) == 20.0
 
 
 def test_matrix_shape_errors_name_the_argument():

@@ -6,11 +6,17 @@ import numpy as np
 import pytest
 
 import pendjax as pj
-from pendjax.plants import (
-    FRAME_000, FRAME_002, FRAME_004, CartPole, cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004,
-)
-
 from oracles import params_of
+from pendjax.plants import (
+    FRAME_000,
+    FRAME_002,
+    FRAME_004,
+    CartPole,
+    cartpole_000,
+    cartpole_002,
+    cartpole_003,
+    reaction_wheel_004,
+)
 
 
 def test_000_linearisation_gives_the_documents_numbers():

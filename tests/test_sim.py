@@ -10,9 +10,8 @@ import numpy as np
 import pytest
 
 import pendjax as pj
-from pendjax.plants import cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
-
 from oracles import saturated_feedback, solve_continuous, solve_sampled
+from pendjax.plants import cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
 
 # (plant, LQR weights or closed-loop poles, R, limit, initial state): saturated at
 # the start, stable, and with closed-loop poles slow enough for RK4 at 1 ms.
@@ -210,6 +209,39 @@ def test_controller_with_internal_state_is_integrated_with_the_plant():
     np.testing.assert_allclose(z, quad, atol=1e-6)
 
 
+def test_eager_simulate_checks_values_on_the_host_with_the_same_trajectory():
+    """An eager simulate with checked values runs the rollout without the in-program poison of invalid
+    parameters and (on a CPU) without the finiteness flag, both on the host instead: a third less to compile
+    on a first call, issue 26. The trajectory is the one of the program with them, bit for bit; a value the
+    program would poison (invalid, or only in float32) keeps them."""
+    from pendjax import fastmath
+    from pendjax.controllers import as_controller, presets
+    from pendjax.signals import Zero
+    from pendjax.sim import rollout
+
+    plant, x0 = cartpole_000(), jnp.array([0.0, 0.3, 0.0, 0.2])
+    for ctrl, push in ((presets.pole_placement_000(-10.0), pj.Pulse(0.5, 0.1, 0.05)),
+                       (pj.Sampled(presets.pole_placement_000(-12.0), 0.01), None)):
+        for dtype in (jnp.float64, jnp.float32):
+            parts = [rollout.prepared(obj) for obj in (plant, as_controller(ctrl), Zero() if push is None else push)]
+            assert all(p[2] for p in parts)  # valid
+            static = dict(dtype=jnp.dtype(dtype), dt=1e-3, n_steps=300, method="rk4", checkpoint=False, save_every=1,
+                          fast_math=fastmath.switches(), node_types=tuple(p[1] for p in parts))
+            objs = [p[0] for p in parts]
+            lean, none = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=False, flag_finite=False,
+                                                 **static)
+            full, finite = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=True, flag_finite=True,
+                                                   **static)
+            assert none is None and bool(finite)
+            for name in ("ts", "xs", "us"):
+                np.testing.assert_array_equal(getattr(lean, name), getattr(full, name))
+            eager = pj.simulate(plant, ctrl, x0, n_steps=300, disturbance=push, dtype=dtype)
+            np.testing.assert_array_equal(eager.xs, full.xs)
+    assert not rollout._valid(plant.replace(m=-1.0))
+    assert not rollout._valid(plant.replace(m=1e-50))  # positive in float64, 0 in a float32 rollout
+    assert rollout._valid(plant.replace(m=1e-30))
+
+
 def test_nonfinite_result_warns():
     plant = cartpole_002()
     # Finite inputs whose rollout overflows (θ̇² of 1e200): a non-finite gain is an error at the boundary instead.
@@ -395,7 +427,6 @@ jax.tree_util.register_pytree_node(_MutableLaw, lambda c: ((c.kp,), None), lambd
 def test_eager_calls_remember_frozen_objects_and_see_a_mutable_controller_change():
     """Checks and device conversions are remembered by identity only for frozen objects: a user's mutable
     controller changed between calls is simulated as it is now; a frozen one gives the same result each call."""
-    import jax
 
     plant = cartpole_000()
     x0 = jnp.array([0.0, 0.05, 0.0, 0.0])

@@ -4,7 +4,9 @@ Everything here is JAX: jit-able, vmappable over batches of designs and
 differentiable (pole placement by Ackermann's formula; Riccati, Lyapunov and Stein
 solutions by the implicit function theorem), in float64 or float32, on
 any JAX backend (no Schur forms; no n²×n² systems). python-control is the oracle in the tests,
-not the engine.
+not the engine. Called eagerly on concrete numbers, ``lqr``, ``dlqr`` and ``lqe`` run the same
+Riccati algorithm in numpy, and ``place``/``acker`` one jitted program, so that a first call in a
+fresh process costs milliseconds to tenths of a second rather than seconds of compilation.
 """
 
 from .lqr import Diagnostics, LQRResult, dlqr, dlqr_diagnostics, lqe, lqr, lqr_diagnostics

@@ -15,25 +15,33 @@ def as_matrix(name, M, shape=None):
     """A 2-D real float array (a 0-D one becomes 1×1, a 1-D one a column); checks dtype, shape and finiteness.
 
     Integer and boolean input becomes the default float type; float32 stays
-    float32 (the caller decides the common dtype).
+    float32 (the caller decides the common dtype). A concrete input comes
+    back as a numpy array, in the dtype JAX would give it (float64 becomes
+    float32 without x64): the checks and the eager solves then run in numpy
+    with nothing to compile (``jnp.asarray`` compiles a small program per
+    shape on its first use). A traced one comes back as a JAX array.
     """
+    import jax
     import jax.numpy as jnp
 
     if isinstance(M, (str, bytes)) or M is None:
         raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__} {M!r}")
-    if not is_traced(M):
+    if is_traced(M):
+        M = jnp.asarray(M)
+        if not jnp.issubdtype(M.dtype, jnp.inexact):
+            M = M.astype(jnp.result_type(float))
+        elif jnp.issubdtype(M.dtype, jnp.complexfloating):
+            raise ValueError(f"{name} must be a real matrix, got dtype {M.dtype}")
+    else:
         try:
-            probe = np.asarray(M)
+            M = np.asarray(M)
         except (TypeError, ValueError) as err:
             raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__}: {err}") from None
-        if probe.dtype.kind not in "biuf":
-            what = "complex" if probe.dtype.kind == "c" else f"dtype {probe.dtype}"
+        if M.dtype.kind not in "biuf":
+            what = "complex" if M.dtype.kind == "c" else f"dtype {M.dtype}"
             raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {what}")
-    M = jnp.asarray(M)
-    if not jnp.issubdtype(M.dtype, jnp.inexact):
-        M = M.astype(jnp.result_type(float))
-    elif jnp.issubdtype(M.dtype, jnp.complexfloating):
-        raise ValueError(f"{name} must be a real matrix, got dtype {M.dtype}")
+        dtype = M.dtype if M.dtype.kind == "f" else jnp.result_type(float)
+        M = M.astype(jax.dtypes.canonicalize_dtype(dtype), copy=False)
     if M.ndim == 0:
         M = M.reshape(1, 1)
     if M.ndim == 1:
@@ -44,16 +52,21 @@ def as_matrix(name, M, shape=None):
         want = tuple(M.shape[i] if s is None else s for i, s in enumerate(shape))
         if M.shape != want:
             raise ValueError(f"{name} must have shape {want}, got {M.shape}")
-    if not is_traced(M) and not np.all(np.isfinite(np.asarray(M))):
+    if not is_traced(M) and not np.all(np.isfinite(M)):
         raise ValueError(f"{name} must be finite (it has NaN or inf entries)")
     return M
 
 
 def common_dtype(*arrays):
-    """Cast to one float dtype: float32 only when every input is float32 (or lower), as JAX promotes."""
+    """Cast to one float dtype: float32 only when every input is float32 (or lower), as JAX promotes.
+
+    numpy arrays stay numpy arrays when none of the inputs is traced (see :func:`as_matrix`).
+    """
     import jax.numpy as jnp
 
     dt = jnp.result_type(*arrays)
+    if not is_traced(*arrays):
+        return tuple(np.asarray(a, dt) for a in arrays)
     return tuple(jnp.asarray(a, dt) for a in arrays)
 
 

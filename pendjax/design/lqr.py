@@ -2,11 +2,17 @@
 
 Each function takes matrices or a ``control.StateSpace`` as python-control's
 own functions do (``lqr(A, B, Q, R[, N])`` or ``lqr(sys, Q, R[, N])``, and so
-on), checks its arguments at the Python boundary, solves under ``jit``, and
-checks the solution: an eager call raises ``ValueError`` naming the reason a
-problem has no stabilising solution (an unstabilisable pair, a mode on the
+on), checks its arguments at the Python boundary, solves, and checks the
+solution: an eager call raises ``ValueError`` naming the reason a problem
+has no stabilising solution (an unstabilisable pair, a mode on the
 stability boundary that the weight does not see); under ``jit``/``vmap`` the
 same facts are flags (:func:`lqr_diagnostics`).
+
+Concrete inputs are solved eagerly in numpy by the same algorithm
+(:func:`~pendjax.design.riccati.gain_numpy`), so that a first call in a
+fresh process costs milliseconds, not the seconds XLA takes to compile the
+solve; traced inputs (inside ``jit``, ``vmap``, ``grad``) take the jitted,
+differentiable solve. The two agree to rounding (tests/test_design.py).
 """
 
 from __future__ import annotations
@@ -19,10 +25,18 @@ import numpy as np
 
 from .._pytree import is_traced
 from ._checks import (
-    as_matrix, as_statespace, check_joint_weight, check_square, check_symmetric_definite, common_dtype, is_discrete,
-    needs_stabilising, on_boundary, weakest_mode,
+    as_matrix,
+    as_statespace,
+    check_joint_weight,
+    check_square,
+    check_symmetric_definite,
+    common_dtype,
+    is_discrete,
+    needs_stabilising,
+    on_boundary,
+    weakest_mode,
 )
-from .riccati import care_gain, care_residual, dare_gain, dare_residual
+from .riccati import JAX, NUMPY, _care_residual, _dare_residual, care_gain, dare_gain, gain_numpy
 
 __all__ = ["LQRResult", "Diagnostics", "lqr", "dlqr", "lqe", "lqr_diagnostics", "dlqr_diagnostics"]
 
@@ -94,25 +108,22 @@ def _dgain(A, B, R, P, N):
     return jnp.linalg.solve(0.5 * (R + R.T) + B.T @ P @ B, BPA)
 
 
-def _closed_loop(A, B, K):
-    return jnp.linalg.eigvals(A - B @ K)
-
-
 def lqr_diagnostics(A, B, Q, R, P, N=None) -> Diagnostics:
     """Residual and closed-loop stability of a CARE solution (jit-safe); tolerance scaled to P's dtype."""
     return _diagnose_care(A, B, Q, R, P, N, _gain(B, R, P, N))
 
 
-def _margin(eigs):
+def _margin(eigs, xp=jnp):
     """Rounding level of the closed-loop eigenvalues: a pole closer than this to the boundary is on it."""
-    return 100 * eigs.shape[0] * jnp.finfo(eigs.real.dtype).eps * jnp.maximum(1.0, jnp.max(jnp.abs(eigs)))
+    return 100 * eigs.shape[0] * jnp.finfo(eigs.real.dtype).eps * xp.maximum(1.0, xp.max(xp.abs(eigs)))
 
 
-def _diagnose_care(A, B, Q, R, P, N, K, eigs=None):
-    res = care_residual(A, B, Q, R, P, N)
-    eigs = _closed_loop(A, B, K) if eigs is None else eigs
-    worst = jnp.max(jnp.real(eigs))
-    ok = jnp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (worst < -_margin(eigs))
+def _diagnose_care(A, B, Q, R, P, N, K, eigs=None, ops=JAX):
+    xp = ops.xp
+    res = _care_residual(A, B, Q, R, P, N, ops)
+    eigs = ops.eigvals(A - B @ K) if eigs is None else eigs
+    worst = xp.max(xp.real(eigs))
+    ok = xp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (worst < -_margin(eigs, xp))
     return Diagnostics(res, worst, ok)
 
 
@@ -121,12 +132,17 @@ def dlqr_diagnostics(A, B, Q, R, P, N=None) -> Diagnostics:
     return _diagnose_dare(A, B, Q, R, P, N, _dgain(A, B, R, P, N))
 
 
-def _diagnose_dare(A, B, Q, R, P, N, K, eigs=None):
-    res = dare_residual(A, B, Q, R, P, N)
-    eigs = _closed_loop(A, B, K) if eigs is None else eigs
-    radius = jnp.max(jnp.abs(eigs))
-    ok = jnp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (radius < 1 - _margin(eigs))
+def _diagnose_dare(A, B, Q, R, P, N, K, eigs=None, ops=JAX):
+    xp = ops.xp
+    res = _dare_residual(A, B, Q, R, P, N, ops)
+    eigs = ops.eigvals(A - B @ K) if eigs is None else eigs
+    radius = xp.max(xp.abs(eigs))
+    ok = xp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (radius < 1 - _margin(eigs, xp))
     return Diagnostics(res, radius, ok)
+
+
+def _closed_loop(A, B, K):
+    return jnp.linalg.eigvals(A - B @ K)
 
 
 @jax.jit
@@ -278,10 +294,40 @@ def dlqr(A, B, Q=None, R=None, N=None) -> LQRResult:
     return _solve("dlqr", *_checked(A, B, Q, R, N), discrete=True, words=_LQR_WORDS)
 
 
-def _solve(fn, A, B, Q, R, N, discrete, words):
-    result, diag = (_dlqr_core if discrete else _lqr_core)(A, B, Q, R, N)
+def _solve_numpy(A, B, Q, R, N, discrete):
+    """:func:`_lqr_core` / :func:`_dlqr_core` eagerly in numpy: the same solve and checks, nothing to compile.
+
+    A first ``lqr`` in a fresh process took 5 s, nearly all of it XLA
+    compiling the jitted solve for a 4×4 problem that numpy solves in a
+    millisecond (python-control: 0.02 s); the result is the same to
+    rounding. The arrays returned are JAX arrays, as from the jitted path.
+    """
+    P, K = gain_numpy(A, B, Q, R, N, discrete=discrete)
+    with np.errstate(all="ignore"):
+        E = NUMPY.eigvals(A - B @ K)
+        diag = (_diagnose_dare if discrete else _diagnose_care)(A, B, Q, R, P, N, K, E, ops=NUMPY)
+    return LQRResult(K, P, E), diag
+
+
+def _solve(fn, A, B, Q, R, N, discrete, words, as_numpy=False):
+    """The checked solve: eager numpy for concrete inputs, the jitted one for traced inputs (jit, vmap, grad).
+
+    ``as_numpy``: return the eager path's numpy arrays as they are (for a caller that transforms them
+    further); otherwise they come back as JAX arrays, by ``device_put`` (``jnp.asarray`` would compile a
+    small program per shape on its first use).
+    """
+    if not is_traced(A, B, Q, R, N) and np.dtype(A.dtype) in _NUMPY_DTYPES:
+        result, diag = _solve_numpy(*(None if M is None else np.asarray(M) for M in (A, B, Q, R, N)), discrete)
+        if not as_numpy:
+            result = LQRResult(*jax.device_put(tuple(result)))
+    else:
+        result, diag = (_dlqr_core if discrete else _lqr_core)(A, B, Q, R, N)
     _verify(fn, (A, B, Q, R, N), discrete, diag, words)
     return result
+
+
+#: Dtypes the eager numpy solve takes (numpy's linear algebra has no float16 or bfloat16).
+_NUMPY_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 
 
 def lqe(A, G, C=None, QN=None, RN=None) -> LQRResult:
@@ -329,5 +375,6 @@ def lqe(A, G, C=None, QN=None, RN=None) -> LQRResult:
     W = G @ QN @ G.T
     At, Ct, W, RN, _ = _checked(A.T, C.T, 0.5 * (W + W.T), RN, None, names=("A", "C", "G QN Gᵀ", "RN", "NN"),
                                 check_Q=False)
-    dual = _solve("lqe", At, Ct, W, RN, None, discrete=False, words=_LQE_WORDS)
-    return LQRResult(dual.K.T, dual.P, dual.E)
+    dual = _solve("lqe", At, Ct, W, RN, None, discrete=False, words=_LQE_WORDS, as_numpy=True)
+    result = LQRResult(dual.K.T, dual.P, dual.E)
+    return result if is_traced(result) else LQRResult(*jax.device_put(tuple(result)))

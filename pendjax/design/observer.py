@@ -6,6 +6,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from .._pytree import is_traced
 from ._checks import as_matrix, check_square
 from .place import _place
 
@@ -32,7 +33,8 @@ _DUAL_DYADIC_WORDS = dict(
 def _as_output_matrix(C, n):
     """C as a (p, n) matrix; a 1-D C is one output row (python-control reads it so too)."""
     if np.ndim(C) == 1:
-        C = jnp.asarray(C)[None, :]
+        # numpy for concrete values: an eager jnp operation compiles a small program on its first use.
+        C = jnp.asarray(C)[None, :] if is_traced(C) else np.asarray(C)[None, :]
     C = as_matrix("C", C)
     if C.shape[1] != n:
         raise ValueError(f"C must have shape (p, {n}) (one row per output), got shape {C.shape}")

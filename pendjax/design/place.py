@@ -62,10 +62,31 @@ def acker(A, B, poles) -> jax.Array:
     -------
     K : array, shape (1, n)
         Gain for ``u = -K x``.
+
+    Notes
+    -----
+    Concrete inputs run one jitted program, compiled once per shape and
+    dtype (a few tenths of a second), where an eager run compiled each of its
+    few dozen operations (issue 26); :func:`place` has always run this
+    program. Inside a caller's ``jit`` it is inlined.
     """
+    _check_pole_count(poles if is_traced(poles) else np.asarray(poles), np.shape(A)[0])
+    if not is_traced(A, B, poles):
+        # numpy, not jnp.asarray: that compiles a small program per shape on its first use.
+        A, B, poles = (_concrete_array(M) for M in (A, B, poles))
+    return _acker_jit(A, B, poles)
+
+
+def _concrete_array(M):
+    """``M`` as a numpy array in the dtype ``jnp.asarray`` would give it."""
+    M = np.asarray(M)
+    return M.astype(jax.dtypes.canonicalize_dtype(M.dtype), copy=False)
+
+
+def _ackermann(A, B, poles):
+    """Ackermann's formula, traceable (the body of :func:`acker`)."""
     A = jnp.asarray(A)
     n = A.shape[0]
-    _check_pole_count(poles, n)
     C = ctrb(A, jnp.reshape(jnp.asarray(B), (n, 1)))
     coeffs = poly_from_roots(poles).astype(A.dtype)
     # α(A) by Horner's rule.
@@ -145,7 +166,8 @@ def _place(A, B, poles, cond_warning, accuracy_warning, fn="place", words=_PAIR_
         _check_poles(poles, n)
     concrete = not is_traced(A, B)
     if concrete:
-        s = np.linalg.svd(np.asarray(ctrb(A, B), dtype=float), compute_uv=False)
+        # as_matrix gave numpy arrays: the controllability matrix in numpy, nothing to compile.
+        s = np.linalg.svd(np.asarray(_ctrb_numpy(A, B), dtype=float), compute_uv=False)
         rank = int(np.sum(s > s[0] * n * np.finfo(float).eps))
         if rank < n:
             raise ValueError(f"{fn}: " + words["uncontrollable"].format(rank=rank, n=n))
@@ -155,7 +177,7 @@ def _place(A, B, poles, cond_warning, accuracy_warning, fn="place", words=_PAIR_
                 RuntimeWarning,
                 stacklevel=3,
             )
-    K = _acker_jit(A, B, jnp.asarray(poles))
+    K = acker(A, B, poles)
     if concrete and not is_traced(poles, K):
         tol = max(1e-6, 1e4 * float(jnp.finfo(dt).eps)) if accuracy_warning is None else accuracy_warning
         err = placement_error(A, B, K, poles)
@@ -217,4 +239,12 @@ def place(A, B, poles=None, *, cond_warning: float = 1e12, accuracy_warning: flo
     return _place(A, B, poles, cond_warning, accuracy_warning)
 
 
-_acker_jit = jax.jit(acker)
+_acker_jit = jax.jit(_ackermann)
+
+
+def _ctrb_numpy(A, B):
+    """:func:`pendjax.ctrb` of numpy arrays, in numpy."""
+    blocks = [np.asarray(B).reshape(A.shape[0], -1)]
+    for _ in range(A.shape[0] - 1):
+        blocks.append(A @ blocks[-1])
+    return np.concatenate(blocks, axis=1)

@@ -62,17 +62,117 @@ A cross weight ``N`` (cost ``2xᵀNu``) is removed first by the substitution
 ``u = v - R⁻¹Nᵀx``: ``A → A - BR⁻¹Nᵀ``, ``Q → Q - NR⁻¹Nᵀ``; the Riccati
 solution is unchanged and ``K = R⁻¹(BᵀP + Nᵀ)`` (``(R + BᵀPB)⁻¹(BᵀPA + Nᵀ)``
 in discrete time). Only the symmetric parts of ``Q`` and ``R`` enter.
+
+The solver is written once against a small set of array operations
+(:class:`_Ops`) and runs on JAX (traced: ``jit``, ``vmap``, ``grad``) or on
+numpy (:func:`gain_numpy`, eagerly, for concrete inputs: a 4-state problem
+in about a millisecond, where compiling the jitted solve takes seconds in a
+fresh process).
 """
 
 from __future__ import annotations
 
 import jax
 import jax.numpy as jnp
+import numpy as np
 from jax.scipy.linalg import lu_factor, lu_solve
 
 __all__ = [
     "care", "care_gain", "dare", "dare_gain", "lyapunov", "stein", "care_residual", "dare_residual", "care_newton",
 ]
+
+
+# ---------------------------------------------------------------- the array operations, JAX's or numpy's
+
+
+class _Ops:
+    """The array operations the Riccati solver is written against: JAX's (:data:`JAX`) or numpy's (:data:`NUMPY`).
+
+    The solver below is one algorithm on either. Under ``jit``, ``vmap`` and
+    ``grad`` it runs on JAX, traced (``while_loop`` for the iterations). A
+    call on concrete numbers runs the same steps in numpy: for the small
+    problems of a pendulum (n = 4) that takes a millisecond, where compiling
+    the jitted solve takes seconds in a fresh process (issue 26), and the
+    result is the same to rounding (LAPACK underneath both).
+
+    ``xp`` is the array module (``jax.numpy`` or ``numpy``: the code uses
+    only functions they share); the rest are the operations they do not.
+    """
+
+    def __init__(self, xp, while_loop, fori_loop, inv_logdet, logdet, solve, solve_upper, inv, eigvals):
+        self.xp = xp
+        self.while_loop, self.fori_loop = while_loop, fori_loop
+        self.inv_logdet, self.logdet = inv_logdet, logdet
+        self.solve, self.solve_upper, self.inv, self.eigvals = solve, solve_upper, inv, eigvals
+
+
+def _jax_inv_logdet(M):
+    """Inverse and log|det| from one LU factorisation."""
+    lu, piv = lu_factor(M)
+    inv = lu_solve((lu, piv), jnp.eye(M.shape[0], dtype=M.dtype))
+    return inv, jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+
+
+def _jax_logdet(M):
+    lu, _ = lu_factor(M)
+    return jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+
+
+JAX = _Ops(jnp, jax.lax.while_loop, jax.lax.fori_loop, _jax_inv_logdet, _jax_logdet, jnp.linalg.solve,
+           lambda R, Y: jax.scipy.linalg.solve_triangular(R, Y, lower=False), jnp.linalg.inv, jnp.linalg.eigvals)
+
+
+def _np_while_loop(cond, body, state):
+    while cond(state):
+        state = body(state)
+    return state
+
+
+def _np_fori_loop(lower, upper, body, state):
+    for i in range(lower, upper):
+        state = body(i, state)
+    return state
+
+
+def _np_nan(shape, dtype):
+    return np.full(shape, np.nan, dtype)
+
+
+# numpy raises LinAlgError for a singular (or non-finite) matrix where JAX returns non-finite numbers; these
+# return those numbers too, so a failed solve is flagged by the same checks (residual, stability) either way.
+
+def _np_inv(M):
+    try:
+        return np.linalg.inv(M)
+    except np.linalg.LinAlgError:
+        return _np_nan(M.shape, M.dtype)
+
+
+def _np_logdet(M):
+    return np.linalg.slogdet(M)[1].astype(M.dtype)
+
+
+def _np_solve(M, Y):
+    try:
+        return np.linalg.solve(M, Y)
+    except np.linalg.LinAlgError:
+        return _np_nan(np.shape(Y), np.result_type(M, Y))
+
+
+def _np_eigvals(M):
+    complex_dtype = np.result_type(M.dtype, np.complex64)
+    if not np.all(np.isfinite(M)):
+        return _np_nan(M.shape[:1], complex_dtype)
+    try:
+        return np.linalg.eigvals(M).astype(complex_dtype)  # complex even when every eigenvalue is real, as JAX's
+    except np.linalg.LinAlgError:
+        return _np_nan(M.shape[:1], complex_dtype)
+
+
+# A general LU solve of an upper triangular matrix pivots nowhere (its columns have nothing below the
+# diagonal) and is back substitution, as solve_triangular is.
+NUMPY = _Ops(np, _np_while_loop, _np_fori_loop, lambda M: (_np_inv(M), _np_logdet(M)), _np_logdet, _np_solve,
+             _np_solve, _np_inv, _np_eigvals)
 
 
 def _sym(M):
@@ -83,15 +183,8 @@ def _eps(x):
     return jnp.finfo(x.dtype).eps
 
 
-def _l1(M):
-    return jnp.sum(jnp.abs(M))
-
-
-def _inv_logdet(M):
-    """Inverse and log|det| from one LU factorisation."""
-    lu, piv = lu_factor(M)
-    inv = lu_solve((lu, piv), jnp.eye(M.shape[0], dtype=M.dtype))
-    return inv, jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+def _l1(M, xp=jnp):
+    return xp.sum(xp.abs(M))
 
 
 def _converging(err, prev, k, tol, near, max_iter):
@@ -126,7 +219,7 @@ def _lyap_sign(F, E, max_iter=100):
 
     def body(s):
         Z, C, k, err, _ = s
-        Zi, logdet = _inv_logdet(Z)
+        Zi, logdet = _jax_inv_logdet(Z)
         # Determinant scaling speeds up the first steps; near the limit it would only add rounding.
         c = jnp.where(err > 1e-2, jnp.exp(-logdet / n), 1.0).astype(F.dtype)
         Zn = 0.5 * (c * Z + Zi / c)
@@ -216,7 +309,7 @@ def stein(F, E):
 # ---------------------------------------------------------------- scaling
 
 
-def _balance(A, G, Q, sweeps=8):
+def _balance(A, G, Q, sweeps=8, ops=JAX):
     """Diagonal state scaling ``d`` (powers of two) for the Hamiltonian ``[[A, -G], [-Q, -Aᵀ]]``.
 
     The change of coordinates ``x = D x̃`` maps the Hamiltonian by the
@@ -228,29 +321,30 @@ def _balance(A, G, Q, sweeps=8):
     vectorised update each) and rounded to powers of two, so the scaling
     itself adds no rounding.
     """
+    xp = ops.xp
     n = A.shape[0]
-    off = 1.0 - jnp.eye(n, dtype=A.dtype)
-    absA, absG, absQ = jnp.abs(A) * off, jnp.abs(G), jnp.abs(Q)
+    off = 1.0 - xp.eye(n, dtype=A.dtype)
+    absA, absG, absQ = xp.abs(A) * off, xp.abs(G), xp.abs(Q)
     tiny = jnp.finfo(A.dtype).tiny
 
     def sweep(_, logd):
-        d = jnp.exp2(logd)
+        d = xp.exp2(logd)
         row = absA @ d / d + absG @ (1 / d) / d
         col = absA.T @ (1 / d) * d + absQ @ d * d
         ok = (row > tiny) & (col > tiny)
-        f = jnp.where(ok, jnp.round(0.5 * jnp.log2(jnp.where(ok, row / col, 1.0))), 0.0)
+        f = xp.where(ok, xp.round(0.5 * xp.log2(xp.where(ok, row / col, 1.0))), 0.0)
         # Half steps: simultaneous full Osborne steps can overshoot and oscillate.
-        return logd + jnp.round(0.5 * f)
+        return logd + xp.round(0.5 * f)
 
-    logd = jax.lax.fori_loop(0, sweeps, sweep, jnp.zeros(n, A.dtype))
-    return jnp.exp2(jnp.clip(logd, -60, 60))
+    logd = ops.fori_loop(0, sweeps, sweep, xp.zeros(n, A.dtype))
+    return xp.exp2(xp.clip(logd, -60, 60))
 
 
-def _unit_diagonal(P):
+def _unit_diagonal(P, xp=jnp):
     """Powers of two ``e`` with ``e_i² P_ii ≈ 1`` (1 where ``P_ii`` is not positive)."""
-    dg = jnp.diagonal(P)
-    ok = jnp.isfinite(dg) & (dg > 0)
-    return jnp.exp2(jnp.where(ok, jnp.clip(jnp.round(-0.5 * jnp.log2(jnp.where(ok, dg, 1.0))), -60, 60), 0.0))
+    dg = xp.diagonal(P)
+    ok = xp.isfinite(dg) & (dg > 0)
+    return xp.exp2(xp.where(ok, xp.clip(xp.round(-0.5 * xp.log2(xp.where(ok, dg, 1.0))), -60, 60), 0.0))
 
 
 def _unscale(Ps, d, sigma):
@@ -260,17 +354,17 @@ def _unscale(Ps, d, sigma):
 # ---------------------------------------------------------------- the deflating subspace
 
 
-def _pencil_sign(M, L, max_iter=100):
+def _pencil_sign(M, L, max_iter=100, ops=JAX):
     """``Z → L sign(L⁻¹M)`` by ``Z ← (Z/c + c L Z⁻¹ L)/2``, the generalised sign iteration (L never inverted).
 
     ``c = |det Z / det L|^(1/N)`` scales the early steps.
     """
+    xp = ops.xp
     N = M.shape[0]
     eps = _eps(M)
-    tol, near = 10 * N * eps, jnp.sqrt(eps)
-    inf = jnp.array(jnp.inf, M.dtype)
-    lu, _ = lu_factor(L)
-    logdet_L = jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
+    tol, near = 10 * N * eps, xp.sqrt(eps)
+    inf = xp.array(xp.inf, M.dtype)
+    logdet_L = ops.logdet(L)
 
     def cond(s):
         _, k, err, prev = s
@@ -278,15 +372,15 @@ def _pencil_sign(M, L, max_iter=100):
 
     def body(s):
         Z, k, err, _ = s
-        Zi, logdet = _inv_logdet(Z)
-        c = jnp.where(err > 1e-2, jnp.exp((logdet - logdet_L) / N), 1.0).astype(M.dtype)
+        Zi, logdet = ops.inv_logdet(Z)
+        c = xp.where(err > 1e-2, xp.exp((logdet - logdet_L) / N), 1.0).astype(M.dtype)
         Zn = 0.5 * (Z / c + c * (L @ Zi @ L))
-        return Zn, k + 1, _l1(Zn - Z) / _l1(Zn), err
+        return Zn, k + 1, _l1(Zn - Z, xp) / _l1(Zn, xp), err
 
-    return jax.lax.while_loop(cond, body, (M, 0, inf, inf))[0]
+    return ops.while_loop(cond, body, (M, 0, inf, inf))[0]
 
 
-def _stable_solution(M, L, n):
+def _stable_solution(M, L, n, ops=JAX):
     """P with ``[I; P]`` spanning the deflating subspace of ``(M, L)`` for the eigenvalues in Re < 0.
 
     ``sign(L⁻¹M) + I`` annihilates that subspace, so ``(Z + L)[I; P] = 0``
@@ -296,11 +390,11 @@ def _stable_solution(M, L, n):
     would come back truncated to a moderate, wrong one instead of a huge one
     that the next pass can rescale.
     """
-    W = _pencil_sign(M, L) + L
-    return _sym(_lstsq_qr(W[:, n:], -W[:, :n]))
+    W = _pencil_sign(M, L, ops=ops) + L
+    return _sym(_lstsq_qr(W[:, n:], -W[:, :n], ops))
 
 
-def _extended_pencil(A, B, Q, R, discrete):
+def _extended_pencil(A, B, Q, R, discrete, xp=jnp):
     """The Riccati equation's extended pencil ``(MM, LL)`` (first 2n columns) and its input column ``[B; 0; R]``.
 
     Continuous: ``[[A, 0, B], [-Q, -Aᵀ, 0], [0, Bᵀ, R]] - λ diag(I, I, 0)``;
@@ -309,18 +403,18 @@ def _extended_pencil(A, B, Q, R, discrete):
     """
     n, m = B.shape
     dt = A.dtype
-    Z_nn, Z_nm, Z_mn = jnp.zeros((n, n), dt), jnp.zeros((n, m), dt), jnp.zeros((m, n), dt)
-    eye = jnp.eye(n, dtype=dt)
+    Z_nn, Z_nm, Z_mn = xp.zeros((n, n), dt), xp.zeros((n, m), dt), xp.zeros((m, n), dt)
+    eye = xp.eye(n, dtype=dt)
     if discrete:
-        MM = jnp.block([[A, Z_nn], [-Q, eye], [Z_mn, Z_mn]])
-        LL = jnp.block([[eye, Z_nn], [Z_nn, A.T], [Z_mn, -B.T]])
+        MM = xp.block([[A, Z_nn], [-Q, eye], [Z_mn, Z_mn]])
+        LL = xp.block([[eye, Z_nn], [Z_nn, A.T], [Z_mn, -B.T]])
     else:
-        MM = jnp.block([[A, Z_nn], [-Q, -A.T], [Z_mn, B.T]])
-        LL = jnp.block([[eye, Z_nn], [Z_nn, eye], [Z_mn, Z_mn]])
-    return MM, LL, jnp.concatenate([B, Z_nm, R], axis=0)
+        MM = xp.block([[A, Z_nn], [-Q, -A.T], [Z_mn, B.T]])
+        LL = xp.block([[eye, Z_nn], [Z_nn, eye], [Z_mn, Z_mn]])
+    return MM, LL, xp.concatenate([B, Z_nm, R], axis=0)
 
 
-def _compressed_pencil(A, B, Q, R, discrete):
+def _compressed_pencil(A, B, Q, R, discrete, xp=jnp):
     """The extended pencil with the input eliminated: a 2n×2n pencil ``(M, L)``, and what K needs.
 
     An orthogonal basis ``U₂`` of the complement of the input column
@@ -333,14 +427,14 @@ def _compressed_pencil(A, B, Q, R, discrete):
     ``(M', L'), (MM, LL, U₁, U₂, R̃)``.
     """
     m = B.shape[1]
-    MM, LL, col = _extended_pencil(A, B, Q, R, discrete)
-    U, Rt = jnp.linalg.qr(col, mode="complete")
+    MM, LL, col = _extended_pencil(A, B, Q, R, discrete, xp)
+    U, Rt = xp.linalg.qr(col, mode="complete")
     U1, U2 = U[:, :m], U[:, m:]
     M, L = U2.T @ MM, U2.T @ LL
     return ((M - L, M + L) if discrete else (M, L)), (MM, LL, U1, U2, Rt[:m])
 
 
-def _gain_from_subspace(P, parts):
+def _gain_from_subspace(P, parts, ops=JAX):
     """The gain from the extended pencil's input rows, without the cancellation in ``R⁻¹BᵀP``.
 
     On the stable deflating subspace ``[I; P; -K]`` of the extended pencil,
@@ -352,16 +446,16 @@ def _gain_from_subspace(P, parts):
     """
     MM, LL, U1, U2, Rt = parts
     n = P.shape[0]
-    V = jnp.concatenate([jnp.eye(n, dtype=P.dtype), P], axis=0)
+    V = ops.xp.concatenate([ops.xp.eye(n, dtype=P.dtype), P], axis=0)
     MV, LV = MM @ V, LL @ V
-    T = _lstsq_qr(U2.T @ LV, U2.T @ MV)
-    return jax.scipy.linalg.solve_triangular(Rt, U1.T @ (MV - LV @ T), lower=False)
+    T = _lstsq_qr(U2.T @ LV, U2.T @ MV, ops)
+    return ops.solve_upper(Rt, U1.T @ (MV - LV @ T))
 
 
-def _lstsq_qr(M, Y):
+def _lstsq_qr(M, Y, ops=JAX):
     """Least squares for a tall M of full column rank, by QR (no truncation of small singular values)."""
-    Qf, Rf = jnp.linalg.qr(M)
-    return jax.scipy.linalg.solve_triangular(Rf, Qf.T @ Y, lower=False)
+    Qf, Rf = ops.xp.linalg.qr(M)
+    return ops.solve_upper(Rf, Qf.T @ Y)
 
 
 def _scaled(A, B, Q, R, d, sigma):
@@ -369,25 +463,26 @@ def _scaled(A, B, Q, R, d, sigma):
     return A * d[None, :] / d[:, None], B / d[:, None], Q * (d[:, None] * d[None, :]) / sigma, R / sigma
 
 
-def _gain_form_error(A, B, Q, R, P, K, discrete):
+def _gain_form_error(A, B, Q, R, P, K, discrete, xp=jnp):
     """Backward error of ``(P, K)`` in the form that uses K: ``AᵀP + PA + Q - KᵀRK`` (``AᵀPA - P + Q - KᵀSK``).
 
     Unlike the residual through ``R⁻¹BᵀP`` this one sees an inaccurate K
     even where ``BᵀP`` cancels, so it can tell two candidate solutions apart.
     """
+    norm = xp.linalg.norm
     if discrete:
         KSK = K.T @ (R + B.T @ P @ B) @ K
         res = A.T @ P @ A - P + Q - KSK
-        scale = jnp.linalg.norm(Q) + (1 + jnp.linalg.norm(A) ** 2) * jnp.linalg.norm(P) + jnp.linalg.norm(KSK)
+        scale = norm(Q) + (1 + norm(A) ** 2) * norm(P) + norm(KSK)
     else:
         KRK = K.T @ R @ K
         res = A.T @ P + P @ A + Q - KRK
-        scale = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * jnp.linalg.norm(P) + jnp.linalg.norm(KRK)
-    r = jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(P.dtype).tiny)
-    return jnp.where(jnp.isfinite(r), r, jnp.inf)
+        scale = norm(Q) + 2 * norm(A) * norm(P) + norm(KRK)
+    r = norm(res) / xp.maximum(scale, jnp.finfo(P.dtype).tiny)
+    return xp.where(xp.isfinite(r), r, xp.inf)
 
 
-def _solve_scaled(A, B, Q, R, discrete, max_passes=2):
+def _solve_scaled(A, B, Q, R, discrete, max_passes=2, ops=JAX):
     """Stabilising solution in scaled coordinates ``P̂ = D P D / σ``, its scaling ``(d, σ)``, and the gain K.
 
     Pass 1 scales by Osborne balancing and a σ that balances ``‖Q‖``
@@ -401,12 +496,13 @@ def _solve_scaled(A, B, Q, R, discrete, max_passes=2):
     the best is kept. A ``while_loop``, so that under ``vmap`` the second
     pass runs only if some member of the batch needs it.
     """
+    xp = ops.xp
     n, m = B.shape
-    G = _sym(B @ jnp.linalg.solve(R, B.T))
-    d0 = _balance(A, G, Q)
-    qn = jnp.linalg.norm(Q * (d0[:, None] * d0[None, :]))
-    gn = jnp.linalg.norm(G / (d0[:, None] * d0[None, :]))
-    sigma = jnp.where((qn > 0) & (gn > 0), jnp.sqrt(qn / jnp.where(gn > 0, gn, 1.0)), 1.0)
+    G = _sym(B @ ops.solve(R, B.T))
+    d0 = _balance(A, G, Q, ops=ops)
+    qn = xp.linalg.norm(Q * (d0[:, None] * d0[None, :]))
+    gn = xp.linalg.norm(G / (d0[:, None] * d0[None, :]))
+    sigma = xp.where((qn > 0) & (gn > 0), xp.sqrt(qn / xp.where(gn > 0, gn, 1.0)), 1.0).astype(A.dtype)
 
     def cond(s):
         *_, k, again = s
@@ -414,22 +510,22 @@ def _solve_scaled(A, B, Q, R, discrete, max_passes=2):
 
     def body(s):
         d, best, r_best, k, _ = s
-        pencil, parts = _compressed_pencil(*_scaled(A, B, Q, R, d, sigma), discrete)
-        Ps = _stable_solution(*pencil, n)
+        pencil, parts = _compressed_pencil(*_scaled(A, B, Q, R, d, sigma), discrete, xp)
+        Ps = _stable_solution(*pencil, n, ops)
         # u = -K x = -K D⁻¹ x̃: the scaled gain times D⁻¹.
-        K = _gain_from_subspace(Ps, parts) / d[None, :]
-        r = _gain_form_error(A, B, Q, R, _unscale(Ps, d, sigma), K, discrete)
+        K = _gain_from_subspace(Ps, parts, ops) / d[None, :]
+        r = _gain_form_error(A, B, Q, R, _unscale(Ps, d, sigma), K, discrete, xp)
         better = r < r_best
-        best = jax.tree.map(lambda new, old: jnp.where(better, new, old), (Ps, d, K), best)
+        best = tuple(xp.where(better, new, old) for new, old in zip((Ps, d, K), best))
         # Shrink only, and only states with P̂_ii ≳ eps^(-3/8) (1e6 in float64, 400 in float32): below
         # that [I; P̂] is conditioned well enough for the precision.
-        e = jnp.minimum(_unit_diagonal(Ps), 1.0)
-        again = jnp.all(jnp.isfinite(Ps)) & (jnp.min(e) <= _eps(Ps) ** 0.1875)
-        return d * e, best, jnp.where(better, r, r_best), k + 1, again
+        e = xp.minimum(_unit_diagonal(Ps, xp), 1.0)
+        again = xp.all(xp.isfinite(Ps)) & (xp.min(e) <= _eps(Ps) ** 0.1875)
+        return d * e, best, xp.where(better, r, r_best), k + 1, again
 
-    nan = jnp.array(jnp.nan, A.dtype)
-    init = (d0, (jnp.full((n, n), nan), d0, jnp.full((m, n), nan)), jnp.array(jnp.inf, A.dtype), 0, jnp.array(True))
-    Ps, d, K = jax.lax.while_loop(cond, body, init)[1]
+    nan = xp.array(xp.nan, A.dtype)
+    init = (d0, (xp.full((n, n), nan), d0, xp.full((m, n), nan)), xp.array(xp.inf, A.dtype), 0, xp.array(True))
+    Ps, d, K = ops.while_loop(cond, body, init)[1]
     return Ps, d, sigma, K
 
 
@@ -462,19 +558,19 @@ def _care_jvp(primals, tangents):
     return (P, K), (dP, dK)
 
 
-def _remove_cross_weight(A, B, Q, R, N):
+def _remove_cross_weight(A, B, Q, R, N, ops=JAX):
     """``u = v - R⁻¹Nᵀx`` turns the cost with ``2xᵀNu`` into one without; same Riccati solution."""
-    RiNt = jnp.linalg.solve(R, N.T)
+    RiNt = ops.solve(R, N.T)
     return A - B @ RiNt, Q - _sym(N @ RiNt)
 
 
-def _prepare(A, B, Q, R, N):
+def _prepare(A, B, Q, R, N, ops=JAX):
     dt = _dtype_of(A, B, Q, R, *(() if N is None else (N,)))
-    A, B, Q, R = (jnp.asarray(M, dt) for M in (A, B, Q, R))
+    A, B, Q, R = (ops.xp.asarray(M, dt) for M in (A, B, Q, R))
     Q, R = _sym(Q), _sym(R)
     if N is not None:
-        N = jnp.asarray(N, dt)
-        A, Q = _remove_cross_weight(A, B, Q, R, N)
+        N = ops.xp.asarray(N, dt)
+        A, Q = _remove_cross_weight(A, B, Q, R, N, ops)
     return A, B, Q, R, N
 
 
@@ -488,6 +584,24 @@ def care_gain(A, B, Q, R, N=None):
     A, B, Q, R, N = _prepare(A, B, Q, R, N)
     P, K = _care(A, B, Q, R)
     return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
+
+
+def gain_numpy(A, B, Q, R, N=None, *, discrete: bool):
+    """``(P, K)`` of :func:`care_gain` (or :func:`dare_gain` when ``discrete``), computed eagerly in numpy.
+
+    The same algorithm step for step (:class:`_Ops`), for concrete numpy
+    inputs of one float dtype (float32 or float64): nothing is traced or
+    compiled, so a first call in a fresh process takes milliseconds rather
+    than the seconds XLA needs to compile the solve. Not differentiable
+    (numpy arrays); the functions with checks (:func:`~pendjax.design.lqr`,
+    ``dlqr``, ``lqe``) take this path for concrete inputs and the jitted,
+    differentiable one for traced inputs.
+    """
+    with np.errstate(all="ignore"):  # a failed solve gives NaN, as in JAX, and the caller's checks report it
+        A, B, Q, R, N = _prepare(A, B, Q, R, N, NUMPY)
+        Ps, d, sigma, K = _solve_scaled(A, B, Q, R, discrete, ops=NUMPY)
+        P = _unscale(Ps, d, sigma)
+        return P, (K if N is None else K + NUMPY.solve(R, N.T))
 
 
 def care(A, B, Q, R, N=None):
@@ -530,16 +644,21 @@ def care_residual(A, B, Q, R, P, N=None):
     digits (``BᵀP`` is small), and a residual relative to the cancelled
     ``‖PBR⁻¹BᵀP‖`` would call even the correctly rounded solution wrong.
     """
+    return _care_residual(A, B, Q, R, P, N, JAX)
+
+
+def _care_residual(A, B, Q, R, P, N, ops):
+    xp = ops.xp
     dt = _dtype_of(A, B, Q, R, P)
-    A, B, Q, R, P = (jnp.asarray(M, dt) for M in (A, B, Q, R, P))
+    A, B, Q, R, P = (xp.asarray(M, dt) for M in (A, B, Q, R, P))
     Q, R = _sym(Q), _sym(R)
-    PBN = P @ B if N is None else P @ B + jnp.asarray(N, dt)
-    res = A.T @ P + P @ A - PBN @ jnp.linalg.solve(R, PBN.T) + Q
-    nP = jnp.linalg.norm(P)
-    nBN = nP * jnp.linalg.norm(B) + (0.0 if N is None else jnp.linalg.norm(N))
-    nRi = jnp.linalg.norm(jnp.linalg.inv(R))
-    scale = jnp.linalg.norm(Q) + 2 * jnp.linalg.norm(A) * nP + nBN**2 * nRi
-    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(dt).tiny)
+    PBN = P @ B if N is None else P @ B + xp.asarray(N, dt)
+    res = A.T @ P + P @ A - PBN @ ops.solve(R, PBN.T) + Q
+    nP = xp.linalg.norm(P)
+    nBN = nP * xp.linalg.norm(B) + (0.0 if N is None else xp.linalg.norm(N))
+    nRi = xp.linalg.norm(ops.inv(R))
+    scale = xp.linalg.norm(Q) + 2 * xp.linalg.norm(A) * nP + nBN**2 * nRi
+    return (xp.linalg.norm(res) / xp.maximum(scale, jnp.finfo(dt).tiny)).astype(dt)
 
 
 def care_newton(A, B, Q, R, K0, iterations: int = 30):
@@ -619,13 +738,18 @@ def dare_residual(A, B, Q, R, P, N=None):
     ``Res = AᵀPA - P - (AᵀPB + N)S⁻¹(BᵀPA + Nᵀ) + Q`` with ``S = R + BᵀPB``,
     against ``‖Q‖ + (1 + ‖A‖²)‖P‖ + (‖A‖‖P‖‖B‖ + ‖N‖)²‖S⁻¹‖``.
     """
+    return _dare_residual(A, B, Q, R, P, N, JAX)
+
+
+def _dare_residual(A, B, Q, R, P, N, ops):
+    xp = ops.xp
     dt = _dtype_of(A, B, Q, R, P)
-    A, B, Q, R, P = (jnp.asarray(M, dt) for M in (A, B, Q, R, P))
+    A, B, Q, R, P = (xp.asarray(M, dt) for M in (A, B, Q, R, P))
     Q, R = _sym(Q), _sym(R)
     S = R + B.T @ P @ B
-    BPA = B.T @ P @ A if N is None else B.T @ P @ A + jnp.asarray(N, dt).T
-    res = A.T @ P @ A - P - BPA.T @ jnp.linalg.solve(S, BPA) + Q
-    nP, nA = jnp.linalg.norm(P), jnp.linalg.norm(A)
-    nBN = nA * nP * jnp.linalg.norm(B) + (0.0 if N is None else jnp.linalg.norm(N))
-    scale = jnp.linalg.norm(Q) + (1 + nA**2) * nP + nBN**2 * jnp.linalg.norm(jnp.linalg.inv(S))
-    return jnp.linalg.norm(res) / jnp.maximum(scale, jnp.finfo(dt).tiny)
+    BPA = B.T @ P @ A if N is None else B.T @ P @ A + xp.asarray(N, dt).T
+    res = A.T @ P @ A - P - BPA.T @ ops.solve(S, BPA) + Q
+    nP, nA = xp.linalg.norm(P), xp.linalg.norm(A)
+    nBN = nA * nP * xp.linalg.norm(B) + (0.0 if N is None else xp.linalg.norm(N))
+    scale = xp.linalg.norm(Q) + (1 + nA**2) * nP + nBN**2 * xp.linalg.norm(ops.inv(S))
+    return (xp.linalg.norm(res) / xp.maximum(scale, jnp.finfo(dt).tiny)).astype(dt)

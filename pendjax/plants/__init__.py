@@ -1,15 +1,26 @@
 """Differentiable pendulum plants: parameters as frozen pytrees, pure dynamics, and the plant protocol."""
 
 from .base import NotAPytreeWarning, Plant, PlantInfo, describe, plant_dataclass
-from .cartpole import CartPole, THETA, THETA_DOT, X, X_DOT
-from .double_pendulum import DoublePendulumCart, THETA1, THETA1_DOT, THETA2, THETA2_DOT
+from .cartpole import THETA, THETA_DOT, X_DOT, CartPole, X
+from .double_pendulum import THETA1, THETA1_DOT, THETA2, THETA2_DOT, DoublePendulumCart
 from .furuta import ALPHA, ALPHA_DOT, ARM, ARM_DOT, FurutaPendulum
 from .linear_plant import LinearPlant
-from .reaction_wheel import ReactionWheel, THETA_P, THETA_P_DOT, THETA_R, THETA_R_DOT
 from .presets import (
-    FRAME_000, FRAME_002, FRAME_003, FRAME_004, PRESETS, DocumentFrame,
-    cartpole_000, cartpole_002, cartpole_003, double_pendulum_cart, preset, qube_servo2, reaction_wheel_004,
+    FRAME_000,
+    FRAME_002,
+    FRAME_003,
+    FRAME_004,
+    PRESETS,
+    DocumentFrame,
+    cartpole_000,
+    cartpole_002,
+    cartpole_003,
+    double_pendulum_cart,
+    preset,
+    qube_servo2,
+    reaction_wheel_004,
 )
+from .reaction_wheel import THETA_P, THETA_P_DOT, THETA_R, THETA_R_DOT, ReactionWheel
 
 __all__ = [
     "Plant", "PlantInfo", "describe", "plant_dataclass", "NotAPytreeWarning",

@@ -23,12 +23,13 @@ from __future__ import annotations
 import dataclasses
 import warnings
 import weakref
-from typing import Any, ClassVar, NamedTuple, Sequence
+from collections.abc import Sequence
+from typing import Any, ClassVar, NamedTuple, dataclass_transform
 
 import jax
 import jax.numpy as jnp
 
-from .._pytree import check_fields, is_dynamic, pytree_dataclass
+from .._pytree import check_fields, is_dynamic, param, pytree_dataclass, static_field
 
 __all__ = ["Plant", "PlantInfo", "describe", "plant_dataclass", "NotAPytreeWarning"]
 
@@ -42,6 +43,7 @@ class NotAPytreeWarning(UserWarning):
     """A plant is not a JAX pytree of its parameters: they cannot be sampled, differentiated or batched."""
 
 
+@dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field, param))
 def plant_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str] = ()):
     """Make a plain plant class a frozen dataclass registered as a JAX pytree, in one line.
 
@@ -110,7 +112,7 @@ def plant_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str]
 
 
 #: Plant classes :func:`describe` has looked at for being a pytree (it warns once per class, not per call).
-_PYTREE_CHECKED: "weakref.WeakSet[type]" = weakref.WeakSet()
+_PYTREE_CHECKED: weakref.WeakSet[type] = weakref.WeakSet()
 
 
 def _has_parameters(plant) -> bool:

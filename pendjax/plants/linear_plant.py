@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -62,14 +62,14 @@ class LinearPlant(Plant):
 
     A: Any
     B: Any
-    C: Optional[Any] = None
-    D: Optional[Any] = None
-    E: Optional[Any] = None
-    state_names: Optional[tuple] = static_field(None)
-    input_names: Optional[tuple] = static_field(None)
-    output_names: Optional[tuple] = static_field(None)
+    C: Any | None = None
+    D: Any | None = None
+    E: Any | None = None
+    state_names: tuple | None = static_field(None)
+    input_names: tuple | None = static_field(None)
+    output_names: tuple | None = static_field(None)
     angle_indices: tuple = static_field(())
-    rate_indices: Optional[tuple] = static_field(None)
+    rate_indices: tuple | None = static_field(None)
 
     def __post_init__(self):
         # JAX rebuilds the object from arbitrary leaves (tracers, vmap axis specs, None), so only a
@@ -94,7 +94,7 @@ class LinearPlant(Plant):
         object.__setattr__(self, "rate_indices", None if rates is None else tuple(int(i) for i in rates))
 
     @classmethod
-    def from_statespace(cls, sys, *, angle_indices=(), rate_indices=None, disturbance_matrix=None) -> "LinearPlant":
+    def from_statespace(cls, sys, *, angle_indices=(), rate_indices=None, disturbance_matrix=None) -> LinearPlant:
         """The plant of a continuous-time ``control.StateSpace``, its labels as names.
 
         Parameters

@@ -9,7 +9,7 @@ with ours after the documented permutation and sign change.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from collections.abc import Callable
 
 import numpy as np
 

@@ -2,13 +2,13 @@
 
 from __future__ import annotations
 
-from typing import ClassVar, Optional
+from typing import ClassVar
 
 import jax.numpy as jnp
 
 from .. import fastmath
-from ..fastmath import sincos
 from .._pytree import param, pytree_dataclass, static_field
+from ..fastmath import sincos
 from .base import Plant, _scalar_input
 
 __all__ = ["ReactionWheel", "THETA_P", "THETA_R", "THETA_P_DOT", "THETA_R_DOT"]
@@ -53,7 +53,7 @@ class ReactionWheel(Plant):
     viscous: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="bearing viscous friction")
     coulomb: float = param(0.0, unit="N m", constraint="nonnegative", doc="bearing Coulomb friction")
     g: float = param(9.81, unit="m/s^2", constraint="positive", doc="gravity")
-    coulomb_sharpness: Optional[float] = static_field(None)
+    coulomb_sharpness: float | None = static_field(None)
 
     state_names: ClassVar[tuple[str, ...]] = ("theta_p", "theta_r", "theta_p_dot", "theta_r_dot")
     input_dim: ClassVar[int] = 1

@@ -11,7 +11,7 @@ static and never batched.
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -20,8 +20,18 @@ import numpy as np
 from .. import fastmath
 from .._pytree import filter_jit, is_dynamic, tracing
 from ..plants.base import describe
-from .checks import (as_state, check_batched_finite, check_batched_states, check_flag, check_members, check_memory,
-                     check_save_every, check_single, check_t0, resolve)
+from .checks import (
+    as_state,
+    check_batched_finite,
+    check_batched_states,
+    check_flag,
+    check_members,
+    check_memory,
+    check_save_every,
+    check_single,
+    check_t0,
+    resolve,
+)
 from .layout import choose_layout, choose_shards, components_rollout, sharded
 from .rollout import STATIC, cast_and_run, rollout, run_guarded
 from .trajectory import Trajectory
@@ -195,20 +205,20 @@ def simulate_batch(
     controller,
     x0,
     *,
-    plant_axis: Optional[int] = None,
-    controller_axis: Optional[int] = None,
-    x0_axis: Optional[int] = 0,
+    plant_axis: int | None = None,
+    controller_axis: int | None = None,
+    x0_axis: int | None = 0,
     disturbance=None,
-    disturbance_axis: Optional[int] = None,
-    duration: Optional[float] = None,
-    n_steps: Optional[int] = None,
+    disturbance_axis: int | None = None,
+    duration: float | None = None,
+    n_steps: int | None = None,
     dt: float = 1e-3,
     t0: float = 0.0,
     method: str = "rk4",
     checkpoint: bool = False,
     save_every: int = 1,
     dtype: Any = None,
-    shard: Optional[bool] = None,
+    shard: bool | None = None,
     layout: str = "auto",
 ) -> Trajectory:
     """Simulate a batch of closed loops in one vectorised call (``vmap``), split over the local devices.

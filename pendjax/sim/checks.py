@@ -32,14 +32,22 @@ import operator
 import os
 import warnings
 import weakref
-from typing import Optional
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
-from .._pytree import (CONSTRAINTS, check_fields, constrained_fields, filter_jit, is_dynamic, is_frozen, is_traced,
-                       real_array, tracing)
+from .._pytree import (
+    CONSTRAINTS,
+    check_fields,
+    constrained_fields,
+    filter_jit,
+    is_dynamic,
+    is_frozen,
+    is_traced,
+    real_array,
+    tracing,
+)
 from ..controllers.base import as_controller
 from ..controllers.hybrid import AngleSwitch, EnergySupervisor
 from ..controllers.reaction_wheel import UpDownSwitch
@@ -538,7 +546,7 @@ _JNP_TESTS = {
 }
 
 
-def valid_flags(tree, batch: Optional[int] = None):
+def valid_flags(tree, batch: int | None = None):
     """Whether every constrained parameter of ``tree`` holds, as a traced bool (None: nothing to check).
 
     Inside a compiled rollout the values cannot be checked at the boundary;
@@ -570,7 +578,7 @@ def valid_flags(tree, batch: Optional[int] = None):
 _MEMORY_FLOOR = 256 * 2**20
 
 
-def available_memory() -> Optional[int]:
+def available_memory() -> int | None:
     """Bytes the rollout's device can still allocate: free GPU/TPU memory, or the host's available memory
     (``MemAvailable``, within a cgroup's limit); None when unknown."""
     try:
@@ -661,7 +669,7 @@ def warn_if_step_unstable(mode, dt: float, method: str):
         StepSizeWarning, stacklevel=4)
 
 
-def fastest_mode(plant, controller, info) -> Optional[tuple]:
+def fastest_mode(plant, controller, info) -> tuple | None:
     """``(|λ|max, what)`` of the loop linearised at upright, or None where that cannot be had cheaply.
 
     The closed loop ``A - B K`` where the controller's linear gain at

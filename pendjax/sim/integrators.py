@@ -7,7 +7,7 @@ control input there without evaluating the law twice).
 
 from __future__ import annotations
 
-from typing import Callable
+from collections.abc import Callable
 
 import jax
 

@@ -5,16 +5,26 @@ from __future__ import annotations
 import collections
 import warnings
 import weakref
-from typing import Any, Optional
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import fastmath
-from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced
-from .checks import (TrajectoryTooLarge, as_state, check_flag, check_memory, check_save_every, check_single, check_t0,
-                     resolve, valid_flags)
+from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced, tracing
+from .checks import (
+    TrajectoryTooLarge,
+    as_state,
+    check_flag,
+    check_memory,
+    check_save_every,
+    check_single,
+    check_t0,
+    member_violations,
+    resolve,
+    valid_flags,
+)
 from .integrators import INTEGRATORS
 from .trajectory import Trajectory
 
@@ -32,10 +42,16 @@ def cast(tree, dtype):
     return jax.tree.map(one, tree)
 
 
-def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1):
-    """The scan itself: no checks, traceable and vmappable. ``controller`` follows :class:`~pendjax.controllers.Controller`."""
+def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1, poison=True):
+    """The scan itself: no checks, traceable and vmappable.
+
+    ``controller`` follows :class:`~pendjax.controllers.Controller`. ``poison``: make the states NaN where a
+    traced parameter is outside its constraint (:func:`poison_if_invalid`); False where the caller has checked
+    the values already.
+    """
     step = INTEGRATORS[method]
-    x0 = poison_if_invalid(x0, plant, controller, disturbance)
+    if poison:
+        x0 = poison_if_invalid(x0, plant, controller, disturbance)
     z0 = controller.init(x0)
     sampled = controller.period is not None
     hold = int(round(controller.period / dt)) if sampled else 1
@@ -97,15 +113,17 @@ def poison_if_invalid(x0, plant, controller, disturbance, batch=None):
     return jnp.where(ok[..., None] if jnp.ndim(ok) else ok, x0, jnp.nan)
 
 
-def cast_and_run(run, dtype, args, fast_math, **kw):
+def cast_and_run(run, dtype, args, fast_math, flag_finite=True, **kw):
     """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results.
 
     ``fast_math`` (:func:`pendjax.fastmath.switches`) is part of the compilation key, so switching
     :func:`pendjax.fastmath.set_fast_trig` or ``set_fast_smooth`` retraces instead of reusing a stale program.
+    ``flag_finite=False`` leaves the flag out of the program (None in its place), for a caller that reads the
+    trajectory on the host anyway.
     """
     with fastmath.switched(fast_math):
         traj = run(*cast(args, dtype), **kw)
-    return traj, jnp.all(traj.is_finite())
+    return traj, (jnp.all(traj.is_finite()) if flag_finite else None)
 
 
 #: Static keyword arguments of the jitted rollouts.
@@ -125,27 +143,40 @@ _simulate_jit = filter_jit(
 # Python. Objects whose leaves are all arrays or numbers (pendjax's own, most users') are converted once and
 # remembered by identity (they are immutable), and go to a plain jit keyed on their node types: PyTreeDef
 # equality ignores the types of registered dataclasses (a Pulse equals an Impulse with the same fields).
+#
+# Where the values were checked on the host (not inside a trace, every constrained parameter within its
+# constraint, :func:`prepared`) the program needs no poison of invalid parameters (``poison=False``), and on
+# a CPU, where the trajectory is in host memory already, no finiteness flag either (``flag_finite=False``:
+# :func:`run_guarded` reads the trajectory instead). The same rollout with the same results; without them
+# the program compiles about a third faster, and its compilation is most of a first simulate in a fresh
+# process (issue 26).
 _simulate_plain = jax.jit(
-    lambda plant, controller, x0, disturbance, t0, *, dtype, node_types, **kw: cast_and_run(
-        rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
-    static_argnames=STATIC + ("node_types",),
+    lambda plant, controller, x0, disturbance, t0, *, dtype, node_types, poison, flag_finite, **kw: cast_and_run(
+        rollout, dtype, (plant, controller, x0, disturbance, t0), flag_finite=flag_finite, poison=poison, **kw),
+    static_argnames=STATIC + ("node_types", "poison", "flag_finite"),
 )
 
-#: id(obj) -> [weakref(obj), obj with device-array leaves, node types, value key or None (:func:`_value_key`)];
-#: frozen objects with all-dynamic leaves.
+#: Rollout dtypes for which :func:`_valid` stands in for the program's own test of the parameters.
+_HOST_CHECKED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
+
+#: id(obj) -> [weakref(obj), obj with device-array leaves, node types, valid (:func:`_valid`), value key or None
+#: (:func:`_value_key`)]; frozen objects with all-dynamic leaves.
 _PREPARED: dict = {}
 
 
 def prepared(obj):
-    """``(obj with its number leaves as device arrays, its node types)``, remembered; None if a leaf is static."""
+    """``(obj with its number leaves as device arrays, its node types, valid)``, remembered; None if a leaf is
+    static. ``valid``: every constrained parameter holds (:func:`_valid`)."""
     entry = _PREPARED.get(id(obj))
     if entry is not None and entry[0]() is obj:
-        return entry[1], entry[2]
+        return entry[1], entry[2], entry[3]
     leaves, treedef = jax.tree.flatten(obj)
     if not all(is_dynamic(leaf) for leaf in leaves) or any(isinstance(leaf, jax.core.Tracer) for leaf in leaves):
         return None
+    # device_put, not jnp.asarray: the latter compiles a small program per shape on its first use (a fresh
+    # process paid for that on its first simulate).
     with jax.ensure_compile_time_eval():  # inside a user's jit too: concrete arrays, never its tracers
-        converted = (treedef.unflatten([jnp.asarray(leaf) for leaf in leaves]), _node_types(treedef))
+        converted = (treedef.unflatten(jax.device_put(leaves)), _node_types(treedef), _valid(obj))
     if not is_frozen(obj):  # a mutable object may change between calls: converted every call
         return converted
     key = id(obj)
@@ -159,12 +190,31 @@ def prepared(obj):
     return converted
 
 
+def _valid(obj) -> bool:
+    """Whether every constrained parameter of ``obj`` holds, tested in numpy: what :func:`poison_if_invalid`
+    tests in the program (a value it cannot test, such as a string, counts as not valid: the program keeps
+    its poison then).
+
+    The program tests the values cast to the rollout's dtype, so they are tested here as given and cast to
+    float32 as well (a tiny positive mass is 0 in float32): valid for a float32 or float64 rollout.
+    """
+    def as_float32(leaf):
+        arr = np.asarray(leaf) if is_dynamic(leaf) else None
+        return arr.astype(np.float32) if arr is not None and arr.dtype.kind == "f" else leaf
+
+    try:
+        with np.errstate(all="ignore"):
+            return not member_violations(obj) and not member_violations(jax.tree.map(as_float32, obj))
+    except Exception:  # a value numpy cannot test: leave it to the program
+        return False
+
+
 #: How many programs with folded parameters (``simulate(..., fold_parameters=True)``) are kept, least
 #: recently used dropped first.
 FOLDED_PROGRAMS = 32
 
 #: key (the values of the plant, controller and disturbance, and the static arguments) -> program.
-_FOLDED: "collections.OrderedDict" = collections.OrderedDict()
+_FOLDED: collections.OrderedDict = collections.OrderedDict()
 
 
 def _value_key(obj, original):
@@ -172,14 +222,14 @@ def _value_key(obj, original):
     the tree with numpy leaves. ``original``: the user's object; a frozen one's key is remembered in its
     :data:`_PREPARED` entry (its values cannot change)."""
     entry = _PREPARED.get(id(original))
-    if entry is not None and entry[0]() is original and entry[3] is not None:
-        return entry[3]
+    if entry is not None and entry[0]() is original and entry[4] is not None:
+        return entry[4]
     leaves, treedef = jax.tree.flatten(obj)
     arrays = [np.asarray(leaf) for leaf in leaves]
     result = ((treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)),
               treedef.unflatten(arrays))
     if entry is not None and entry[0]() is original:
-        entry[3] = result
+        entry[4] = result
     return result
 
 
@@ -215,6 +265,8 @@ def run_guarded(where, program, *args, **kw):
     :class:`~pendjax.sim.checks.TrajectoryTooLarge` with a hint, never a hang or a raw runtime error."""
     try:
         traj, finite = program(*args, **kw)
+        if finite is None:  # a program without the flag (checked values, on a CPU): read the trajectory here
+            finite = bool(np.all(np.isfinite(np.asarray(traj.xs))) and np.all(np.isfinite(np.asarray(traj.us))))
         warn_if_not_finite(finite, stacklevel=4)
     except jax.errors.JaxRuntimeError as e:
         if "RESOURCE_EXHAUSTED" not in str(e) and "out of memory" not in str(e).lower():
@@ -241,8 +293,8 @@ def simulate(
     controller,
     x0,
     *,
-    duration: Optional[float] = None,
-    n_steps: Optional[int] = None,
+    duration: float | None = None,
+    n_steps: int | None = None,
     dt: float = 1e-3,
     disturbance=None,
     t0: float = 0.0,
@@ -364,7 +416,9 @@ def simulate(
     static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
                   save_every=save_every, fast_math=fastmath.switches())
     if not isinstance(x0, jax.Array):
-        x0 = jnp.asarray(x0)
+        # as_state gave a numpy array; integer states are cast here (the scan's carry must be floating), and
+        # device_put does not compile anything, unlike jnp.asarray and astype on a device array.
+        x0 = jax.device_put(x0 if np.issubdtype(x0.dtype, np.floating) else x0.astype(dtype))
     if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer states: the scan's carry must be floating
         x0 = x0.astype(dtype)
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
@@ -376,7 +430,10 @@ def simulate(
         return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps,
                            save_every=save_every)
     if all(p is not None for p in parts):
-        (plant, types_p), (controller, types_c), (disturbance, types_d) = parts
+        (plant, types_p, ok_p), (controller, types_c, ok_c), (disturbance, types_d, ok_d) = parts
+        checked = (ok_p and ok_c and ok_d and np.dtype(dtype) in _HOST_CHECKED_DTYPES and not is_traced(x0, t0)
+                   and not tracing())
         return run_guarded("simulate", _simulate_plain, plant, controller, x0, disturbance, t0,
-                           node_types=(types_p, types_c, types_d), **static)
+                           node_types=(types_p, types_c, types_d), poison=not checked,
+                           flag_finite=not (checked and jax.default_backend() == "cpu"), **static)
     return run_guarded("simulate", _simulate_jit, plant, controller, x0, disturbance, t0, **static)
