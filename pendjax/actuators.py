@@ -10,9 +10,11 @@ cheapest, is flat from just past its limit, as the hard clip is.
 from __future__ import annotations
 
 import math
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from . import fastmath
 from ._pytree import check_fields, param, pytree_dataclass, static_field
@@ -31,12 +33,12 @@ __all__ = [
 ]
 
 
-def saturate(u, u_max):
+def saturate(u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
     """Hard saturation ``clip(u, -u_max, u_max)``."""
     return jnp.clip(u, -u_max, u_max)
 
 
-def saturate_tanh(u, u_max, sharpness=1.0):
+def saturate_tanh(u: ArrayLike, u_max: ArrayLike, sharpness: ArrayLike = 1.0) -> jax.Array:
     r"""Tanh saturation with a linear core, converging to the hard clip.
 
     Exactly ``u`` for ``|u| ≤ c = u_max (1 - 1/k)``, ``k = sharpness ≥ 1``;
@@ -58,7 +60,7 @@ def saturate_tanh(u, u_max, sharpness=1.0):
     return jnp.where(r > core, jnp.copysign(core + width * bent, u), u)
 
 
-def saturate_softplus(u, u_max, sharpness=20.0):
+def saturate_softplus(u: ArrayLike, u_max: ArrayLike, sharpness: ArrayLike = 20.0) -> jax.Array:
     r"""Saturation that is nearly linear inside the limit.
 
     ``u - s(u - u_max) + s(-u_max - u)`` with ``s(z) = log(1 + e^{βz})/β`` and
@@ -137,7 +139,7 @@ def _zero(tangent):
 _softplus_clip.defjvp(_softplus_clip_jvp, symbolic_zeros=True)
 
 
-def saturate_algebraic(u, u_max, sharpness=20.0):
+def saturate_algebraic(u: ArrayLike, u_max: ArrayLike, sharpness: ArrayLike = 20.0) -> jax.Array:
     r"""The softplus clip's shape from square roots: cheaper, with algebraic tails.
 
     ``u - s(u - u_max) + s(-u_max - u)`` with the algebraic softplus
@@ -170,7 +172,7 @@ def saturate_algebraic(u, u_max, sharpness=20.0):
     return jnp.copysign(jnp.where(outside, outside_part, inside_part), u)
 
 
-def saturate_polynomial(u, u_max, sharpness=20.0):
+def saturate_polynomial(u: ArrayLike, u_max: ArrayLike, sharpness: ArrayLike = 20.0) -> jax.Array:
     r"""A piecewise-polynomial smooth clip: exactly linear inside, exactly the limit outside, C² between.
 
     ``sign(u) [min(r, u_max + h) - 2h t³ (1 - t/2)]`` with ``r = |u|``,
@@ -230,22 +232,22 @@ def _polynomial_clip_jvp(primals, tangents):
 _polynomial_clip.defjvp(_polynomial_clip_jvp, symbolic_zeros=True)
 
 
-def smooth_sign(z, sharpness):
+def smooth_sign(z: ArrayLike, sharpness: ArrayLike) -> jax.Array:
     """``tanh(sharpness · z)``, the smooth ``sign(z)`` (:func:`pendjax.fastmath.tanh`)."""
     return fastmath.tanh(sharpness * z)
 
 
-def step(z):
+def step(z: jax.Array) -> jax.Array:
     """Hard switch: 1 where ``z > 0``, else 0 (as ``z``'s dtype)."""
     return (z > 0).astype(jnp.result_type(z, float))
 
 
-def smooth_step(z, sharpness):
+def smooth_step(z: ArrayLike, sharpness: ArrayLike) -> jax.Array:
     """``sigmoid(sharpness · z)``, the smooth :func:`step` (:func:`pendjax.fastmath.sigmoid`)."""
     return fastmath.sigmoid(sharpness * z)
 
 
-def blend(weight, a, b):
+def blend(weight: ArrayLike, a: Any, b: Any) -> Any:
     """``weight · a + (1 - weight) · b``: a switch between two signals by a weight in [0, 1]."""
     return jax.tree.map(lambda x, y: weight * x + (1.0 - weight) * y, a, b)
 
@@ -274,8 +276,8 @@ class Saturation:
     """
 
     u_max: float = param(unit="input units", constraint="positive", doc="actuator limit")
-    kind: str = static_field("hard")
-    sharpness: float = param(20.0, constraint="positive", doc="sharpness of the smooth forms")
+    kind: str = static_field(default="hard")
+    sharpness: float = param(default=20.0, constraint="positive", doc="sharpness of the smooth forms")
 
     def __post_init__(self):
         if self.kind not in _SATURATIONS:
@@ -294,15 +296,15 @@ class Saturation:
             return saturate_polynomial(u, self.u_max, self.sharpness)
         return u
 
-    def check(self) -> "Saturation":
+    def check(self) -> Saturation:
         """Validate ``u_max`` and ``sharpness`` (positive, finite); return ``self``."""
         check_fields(self)
         return self
 
-    def hard(self) -> "Saturation":
+    def hard(self) -> Saturation:
         """The same limit as the real, hard clip."""
         return Saturation(self.u_max, "hard", self.sharpness)
 
-    def smooth(self, kind: str = "softplus", sharpness: float | None = None) -> "Saturation":
+    def smooth(self, kind: str = "softplus", sharpness: float | None = None) -> Saturation:
         """The same limit as a smooth surrogate."""
         return Saturation(self.u_max, kind, self.sharpness if sharpness is None else sharpness)

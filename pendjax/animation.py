@@ -27,14 +27,18 @@ from __future__ import annotations
 
 import json
 import os
+from collections.abc import Callable, Sequence
 from pathlib import Path
-from typing import Optional, Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 from .plants import CartPole, DoublePendulumCart, FurutaPendulum, ReactionWheel
 from .plants.base import describe
 from .storage import _atomic_write
+
+if TYPE_CHECKING:
+    from .sim import Trajectory
 
 __all__ = ["animate", "save_trajectory", "load_trajectory", "import_plant_class", "generic_sketch"]
 
@@ -52,15 +56,15 @@ def _single(traj, name):
 
 
 def animate(
-    trajectories: Sequence,
-    plants,
+    trajectories: Sequence[Trajectory],
+    plants: Any,
     labels: Sequence[str],
-    path,
+    path: str | os.PathLike,
     *,
     fps: int = 20,
     speed: float = 1.0,
-    duration: Optional[float] = None,
-    title: Optional[str] = None,
+    duration: float | None = None,
+    title: str | None = None,
     input_label: str = "u",
     dpi: int = 72,
 ) -> Path:
@@ -236,7 +240,7 @@ def _positive(v) -> bool:
         and math.isfinite(float(v)) and float(v) > 0
 
 
-def generic_sketch(plant, name: str = "plant"):
+def generic_sketch(plant: Any, name: str = "plant") -> Callable[[Any], dict]:
     """A ``sketch(x)`` for a plant that has none: its angles as a chain of unit links, not to scale.
 
     Each of ``angle_indices`` (θ = 0 upright) is a link of length 1 from the
@@ -290,7 +294,7 @@ def _plant_record(plant) -> dict:
             "tuples": sorted(k for k, v in values.items() if isinstance(v, tuple))}
 
 
-def import_plant_class(spec: str, name: str = "plant type", hint: Optional[str] = None):
+def import_plant_class(spec: str, name: str = "plant type", hint: str | None = None) -> type:
     """The plant class named ``"module:QualName"`` (e.g. ``"user_rig:MotorPendulum"``), imported.
 
     The class must be a dataclass with a ``dynamics`` method: a file (or a
@@ -334,7 +338,7 @@ def _as_tuple(value):
     return tuple(_as_tuple(v) for v in value) if isinstance(value, list) else value
 
 
-def save_trajectory(path, traj, plant, label: str = "") -> Path:
+def save_trajectory(path: str | os.PathLike, traj: Trajectory, plant: Any, label: str = "") -> Path:
     """Save one rollout with its plant (type and parameters) and a label as ``.npz``, atomically."""
     import io as _io
 
@@ -350,7 +354,7 @@ def save_trajectory(path, traj, plant, label: str = "") -> Path:
     return path
 
 
-def load_trajectory(path, plant_types=()):
+def load_trajectory(path: str | os.PathLike, plant_types: Sequence[type] = ()) -> tuple[Trajectory, Any, str]:
     """Read a file written by :func:`save_trajectory`: ``(trajectory, plant, label)``.
 
     The plant is rebuilt from its class, recorded as ``"module:QualName"``:
@@ -397,7 +401,8 @@ def load_trajectory(path, plant_types=()):
     record = meta.get("plant") if isinstance(meta, dict) else None
     if not isinstance(record, dict) or not isinstance(record.get("fields"), dict):
         raise ValueError(f"{path}: not a pendjax trajectory file (no plant record)")
-    given = {**{c.__name__: c for c in plant_types}, **{f"{c.__module__}:{c.__qualname__}": c for c in plant_types}}
+    given: dict[Any, type] = {**{c.__name__: c for c in plant_types},
+                              **{f"{c.__module__}:{c.__qualname__}": c for c in plant_types}}
     spec = record.get("class")
     if spec in given or record.get("type") in given:
         cls = given.get(spec) or given[record["type"]]

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import os
 from pathlib import Path
-from typing import Optional, Union
 
 __all__ = ["enable_compilation_cache", "default_cache_dir", "cache_setting"]
 
@@ -34,7 +33,7 @@ def default_cache_dir() -> Path:
     return Path(base) / "pendjax" / "jax"
 
 
-def cache_setting() -> Optional[Path]:
+def cache_setting() -> Path | None:
     """The folder ``PENDJAX_COMPILATION_CACHE`` asks for: None when opted out, else a path (default folder if unset)."""
     value = os.environ.get("PENDJAX_COMPILATION_CACHE", "").strip()
     if value.lower() in _OFF:
@@ -44,7 +43,7 @@ def cache_setting() -> Optional[Path]:
     return Path(value).expanduser()
 
 
-def enable_compilation_cache(path: Union[str, os.PathLike, None] = None, *, min_compile_seconds: float = 0.5) -> Optional[Path]:
+def enable_compilation_cache(path: str | os.PathLike | None = None, *, min_compile_seconds: float = 0.1) -> Path | None:
     """Keep compiled programs in ``path`` and reuse them across processes.
 
     Parameters
@@ -55,7 +54,10 @@ def enable_compilation_cache(path: Union[str, os.PathLike, None] = None, *, min_
         that variable opts out, nothing is changed.
     min_compile_seconds : float
         Programs that compiled faster than this are not written (reading a
-        tiny entry costs about as much as compiling it).
+        tiny entry costs about as much as compiling it). 0.1 s: the first
+        calls of ``place``, ``linearize`` and ``simulate`` compile one
+        program of 0.2-0.5 s each, which a second process then loads in about
+        half the time (``pendjax bench first-call``).
 
     Returns
     -------

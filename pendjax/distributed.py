@@ -20,7 +20,8 @@ dependency, the same programs. Launching on SLURM or by hand:
 from __future__ import annotations
 
 import numbers
-from typing import NamedTuple, Optional
+from collections.abc import Sequence
+from typing import Any, NamedTuple
 
 import jax
 import numpy as np
@@ -58,8 +59,8 @@ def _check_count(value, name, low):
     return int(value)
 
 
-def initialize(coordinator_address: Optional[str] = None, num_processes: Optional[int] = None,
-               process_id: Optional[int] = None, *, local_device_ids=None,
+def initialize(coordinator_address: str | None = None, num_processes: int | None = None,
+               process_id: int | None = None, *, local_device_ids: int | Sequence[int] | None = None,
                timeout_s: int = 300) -> ProcessInfo:
     """Join this process to a multi-process JAX run (``jax.distributed.initialize``); idempotent.
 
@@ -115,7 +116,7 @@ def initialize(coordinator_address: Optional[str] = None, num_processes: Optiona
                          "started its devices); call pendjax.distributed.initialize() first")
     # The CPU client's cross-process collectives (the all-gather of results, the all-reduce of gradients)
     # need an implementation; gloo ships with jaxlib. Older JAX defaults to none, so set it unless chosen.
-    if jax.config.jax_cpu_collectives_implementation in (None, "", "none"):
+    if jax.config.jax_cpu_collectives_implementation in (None, "", "none"):  # type: ignore[attr-defined]
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     try:
         jax.distributed.initialize(coordinator_address, num_processes, process_id, local_device_ids=local_device_ids,
@@ -140,7 +141,7 @@ def is_primary() -> bool:
     return jax.process_index() == 0
 
 
-def process_span(batch: int, process_id: Optional[int] = None, process_count: Optional[int] = None) -> tuple:
+def process_span(batch: int, process_id: int | None = None, process_count: int | None = None) -> tuple:
     """The contiguous rows ``[lo, hi)`` of a batch of ``batch`` that process ``process_id`` computes.
 
     Balanced: the spans differ in length by at most one, the longer ones
@@ -158,7 +159,7 @@ def process_span(batch: int, process_id: Optional[int] = None, process_count: Op
     return lo, lo + base + (1 if i < extra else 0)
 
 
-def gather(tree, batch: int):
+def gather(tree: Any, batch: int) -> Any:
     """Concatenate, in process order, every process's rows of a batch of ``batch``: the whole batch, everywhere.
 
     Each process passes the leaves for its :func:`process_span` (numpy or
@@ -196,7 +197,7 @@ def any_process(flag: bool) -> bool:
     return bool(np.any(multihost_utils.process_allgather(np.asarray(bool(flag)))))
 
 
-def constrain_batch(tree, batch: int):
+def constrain_batch(tree: Any, batch: int) -> Any:
     """Inside a jitted function: lay every leaf with ``batch`` leading rows over all devices of all processes.
 
     A sharding constraint (``jax.lax.with_sharding_constraint``) over a

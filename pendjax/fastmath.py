@@ -72,10 +72,12 @@ from __future__ import annotations
 
 import contextlib
 import os
+from collections.abc import Iterator
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 __all__ = ["sincos", "fast_sincos", "fast_trig", "set_fast_trig", "fast_trig_enabled", "matvec",
            "fast_expm1", "fast_exp", "fast_log1p", "fast_softplus", "expm1", "log1p", "tanh", "sigmoid", "softplus",
@@ -136,7 +138,7 @@ def _horner(coeffs, z):
 
 
 @jax.custom_jvp
-def fast_sincos(x):
+def fast_sincos(x: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """``(sin x, cos x)`` by the shared reduction and polynomials, whatever the switch says.
 
     ``x``: a float32 or float64 array (any shape); other dtypes are computed in float32.
@@ -168,7 +170,7 @@ def _fast_sincos_jvp(primals, tangents):
     return (s, c), (c * dx, -s * dx)
 
 
-def sincos(x):
+def sincos(x: ArrayLike) -> tuple[jax.Array, jax.Array]:
     """``(sin x, cos x)``: :func:`fast_sincos` when the switch is on (default), else ``jnp.sin``, ``jnp.cos``."""
     if fast_trig_enabled():
         return fast_sincos(x)
@@ -176,7 +178,10 @@ def sincos(x):
 
 
 def fast_trig_enabled() -> bool:
-    """Whether :func:`sincos` uses the fast path (read at trace time; default: :data:`FAST_BY_DEFAULT` of the backend)."""
+    """Whether :func:`sincos` uses the fast path.
+
+    Read at trace time; the default is :data:`FAST_BY_DEFAULT` of the backend.
+    """
     return _backend_default() if _ENABLED is None else _ENABLED
 
 
@@ -189,7 +194,7 @@ def set_fast_trig(enabled: bool) -> None:
 
 
 @contextlib.contextmanager
-def fast_trig(enabled: bool):
+def fast_trig(enabled: bool) -> Iterator[None]:
     """``with fast_trig(False): ...`` traces the block with ``jnp.sin``/``jnp.cos``."""
     global _ENABLED
     if not isinstance(enabled, bool):
@@ -246,7 +251,10 @@ def _float(x):
 
 
 def _exp_parts(x):
-    """``(scale, p, mult)`` with ``exp x = (scale + scale p) mult``: ``scale = 2ⁿ`` (n ≤ 1023), ``p = expm1 r``, mult ∈ {1, 2}."""
+    """``(scale, p, mult)`` with ``exp x = (scale + scale p) mult``.
+
+    ``scale = 2ⁿ`` (n ≤ 1023), ``p = expm1 r``, mult ∈ {1, 2}.
+    """
     dt = x.dtype
     f = _EXP_FORMAT[dt]
     hi, lo = f["ln2"]
@@ -293,7 +301,7 @@ def _log1p_kernel(q):
 
 
 @jax.custom_jvp
-def fast_exp(x):
+def fast_exp(x: ArrayLike) -> jax.Array:
     """``exp x`` by :func:`_exp_parts` (float32/float64; results below the smallest normal number are 0)."""
     return _exp_kernel(_float(x))
 
@@ -306,7 +314,7 @@ def _fast_exp_jvp(primals, tangents):
 
 
 @jax.custom_jvp
-def fast_expm1(x):
+def fast_expm1(x: ArrayLike) -> jax.Array:
     """``exp x - 1``, accurate near 0 (float32/float64)."""
     return _expm1_kernel(_float(x))
 
@@ -319,7 +327,7 @@ def _fast_expm1_jvp(primals, tangents):
 
 
 @jax.custom_jvp
-def fast_log1p(q):
+def fast_log1p(q: ArrayLike) -> jax.Array:
     """``log(1 + q)``, accurate near 0; -inf at -1, NaN below (float32/float64)."""
     return _log1p_kernel(_float(q))
 
@@ -332,7 +340,7 @@ def _fast_log1p_jvp(primals, tangents):
 
 
 @jax.custom_jvp
-def fast_softplus(z):
+def fast_softplus(z: ArrayLike) -> jax.Array:
     """``log(1 + exp z)`` as ``max(z, 0) + log1p(exp(-|z|))`` (:func:`fast_log1p`, XLA's ``exp``)."""
     z = _float(z)
     return jnp.maximum(z, 0.0) + _log1p_kernel(jnp.exp(-jnp.abs(z)))
@@ -404,7 +412,7 @@ def switches() -> tuple:
 
 
 @contextlib.contextmanager
-def switched(state: tuple):
+def switched(state: tuple) -> Iterator[None]:
     """Trace a block with the switches ``(trig, smooth)`` as :func:`switches` returned them."""
     with fast_trig(bool(state[0])), fast_smooth(bool(state[1])):
         yield
@@ -419,7 +427,7 @@ def set_fast_smooth(enabled: bool) -> None:
 
 
 @contextlib.contextmanager
-def fast_smooth(enabled: bool):
+def fast_smooth(enabled: bool) -> Iterator[None]:
     """``with fast_smooth(False): ...`` traces the block with JAX's own tanh, sigmoid, softplus, expm1, log1p."""
     global _SMOOTH_ENABLED
     if not isinstance(enabled, bool):
@@ -435,7 +443,7 @@ def fast_smooth(enabled: bool):
 _UNROLL_COLUMNS = 8
 
 
-def matvec(A, x):
+def matvec(A: ArrayLike, x: ArrayLike | tuple[jax.Array, ...]) -> jax.Array:
     """``A @ x`` for a small matrix ``A`` (m, n) and vector ``x`` (n,), as unrolled products.
 
     XLA's CPU backend compiles a tiny ``dot`` inside a vmapped, scanned step

@@ -2,9 +2,17 @@
 
 from __future__ import annotations
 
-from typing import Optional, Sequence
+import os
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pathlib import Path
+
+    from jax.typing import ArrayLike
+    from matplotlib.figure import Figure
 
 __all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "plot_diagnosis", "save_figure"]
 
@@ -22,17 +30,17 @@ def _figure(nrows, ncols, size):
 
 
 def plot_rollouts(
-    traj,
-    plant,
+    traj: Any,
+    plant: Any,
     labels: Sequence[str],
     *,
-    title: Optional[str] = None,
+    title: str | None = None,
     input_label: str = "u",
-    input_limit: Optional[float] = None,
-    second_state: Optional[int] = None,
-    angle_range_deg: Optional[tuple[float, float]] = None,
-    second_range: Optional[tuple[float, float]] = None,
-):
+    input_limit: float | None = None,
+    second_state: int | None = None,
+    angle_range_deg: tuple[float, float] | None = None,
+    second_range: tuple[float, float] | None = None,
+) -> Figure:
     """Pendulum angle, one more state and the input against time for a batch of rollouts.
 
     Parameters
@@ -108,7 +116,7 @@ def plot_rollouts(
     return fig
 
 
-def plot_basin(result, *, title: Optional[str] = None, label: str = "recovers"):
+def plot_basin(result: Any, *, title: str | None = None, label: str = "recovers") -> Figure:
     """A basin of attraction (:class:`~pendjax.robust.BasinResult`) as a filled map over (θ, θ̇)."""
     from matplotlib.colors import ListedColormap
     from matplotlib.patches import Patch
@@ -126,7 +134,7 @@ def plot_basin(result, *, title: Optional[str] = None, label: str = "recovers"):
     return fig
 
 
-def plot_outcome_histogram(itae, success, *, title: Optional[str] = None):
+def plot_outcome_histogram(itae: ArrayLike, success: ArrayLike, *, title: str | None = None) -> Figure:
     """Histogram of a Monte Carlo's ITAE, recovered and failed cases stacked (log-spaced bins)."""
     itae, success = np.asarray(itae, float), np.asarray(success, bool)
     finite = np.isfinite(itae) & (itae > 0)
@@ -144,7 +152,7 @@ def plot_outcome_histogram(itae, success, *, title: Optional[str] = None):
     return fig
 
 
-def plot_diagnosis(diagnosis, *, title: Optional[str] = None):
+def plot_diagnosis(diagnosis: Any, *, title: str | None = None) -> Figure:
     """A gradient diagnosis (:class:`~pendjax.tune.Diagnosis`): norm and SNR against the horizon, the
     finite-difference agreement, and the smooth–hard gap against the surrogate sharpness."""
     d = diagnosis
@@ -183,7 +191,7 @@ def plot_diagnosis(diagnosis, *, title: Optional[str] = None):
     return fig
 
 
-def save_figure(fig, path, dpi: int = 110):
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     """Save a figure atomically (PNG unless the suffix names another format), creating the folder.
 
     The same as :func:`pendjax.storage.save_figure`: an interrupted save

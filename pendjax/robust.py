@@ -20,11 +20,13 @@ import dataclasses
 import math
 import numbers
 import operator
-from typing import Callable, NamedTuple
+from collections.abc import Callable, Iterable
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from . import distributed, metrics
 from .plants.base import describe
@@ -39,9 +41,9 @@ __all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "Basi
 class Outcome(NamedTuple):
     """Per-rollout summary, each of shape (B,)."""
 
-    success: jax.Array
-    angle_itae: jax.Array
-    final_state: jax.Array
+    success: np.ndarray
+    angle_itae: np.ndarray
+    final_state: np.ndarray
 
 
 def _summarise(traj, plant, criterion: metrics.Upright) -> Outcome:
@@ -51,10 +53,13 @@ def _summarise(traj, plant, criterion: metrics.Upright) -> Outcome:
                    traj.xs[..., -1, :])
 
 
-def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=None, x0_axis=None,
-                   disturbance=None, disturbance_axis=None, duration=3.0, dt=1e-3, chunk_size=4096,
-                   shard=None, angle_tol=metrics.ANGLE_TOL, rate_tol=0.5, window_s=0.5, success=None, record_every=10,
-                   progress=False, dtype=None) -> Outcome:
+def evaluate_batch(plant: Any, controller: Any, x0: ArrayLike, *, plant_axis: int | None = None,
+                   controller_axis: int | None = None, x0_axis: int | None = None,
+                   disturbance: Callable[[Any], Any] | None = None, disturbance_axis: int | None = None,
+                   duration: float = 3.0, dt: float = 1e-3, chunk_size: int = 4096, shard: bool | None = None,
+                   angle_tol: float = metrics.ANGLE_TOL, rate_tol: float = 0.5, window_s: float = 0.5,
+                   success: Callable[[Any, Any], Any] | None = None, record_every: int = 10, progress: bool = False,
+                   dtype: Any = None) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
     Arguments as :func:`~pendjax.sim.simulate_batch`; the batched axes must
@@ -81,7 +86,8 @@ def evaluate_batch(plant, controller, x0, *, plant_axis=None, controller_axis=No
     Returns
     -------
     Outcome
-        ``success`` (B,) bool, ``angle_itae`` (B,) the ITAE of the wrapped angle error (not a tuning objective: see :class:`~pendjax.tune.Objective`), ``final_state`` (B, n).
+        ``success`` (B,) bool, ``angle_itae`` (B,) the ITAE of the wrapped angle error (not a tuning
+        objective: see :class:`~pendjax.tune.Objective`), ``final_state`` (B, n).
     """
     from .sim.batch import check_axes, check_batch
 
@@ -153,8 +159,8 @@ class MonteCarloResult:
     worst: list
 
     def summary(self) -> dict:
-        return {"success_rate": self.success_rate, "angle_itae_quantiles": self.angle_itae_quantiles, "worst": self.worst,
-                "n": int(self.outcome.success.shape[0])}
+        return {"success_rate": self.success_rate, "angle_itae_quantiles": self.angle_itae_quantiles,
+                "worst": self.worst, "n": int(self.outcome.success.shape[0])}
 
 
 def _draws(nominal, spreads, n, key, distribution, relative):
@@ -176,8 +182,9 @@ def _draws(nominal, spreads, n, key, distribution, relative):
     return params
 
 
-def monte_carlo(plant, controller, x0, *, spreads: dict, n: int = 1000, key=None, distribution: str = "uniform",
-                relative: bool = True, worst_k: int = 5, **evaluate_kw) -> MonteCarloResult:
+def monte_carlo(plant: Any, controller: Any, x0: ArrayLike, *, spreads: dict, n: int = 1000,
+                key: jax.Array | None = None, distribution: str = "uniform", relative: bool = True, worst_k: int = 5,
+                **evaluate_kw: Any) -> MonteCarloResult:
     """Closed loops on ``n`` plants drawn around ``plant``, the controller keeping its nominal model.
 
     Parameters
@@ -278,8 +285,10 @@ class BasinResult:
         return self.area_fraction * float(np.ptp(self.theta) * np.ptp(self.theta_dot))
 
 
-def basin(plant, controller, *, theta_range=(-0.6, 0.6), theta_dot_range=(-3.0, 3.0), resolution=64,
-          base_state=None, axes=None, **evaluate_kw) -> BasinResult:
+def basin(plant: Any, controller: Any, *, theta_range: tuple[float, float] = (-0.6, 0.6),
+          theta_dot_range: tuple[float, float] = (-3.0, 3.0), resolution: int | tuple[int, int] = 64,
+          base_state: ArrayLike | None = None, axes: tuple[int, int] | None = None,
+          **evaluate_kw: Any) -> BasinResult:
     """Basin of attraction over a grid of two initial states, all points in one chunked batch.
 
     ``axes = (i, j)`` are the state indices of the grid (default: the
@@ -299,10 +308,11 @@ def basin(plant, controller, *, theta_range=(-0.6, 0.6), theta_dot_range=(-3.0, 
     if not (0 <= ia < info.state_dim and 0 <= ir < info.state_dim) or ia == ir:
         raise ValueError(f"axes must be two different state indices in [0, {info.state_dim}) of {info.name}, "
                          f"got {tuple(axes)}")
+    pair: Any = resolution
     if _is_number(resolution) or isinstance(resolution, (int, np.integer)):
-        resolution = (resolution, resolution)
+        pair = (resolution, resolution)
     try:
-        n_t, n_w = resolution
+        n_t, n_w = pair
     except (TypeError, ValueError):
         raise ValueError(f"resolution must be an integer >= 2 or a pair (n_theta, n_theta_dot), got "
                          f"{resolution!r}") from None
@@ -332,7 +342,7 @@ class MarginResult:
     bracketed: np.ndarray
 
 
-def _range(value, name):
+def _range(value, name) -> tuple[float, float]:
     try:
         lo, hi = (float(v) for v in value)
     except (TypeError, ValueError):
@@ -389,9 +399,10 @@ _KINDS = {"pulse": lambda m, start, duration: Pulse(m, start, duration),
           "step": lambda m, start, duration: Step(m, start)}
 
 
-def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: float = 10.0, iterations: int = 8,
-                       scan: int = 16, start: float = 0.5, width: float = 0.1, controller_axis=None, x0_axis=None,
-                       **evaluate_kw) -> MarginResult:
+def disturbance_margin(plant: Any, controller: Any, x0: ArrayLike, *, kind: str = "pulse", high: float = 10.0,
+                       iterations: int = 8, scan: int = 16, start: float = 0.5, width: float = 0.1,
+                       controller_axis: int | None = None, x0_axis: int | None = None,
+                       **evaluate_kw: Any) -> MarginResult:
     """Largest disturbance each case survives with every smaller one, vectorised over all cases.
 
     Cases are the batch of ``controller`` (``controller_axis=0``) and/or
@@ -440,8 +451,9 @@ def disturbance_margin(plant, controller, x0, *, kind: str = "pulse", high: floa
     return _first_failure_margin(survives, B, high, iterations, scan)
 
 
-def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iterations: int = 8, scan: int = 16,
-                   controller_axis=None, **evaluate_kw) -> MarginResult:
+def initial_margin(plant: Any, controller: Any, *, direction: ArrayLike | None = None, high: float = 1.5,
+                   iterations: int = 8, scan: int = 16, controller_axis: int | None = None,
+                   **evaluate_kw: Any) -> MarginResult:
     """Largest initial deviation ``a`` along ``direction`` (default: the angle) each controller recovers from,
     with every smaller one.
 
@@ -477,7 +489,8 @@ def initial_margin(plant, controller, *, direction=None, high: float = 1.5, iter
     return _first_failure_margin(survives, B, high, iterations, scan)
 
 
-def sampling_sweep(plant, make_controller: Callable[[float], object], periods, x0, **evaluate_kw) -> dict:
+def sampling_sweep(plant: Any, make_controller: Callable[[float], object], periods: Iterable[float], x0: ArrayLike,
+                   **evaluate_kw: Any) -> dict:
     """Success of a sampled controller over sampling periods (one batched evaluation per period)."""
     if not callable(make_controller):
         raise ValueError(f"make_controller must be a function T0 -> controller, got {type(make_controller).__name__}")

@@ -14,6 +14,10 @@ The unit is the consumer's: a force on the cart in N for a
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
+import jax
 import jax.numpy as jnp
 
 from ._pytree import param, pytree_dataclass
@@ -24,13 +28,13 @@ __all__ = ["Signal", "Zero", "Constant", "Step", "SmoothStep", "Pulse", "Impulse
 class Signal:
     """Base class: ``s(t)``, with ``rate(t) = ṡ`` and ``accel(t) = s̈`` (zero unless a subclass knows better)."""
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         raise NotImplementedError
 
-    def rate(self, t):
+    def rate(self, t: float | jax.Array) -> jax.Array:
         return jnp.zeros_like(self(t))
 
-    def accel(self, t):
+    def accel(self, t: float | jax.Array) -> jax.Array:
         return jnp.zeros_like(self(t))
 
 
@@ -38,7 +42,7 @@ class Signal:
 class Zero(Signal):
     """``s(t) = 0``: no disturbance."""
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         return jnp.zeros_like(t)
 
 
@@ -48,7 +52,7 @@ class Constant(Signal):
 
     value: object
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         return jnp.asarray(self.value) + 0.0 * t
 
 
@@ -61,10 +65,10 @@ class Step(Signal):
     """
 
     magnitude: object = param(doc="level from start on")
-    start: float = param(0.0, unit="s", constraint="nonnegative")
+    start: float = param(default=0.0, unit="s", constraint="nonnegative")
     before: object = 0.0
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         return jnp.where(t >= self.start, jnp.asarray(self.magnitude), jnp.asarray(self.before)) * jnp.ones_like(t)
 
 
@@ -79,22 +83,22 @@ class SmoothStep(Signal):
     """
 
     amplitude: object
-    start: float = param(0.0, unit="s", constraint="nonnegative")
-    duration: float = param(1.0, unit="s", constraint="positive")
+    start: float = param(default=0.0, unit="s", constraint="nonnegative")
+    duration: float = param(default=1.0, unit="s", constraint="positive")
 
     def _tau(self, t):
         return jnp.clip((t - self.start) / self.duration, 0.0, 1.0)
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         s = self._tau(t)
         return jnp.asarray(self.amplitude) * s**3 * (10 - 15 * s + 6 * s**2)
 
-    def rate(self, t):
+    def rate(self, t: float | jax.Array) -> jax.Array:
         s = self._tau(t)
         inside = (t > self.start) & (t < self.start + self.duration)
         return jnp.where(inside, jnp.asarray(self.amplitude) * 30 * s**2 * (1 - s) ** 2 / self.duration, 0.0)
 
-    def accel(self, t):
+    def accel(self, t: float | jax.Array) -> jax.Array:
         s = self._tau(t)
         inside = (t > self.start) & (t < self.start + self.duration)
         return jnp.where(inside, jnp.asarray(self.amplitude) * 60 * s * (1 - s) * (1 - 2 * s) / self.duration**2, 0.0)
@@ -105,10 +109,10 @@ class Pulse(Signal):
     """``s(t) = magnitude`` for ``start ≤ t < start + duration``, else 0."""
 
     magnitude: float = param(doc="level")
-    start: float = param(0.0, unit="s", constraint="nonnegative")
-    duration: float = param(0.1, unit="s", constraint="positive")
+    start: float = param(default=0.0, unit="s", constraint="nonnegative")
+    duration: float = param(default=0.1, unit="s", constraint="positive")
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         on = (t >= self.start) & (t < self.start + self.duration)
         return jnp.where(on, self.magnitude, 0.0) * jnp.ones_like(t)
 
@@ -124,10 +128,10 @@ class Impulse(Signal):
     """
 
     area: float = param(doc="impulse")
-    time: float = param(0.0, unit="s", constraint="nonnegative")
-    width: float = param(1e-3, unit="s", constraint="positive")
+    time: float = param(default=0.0, unit="s", constraint="nonnegative")
+    width: float = param(default=1e-3, unit="s", constraint="positive")
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         on = (t >= self.time) & (t < self.time + self.width)
         return jnp.where(on, self.area / self.width, 0.0) * jnp.ones_like(t)
 
@@ -138,16 +142,16 @@ class Sum(Signal):
 
     parts: tuple
 
-    def __call__(self, t):
+    def __call__(self, t: float | jax.Array) -> jax.Array:
         total = jnp.zeros_like(t)
         for part in self.parts:
             total = total + part(t)
         return total
 
-    def rate(self, t):
+    def rate(self, t: float | jax.Array) -> jax.Array:
         return sum((_rate(p, t) for p in self.parts), jnp.zeros_like(t))
 
-    def accel(self, t):
+    def accel(self, t: float | jax.Array) -> jax.Array:
         return sum((_accel(p, t) for p in self.parts), jnp.zeros_like(t))
 
 
@@ -159,6 +163,6 @@ def _accel(signal, t):
     return signal.accel(t) if hasattr(signal, "accel") else jnp.zeros_like(jnp.asarray(signal(t)))
 
 
-def derivatives(signal, t):
+def derivatives(signal: Callable[[Any], Any], t: float | jax.Array) -> tuple[Any, jax.Array, jax.Array]:
     """``(s(t), ṡ(t), s̈(t))`` of any signal; a plain callable has zero derivatives."""
     return signal(t), _rate(signal, t), _accel(signal, t)

@@ -1,4 +1,7 @@
-"""Results on disk: atomic JSON and text writes, run metadata (named so as not to shadow the standard library's ``io``)."""
+"""Results on disk: atomic JSON and text writes, run metadata.
+
+Named ``storage`` so as not to shadow the standard library's ``io``.
+"""
 
 from __future__ import annotations
 
@@ -8,9 +11,12 @@ import os
 import platform
 import tempfile
 from pathlib import Path
-from typing import Any
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from matplotlib.figure import Figure
 
 __all__ = ["to_jsonable", "save_json", "load_json", "save_text", "save_figure", "run_metadata",
            "RunFolderError", "writable_folder", "run_lock", "RunLock"]
@@ -107,7 +113,7 @@ def _umask() -> int:
     return mask
 
 
-def save_json(path, obj: Any) -> Path:
+def save_json(path: str | os.PathLike, obj: Any) -> Path:
     """Write ``obj`` as indented JSON atomically (temporary file, fsync, rename)."""
     path = Path(path)
     try:
@@ -118,7 +124,7 @@ def save_json(path, obj: Any) -> Path:
     return path
 
 
-def read_text(path, kind: str, error: type[Exception] = ValueError) -> str:
+def read_text(path: str | os.PathLike, kind: str, error: type[Exception] = ValueError) -> str:
     """The text of ``path``; a missing, unreadable or non-text file raises ``error`` naming it.
 
     Parameters
@@ -144,7 +150,7 @@ def read_text(path, kind: str, error: type[Exception] = ValueError) -> str:
         raise error(f"{path}: cannot read the {noun} ({e.strerror or e})") from None
 
 
-def load_json(path) -> Any:
+def load_json(path: str | os.PathLike) -> Any:
     """Read a JSON file; a missing or corrupt file raises ``ValueError`` naming it."""
     text = read_text(path, "JSON file")
     try:
@@ -153,14 +159,14 @@ def load_json(path) -> Any:
         raise ValueError(f"{Path(path)}: not valid JSON ({e})") from None
 
 
-def save_text(path, text: str) -> Path:
+def save_text(path: str | os.PathLike, text: str) -> Path:
     """Write text atomically."""
     path = Path(path)
     _atomic_write(path, text.encode())
     return path
 
 
-def save_figure(fig, path, dpi: int = 110) -> Path:
+def save_figure(fig: Figure, path: str | os.PathLike, dpi: int = 110) -> Path:
     """Save a matplotlib figure atomically, as the format its suffix names (PNG by default), creating the folder."""
     import io as _io
 
@@ -174,7 +180,7 @@ def save_figure(fig, path, dpi: int = 110) -> Path:
 # ------------------------------------------------------------------ run folders
 
 
-def writable_folder(path, name: str = "out") -> Path:
+def writable_folder(path: str | os.PathLike, name: str = "out") -> Path:
     """``path`` as a folder that exists and can be written, created if needed; a :class:`RunFolderError` naming
     ``name`` if it is a file, sits under a file, or cannot be created or written.
 
@@ -237,7 +243,7 @@ class RunLock:
         os.close(fd)
 
 
-def run_lock(folder, name: str = "out") -> RunLock:
+def run_lock(folder: str | os.PathLike, name: str = "out") -> RunLock:
     """Lock the run folder ``folder`` for this process: a second run into a live folder is refused.
 
     The folder is created if needed (a :class:`RunFolderError` naming
@@ -312,7 +318,7 @@ def _try_lock(fd: int, path: Path) -> bool:
     try:
         import fcntl
     except ImportError:
-        fcntl = None
+        fcntl = None  # type: ignore[assignment]  # no flock here (Windows): the pid decides
     if fcntl is not None:
         try:
             fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
@@ -374,7 +380,7 @@ def run_metadata() -> dict:
         "matplotlib": matplotlib.__version__,
         "python": platform.python_version(),
         "platform": platform.platform(),
-        "x64": bool(jax.config.jax_enable_x64),
+        "x64": bool(jax.config.jax_enable_x64),  # type: ignore[attr-defined]  # options are dynamic attributes
         "devices": [str(d) for d in jax.devices()],
         "backend": jax.default_backend(),
     }

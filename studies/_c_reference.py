@@ -16,6 +16,7 @@ from __future__ import annotations
 import shutil
 import subprocess
 import tempfile
+from collections.abc import Sequence
 from pathlib import Path
 
 SOURCE = r"""
@@ -90,7 +91,9 @@ int main(int argc, char **argv) {
         }
         if (rep > 0 && nt < 64) times[nt++] = now() - t0;  /* the first run warms caches and threads */
     }
-    for (int i = 0; i < nt; i++) for (int j = i + 1; j < nt; j++) if (times[j] < times[i]) { double c = times[i]; times[i] = times[j]; times[j] = c; }
+    for (int i = 0; i < nt; i++)
+        for (int j = i + 1; j < nt; j++)
+            if (times[j] < times[i]) { double c = times[i]; times[i] = times[j]; times[j] = c; }
     double checksum = 0; for (int i = 0; i < B; i++) checksum += p[i] + th[i] + v[i] + w[i];
     printf("%.9f %.17g\n", times[nt / 2], checksum);
     return 0;
@@ -106,7 +109,7 @@ def available() -> bool:
 KIND_CODES = {"hard": 0, "tanh": 1, "softplus": 2}
 
 
-def build(K, dtype: str, kind: str, folder: Path | None = None) -> Path:
+def build(K: Sequence[float], dtype: str, kind: str, folder: Path | None = None) -> Path:
     """Compile the reference for gain ``K`` (4,), ``dtype`` ("float64"/"float32") and saturation ``kind``."""
     real = {"float64": "double", "float32": "float"}[dtype]
     folder = Path(folder or tempfile.mkdtemp(prefix="pendjax_c_"))
@@ -119,7 +122,8 @@ def build(K, dtype: str, kind: str, folder: Path | None = None) -> Path:
     return exe
 
 
-def run(exe: Path, batch: int, steps: int, repeats: int, u_max: float, sharpness: float, threads: int):
+def run(exe: Path, batch: int, steps: int, repeats: int, u_max: float, sharpness: float,
+        threads: int) -> tuple[float, float]:
     """Median seconds of ``repeats`` runs (after one warm-up) and a checksum of the final states."""
     import os
 

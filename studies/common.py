@@ -4,13 +4,17 @@ from __future__ import annotations
 
 import argparse
 import sys
+from collections.abc import Sequence
 from pathlib import Path
-from typing import Sequence
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
 # The verdicts are the tuning report's own, so a study and `pendjax tune` word them alike.
 from pendjax.tune.report import beats, verdicts  # noqa: F401 (re-exported for the studies)
+
+if TYPE_CHECKING:
+    from pendjax.tune import Problem, TuneConfig, TuneResult
 
 
 def parser(name: str, description: str) -> argparse.ArgumentParser:
@@ -21,7 +25,7 @@ def parser(name: str, description: str) -> argparse.ArgumentParser:
     return p
 
 
-def begin(name: str, doc: str, argv=None) -> argparse.Namespace:
+def begin(name: str, doc: str, argv: Sequence[str] | None = None) -> argparse.Namespace:
     """Parse a study's arguments, lock its output folder and switch float64 on (every study runs in float64).
 
     The folder is checked (and created) before anything is computed, and
@@ -60,7 +64,7 @@ def markdown_table(headers: Sequence[str], rows: Sequence[Sequence]) -> str:
 # ---------------------------------------------------------------- tuned against classical
 
 
-def held_out(problem, controllers: dict, smooth: dict | None = None) -> dict:
+def held_out(problem: Problem, controllers: dict, smooth: dict | None = None) -> dict:
     """Held-out metrics (:func:`pendjax.tune.evaluate`) of each hard controller on ``problem``'s test set.
 
     ``smooth`` optionally gives the smooth counterpart per label (for the
@@ -73,7 +77,8 @@ def held_out(problem, controllers: dict, smooth: dict | None = None) -> dict:
     return {label: evaluate(problem, c, smooth.get(label, c), x_test, plants_test) for label, c in controllers.items()}
 
 
-def tune_against(problem, classical: dict, progress: bool = True, **tune_kw):
+def tune_against(problem: Problem | TuneConfig, classical: dict, progress: bool = True,
+                 **tune_kw: Any) -> tuple[TuneResult, dict]:
     """Tune ``problem`` (a Problem or a TuneConfig) and evaluate the tuned design beside the ``classical``
     hard controllers.
 
@@ -99,7 +104,7 @@ METRIC_ROWS = (("objective_hard", "held-out objective (hard)"), ("success_rate",
                ("chattering_tv", "input variation Σ|Δu|"), ("time_saturated", "time saturated"))
 
 
-def metrics_table(metrics: dict, rows=METRIC_ROWS) -> str:
+def metrics_table(metrics: dict, rows: Sequence[tuple[str, str]] = METRIC_ROWS) -> str:
     """Designs as columns, metrics as rows (percent for rates)."""
     labels = list(metrics)
     body = []
@@ -122,14 +127,14 @@ def write_outputs(out: Path, name: str, *, config: dict, text: str, summary: dic
                                         "metadata": io.run_metadata()})
 
 
-def single(traj, i: int):
+def single(traj: Any, i: int) -> Any:
     """Rollout ``i`` of a batched trajectory."""
     import jax
 
     return jax.tree.map(lambda a: a[i], traj)
 
 
-def animation(out: Path, filename: str, trajs: Sequence, plants, labels: Sequence[str], *, quick: bool,
+def animation(out: Path, filename: str, trajs: Sequence, plants: Any, labels: Sequence[str], *, quick: bool,
               title: str, input_label: str, duration: float | None = None) -> Path:
     """Side-by-side GIF of single rollouts, and each rollout saved for ``pendjax animate``."""
     from pendjax.animation import animate, save_trajectory

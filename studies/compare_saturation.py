@@ -24,13 +24,15 @@ import math
 import subprocess
 import sys
 import time
+from collections.abc import Iterator, Sequence
 from pathlib import Path
+from typing import Any
 
 DEFAULT_STUDIES = ("doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "double_pendulum")
 
 
 @contextlib.contextmanager
-def default_kind(kind: str):
+def default_kind(kind: str) -> Iterator[None]:
     """Every family built inside uses ``kind`` where it would use its default, the softplus clip."""
     from pendjax.tune import families
 
@@ -46,7 +48,7 @@ def default_kind(kind: str):
         families._saturation = original
 
 
-def tuned_results(summary, path=()):
+def tuned_results(summary: Any, path: tuple = ()) -> dict:
     """``{path: (objective_hard, success_rate)}`` for every metrics dict under a key that names a tuned design."""
     found = {}
     if isinstance(summary, dict):
@@ -67,7 +69,7 @@ def run_one(study: str, kind: str, folder: Path, quick: bool) -> None:
         module.main(["--out", str(folder), "--no-progress"] + (["--quick"] if quick else []))
 
 
-def run(studies, kinds, out: Path, quick: bool) -> dict:
+def run(studies: Sequence[str], kinds: Sequence[str], out: Path, quick: bool) -> dict:
     results = {}
     for study in studies:
         for kind in kinds:
@@ -83,7 +85,7 @@ def run(studies, kinds, out: Path, quick: bool) -> dict:
     return results
 
 
-def table(results: dict, kinds) -> str:
+def table(results: dict, kinds: Sequence[str]) -> str:
     base, *others = kinds
     head = ["study", "design / held-out set"] + [f"objective ({k})" for k in kinds] + \
         [f"{k} ÷ {base}" for k in others] + [f"success ({k})" for k in kinds]
@@ -100,8 +102,9 @@ def table(results: dict, kinds) -> str:
     return "\n".join(lines) + "\n\nWall time of each run: " + "; ".join(walls) + ".\n"
 
 
-def main(argv=None):
-    p = argparse.ArgumentParser(prog="python -m pendjax.studies.compare_saturation", description=__doc__.splitlines()[0])
+def main(argv: Sequence[str] | None = None) -> dict:
+    p = argparse.ArgumentParser(prog="python -m pendjax.studies.compare_saturation",
+                                description=__doc__.splitlines()[0])
     p.add_argument("--kinds", default="softplus,polynomial", help="comma-separated; the first is the reference")
     p.add_argument("--studies", default=",".join(DEFAULT_STUDIES))
     p.add_argument("--quick", action="store_true")

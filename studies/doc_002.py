@@ -27,6 +27,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -118,7 +119,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     return out
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import verdicts
 
     tr, to = r["tracking"], r["tradeoff"]
@@ -139,18 +140,20 @@ def findings(r) -> list[str]:
         out.append(
             f"document: the boundary layer removes chattering at some cost in precision. here, at 1 kHz, the "
             f"force chatters as with the sign law up to ε = {to['eps'][first - 1]:.2g} (Σ|ΔF| after 1 s "
-            f"{to['tv'][first - 1]:.3g} N, sign law {to['sign']['tv']:.3g} N) and not from ε = {to['eps'][first]:.2g} on "
+            f"{to['tv'][first - 1]:.3g} N, sign law {to['sign']['tv']:.3g} N) and not from "
+            f"ε = {to['eps'][first]:.2g} on "
             f"({to['tv'][first]:.3g} N); beyond that a wider layer only slows the approach to the surface: "
             f"settling to 0.01 rad takes {to['settling_s'][first]:.2f} s at ε = {to['eps'][first]:.2g}, "
             f"{np.interp(0.7, to['eps'], to['settling_s']):.2f} s at the document's 0.7 and "
-            f"{to['settling_s'][-1]:.2f} s at ε = {to['eps'][-1]:.2g} (ITAE {to['itae'][first]:.3g} → {to['itae'][-1]:.3g}).")
+            f"{to['settling_s'][-1]:.2f} s at ε = {to['eps'][-1]:.2g} "
+            f"(ITAE {to['itae'][first]:.3g} → {to['itae'][-1]:.3g}).")
     out += verdicts(r["tuning"]["metrics"])
     phys = r["tuning"]["result"].physical
     out.append("tuned parameters: " + ", ".join(f"{k} = {v:.3g}" for k, v in phys.items()) + ".")
     return out
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     from matplotlib.figure import Figure
 
     import pendjax as pj
@@ -210,7 +213,7 @@ def figures(r, out: Path, quick: bool):
               title="002 cart-pole from 36°", input_label="F [N]", duration=1.0 if quick else 5.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("doc_002", __doc__, argv)
@@ -237,7 +240,8 @@ def main(argv=None) -> dict:
     out = args.out
     write_outputs(out, "doc_002", config={"period_s": PERIOD, "theta0_rad": THETA0, "eps": to["eps"],
                                           "tune": tu["config"].to_dict()}, text=text, quick=args.quick,
-                  summary={"tracking": {f"{k[0]} ({k[1]})": dict(zip(("ise", "iae", "itae"), v)) for k, v in tr.items()},
+                  summary={"tracking": {f"{k[0]} ({k[1]})": dict(zip(("ise", "iae", "itae"), v))
+                                        for k, v in tr.items()},
                            "document": {k: dict(zip(("ise", "iae", "itae"), v)) for k, v in DOC.items()},
                            "tradeoff": {k: v for k, v in to.items()}, "tuning": tu["metrics"],
                            "tuned": tu["result"].physical, "findings": found, "elapsed_s": r["elapsed_s"]})

@@ -23,6 +23,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -114,7 +115,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     return r
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import verdicts
 
     rows = r["grid"]["rows"]
@@ -154,7 +155,7 @@ def _fewer_swings_with_n(rows) -> bool:
     return all(all(b[1] <= a[1] for a, b in zip(v, v[1:])) for v in by_k.values() if len(v) > 1)
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     from matplotlib.figure import Figure
 
     import pendjax as pj
@@ -221,7 +222,7 @@ def figures(r, out: Path, quick: bool):
               title="003 swing-up from hanging, |u| ≤ 1", input_label="u", duration=1.0 if quick else duration)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("doc_003", __doc__, argv)

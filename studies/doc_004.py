@@ -22,6 +22,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -52,9 +53,9 @@ def gains() -> dict:
 def observers() -> dict:
     """Part 2: estimation from a wrong estimate, both designs, with and without friction."""
     import pendjax as pj
+    from pendjax import metrics
     from pendjax.controllers import presets as P
     from pendjax.plants import THETA_P, THETA_P_DOT, THETA_R_DOT, reaction_wheel_004
-    from pendjax import metrics
 
     x0 = jnp.array([0.1, 0.0, 0.0, 0.0])
     x_hat0 = jnp.array([0.05, 0.0, 0.0, 0.0])
@@ -74,9 +75,9 @@ def observers() -> dict:
 def switching() -> dict:
     """Part 3: from hanging, the stable down controller settles, the swing-up one swings up and holds."""
     import pendjax as pj
+    from pendjax import metrics
     from pendjax.controllers import presets as P
     from pendjax.plants import THETA_P, THETA_P_DOT, reaction_wheel_004
-    from pendjax import metrics
 
     wheel = reaction_wheel_004()
     x0 = wheel.hanging().at[THETA_P].add(-0.05)
@@ -137,7 +138,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     return r
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import verdicts
 
     g = r["gains"]
@@ -149,7 +150,8 @@ def findings(r) -> list[str]:
     rob = r["robustness"]
     out = [
         f"document K from its poles: with a = 69.94 pendjax's placement matches the printed gains to "
-        f"{100 * rel(ours, doc):.2g} % (down gains {100 * rel(np.array(g['a = 69.94 (implied)']['down']), np.array(g['document']['down'])):.2g} %); "
+        f"{100 * rel(ours, doc):.2g} % (down gains "
+        f"{100 * rel(np.array(g['a = 69.94 (implied)']['down']), np.array(g['document']['down'])):.2g} %); "
         f"with the text's a = 8.3² they differ by up to {100 * rel(text, doc):.2g} %, so the printed K implies "
         "ω = 8.363 rad/s, which the text rounds to 8.3.",
         "observers without friction: full "
@@ -158,9 +160,11 @@ def findings(r) -> list[str]:
         + "; with the bearing friction the decoupled observers "
         + ("still hold" if ob[("decoupled", "with friction")]["holds"] else "fail")
         + f" (wheel at {ob[('decoupled', 'with friction')]['final_wheel_speed']:.3g} rad/s after 10 s) while the full "
-        f"design's larger cross gains let the wheel run to {ob[('full', 'with friction')]['final_wheel_speed']:.3g} rad/s "
+        f"design's larger cross gains let the wheel run to "
+        f"{ob[('full', 'with friction')]['final_wheel_speed']:.3g} rad/s "
         "(the document, too, found its observer less effective on the rig).",
-        "from hanging: up/down switching " + ("settles hanging" if sw["up/down switching"]["hanging"] else "does not settle")
+        "from hanging: up/down switching "
+        + ("settles hanging" if sw["up/down switching"]["hanging"] else "does not settle")
         + ", and the swing-up by the unstable down controller "
         + ("swings up and holds" if sw["swing-up (unstable down K)"]["upright"] else "does NOT swing up") + ".",
         f"robustness (|u| ≤ {U_MAX:g} assumed; margins are the recovering interval from 0): the document's K "
@@ -180,7 +184,7 @@ def findings(r) -> list[str]:
     out.append("tuned poles: " + ", ".join(f"{complex(p):.3g}" for p in poles) + ".")
     m = r["tuning"]["metrics"]
     a, b = m[TWO_PAIRS]["objective_hard"], m["tuned"]["objective_hard"]
-    out.append(f"started from two complex pairs instead (-3.9 ± 8.65j, -2 ± 1j), the tuning ends at "
+    out.append("started from two complex pairs instead (-3.9 ± 8.65j, -2 ± 1j), the tuning ends at "
                + ", ".join(f"{complex(p):.3g}" for p in r["tuning"]["two_pairs"].physical["poles"])
                + f" with held-out ITAE {a:.4g} against {b:.4g} from the document's start "
                + f"({100 * abs(1 - a / b):.0f} % {'lower' if a < b else 'higher'}), success "
@@ -188,7 +192,7 @@ def findings(r) -> list[str]:
     return out
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     from matplotlib.figure import Figure
 
     import pendjax as pj
@@ -240,7 +244,7 @@ def figures(r, out: Path, quick: bool):
               title="004 reaction-wheel pendulum", input_label="u", duration=1.0 if quick else 3.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
     from pendjax.studies.robustness import DOC_004
 

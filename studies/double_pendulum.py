@@ -18,9 +18,14 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pendjax.tune import Problem
 
 U_MAX = 40.0
 BOX_DEG = 4.0
@@ -33,7 +38,7 @@ def bryson() -> dict:
     return {"Q_diag": [1.0 / v**2 for v in X_MAX], "R_diag": [1.0 / U_MAX**2]}
 
 
-def problem(quick: bool, test_seed: int = 1):
+def problem(quick: bool, test_seed: int = 1) -> Problem:
     """The tuning problem, as objects: plant, LQR family from Bryson's rule, box of link angles, baselines."""
     import pendjax as pj
     from pendjax.design import lqr, place
@@ -75,12 +80,13 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     gains = {"tuned": np.asarray(prob.family.gain(result.params)),
              "Bryson's rule (start)": np.asarray(prob.family.gain(prob.start)),
              **{label: np.asarray(d.hard.K) for label, d in prob.baselines.items()}}
-    closed = {label: np.sort_complex(np.linalg.eigvals(np.asarray(A) - np.asarray(B) @ K)) for label, K in gains.items()}
+    closed = {label: np.sort_complex(np.linalg.eigvals(np.asarray(A) - np.asarray(B) @ K))
+              for label, K in gains.items()}
     return {"problem": prob, "result": result, "metrics": metrics, "gains": gains, "closed_loop_poles": closed,
             "open_loop_poles": np.sort(np.linalg.eigvals(np.asarray(A)).real), "elapsed_s": time.perf_counter() - start}
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import verdicts
 
     out = verdicts(r["metrics"])
@@ -109,7 +115,7 @@ def _hardest(r):
     return x0, {k: jax.tree.map(lambda a: a[0], t) for k, t in trajs.items()}
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     import pendjax as pj
     from pendjax import plots
     from pendjax.studies.common import animation
@@ -117,26 +123,29 @@ def figures(r, out: Path, quick: bool):
     prob = r["problem"]
     x0, trajs = _hardest(r)
     fig = plots.plot_rollouts(pj.stack(list(trajs.values())), prob.plant, list(trajs), input_limit=U_MAX,
-                              input_label="F [N]", title=f"double pendulum, |F| ≤ 40 N, from θ1 = {np.rad2deg(float(x0[1])):.1f}°, "
+                              input_label="F [N]",
+                              title=f"double pendulum, |F| ≤ 40 N, from θ1 = {np.rad2deg(float(x0[1])):.1f}°, "
                               f"θ2 = {np.rad2deg(float(x0[2])):.1f}°\n(the held-out start hardest for Bryson's rule)")
     plots.save_figure(fig, out / "double_pendulum.png")
     animation(out, "classical_vs_tuned.gif", list(trajs.values()), prob.plant, list(trajs), quick=quick,
               title="double pendulum on a cart, |F| ≤ 40 N", input_label="F [N]", duration=1.0 if quick else 3.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("double_pendulum", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     t1 = metrics_table(r["metrics"])
     t2 = markdown_table(["design", "K (x, θ1, θ2, ẋ, θ̇1, θ̇2)", "slowest closed-loop pole"],
-                        [[k, ", ".join(f"{v:.4g}" for v in np.ravel(K)), f"{np.max(r['closed_loop_poles'][k].real):.3g}"]
+                        [[k, ", ".join(f"{v:.4g}" for v in np.ravel(K)),
+                          f"{np.max(r['closed_loop_poles'][k].real):.3g}"]
                          for k, K in r["gains"].items()])
     q = r["result"].physical
     found = findings(r)
     text = ("# Double inverted pendulum on a cart (held out, hard 40 N limit)\n\n"
-            f"Open-loop poles: {', '.join(f'{p:.3g}' for p in r['open_loop_poles'])}. θ1, θ2 uniform in ±{BOX_DEG:g}°.\n\n"
+            f"Open-loop poles: {', '.join(f'{p:.3g}' for p in r['open_loop_poles'])}. "
+            f"θ1, θ2 uniform in ±{BOX_DEG:g}°.\n\n"
             + t1 + "\n## Gains\n\n" + t2 + "\nTuned weights: Q = diag(" + ", ".join(f"{v:.3g}" for v in q["Q_diag"])
             + f"), R = {q['R_diag'][0]:.3g}.\n\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
     print(text)
@@ -145,7 +154,8 @@ def main(argv=None) -> dict:
     write_outputs(out, "double_pendulum", config={"u_max": U_MAX, "box_deg": BOX_DEG, "poles": list(POLES),
                                                   "bryson": bryson(), "problem": prob.fingerprint()},
                   text=text, quick=args.quick,
-                  summary={"metrics": r["metrics"], "tuned": q, "gains": {k: np.ravel(v) for k, v in r["gains"].items()},
+                  summary={"metrics": r["metrics"], "tuned": q,
+                           "gains": {k: np.ravel(v) for k, v in r["gains"].items()},
                            "open_loop_poles": r["open_loop_poles"], "findings": found, "elapsed_s": r["elapsed_s"],
                            "history": r["result"].history})
     figures(r, out, args.quick)

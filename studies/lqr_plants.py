@@ -16,6 +16,7 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import numpy as np
@@ -83,7 +84,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     return {"plants": out, "elapsed_s": time.perf_counter() - start}
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import beats
 
     out = []
@@ -113,7 +114,7 @@ def findings(r) -> list[str]:
     return out
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     from matplotlib.figure import Figure
     from matplotlib.ticker import NullFormatter
 
@@ -161,7 +162,7 @@ def figures(r, out: Path, quick: bool):
               title="000 from 28°, |F| ≤ 0.45 N: LQR weights", input_label="F [N]", duration=1.0 if quick else 3.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, write_outputs
 
     args = begin("lqr_plants", __doc__, argv)
@@ -177,7 +178,8 @@ def main(argv=None) -> dict:
     tuned = {name: v["result"].physical for name, v in r["plants"].items()}
     found = findings(r)
     text = ("# LQR weights across the plants (held out, hard limits)\n\n" + table + "\n## Tuned weights\n\n"
-            + "\n".join(f"- {name}: Q = diag(" + ", ".join(f"{q:.3g}" for q in t["Q_diag"]) + f"), R = {t['R_diag'][0]:.3g}"
+            + "\n".join(f"- {name}: Q = diag(" + ", ".join(f"{q:.3g}" for q in t["Q_diag"])
+                        + f"), R = {t['R_diag'][0]:.3g}"
                         for name, t in tuned.items())
             + "\n\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
     print(text)

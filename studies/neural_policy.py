@@ -20,9 +20,17 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import jax
+    from jax.typing import ArrayLike
+
+    import pendjax as pj
 
 U_MAX = 0.45
 WIDTH = 16
@@ -30,7 +38,7 @@ WIDTH = 16
 SCALE = (0.1, 0.5, 1.0, 5.0)
 
 
-def mlp_init(key, K0, width: int = WIDTH):
+def mlp_init(key: jax.Array, K0: ArrayLike, width: int = WIDTH) -> dict:
     """Parameters: the skip gain ``-K0`` and two tanh layers; the output layer starts at zero."""
     import jax
     import jax.numpy as jnp
@@ -42,7 +50,7 @@ def mlp_init(key, K0, width: int = WIDTH):
             "out": {"w": jnp.zeros((1, width)), "b": jnp.zeros(1)}}
 
 
-def mlp(params, x):
+def mlp(params: dict, x: jax.Array) -> jax.Array:
     import jax.numpy as jnp
 
     h = x / jnp.asarray(SCALE)
@@ -51,7 +59,7 @@ def mlp(params, x):
     return params["skip"] @ x + params["out"]["w"] @ h + params["out"]["b"]
 
 
-def policy(params, smooth: bool):
+def policy(params: dict, smooth: bool) -> pj.Policy:
     """The family, as a plain function: parameters -> controller (softplus limit when smooth, clip when hard)."""
     import pendjax as pj
 
@@ -94,7 +102,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
             "train_s": {"LQR tuned": t_lqr, "MLP policy": t_nn}, "elapsed_s": time.perf_counter() - start}
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     from pendjax.studies.common import verdicts
 
     m = r["metrics"]
@@ -105,7 +113,7 @@ def findings(r) -> list[str]:
     return out
 
 
-def figures(r, out: Path, quick: bool):
+def figures(r: dict, out: Path, quick: bool) -> None:
     import jax.numpy as jnp
 
     import pendjax as pj
@@ -125,7 +133,8 @@ def figures(r, out: Path, quick: bool):
         ev = [h for h in res.history if "test" in h]
         ax.semilogy([h["step"] for h in res.history], [h["loss"] for h in res.history], lw=1, alpha=0.6,
                     label=f"{label}: training (smooth)")
-        ax.semilogy([h["step"] for h in ev], [h["test"]["objective_hard"] for h in ev], "o-", label=f"{label}: held out (hard)")
+        ax.semilogy([h["step"] for h in ev], [h["test"]["objective_hard"] for h in ev], "o-",
+                    label=f"{label}: held out (hard)")
     ax.set_xlabel("step")
     ax.set_ylabel("ITAE of √(x² + θ²)")
     ax.grid(alpha=0.3)
@@ -135,7 +144,7 @@ def figures(r, out: Path, quick: bool):
               title="000 from 28°, |F| ≤ 0.45 N", input_label="F [N]", duration=0.5 if quick else 2.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, metrics_table, write_outputs
 
     args = begin("neural_policy", __doc__, argv)

@@ -14,6 +14,7 @@
 from __future__ import annotations
 
 import sys
+from collections.abc import Sequence
 
 import jax
 import numpy as np
@@ -68,8 +69,9 @@ def run(quick: bool = False) -> dict:
     return {"poles": poles, "push": push, "table_004": table, "basin": bas}
 
 
-def main(argv=None) -> dict:
-    from pendjax import plots, storage as io
+def main(argv: Sequence[str] | None = None) -> dict:
+    from pendjax import plots
+    from pendjax import storage as io
     from pendjax.studies.common import markdown_table, parser
 
     args = parser("robustness", __doc__.splitlines()[0]).parse_args(argv)

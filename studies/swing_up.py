@@ -35,9 +35,15 @@ from __future__ import annotations
 import dataclasses
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    from pendjax.metrics import Upright
+    from pendjax.tune import Problem
 
 CONE_DEG = 5.0
 X_SOFT = 0.8
@@ -101,13 +107,13 @@ def _near(centres, angle_index, n_states, rate_index):
     return sample
 
 
-def success():
+def success() -> Upright:
     from pendjax.metrics import Upright
 
     return Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5, position_limit=X_LIMIT)
 
 
-def problem_000(quick: bool, plants=None):
+def problem_000(quick: bool, plants: Any = None) -> Problem:
     import pendjax as pj
     from pendjax.tune import FunctionObjective, Problem, SwingUpFamily
 
@@ -124,7 +130,8 @@ def problem_000(quick: bool, plants=None):
 # ---------------------------------------------------------------- held-out evaluation (hard, 1 ms)
 
 
-def held_out_sets(n: int, angle_index: int, rate_index: int, n_states: int, names_angles, seed: int = 123):
+def held_out_sets(n: int, angle_index: int, rate_index: int, n_states: int,
+                  names_angles: Sequence[tuple[str, float | None]], seed: int = 123) -> dict:
     """name -> (x0 (n, n_states), disturbance or None): the held-out starts, and pushes from upright."""
     import jax
     import jax.numpy as jnp
@@ -199,7 +206,8 @@ def _rollouts(plant, controller, sets, duration, plants) -> list:
 merge_sets = True
 
 
-def evaluate_sets(plant, controller, sets, *, duration=10.0, plants=None, position_index=0, criterion=None) -> dict:
+def evaluate_sets(plant: Any, controller: Any, sets: dict, *, duration: float = 10.0, plants: Any = None,
+                  position_index: int = 0, criterion: Any = None) -> dict:
     """Per held-out set, hard at 1 ms: catch rate, time to catch (median of the caught), cart excursion, effort."""
     crit = success() if criterion is None else criterion
     out = {}
@@ -226,7 +234,7 @@ def methods_000(quick: bool, progress: bool) -> dict:
     import jax
     import optax
 
-    from pendjax.tune import (Analytic, AntitheticSmoothing, RobustAggregate, Schedule, perturb, search, tune)
+    from pendjax.tune import Analytic, AntitheticSmoothing, RobustAggregate, Schedule, perturb, search, tune
 
     problem = problem_000(quick)
     z = SIZES[quick]
@@ -264,7 +272,8 @@ def methods_000(quick: bool, progress: bool) -> dict:
     x_test, p_test = problem.test_set()
     fam = problem.family
     out["search"] = {"params": found.best, "rollouts": found.rollouts, "steps": 1, "wall_s": time.perf_counter() - t0,
-                     "test": problem.evaluate(fam.build(found.best, False), fam.build(found.best, True), x_test, p_test)}
+                     "test": problem.evaluate(fam.build(found.best, False), fam.build(found.best, True), x_test,
+                                              p_test)}
     return out
 
 
@@ -321,7 +330,8 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
                    **_AS_PUBLISHED,
                    progress=progress, gradient=AntitheticSmoothing(0.05, 8, hard=True))
     t_rob = time.perf_counter() - t0
-    return {"nominal": nom, "robust": rob, "search_rollouts": found.rollouts, "wall_s": {"nominal": t_nom, "robust": t_rob}}
+    return {"nominal": nom, "robust": rob, "search_rollouts": found.rollouts,
+            "wall_s": {"nominal": t_nom, "robust": t_rob}}
 
 
 # ---------------------------------------------------------------- 003 and 004
@@ -396,7 +406,6 @@ def document_cases(designs: dict, duration: float) -> dict:
 
 
 def run(quick: bool = False, progress: bool = True) -> dict:
-    import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.tune import RelativeSpread, diagnose
 
@@ -418,14 +427,15 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     # Every evaluation is another compiled program: the quick run judges only the tuned designs off-nominal.
     off = designs if not quick else {k: designs[k] for k in ("tuned", "tuned robust (±20 %)")}
     robust = {k: evaluate_sets(plant, c, sets, duration=duration, plants=perturbed) for k, c in off.items()}
-    doc_cases = document_cases(designs if not quick else {k: designs[k] for k in ("document hybrid (poles -10)", "tuned")}, duration)
+    doc_cases = document_cases(
+        designs if not quick else {k: designs[k] for k in ("document hybrid (poles -10)", "tuned")}, duration)
     return {"diagnosis": diag, "methods": methods, "tuned": tuned, "designs": designs, "nominal": nominal,
             "perturbed": robust, "sets": sets, "plant": plant, "document_cases": doc_cases,
             "other": {"003": _other(quick, progress, "003"), "004": _other(quick, progress, "004")},
             "elapsed_s": time.perf_counter() - t_start}
 
 
-def findings(r) -> list:
+def findings(r: dict) -> list:
     out = []
     nom, per = r["nominal"], r["perturbed"]
     doc, t, tr = nom["document hybrid (poles -10)"], nom["tuned"], per["tuned robust (±20 %)"]
@@ -448,13 +458,13 @@ def findings(r) -> list:
         cl = next(k for k in tab if k != "tuned")
         a, b = tab[cl], tab["tuned"]
         out.append(f"{which}: tuned against {cl} from near hanging: catch {100 * b['catch_rate']:.0f} % vs "
-                   f"{100 * a['catch_rate']:.0f} %, median time to catch {b['time_to_catch_s'] or float('nan'):.2f} s vs "
+                   f"{100 * a['catch_rate']:.0f} %, median time to catch "
+                   f"{b['time_to_catch_s'] or float('nan'):.2f} s vs "
                    f"{a['time_to_catch_s'] or float('nan'):.2f} s.")
     return out
 
 
-def figures(r, out: Path, quick: bool):
-    import jax
+def figures(r: dict, out: Path, quick: bool) -> None:
     import jax.numpy as jnp
 
     import pendjax as pj
@@ -495,12 +505,13 @@ def _sets_table(table) -> str:
     for design, row in table.items():
         rows.append([design] + [f"{100 * row[n]['catch_rate']:.1f}%" for n in names]
                     + [f"{row[names[0]]['time_to_catch_s']:.2f}" if row[names[0]]["time_to_catch_s"] else "—",
-                       f"{row[names[0]]['excursion_95_m']:.2f}" if row[names[0]]["excursion_95_m"] is not None else "—"])
+                       f"{row[names[0]]['excursion_95_m']:.2f}"
+                       if row[names[0]]["excursion_95_m"] is not None else "—"])
     return markdown_table(["design"] + [f"caught: {n}" for n in names]
                           + [f"time to catch from {names[0]} [s]", "cart excursion (95 %) [m]"], rows)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, write_outputs
 
     args = begin("swing_up", __doc__, argv)

@@ -56,8 +56,9 @@ import os
 import sys
 import time
 import traceback
+from collections.abc import Mapping, Sequence
 from pathlib import Path
-from typing import Any, Mapping, Optional
+from typing import Any
 
 import numpy as np
 
@@ -104,7 +105,7 @@ class ZooEntry:
     x0_high: tuple
     hand_picked: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     note: str = ""
-    x_max: Optional[tuple] = None
+    x_max: tuple | None = None
 
     def __post_init__(self):
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass normalisation)
@@ -133,7 +134,7 @@ class ZooEntry:
 SHIPPED = ("000 cart-rod", "002 point mass", "003 lab rig", "004 wheel", "double pendulum", "QUBE-Servo 2")
 
 
-def shipped_entries(names=None) -> list[ZooEntry]:
+def shipped_entries(names: Sequence[str] | None = None) -> list[ZooEntry]:
     """The plants pendjax ships, each with its limit, box and the document's design where there is one.
 
     ``names``: only these (of :data:`SHIPPED`), in table order; only they are built.
@@ -195,7 +196,7 @@ def bryson(entry: ZooEntry) -> dict:
     return {"Q_diag": (1.0 / x_max**2).tolist(), "R_diag": [1.0 / entry.u_max**2] * info.input_dim}
 
 
-def pole_start(plant) -> list[float]:
+def pole_start(plant: Any) -> list[float]:
     """Real starting poles from the plant: LQR(Q = I, R = 1)'s closed-loop eigenvalues λ as ``-|λ|``.
 
     Sorted slowest first and nudged apart so each is at least 1 % faster
@@ -313,7 +314,8 @@ def _one(entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: b
     return row
 
 
-def run(quick: bool = False, progress: bool = True, extra=(), shipped=None) -> dict:
+def run(quick: bool = False, progress: bool = True, extra: Sequence[Any] = (),
+        shipped: Sequence[str] | None = None) -> dict:
     """Tune every family on every entry (shipped, then ``extra``) with the defaults; rows in that order.
 
     ``quick``: the shipped entries :data:`QUICK_ENTRIES` (and every extra
@@ -341,7 +343,7 @@ def run(quick: bool = False, progress: bool = True, extra=(), shipped=None) -> d
 # ---------------------------------------------------------------- users' entries
 
 
-def as_entry(obj) -> ZooEntry:
+def as_entry(obj: Any) -> ZooEntry:
     """``obj`` as a :class:`ZooEntry` (any object with the same fields is accepted: a module loaded twice)."""
     if isinstance(obj, ZooEntry):
         return obj
@@ -398,14 +400,14 @@ def load_entries(spec: str) -> list[ZooEntry]:
 # ---------------------------------------------------------------- report
 
 
-def _cell(m: Optional[dict]) -> str:
+def _cell(m: dict | None) -> str:
     if m is None:
         return "—"
     obj = m["objective_hard"]
     return f"{100 * m['success_rate']:.0f} %, " + (f"{obj:.4g}" if obj is not None and np.isfinite(obj) else "—")
 
 
-def table(r) -> str:
+def table(r: dict) -> str:
     """plant | family | start | tuned | best hand-picked | verdict | divergences."""
     from pendjax.studies.common import markdown_table
 
@@ -423,7 +425,7 @@ def table(r) -> str:
                            "best hand-picked (label: success, ITAE)", "verdict", "divergences"], rows)
 
 
-def step_table(r) -> str:
+def step_table(r: dict) -> str:
     """Per row: wall time, returned step, and what the step control did."""
     from pendjax.studies.common import markdown_table
 
@@ -436,7 +438,7 @@ def step_table(r) -> str:
     return markdown_table(["plant", "family", "tune [s]", "with judging [s]", "returned step", "events"], rows)
 
 
-def findings(r) -> list[str]:
+def findings(r: dict) -> list[str]:
     rows = [row for row in r["rows"] if "metrics" in row]
     out = []
     worse = [row for row in rows if row["vs_start"] == "WORSE"]
@@ -475,7 +477,7 @@ def findings(r) -> list[str]:
     div = sum(row["n_diverged"] for row in rows)
     stopped = [row for row in rows if row["stopped_early"]]
     out.append(f"The step control answered {div} divergence(s) in {sum(row['n_diverged'] > 0 for row in rows)} of "
-               f"{len(rows)} runs" + (f"; stopped early: " + ", ".join(f"{row['family']} on {row['entry']}"
+               f"{len(rows)} runs" + ("; stopped early: " + ", ".join(f"{row['family']} on {row['entry']}"
                                                                    for row in stopped) if stopped else "") + ".")
     return out
 
@@ -485,7 +487,7 @@ def _finite_ratio(row) -> bool:
     return t is not None and s is not None and np.isfinite(t) and np.isfinite(s) and s > 0
 
 
-def figure(r, out: Path) -> Path:
+def figure(r: dict, out: Path) -> Path:
     """Held-out hard ITAE of the tuned design over its start's, per entry and family (log scale)."""
     from matplotlib.figure import Figure
 
@@ -558,7 +560,7 @@ def _safe_pole_start(plant):
         return str(e)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, parser, write_outputs
 
     argv = list(sys.argv[1:] if argv is None else argv)

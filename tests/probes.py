@@ -18,7 +18,8 @@ from __future__ import annotations
 
 import dataclasses
 import re
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import Any
 
 
 @dataclasses.dataclass(frozen=True)
@@ -27,9 +28,9 @@ class Probe:
 
     id: str
     call: Callable[[], Any]
-    raises: Optional[tuple] = None  # (exception type or tuple of them, regex)
-    warns: Optional[tuple] = None  # (warning category, regex)
-    check: Optional[Callable[[Any], bool]] = None  # for accepted inputs: what must hold of the result
+    raises: tuple | None = None  # (exception type or tuple of them, regex)
+    warns: tuple | None = None  # (warning category, regex)
+    check: Callable[[Any], bool] | None = None  # for accepted inputs: what must hold of the result
 
     def __post_init__(self):
         given = [self.raises is not None, self.warns is not None, self.check is not None]

@@ -85,7 +85,8 @@ PROBES = [
     raises("cli/bench-misspelt", lambda: cli("bench", "rollot"), E,
            r"exit 2: .*(unknown benchmark 'rollot'|unrecognized arguments: rollot)"),
     # ---------------------------------------------------------------- tune: flags and configs
-    raises("cli/tune-unknown-flag", lambda: cli(*TUNE, "--step", "3"), E, r"exit 2: .*unrecognized arguments: --step 3"),
+    raises("cli/tune-unknown-flag", lambda: cli(*TUNE, "--step", "3"),
+           E, r"exit 2: .*unrecognized arguments: --step 3"),
     raises("cli/tune-set-without-equals", lambda: cli(*TUNE, "--set", "steps"), E,
            r"exit 2: pendjax tune: --set 'steps': expected KEY=VALUE"),
     raises("cli/tune-set-empty-key", lambda: cli(*TUNE, "--set", "=3"), E, r"exit 2: pendjax tune: (--set '=3': "
@@ -199,7 +200,8 @@ PROBES = [
     raises("cli/animate-out-under-a-file", lambda: cli("animate", truncated_trajectory(), "--out",
                                                        a_file() / "a.gif"), E,
            r"exit 2: pendjax animate: --out: .*a_file is a file, not a folder"),
-    raises("cli/animate-fps-zero", lambda: cli("animate", good_trajectory(), "--fps", "0", "--out", scratch() / "a.gif"),
+    raises("cli/animate-fps-zero", lambda: cli("animate", good_trajectory(), "--fps", "0",
+                                               "--out", scratch() / "a.gif"),
            E, r"exit 2: .*(argument --fps: must be a positive integer, got '0'|fps must be a positive integer)"),
     raises("cli/animate-speed-negative", lambda: cli("animate", good_trajectory(), "--speed=-2", "--out",
                                                      scratch() / "a.gif"), E,

@@ -115,7 +115,8 @@ PROBES = [
     raises("basin/base-state-nan", lambda: basin(base_state=[float("nan"), 0, 0, 0]), V,
            r"base_state must be 4 finite numbers"),
     # ---------------------------------------------------------------- margins and sweeps
-    raises("margin/unknown-kind", lambda: margin(kind="kick"), V, r"kind must be one of \['impulse', 'pulse', 'step'\]"),
+    raises("margin/unknown-kind", lambda: margin(kind="kick"),
+           V, r"kind must be one of \['impulse', 'pulse', 'step'\]"),
     raises("margin/high-negative", lambda: margin(high=-1.0), V, r"high must be (a positive number|> 0).*-1\.0"),
     raises("margin/high-string", lambda: margin(high="2"), V, r"high must be a positive number, got '2'"),
     raises("margin/iterations-float", lambda: margin(iterations=2.5), V, r"iterations must be a non-negative integer"),
@@ -150,7 +151,8 @@ PROBES = [
     # ---------------------------------------------------------------- the success criterion
     raises("upright/negative-tolerance", lambda: metrics.Upright(angle_tol=-1.0), V,
            r"Upright\.angle_tol must be a positive number, got -1\.0"),
-    raises("upright/window-nan", lambda: metrics.Upright(window=float("nan")), V, r"Upright\.window must be a positive"),
+    raises("upright/window-nan", lambda: metrics.Upright(window=float("nan")),
+           V, r"Upright\.window must be a positive"),
     raises("upright/position-limit-zero", lambda: metrics.Upright(position_limit=0.0), V,
            r"Upright\.position_limit must be a positive number or None"),
     raises("upright/mismatched-indices", lambda: metrics.Upright(angles=(1,), rates=(2, 3)).indices(plant()), V,

@@ -9,11 +9,25 @@ import jax.numpy as jnp
 import numpy as np
 
 from bad_input_helpers import a_file, plant, scratch
-from pendjax.tune import (AntitheticSmoothing, CheckpointError, ConfigError, Objective, Problem, RobustAggregate,
-                          Schedule, TuneConfig, diagnose, load_config, perturb, search, tune, with_sharpness)
-from pendjax.tune.families import as_family
 from pendjax.sim.checks import TrajectoryTooLarge
 from pendjax.storage import RunFolderError
+from pendjax.tune import (
+    AntitheticSmoothing,
+    CheckpointError,
+    ConfigError,
+    Objective,
+    Problem,
+    RobustAggregate,
+    Schedule,
+    TuneConfig,
+    diagnose,
+    load_config,
+    perturb,
+    search,
+    tune,
+    with_sharpness,
+)
+from pendjax.tune.families import as_family
 from probes import accepts, raises
 
 V = ValueError

@@ -28,7 +28,8 @@ def test_smooth_saturations_converge_to_the_hard_one(fn):
     assert errors[-1] < 1e-3 * U_MAX
     # The stated bounds at the corner.
     assert float(act.saturate_softplus(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - np.log(2) * U_MAX / 50, rel=1e-9)
-    assert float(act.saturate_tanh(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - U_MAX / 50 * (1 - np.tanh(1.0)), rel=1e-12)
+    assert float(act.saturate_tanh(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - U_MAX / 50 * (1 - np.tanh(1.0)),
+                                                                        rel=1e-12)
     # Exactly linear inside the core.
     core = jnp.linspace(-U_MAX * 0.97, U_MAX * 0.97, 101)
     np.testing.assert_array_equal(act.saturate_tanh(core, U_MAX, 50.0), core)
@@ -76,7 +77,8 @@ def test_algebraic_saturation_against_its_closed_form_and_check_grads():
         exact_gap = w64 / 2 - w64**2 / (2 * (np.sqrt(4 * U_MAX**2 + w64**2) + 2 * U_MAX))
         assert U_MAX - corner == pytest.approx(exact_gap, rel=1e-12)
         assert U_MAX - corner == pytest.approx(np.log(2) * U_MAX / sharpness, rel=0.4 / sharpness)
-    np.testing.assert_array_equal(act.saturate_algebraic(-GRID, U_MAX, 20.0), -act.saturate_algebraic(GRID, U_MAX, 20.0))
+    np.testing.assert_array_equal(act.saturate_algebraic(-GRID, U_MAX, 20.0),
+                                  -act.saturate_algebraic(GRID, U_MAX, 20.0))
     tiny = act.saturate_algebraic(jnp.array([1e-300, -1e-200]), U_MAX, 20.0)  # relative accuracy down to 0
     w = 2 * np.log(2) * U_MAX / 20.0
     np.testing.assert_allclose(tiny, np.array([1e-300, -1e-200]) * U_MAX / np.sqrt(U_MAX**2 + w**2), rtol=1e-14)
@@ -85,7 +87,9 @@ def test_algebraic_saturation_against_its_closed_form_and_check_grads():
 
 
 def test_gradient_of_tanh_saturation_matches_finite_differences():
-    f = lambda u: act.saturate_tanh(u, U_MAX, 7.0)
+    def f(u):
+        return act.saturate_tanh(u, U_MAX, 7.0)
+
     for u in (-1.0, -0.3, 1e-4, 0.2, 0.449, 0.9):
         h = 1e-6
         fd = (f(u + h) - f(u - h)) / (2 * h)
@@ -141,7 +145,8 @@ def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
             for d in (d1, d2):
                 assert abs(float(d(knot - 1e-9)) - float(d(knot + 1e-9))) < 1e-6 / h
             assert float(jax.grad(d2)(U_MAX - h + 1e-9)) == pytest.approx(-6 / (2 * h) ** 2 * 2 * h / 2 / h, rel=1e-6)
-    np.testing.assert_array_equal(act.saturate_polynomial(-GRID, U_MAX, 20.0), -act.saturate_polynomial(GRID, U_MAX, 20.0))
+    np.testing.assert_array_equal(act.saturate_polynomial(-GRID, U_MAX, 20.0),
+                                  -act.saturate_polynomial(GRID, U_MAX, 20.0))
     assert float(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, 20.0))(0.0)) == 1.0
     # Below the smallest sharpness h would exceed u_max: it is clamped, the function stays odd with slope 1 at 0.
     small = act.saturate_polynomial(jnp.array([0.0, 1e-3, -1e-3]), U_MAX, 1.0)

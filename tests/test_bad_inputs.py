@@ -37,7 +37,7 @@ def _collect():
     for path in sorted(HERE.glob("probes_*.py")):
         try:
             module = importlib.import_module(path.stem)
-            found = list(getattr(module, "PROBES"))
+            found = list(module.PROBES)
         except Exception:  # reported as a failure of its own; the other modules' probes still run
             broken.append((path.stem, traceback.format_exc(limit=3)))
             continue

@@ -7,14 +7,32 @@ from jax.test_util import check_grads
 import pendjax as pj
 from pendjax import metrics
 from pendjax.controllers import (
-    BangBang, EnergySwingUp, FeedbackLinearization, PredictiveControl, SlidingMode,
-    SmoothStep, SpeedGradient, StateFeedback, Step, presets,
+    BangBang,
+    EnergySwingUp,
+    FeedbackLinearization,
+    PredictiveControl,
+    SlidingMode,
+    SmoothStep,
+    SpeedGradient,
+    StateFeedback,
+    Step,
+    presets,
 )
-from pendjax.plants import THETA, THETA_DOT, THETA_P, THETA_P_DOT, cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
+from pendjax.plants import (
+    THETA,
+    THETA_DOT,
+    THETA_P,
+    THETA_P_DOT,
+    cartpole_000,
+    cartpole_002,
+    cartpole_003,
+    reaction_wheel_004,
+)
 
 
 def _upright(traj, angle=THETA, rate=THETA_DOT, tol_deg=1.0, window=500):
-    return bool(metrics.upright_at_end(traj.xs, angle, rate, angle_tol=np.deg2rad(tol_deg), rate_tol=0.1, window=window))
+    return bool(metrics.upright_at_end(traj.xs, angle, rate, angle_tol=np.deg2rad(tol_deg), rate_tol=0.1,
+                                       window=window))
 
 
 # ------------------------------------------------------------------ 000
@@ -22,13 +40,15 @@ def _upright(traj, angle=THETA, rate=THETA_DOT, tol_deg=1.0, window=500):
 
 @pytest.mark.parametrize("pole", [-5.0, -10.0, -15.0])
 def test_000_stabilises_from_5_degrees(pole):
-    traj = pj.simulate(cartpole_000(), presets.pole_placement_000(pole), jnp.array([0, np.deg2rad(5), 0, 0]), duration=4.0)
+    traj = pj.simulate(cartpole_000(), presets.pole_placement_000(pole), jnp.array([0, np.deg2rad(5), 0, 0]),
+                       duration=4.0)
     assert _upright(traj)
 
 
 def test_000_from_30_degrees_minus_1_fails_minus_10_and_12_succeed():
     x0 = jnp.array([0, np.deg2rad(30), 0, 0])
-    ok = {p: _upright(pj.simulate(cartpole_000(), presets.pole_placement_000(p), x0, duration=5.0)) for p in (-1.0, -10.0, -12.0)}
+    ok = {p: _upright(pj.simulate(cartpole_000(), presets.pole_placement_000(p), x0, duration=5.0))
+          for p in (-1.0, -10.0, -12.0)}
     assert ok == {-1.0: False, -10.0: True, -12.0: True}
 
 
@@ -74,7 +94,8 @@ def _sampled(c):
 def test_002_boundary_layer_cuts_chattering_and_lengthens_settling():
     plant = cartpole_002()
     x0 = jnp.array([0.0, 0.2 * np.pi, 0.0, 0.0])  # 36°
-    runs = {sw: pj.simulate(plant, _sampled(presets.smc_002(switching=sw)), x0, duration=10.0) for sw in ("sign", "sat")}
+    runs = {sw: pj.simulate(plant, _sampled(presets.smc_002(switching=sw)), x0, duration=10.0)
+            for sw in ("sign", "sat")}
     tv = {k: float(metrics.total_variation(t.us)) for k, t in runs.items()}
     settle = {k: float(metrics.settling_time(t.ts, t.xs[:, THETA], 0.01)) for k, t in runs.items()}
     assert tv["sign"] >= 10 * tv["sat"]
@@ -235,7 +256,8 @@ def _smooth_cases():
     p0, p2, p3, w = cartpole_000(), cartpole_002(), cartpole_003(), reaction_wheel_004(coulomb_sharpness=50.0)
     x_small = jnp.array([0.0, 0.2, 0.0, 0.0])
     return {
-        "state_feedback": (p0, presets.pole_placement_000(-10.0).replace(saturation=pj.Saturation(0.45, "softplus", 20.0)),
+        "state_feedback": (p0,
+                           presets.pole_placement_000(-10.0).replace(saturation=pj.Saturation(0.45, "softplus", 20.0)),
                            x_small, ("K",)),
         "smc": (p2, presets.smc_002(switching="tanh"), x_small, ("lam", "beta", "K_theta", "K_x", "eps")),
         "fl": (p2, presets.fl_002(), x_small, ("K1", "K2", "K3", "K4")),
@@ -280,14 +302,15 @@ def test_smooth_modes_converge_to_hard_modes():
     pairs = [
         (lambda k: BangBang(0.45, smooth=True, sharpness=k), BangBang(0.45), p0),
         (lambda k: EnergySwingUp(model=p3, smooth=True, sharpness=k), EnergySwingUp(model=p3), p3),
-        (lambda k: presets.hybrid_000(-10.0, smooth=True).replace(sharpness=k, saturation=pj.Saturation(0.45, "softplus", k)),
+        (lambda k: presets.hybrid_000(-10.0, smooth=True).replace(sharpness=k,
+                                                                  saturation=pj.Saturation(0.45, "softplus", k)),
          presets.hybrid_000(-10.0), p0),
         (lambda k: presets.smc_002(switching="smooth_sign").replace(sharpness=k), presets.smc_002(switching="sign"),
          cartpole_002()),
     ]
     rng = np.random.default_rng(0)
     states = jnp.asarray(rng.normal(size=(200, 4)) * [0.1, 1.0, 0.5, 2.0])
-    for make, hard, plant in pairs:
+    for make, hard, _plant in pairs:
         u_hard = jax.vmap(lambda x: hard.output(0.0, x, ()))(states)
         errs = []
         for k in (1e1, 1e3, 1e5):

@@ -22,7 +22,7 @@ def _problem(poles=(-3.0, -4.0, -5.0, -6.0)):
                                      test_batch=6, horizon=0.25)).problem()
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _healthy():
     return diagnose(_problem(), **QUICK)
 

@@ -10,14 +10,22 @@ from jax.flatten_util import ravel_pytree
 
 from pendjax._pytree import is_trainable, partition
 from pendjax.cli import DEFAULT_TUNE
-from pendjax.tune import (Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate, Schedule, TuneConfig,
-                          default_optimizer, tune)
+from pendjax.tune import (
+    Analytic,
+    AntitheticSmoothing,
+    BatchLoss,
+    RobustAggregate,
+    Schedule,
+    TuneConfig,
+    default_optimizer,
+    tune,
+)
 
 # One worker for the file and one problem per horizon: the compiled loss and gradient are shared.
 pytestmark = pytest.mark.xdist_group("estimators")
 
 
-@functools.lru_cache(maxsize=None)
+@functools.cache
 def _batch(horizon_s=0.5):
     problem = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=8, horizon=horizon_s)).problem()
     trainable, static = partition(problem.start, is_trainable)

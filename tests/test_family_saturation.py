@@ -1,4 +1,7 @@
-"""Every tuning family's smooth actuator limit is a choice (``saturation_kind``), tried on a plant pendjax does not ship."""
+"""Every tuning family's smooth actuator limit is a choice (``saturation_kind``).
+
+Tried on a plant pendjax does not ship.
+"""
 
 import sys
 from pathlib import Path

@@ -151,13 +151,15 @@ def test_smooth_kernels_special_values():
     cases = {
         "exp": ([-inf, inf, nan, -800.0, 0.0], [0.0, inf, nan, 0.0, 1.0]),
         "expm1": ([-inf, inf, nan, -800.0, 0.0, -0.0, 1e-300], [-1.0, inf, nan, -1.0, 0.0, -0.0, 1e-300]),
-        "log1p": ([-1.0, -2.0, inf, nan, 0.0, -0.0, 1e-300, 1e300], [-inf, nan, inf, nan, 0.0, -0.0, 1e-300, np.log(1e300)]),
+        "log1p": ([-1.0, -2.0, inf, nan, 0.0, -0.0, 1e-300, 1e300],
+                  [-inf, nan, inf, nan, 0.0, -0.0, 1e-300, np.log(1e300)]),
         "softplus": ([inf, -inf, nan, 800.0, -800.0, 0.0], [inf, 0.0, nan, 800.0, 0.0, np.log(2.0)]),
     }
     for name, (x, want) in cases.items():
         got = np.asarray(jax.jit(getattr(fastmath, f"fast_{name}"))(jnp.asarray(x, dtype=jnp.float64)))
         np.testing.assert_allclose(got, want, rtol=1e-15, atol=0, err_msg=name)
-        assert np.array_equal(np.signbit(got[np.asarray(want) == 0]), np.signbit(np.asarray(want)[np.asarray(want) == 0])), name
+        zero = np.asarray(want) == 0
+        assert np.array_equal(np.signbit(got[zero]), np.signbit(np.asarray(want)[zero])), name
 
 
 @pytest.mark.parametrize("dtype, tanh_ulps, sigmoid_eps", [(np.float64, 7.0, 2.5), (np.float32, 4.5, 1.5)])
@@ -186,7 +188,10 @@ def test_smooth_kernel_derivatives_pass_check_grads_and_stay_positive():
     # Far outside, the slopes are small positive numbers (JAX's 1 - tanh² and σ(1 - σ) round to 0 there).
     for name, z in (("tanh", 30.0), ("sigmoid", 40.0), ("sigmoid", -40.0)):
         slope = float(jax.grad(getattr(fastmath, name))(z))
-        exact = 4 * np.exp(-2 * 30.0) / (1 + np.exp(-2 * 30.0)) ** 2 if name == "tanh" else np.exp(-40.0) / (1 + np.exp(-40.0)) ** 2
+        if name == "tanh":
+            exact = 4 * np.exp(-2 * 30.0) / (1 + np.exp(-2 * 30.0)) ** 2
+        else:
+            exact = np.exp(-40.0) / (1 + np.exp(-40.0)) ** 2
         assert slope > 0 and slope == pytest.approx(exact, rel=1e-13)
 
 

@@ -15,7 +15,6 @@ import pytest
 
 import pendjax as pj
 from pendjax.plants import ALPHA, ALPHA_DOT, ARM, ARM_DOT, FurutaPendulum, qube_servo2
-
 from user_plants import GymCartPole, UserQube
 
 jax.config.update("jax_enable_x64", True)

@@ -7,7 +7,6 @@ import numpy as np
 import pytest
 
 import pendjax as pj
-from pendjax.metrics import Upright
 from pendjax.tune import SwingUpFamily, WheelSwingUpFamily
 
 

@@ -6,8 +6,8 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pendjax import storage as pio
 from pendjax import metrics
+from pendjax import storage as pio
 from pendjax.cli import main
 
 

@@ -10,11 +10,10 @@ import pytest
 from scipy.integrate import solve_ivp
 
 import pendjax as pj
+from oracles import params_of
 from pendjax import robust
 from pendjax.controllers import presets
 from pendjax.plants import cartpole_000
-
-from oracles import params_of
 
 CTRL = presets.pole_placement_000(-10.0)
 X0 = jnp.array([0.0, np.deg2rad(30.0), 0.0, 0.0])

@@ -102,7 +102,8 @@ def test_doc_004_study_gains_observers_switching_and_tuned_poles(tmp_path):
     ob = r["observers"]
     assert ob[("full", "no friction")]["holds"] and ob[("decoupled", "no friction")]["holds"]
     assert ob[("decoupled", "with friction")]["holds"]
-    assert abs(ob[("full", "with friction")]["final_wheel_speed"]) > 100 * abs(ob[("decoupled", "with friction")]["final_wheel_speed"])
+    wheel = {design: abs(ob[(design, "with friction")]["final_wheel_speed"]) for design in ("full", "decoupled")}
+    assert wheel["full"] > 100 * wheel["decoupled"]
     assert r["switching"]["swing-up (unstable down K)"]["upright"] and r["switching"]["up/down switching"]["hanging"]
     assert beats(r["tuning"]["metrics"], "tuned", "document K")
     summary = _outputs_are_complete(tmp_path, ["observers.png", "swing_up.png", "tuned_vs_document.png"], "doc_004")

@@ -3,7 +3,6 @@
 The plants here are written as a user would (tests/user_plants.py, tests/user_rig.py), not pendjax's.
 """
 
-import dataclasses
 
 import jax
 import jax.numpy as jnp

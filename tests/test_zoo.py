@@ -9,9 +9,8 @@ import pytest
 
 TESTS = Path(__file__).resolve().parent
 sys.path.insert(0, str(TESTS))
-from zoo_user_plants import zoo_entries  # noqa: E402
-
 from pendjax.studies import zoo  # noqa: E402
+from zoo_user_plants import zoo_entries  # noqa: E402
 
 pytestmark = pytest.mark.xdist_group("zoo")
 

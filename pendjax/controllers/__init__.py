@@ -1,5 +1,6 @@
 """Control laws as pure, differentiable pytrees, and the source documents' designs as presets."""
 
+from ..signals import Constant, Signal, SmoothStep, Step
 from . import presets
 from .base import Controller, Sampled, as_controller
 from .cartpole_laws import FeedbackLinearization, SlidingMode
@@ -8,7 +9,6 @@ from .observer_feedback import ObserverFeedback
 from .policy import Policy
 from .predictive import PredictiveControl
 from .reaction_wheel import UpDownSwitch, friction_compensation
-from ..signals import Constant, Signal, SmoothStep, Step
 from .state_feedback import StateFeedback
 from .swing_up import BangBang, EnergySwingUp, SpeedGradient, force_for_acceleration
 

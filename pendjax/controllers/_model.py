@@ -2,13 +2,17 @@
 
 from __future__ import annotations
 
+from typing import Any
+
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from .. import fastmath
-from ..actuators import smooth_sign, saturate
+from ..actuators import saturate, smooth_sign
 
 
-def affine_split(model, x):
+def affine_split(model: Any, x: jax.Array) -> tuple[jax.Array, jax.Array]:
     """``ẋ = f(x) + g(x) u`` of a single-input plant model, from two evaluations (exact: the models are affine in u)."""
     # The probe inputs take x's dtype: a default-dtype zeros(1) is float64 under x64 and would promote a
     # float32 rollout to float64 (the scan carry then changes type).
@@ -17,13 +21,13 @@ def affine_split(model, x):
     return f0, model.dynamics(x, jnp.ones(1, dtype)) - f0
 
 
-def guarded(gain, floor):
+def guarded(gain: jax.Array, floor: ArrayLike) -> jax.Array:
     """``gain`` kept away from 0 (same sign, magnitude at least ``floor``): the guard of 1/g near cos θ = 0."""
     sign = jnp.where(gain >= 0, 1.0, -1.0)
     return sign * jnp.maximum(jnp.abs(gain), floor)
 
 
-def switch(s, eps, kind, sharpness):
+def switch(s: jax.Array, eps: ArrayLike, kind: str, sharpness: ArrayLike) -> jax.Array:
     """The switching function of a sliding-mode law.
 
     ``"sign"``: ``sign(s)`` (hard); ``"sat"``: ``sat(s/ε)`` (boundary layer);
@@ -41,6 +45,6 @@ def switch(s, eps, kind, sharpness):
     raise ValueError(f"switching must be 'sign', 'sat', 'tanh' or 'smooth_sign', got {kind!r}")
 
 
-def sign_nonzero(z):
+def sign_nonzero(z: jax.Array) -> jax.Array:
     """``sign(z)`` with ``sign(0) = 1``: a swing-up law must push even from rest."""
     return jnp.where(z >= 0, 1.0, -1.0)

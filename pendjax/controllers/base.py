@@ -20,10 +20,9 @@ the defaults of :class:`Controller` to objects that do not subclass it.
 
 from __future__ import annotations
 
-import weakref
-
 import dataclasses
-from typing import Any, Optional
+import weakref
+from typing import Any, Self
 
 import jax
 import jax.numpy as jnp
@@ -42,7 +41,7 @@ class Controller:
     """
 
     #: Sampling period in s; ``None`` for a continuous-time law.
-    period: Optional[float] = None
+    period: float | None = None
 
     @property
     def elementwise(self) -> bool:
@@ -54,19 +53,19 @@ class Controller:
         """Initial internal state ``z0`` for plant state ``x0`` (default: none, ``()``)."""
         return ()
 
-    def output(self, t, x, z) -> jax.Array:
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         """Control input ``u``, shape (m,), at time ``t`` for plant state ``x`` and internal state ``z``."""
         raise NotImplementedError(f"{type(self).__name__} defines no continuous output")
 
-    def derivative(self, t, x, z, u) -> Any:
+    def derivative(self, t: float | jax.Array, x: jax.Array, z: Any, u: jax.Array) -> Any:
         """``ż`` of a continuous-time internal state (default: constant)."""
         return jax.tree.map(jnp.zeros_like, z)
 
-    def update(self, t, x, z):
+    def update(self, t: float | jax.Array, x: jax.Array, z: Any) -> tuple[jax.Array, Any]:
         """Sampled step: ``(u, z_next)`` at a sampling instant (default: ``(output, z)``)."""
         return self.output(t, x, z), z
 
-    def check(self):
+    def check(self) -> Self:
         """Validate the parameters at the Python boundary; return ``self``.
 
         Checks every constrained field (:func:`~pendjax._pytree.param`) and,
@@ -74,15 +73,15 @@ class Controller:
         inner controllers). Traced values are skipped.
         """
         check_fields(self)
-        for f in dataclasses.fields(self):
+        for f in dataclasses.fields(self):  # type: ignore[arg-type]  # every concrete law is a dataclass
             value = getattr(self, f.name)
             if callable(getattr(value, "check", None)):
                 value.check()
         return self
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> Self:
         """A copy with some fields changed (``dataclasses.replace``)."""
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]  # every concrete law is a dataclass
 
 
 @pytree_dataclass
@@ -105,10 +104,10 @@ class Sampled(Controller):
         if not (isinstance(self.period, (int, float)) and self.period > 0):
             raise ValueError(f"Sampled.period must be a positive number of seconds, got {self.period!r}")
 
-    def init(self, x0):
+    def init(self, x0: jax.Array) -> Any:
         return self.law.init(x0)
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         return self.law.output(t, x, z)
 
 
@@ -117,31 +116,31 @@ class _Adapted(Controller):
     """A duck-typed controller with :class:`Controller`'s defaults for what it does not define."""
 
     law: Any
-    period: Optional[float] = static_field(None)
+    period: float | None = static_field(default=None)
 
     @property
     def elementwise(self) -> bool:
         return bool(getattr(self.law, "elementwise", False))
 
-    def init(self, x0):
+    def init(self, x0: jax.Array) -> Any:
         return self.law.init(x0) if callable(getattr(self.law, "init", None)) else ()
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         if not callable(getattr(self.law, "output", None)):
             raise NotImplementedError(f"{type(self.law).__name__} defines no continuous output")
         return self.law.output(t, x, z)
 
-    def derivative(self, t, x, z, u):
+    def derivative(self, t: float | jax.Array, x: jax.Array, z: Any, u: jax.Array) -> Any:
         if callable(getattr(self.law, "derivative", None)):
             return self.law.derivative(t, x, z, u)
         return jax.tree.map(jnp.zeros_like, z)
 
-    def update(self, t, x, z):
+    def update(self, t: float | jax.Array, x: jax.Array, z: Any) -> tuple[jax.Array, Any]:
         if callable(getattr(self.law, "update", None)):
             return self.law.update(t, x, z)
         return self.output(t, x, z), z
 
-    def check(self):
+    def check(self) -> Self:
         if callable(getattr(self.law, "check", None)) and not tracing():
             self.law.check()
         return self

@@ -8,16 +8,17 @@ inertia, friction or a motor stage, works), not of the simulated plant.
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import Saturation
-from ..plants.cartpole import THETA, THETA_DOT, X, X_DOT, CartPole
+from ..plants.cartpole import THETA, THETA_DOT, X_DOT, CartPole, X
+from ..signals import derivatives
 from ._model import affine_split, guarded, switch
 from .base import Controller
-from ..signals import derivatives
 
 __all__ = ["SlidingMode", "FeedbackLinearization"]
 
@@ -100,18 +101,18 @@ class SlidingMode(Controller):
     """
 
     model: CartPole
-    lam: float = param(3.0, unit="1/s", constraint="positive")
-    beta: float = param(5.0, unit="1/s", constraint="positive")
-    K_theta: float = param(20.0, unit="rad/s^2", constraint="nonnegative")
-    K_x: float = param(0.5, unit="m/s^2", constraint="nonnegative")
-    eps: float = param(0.7, constraint="positive")
-    switching: str = static_field("sat")
-    sharpness: float = param(50.0, constraint="positive")
-    reference: Optional[object] = None
-    saturation: Optional[Saturation] = None
-    guard_angle: float = param(1.3962634015954636, unit="rad", constraint="positive")
-    cart_loop: bool = static_field(True)
-    feedforward: bool = static_field(True)
+    lam: float = param(default=3.0, unit="1/s", constraint="positive")
+    beta: float = param(default=5.0, unit="1/s", constraint="positive")
+    K_theta: float = param(default=20.0, unit="rad/s^2", constraint="nonnegative")
+    K_x: float = param(default=0.5, unit="m/s^2", constraint="nonnegative")
+    eps: float = param(default=0.7, constraint="positive")
+    switching: str = static_field(default="sat")
+    sharpness: float = param(default=50.0, constraint="positive")
+    reference: object | None = None
+    saturation: Saturation | None = None
+    guard_angle: float = param(default=1.3962634015954636, unit="rad", constraint="positive")
+    cart_loop: bool = static_field(default=True)
+    feedforward: bool = static_field(default=True)
 
     def __post_init__(self):
         if self.switching not in _SWITCHINGS:
@@ -122,12 +123,12 @@ class SlidingMode(Controller):
         r, r_dot, r_ddot = _reference(self.reference, t)
         return (r, r_dot, r_ddot) if self.feedforward else (r, 0.0, 0.0)
 
-    def surfaces(self, t, x):
+    def surfaces(self, t: float | jax.Array, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(s, s_x)``: the pendulum and cart sliding variables."""
         r, r_dot, _ = self._ref(t)
         return self.lam * (x[THETA] - r) + (x[THETA_DOT] - r_dot), self.beta * x[X] + x[X_DOT]
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         r, r_dot, r_ddot = self._ref(t)
         f0, gu, g = _pendulum_terms(self.model, x, self.guard_angle)
         s, s_x = self.surfaces(t, x)
@@ -180,17 +181,17 @@ class FeedbackLinearization(Controller):
     """
 
     model: CartPole
-    K1: float = param(20.0, unit="1/s^2", constraint="positive")
-    K2: float = param(20.0, unit="1/s", constraint="positive")
-    K3: float = param(0.6, unit="1/s^2", constraint="nonnegative")
-    K4: float = param(1.9, unit="1/s", constraint="nonnegative")
-    reference: Optional[object] = None
-    feedforward: bool = static_field(True)
-    saturation: Optional[Saturation] = None
-    guard_angle: float = param(1.3962634015954636, unit="rad", constraint="positive")
+    K1: float = param(default=20.0, unit="1/s^2", constraint="positive")
+    K2: float = param(default=20.0, unit="1/s", constraint="positive")
+    K3: float = param(default=0.6, unit="1/s^2", constraint="nonnegative")
+    K4: float = param(default=1.9, unit="1/s", constraint="nonnegative")
+    reference: object | None = None
+    feedforward: bool = static_field(default=True)
+    saturation: Saturation | None = None
+    guard_angle: float = param(default=1.3962634015954636, unit="rad", constraint="positive")
 
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         r, r_dot, r_ddot = _reference(self.reference, t)
         if not self.feedforward:
             r_dot, r_ddot = 0.0, 0.0

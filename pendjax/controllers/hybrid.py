@@ -1,9 +1,13 @@
-"""Supervisors that hand over between swing-up and stabilisation: hard switches for truth, smooth blends for gradients."""
+"""Supervisors that hand over between swing-up and stabilisation.
+
+Hard switches for truth, smooth blends for gradients.
+"""
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
@@ -34,19 +38,19 @@ class AngleSwitch(Controller):
 
     stabilizer: Controller
     swing_up: Controller
-    theta_s: float = param(0.5235987755982988, unit="rad", constraint="positive")
-    angle_index: int = static_field(1)
-    smooth: bool = static_field(False)
-    sharpness: float = param(50.0, constraint="positive")
-    saturation: Optional[Saturation] = None
+    theta_s: float = param(default=0.5235987755982988, unit="rad", constraint="positive")
+    angle_index: int = static_field(default=1)
+    smooth: bool = static_field(default=False)
+    sharpness: float = param(default=50.0, constraint="positive")
+    saturation: Saturation | None = None
 
 
-    def weight(self, x):
+    def weight(self, x: jax.Array) -> jax.Array:
         """1 where the stabiliser acts, 0 where the swing-up does (in between when smooth)."""
         margin = jnp.cos(x[self.angle_index]) - jnp.cos(self.theta_s)
         return smooth_step(margin, self.sharpness) if self.smooth else step(margin)
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         w = self.weight(x)
         u = blend(w, self.stabilizer.output(t, x, ()), self.swing_up.output(t, x, ()))
         return u if self.saturation is None else self.saturation(u)
@@ -77,19 +81,19 @@ class EnergySupervisor(Controller):
         Energy unit of the smooth coast decision (J).
     """
 
-    model: object
+    model: Any
     stabilizer: Controller
     pump: Controller
-    capture_angle: float = param(0.35, unit="rad", constraint="positive")
-    E_coast: float = param(0.0, unit="J")
-    energy_scale: float = param(0.01, unit="J", constraint="positive")
-    angle_index: int = static_field(1)
-    smooth: bool = static_field(False)
-    sharpness: float = param(50.0, constraint="positive")
-    saturation: Optional[Saturation] = None
+    capture_angle: float = param(default=0.35, unit="rad", constraint="positive")
+    E_coast: float = param(default=0.0, unit="J")
+    energy_scale: float = param(default=0.01, unit="J", constraint="positive")
+    angle_index: int = static_field(default=1)
+    smooth: bool = static_field(default=False)
+    sharpness: float = param(default=50.0, constraint="positive")
+    saturation: Saturation | None = None
 
 
-    def weights(self, x):
+    def weights(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(w_stabilise, w_coast)`` in [0, 1]."""
         near = jnp.cos(x[self.angle_index]) - jnp.cos(self.capture_angle)
         enough = (self.model.pendulum_energy(x) - self.E_coast) / self.energy_scale
@@ -97,13 +101,13 @@ class EnergySupervisor(Controller):
             return smooth_step(near, self.sharpness), smooth_step(enough, self.sharpness / 50.0)
         return step(near), step(enough)
 
-    def mode(self, x):
+    def mode(self, x: jax.Array) -> jax.Array:
         """0 pump, 1 coast, 2 stabilise: the hard decision, for reporting."""
         near = jnp.cos(x[self.angle_index]) > jnp.cos(self.capture_angle)
         enough = self.model.pendulum_energy(x) >= self.E_coast
         return jnp.where(near, 2, jnp.where(enough, 1, 0))
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         w_stab, w_coast = self.weights(x)
         pump = self.pump.output(t, x, ())
         swing = blend(w_coast, jnp.zeros_like(pump), pump)

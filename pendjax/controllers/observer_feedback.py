@@ -2,10 +2,12 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.typing import ArrayLike
 
 from .._pytree import pytree_dataclass, static_field
 from ..actuators import Saturation
@@ -44,24 +46,24 @@ class ObserverFeedback(Controller):
     L: jax.Array
     A: jax.Array
     B: jax.Array
-    C: jax.Array
-    x_hat0: Optional[jax.Array] = None
-    saturation: Optional[Saturation] = None
-    wrap: tuple = static_field(())
+    C: jax.Array | np.ndarray
+    x_hat0: ArrayLike | None = None
+    saturation: Saturation | None = None
+    wrap: tuple = static_field(default=())
 
-    def measure(self, x):
+    def measure(self, x: jax.Array) -> jax.Array:
         y = jnp.atleast_2d(self.C) @ x
         for i in self.wrap:
             y = y.at[i].set((y[i] + jnp.pi) % (2 * jnp.pi) - jnp.pi)
         return y
 
-    def init(self, x0):
+    def init(self, x0: jax.Array) -> Any:
         return jnp.zeros_like(x0) if self.x_hat0 is None else jnp.asarray(self.x_hat0, dtype=jnp.result_type(x0))
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         u = -jnp.atleast_2d(self.K) @ z
         return u if self.saturation is None else self.saturation(u)
 
-    def derivative(self, t, x, z, u):
+    def derivative(self, t: float | jax.Array, x: jax.Array, z: Any, u: jax.Array) -> Any:
         y = self.measure(x)
         return self.A @ z + self.B @ u + self.L @ (y - jnp.atleast_2d(self.C) @ z)

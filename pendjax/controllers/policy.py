@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Any, Optional
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from .._pytree import pytree_dataclass
@@ -41,9 +42,9 @@ class Policy(Controller):
 
     fn: Any
     params: Any = None
-    saturation: Optional[Saturation] = None
+    saturation: Saturation | None = None
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         u = self.fn(x) if self.params is None else self.fn(self.params, x)
         u = jnp.reshape(jnp.asarray(u), (-1,))
         return u if self.saturation is None else self.saturation(u)

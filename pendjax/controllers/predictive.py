@@ -2,8 +2,9 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any
 
+import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
@@ -52,10 +53,10 @@ class PredictiveControl(Controller):
     """
 
     model: CartPole
-    lam: float = param(0.1, constraint="positive")
-    period: float = static_field(0.01)
-    horizon: int = static_field(10)
-    saturation: Optional[Saturation] = None
+    lam: float = param(default=0.1, constraint="positive")
+    period: float = static_field(default=0.01)
+    horizon: int = static_field(default=10)
+    saturation: Saturation | None = None
 
     def __post_init__(self):
         if not (isinstance(self.period, (int, float)) and self.period > 0):
@@ -64,7 +65,7 @@ class PredictiveControl(Controller):
             raise ValueError(f"PredictiveControl.horizon must be a positive integer, got {self.horizon!r}")
 
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[jax.Array, jax.Array]:
         """Continuous ``(A, B)`` of (30), state (θ, θ̇), input cart acceleration."""
         J_p = self.model.pivot_inertia
         ml = self.model.m * self.model.l
@@ -72,7 +73,7 @@ class PredictiveControl(Controller):
         B = jnp.array([[0.0], [-ml / J_p]])
         return A, B
 
-    def prediction_matrices(self):
+    def prediction_matrices(self) -> tuple[jax.Array, jax.Array]:
         """``(P, H)`` of (35) for the augmented model."""
         A, B = self.linear_model()
         Ad, Bd = c2d(A, B, float(self.period))  # float(): a static np.float64 period would promote to float64
@@ -81,28 +82,28 @@ class PredictiveControl(Controller):
         At = jnp.block([[Ad, Bd], [jnp.zeros((1, 2), dtype), jnp.ones((1, 1), dtype)]])
         Bt = jnp.concatenate([Bd, jnp.ones((1, 1), dtype)], axis=0)
         Ct = jnp.array([[1.0, 0.0, 0.0]], dtype)
-        rows, markov = [], []
+        rows, terms = [], []
         Ai = jnp.eye(3, dtype=dtype)
         for _ in range(self.horizon):
-            markov.append((Ct @ Ai @ Bt)[0, 0])  # C Ã^i B̃, i = 0..N-1
+            terms.append((Ct @ Ai @ Bt)[0, 0])  # C Ã^i B̃, i = 0..N-1
             Ai = At @ Ai
             rows.append(Ct @ Ai)  # C Ã^{i+1}
         P = jnp.concatenate(rows, axis=0)
-        markov = jnp.stack(markov)
+        markov = jnp.stack(terms)
         i, j = jnp.meshgrid(jnp.arange(self.horizon), jnp.arange(self.horizon), indexing="ij")
         H = jnp.where(i >= j, markov[jnp.clip(i - j, 0, self.horizon - 1)], 0.0)
         return P, H
 
-    def gain(self):
+    def gain(self) -> tuple[jax.Array, jax.Array]:
         """The first row of ``(HᵀH + λI)⁻¹ Hᵀ`` and ``P``: ``Δa = row @ (r - P x̂)``."""
         P, H = self.prediction_matrices()
         M = H.T @ H + self.lam * jnp.eye(self.horizon, dtype=H.dtype)
         return jnp.linalg.solve(M, H.T)[0], P
 
-    def init(self, x0):
+    def init(self, x0: jax.Array) -> Any:
         return jnp.zeros((), dtype=jnp.result_type(x0))
 
-    def update(self, t, x, z):
+    def update(self, t: float | jax.Array, x: jax.Array, z: Any) -> tuple[jax.Array, Any]:
         row, P = self.gain()
         x_aug = jnp.stack([x[THETA], x[THETA_DOT], z])
         accel = z + row @ (-(P @ x_aug))
@@ -110,5 +111,5 @@ class PredictiveControl(Controller):
         u = u if self.saturation is None else self.saturation(u)
         return u, accel
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         raise NotImplementedError("PredictiveControl is a sampled controller (period T0); use update")

@@ -6,7 +6,11 @@ plant preset); simulate it on any plant to study model mismatch.
 
 from __future__ import annotations
 
+from collections.abc import Callable
+from typing import Any
+
 import numpy as np
+from jax.typing import ArrayLike
 
 from ..actuators import Saturation
 from ..linear import linearize
@@ -61,8 +65,8 @@ def hybrid_000(pole: float = -10.0, theta_s_deg: float = 30.0, smooth: bool = Fa
     )
 
 
-def smc_002(switching: str = "sat", eps: float = 0.7, reference=None, cart_loop: bool = True,
-            feedforward: bool = True) -> SlidingMode:
+def smc_002(switching: str = "sat", eps: float = 0.7, reference: Callable[[Any], Any] | None = None,
+            cart_loop: bool = True, feedforward: bool = True) -> SlidingMode:
     """002's sliding mode: λ = 3, β = 5, ε = 0.7 (switching gains K_θ = 20, K_x = 0.5, see :class:`SlidingMode`).
 
     ``cart_loop=False`` drops the cart law, as in the document's
@@ -73,7 +77,8 @@ def smc_002(switching: str = "sat", eps: float = 0.7, reference=None, cart_loop:
                        switching=switching, reference=reference, cart_loop=cart_loop, feedforward=feedforward)
 
 
-def fl_002(reference=None, cart_loop: bool = True, feedforward: bool = True) -> FeedbackLinearization:
+def fl_002(reference: Callable[[Any], Any] | None = None, cart_loop: bool = True,
+           feedforward: bool = True) -> FeedbackLinearization:
     """002's feedback linearisation, K1 = K2 = 20 (cart loop K3 = 0.6, K4 = 1.9, see :class:`FeedbackLinearization`)."""
     return FeedbackLinearization(model=cartpole_002(), K1=20.0, K2=20.0, K3=0.6 if cart_loop else 0.0,
                                  K4=1.9 if cart_loop else 0.0, reference=reference, feedforward=feedforward)
@@ -147,7 +152,7 @@ def swing_up_004(compensate_friction: bool = False) -> UpDownSwitch:
                         compensate_friction=compensate_friction)
 
 
-def observer_feedback_004(decoupled: bool = False, x_hat0=None) -> ObserverFeedback:
+def observer_feedback_004(decoupled: bool = False, x_hat0: ArrayLike | None = None) -> ObserverFeedback:
     """004's observer-based loop from y = (θ_p, θ_r), observer poles (-39 ± 8.65j, -39, -40).
 
     ``decoupled=True``: one 2-state observer per output (pendulum from θ_p,

@@ -2,7 +2,7 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from typing import Any, Self
 
 import jax
 import jax.numpy as jnp
@@ -19,7 +19,8 @@ def _wrap(a):
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-def friction_compensation(model: ReactionWheel, x, smooth: bool = False, sharpness: float = 100.0):
+def friction_compensation(model: ReactionWheel, x: jax.Array, smooth: bool = False,
+                          sharpness: float = 100.0) -> jax.Array:
     """The command that cancels the model's bearing friction: ``(b_v ω + τ_c sign ω) / k_m``, ``ω = θ̇_r - θ̇_p``.
 
     004 identifies the friction with the pendulum locked and adds it to the
@@ -61,14 +62,14 @@ class UpDownSwitch(Controller):
 
     K_up: jax.Array
     K_down: jax.Array
-    model: Optional[ReactionWheel] = None
-    compensate_friction: bool = static_field(False)
-    smooth: bool = static_field(False)
-    sharpness: float = param(20.0, constraint="positive")
-    saturation: Optional[Saturation] = None
-    switch_angle: float = param(1.5707963267948966, unit="rad", constraint="positive")
+    model: ReactionWheel | None = None
+    compensate_friction: bool = static_field(default=False)
+    smooth: bool = static_field(default=False)
+    sharpness: float = param(default=20.0, constraint="positive")
+    saturation: Saturation | None = None
+    switch_angle: float = param(default=1.5707963267948966, unit="rad", constraint="positive")
 
-    def check(self):
+    def check(self) -> Self:
         """Validate the gains (finite, real) and the fields; return ``self``."""
         from .state_feedback import check_gain
 
@@ -76,7 +77,7 @@ class UpDownSwitch(Controller):
         check_gain(self.K_down, "UpDownSwitch.K_down")
         return super().check()
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         x_up = x.at[THETA_P].set(_wrap(x[THETA_P]))
         x_down = x.at[THETA_P].set(_wrap(x[THETA_P] - jnp.pi))
         u_up = -jnp.atleast_2d(self.K_up) @ x_up

@@ -2,11 +2,13 @@
 
 from __future__ import annotations
 
-from typing import Optional
+from collections.abc import Callable
+from typing import Any, Self
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from .._pytree import is_traced, pytree_dataclass
 from ..actuators import Saturation
@@ -32,10 +34,10 @@ class StateFeedback(Controller):
     """
 
     K: jax.Array
-    x_ref: Optional[object] = None
-    saturation: Optional[Saturation] = None
+    x_ref: ArrayLike | Callable[[Any], Any] | None = None
+    saturation: Saturation | None = None
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         K = jnp.atleast_2d(self.K)
         if self.x_ref is None:
             e = x
@@ -50,7 +52,7 @@ class StateFeedback(Controller):
     def elementwise(self) -> bool:
         return self.x_ref is None and jnp.ndim(self.K) <= 2
 
-    def check(self):
+    def check(self) -> Self:
         """Validate shapes and values at the Python boundary (a finite, real gain); return ``self``."""
         check_gain(self.K, "StateFeedback.K")
         if self.x_ref is not None and not callable(self.x_ref) and not is_traced(self.x_ref):
@@ -64,7 +66,7 @@ class StateFeedback(Controller):
         return super().check()
 
 
-def check_gain(K, name):
+def check_gain(K: ArrayLike, name: str) -> None:
     """A gain is a real (m, n) or (n,) array, finite where its values can be seen."""
     if isinstance(K, jax.core.Tracer):
         if jnp.ndim(K) > 2:

@@ -2,8 +2,11 @@
 
 from __future__ import annotations
 
+from typing import Any
 
+import jax
 import jax.numpy as jnp
+from jax.typing import ArrayLike
 
 from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import saturate, saturate_softplus, smooth_sign
@@ -14,7 +17,7 @@ from .base import Controller
 __all__ = ["BangBang", "EnergySwingUp", "SpeedGradient", "force_for_acceleration"]
 
 
-def force_for_acceleration(model: CartPole, x, accel):
+def force_for_acceleration(model: CartPole, x: jax.Array, accel: ArrayLike) -> jax.Array:
     """The input (force, or motor command for a motor model) that gives cart acceleration ``accel``.
 
     ``ẍ = f_x(x) + g_x(x) u`` on the nominal model, so ``u = (a - f_x) / g_x``;
@@ -34,12 +37,12 @@ class BangBang(Controller):
     ``smooth=True`` uses ``tanh(sharpness θ̇)``.
     """
 
-    u_max: float = param(0.45, unit="N", constraint="positive")
-    smooth: bool = static_field(False)
-    sharpness: float = param(20.0, unit="s/rad", constraint="positive")
+    u_max: float = param(default=0.45, unit="N", constraint="positive")
+    smooth: bool = static_field(default=False)
+    sharpness: float = param(default=20.0, unit="s/rad", constraint="positive")
 
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         w = x[THETA_DOT]
         s = smooth_sign(w, self.sharpness) if self.smooth else sign_nonzero(w)
         return jnp.reshape(self.u_max * s, (1,))
@@ -74,16 +77,16 @@ class EnergySwingUp(Controller):
     """
 
     model: CartPole
-    k: float = param(50.0, constraint="positive")
-    n: float = param(0.5, constraint="positive")
-    E0: float = param(0.0, unit="J")
-    k_x: float = param(0.0, unit="1/s^2", constraint="nonnegative")
-    k_v: float = param(0.0, unit="1/s", constraint="nonnegative")
-    smooth: bool = static_field(False)
-    sharpness: float = param(20.0, constraint="positive")
+    k: float = param(default=50.0, constraint="positive")
+    n: float = param(default=0.5, constraint="positive")
+    E0: float = param(default=0.0, unit="J")
+    k_x: float = param(default=0.0, unit="1/s^2", constraint="nonnegative")
+    k_v: float = param(default=0.0, unit="1/s", constraint="nonnegative")
+    smooth: bool = static_field(default=False)
+    sharpness: float = param(default=20.0, constraint="positive")
 
 
-    def acceleration(self, t, x):
+    def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         """The commanded cart acceleration in m/s²."""
         E = self.model.pendulum_energy(x)
         z = x[THETA_DOT] * jnp.cos(x[THETA])
@@ -94,7 +97,7 @@ class EnergySwingUp(Controller):
                                      self.sharpness)
         return saturate(self.k * (E - self.E0) * sign_nonzero(z) + centring, a_max)
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         return force_for_acceleration(self.model, x, self.acceleration(t, x))
 
 
@@ -109,17 +112,17 @@ class SpeedGradient(Controller):
     """
 
     model: CartPole
-    k: float = param(50.0, constraint="positive")
-    n: float = param(0.5, constraint="positive")
-    E0: float = param(0.0, unit="J")
-    smooth: bool = static_field(False)
+    k: float = param(default=50.0, constraint="positive")
+    n: float = param(default=0.5, constraint="positive")
+    E0: float = param(default=0.0, unit="J")
+    smooth: bool = static_field(default=False)
 
 
-    def acceleration(self, t, x):
+    def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         E = self.model.pendulum_energy(x)
         a = self.k * (E - self.E0) * x[THETA_DOT] * jnp.cos(x[THETA])
         a_max = self.n * self.model.g
         return saturate_softplus(a, a_max, self.sharpness) if self.smooth else saturate(a, a_max)
 
-    def output(self, t, x, z):
+    def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         return force_for_acceleration(self.model, x, self.acceleration(t, x))
