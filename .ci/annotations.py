@@ -29,41 +29,7 @@ ROOT = Path(__file__).resolve().parents[1]
 
 #: Files not yet annotated (relative to the repository root, POSIX separators): reported, not failed.
 #: Remove a file from here once its public functions are annotated; a file not listed must stay annotated.
-ALLOW: frozenset[str] = frozenset({
-    "pendjax/_pytree.py",
-    "pendjax/design/_checks.py",
-    "pendjax/design/riccati.py",
-    "pendjax/linear.py",
-    "pendjax/metrics.py",
-    "pendjax/plants/base.py",
-    "pendjax/plants/cartpole.py",
-    "pendjax/plants/double_pendulum.py",
-    "pendjax/plants/furuta.py",
-    "pendjax/plants/linear_plant.py",
-    "pendjax/plants/presets.py",
-    "pendjax/plants/reaction_wheel.py",
-    "pendjax/sim/batch.py",
-    "pendjax/sim/checks.py",
-    "pendjax/sim/integrators.py",
-    "pendjax/sim/layout.py",
-    "pendjax/sim/rollout.py",
-    "pendjax/tune/config.py",
-    "pendjax/tune/engine.py",
-    "pendjax/tune/estimators.py",
-    "pendjax/tune/families.py",
-    "pendjax/tune/hybrid.py",
-    "pendjax/tune/objectives.py",
-    "pendjax/tune/problem.py",
-    "pendjax/tune/search.py",
-    "pendjax/tune/step_control.py",
-    "studies/bench_basin.py",
-    "studies/bench_design.py",
-    "studies/bench_first_call.py",
-    "studies/bench_rollout.py",
-    "studies/bench_smooth.py",
-    "studies/bench_tune.py",
-    "studies/doc_000.py",
-})
+ALLOW: frozenset[str] = frozenset()
 
 
 def allowed(rel: str) -> bool:

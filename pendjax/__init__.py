@@ -10,11 +10,11 @@ the ones the core does not need are imported on first use (PEP 562), so
 ``import pendjax`` stays quick.
 """
 
-from ._pytree import combine, filter_jit, partition, stack, unstack
 from . import actuators, controllers, fastmath, linear, plants, signals, sim
+from ._pytree import combine, filter_jit, partition, stack, unstack
+from .actuators import Saturation
 from .compilation_cache import enable_compilation_cache
 from .compiles import CompileLog, count_compiles
-from .actuators import Saturation
 from .controllers import Controller, Policy, Sampled, StateFeedback
 from .linear import c2d, controllability, ctrb, from_statespace, linearize, observability, obsv, to_statespace
 from .plants import CartPole, DoublePendulumCart, FurutaPendulum, LinearPlant, ReactionWheel, plant_dataclass, preset

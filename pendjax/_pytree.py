@@ -18,7 +18,9 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-from typing import Any, Callable, Iterator, Optional, Sequence
+import typing
+from collections.abc import Callable, Iterator, Sequence
+from typing import Any, Protocol, TypeVar, cast, overload
 
 import jax
 import jax.numpy as jnp
@@ -27,8 +29,18 @@ import numpy as np
 __all__ = ["pytree_dataclass", "register_fields", "static_by_type", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen",
            "is_dynamic", "is_trainable", "partition", "combine", "filter_jit", "tracing"]
 
+_C = TypeVar("_C", bound=type)
 
-def static_field(default: Any = dataclasses.MISSING, **metadata: Any):
+
+class _Jitted(Protocol):
+    """What :func:`filter_jit` returns: the compiled function, and its ``lower``."""
+
+    def __call__(self, *args: Any, **kwargs: Any) -> Any: ...
+
+    def lower(self, *args: Any, **kwargs: Any) -> jax.stages.Lowered: ...
+
+
+def static_field(default: Any = dataclasses.MISSING, **metadata: Any) -> Any:
     """A dataclass field that is part of the pytree structure, not a leaf."""
     return dataclasses.field(default=default, metadata={"static": True, **metadata})
 
@@ -39,7 +51,7 @@ def param(
     unit: str = "",
     constraint: str = "finite",
     doc: str = "",
-):
+) -> Any:
     """A numeric (leaf) field with a unit and a validity constraint.
 
     Parameters
@@ -61,7 +73,15 @@ def param(
     )
 
 
-def pytree_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str] = (), infer_static: bool = False):
+@overload
+def pytree_dataclass(cls: _C, *, static: Sequence[str] = (), data: Sequence[str] = (),
+                     infer_static: bool = False) -> _C: ...
+@overload
+def pytree_dataclass(cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = (),
+                     infer_static: bool = False) -> Callable[[_C], _C]: ...
+@typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field, param))
+def pytree_dataclass(cls: type | None = None, *, static: Sequence[str] = (), data: Sequence[str] = (),
+                     infer_static: bool = False) -> Any:
     """Turn ``cls`` into a frozen dataclass registered as a pytree.
 
     Fields made with :func:`static_field` become pytree metadata (hashable,
@@ -90,26 +110,30 @@ def pytree_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str
     """
     if cls is None:
         return functools.partial(pytree_dataclass, static=static, data=data, infer_static=infer_static)
-    static, data = set(static), set(data)
+    static_set, data_set = set(static), set(data)
     # A dataclass already keeps its own options (and decorating it twice would fail).
     if "__dataclass_fields__" not in cls.__dict__:
         cls = dataclasses.dataclass(frozen=True)(cls)
     fields = dataclasses.fields(cls)
     names = {f.name for f in fields}
-    for arg, given in (("static", static), ("data", data)):
+    for arg, given in (("static", static_set), ("data", data_set)):
         if given - names:
             raise ValueError(f"{arg}: {cls.__name__} has no field(s) {sorted(given - names)}; its fields are "
                              f"{sorted(names)}")
-    if static & data:
-        raise ValueError(f"static and data both name {sorted(static & data)}")
+    if static_set & data_set:
+        raise ValueError(f"static and data both name {sorted(static_set & data_set)}")
     inferred = set(static_by_type(cls)) if infer_static else set()
     meta = [f.name for f in fields
-            if f.metadata.get("static") or f.name in static or (f.name in inferred and f.name not in data)]
+            if f.metadata.get("static") or f.name in static_set or (f.name in inferred and f.name not in data_set)]
     leaves = [f.name for f in fields if f.name not in meta]
     return jax.tree_util.register_dataclass(cls, data_fields=leaves, meta_fields=meta)
 
 
-def register_fields(cls=None, *, meta: Sequence[str] = ()):
+@overload
+def register_fields(cls: _C, *, meta: Sequence[str] = ()) -> _C: ...
+@overload
+def register_fields(cls: None = None, *, meta: Sequence[str] = ()) -> Callable[[_C], _C]: ...
+def register_fields(cls: type | None = None, *, meta: Sequence[str] = ()) -> Any:
     """Register the frozen dataclass ``cls`` as a pytree of its fields, rebuilt without running ``__init__``.
 
     For objects whose construction checks and normalises their arguments
@@ -269,7 +293,7 @@ CONSTRAINTS = {
 }
 
 
-def real_array(value) -> Optional["np.ndarray"]:
+def real_array(value: Any) -> np.ndarray | None:
     """``value`` as a float numpy array, or None when it is not a real number (or an array of them).
 
     numpy would read ``"0.45"`` as a number; a string leaf is static in a
@@ -283,7 +307,7 @@ def real_array(value) -> Optional["np.ndarray"]:
         return None
 
 
-def constrained_fields(tree) -> Iterator[tuple[Any, "dataclasses.Field", Any]]:
+def constrained_fields(tree: Any) -> Iterator[tuple[Any, dataclasses.Field, Any]]:
     """Every ``(node, field, value)`` of a :func:`param` field with a constraint, anywhere in ``tree``.
 
     Dataclass nodes are searched through their non-static fields, tuples
@@ -348,7 +372,7 @@ def unstack(tree: Any) -> list:
     if not leaves:
         return []
     n = leaves[0].shape[0]
-    return [treedef.unflatten([leaf[i] for leaf in leaves]) for i in range(n)]
+    return [jax.tree.unflatten(treedef, [leaf[i] for leaf in leaves]) for i in range(n)]
 
 
 # ---------------------------------------------------------------- filter semantics
@@ -416,7 +440,7 @@ def _node_types(treedef) -> tuple:
     return tuple(out)
 
 
-def partition(tree: Any, predicate: Callable[[Any], bool] = is_dynamic):
+def partition(tree: Any, predicate: Callable[[Any], bool] = is_dynamic) -> tuple[list[Any], _Static]:
     """Split ``tree`` into ``(dynamic, static)``.
 
     ``dynamic`` is a list with the leaves for which ``predicate`` holds and
@@ -431,13 +455,17 @@ def partition(tree: Any, predicate: Callable[[Any], bool] = is_dynamic):
     return dynamic, _Static(treedef, static, mask)
 
 
-def combine(dynamic, static: _Static) -> Any:
+def combine(dynamic: Sequence[Any], static: _Static) -> Any:
     """Inverse of :func:`partition`."""
     leaves = [d if m else s for d, s, m in zip(dynamic, static.leaves, static.mask)]
-    return static.treedef.unflatten(leaves)
+    return jax.tree.unflatten(static.treedef, leaves)
 
 
-def filter_jit(fun: Callable | None = None, *, static_argnames: Sequence[str] = ()):
+@overload
+def filter_jit(fun: Callable[..., Any], *, static_argnames: Sequence[str] = ()) -> _Jitted: ...
+@overload
+def filter_jit(fun: None = None, *, static_argnames: Sequence[str] = ()) -> Callable[[Callable[..., Any]], _Jitted]: ...
+def filter_jit(fun: Callable[..., Any] | None = None, *, static_argnames: Sequence[str] = ()) -> Any:
     """``jax.jit`` with filter semantics: arrays and numbers in the positional arguments are traced,
     every other leaf is static (part of the compilation key).
 
@@ -474,8 +502,8 @@ def filter_jit(fun: Callable | None = None, *, static_argnames: Sequence[str] = 
         dynamic, static, static_kw = split(args, kwargs)
         return _inner.lower(dynamic, _static=static, **static_kw)
 
-    wrapper.lower = lower
-    return wrapper
+    wrapper.lower = lower  # type: ignore[attr-defined]
+    return cast(_Jitted, wrapper)
 
 
 def _is_dynamic_or_abstract(leaf) -> bool:

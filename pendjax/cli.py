@@ -3,7 +3,7 @@
 ``pendjax info``                      versions, devices, x64 state
 ``pendjax study list``                the studies
 ``pendjax study run NAME [...]``      run a study (``--quick``, ``--out DIR``)
-``pendjax bench [rollout|design|tune|basin|smooth] [...]``  benchmarks (JSON + table)
+``pendjax bench [rollout|design|tune|basin|smooth|compiles|first-call] [...]``  benchmarks (JSON + table)
 ``pendjax tune [--config F.toml] [...]``   a tuning study: tuned vs classical, JSON + table + figures
 ``pendjax tune --resume DIR``               continue an interrupted run
 ``pendjax tune --diagnose [...]``           the gradient's health at the start, instead of tuning
@@ -21,6 +21,7 @@ import argparse
 import contextlib
 import os
 import sys
+from collections.abc import Sequence
 
 
 def _use_all_cores() -> None:
@@ -219,10 +220,18 @@ def _study(args, rest) -> int:
 
 
 def _bench(rest) -> int:
-    from .studies import bench_basin, bench_design, bench_rollout, bench_smooth, bench_tune
+    from .studies import (
+        bench_basin,
+        bench_compiles,
+        bench_design,
+        bench_first_call,
+        bench_rollout,
+        bench_smooth,
+        bench_tune,
+    )
 
     benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin,
-               "smooth": bench_smooth}
+               "smooth": bench_smooth, "compiles": bench_compiles, "first-call": bench_first_call}
     if rest and not rest[0].startswith("-") and rest[0] not in benches:
         print(f"pendjax bench: unknown benchmark {rest[0]!r}; known: {', '.join(benches)}", file=sys.stderr)
         return 2
@@ -541,7 +550,7 @@ def _animate(rest) -> int:
     return 0
 
 
-def main(argv=None) -> int:
+def main(argv: Sequence[str] | None = None) -> int:
     _use_all_cores()
     from .compilation_cache import enable_compilation_cache
 
@@ -557,7 +566,7 @@ def main(argv=None) -> int:
     p_study = sub.add_parser("study", help="list or run the studies")
     p_study.add_argument("action", choices=["list", "run"])
     p_study.add_argument("name", nargs="?")
-    sub.add_parser("bench", help="benchmarks: rollout (default), design, tune, basin or smooth; options: pendjax bench rollout --help",
+    sub.add_parser("bench", help="benchmarks: rollout (default), design, tune, basin, smooth, compiles or first-call; options: pendjax bench rollout --help",
                    add_help=False)
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
     sub.add_parser("robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)",

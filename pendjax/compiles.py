@@ -71,13 +71,14 @@ class CompileLog:
                 _active.remove(self)
 
 
-def _on_duration(event: str, duration: float, **kwargs: Any) -> None:
+def _on_duration(event: str, duration_secs: float, **kwargs: Any) -> None:
+    # The parameter is named as jax.monitoring's listener protocol names it (JAX passes it positionally).
     if event != _BACKEND_COMPILE:
         return
     with _lock:
         for log in _active:
             log.names.append(str(kwargs.get("fun_name", "?")))
-            log.durations.append(float(duration))
+            log.durations.append(float(duration_secs))
 
 
 def _on_event(event: str, **kwargs: Any) -> None:

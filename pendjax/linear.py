@@ -4,13 +4,18 @@ from __future__ import annotations
 
 import math
 import numbers
-from typing import NamedTuple
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 from ._pytree import filter_jit, is_dynamic, is_traced
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = [
     "Linearization",
@@ -43,7 +48,7 @@ class RankReport(NamedTuple):
     cond: jax.Array
 
 
-def linearize(plant, x_eq=None, u_eq=None) -> Linearization:
+def linearize(plant: Any, x_eq: npt.ArrayLike | None = None, u_eq: npt.ArrayLike | None = None) -> Linearization:
     """Jacobians ``A = ∂f/∂x``, ``B = ∂f/∂u`` of ``plant.dynamics`` by ``jax.jacfwd``.
 
     Parameters
@@ -122,7 +127,7 @@ def _linearize(plant, x_eq, u_eq, *, n, m):
 _linearize_jit = filter_jit(_linearize, static_argnames=("n", "m"))
 
 
-def _check_pair(A, B, name_b="B"):
+def _check_pair(A: ArrayLike, B: ArrayLike, name_b: str = "B") -> tuple[jax.Array, jax.Array]:
     A, B = jnp.asarray(A), jnp.asarray(B)
     if A.ndim != 2 or A.shape[0] != A.shape[1]:
         raise ValueError(f"A must be square (n, n), got shape {A.shape}")
@@ -133,7 +138,7 @@ def _check_pair(A, B, name_b="B"):
     return A, B
 
 
-def ctrb(A, B) -> jax.Array:
+def ctrb(A: ArrayLike, B: ArrayLike) -> jax.Array:
     """Controllability matrix ``[B, AB, ..., A^{n-1} B]``, shape (n, n m)."""
     A, B = _check_pair(A, B)
     blocks = [B]
@@ -142,7 +147,7 @@ def ctrb(A, B) -> jax.Array:
     return jnp.concatenate(blocks, axis=1)
 
 
-def obsv(A, C) -> jax.Array:
+def obsv(A: ArrayLike, C: ArrayLike) -> jax.Array:
     """Observability matrix ``[C; CA; ...; C A^{n-1}]``, shape (n p, n)."""
     C = jnp.atleast_2d(jnp.asarray(C))
     return ctrb(jnp.asarray(A).T, C.T).T
@@ -156,17 +161,17 @@ def _rank_report(M, tol: float | None = None) -> RankReport:
     return RankReport(M, rank, s[0] / s[-1])
 
 
-def controllability(A, B, tol: float | None = None) -> RankReport:
+def controllability(A: ArrayLike, B: ArrayLike, tol: float | None = None) -> RankReport:
     """Controllability matrix, its rank (SVD, numpy's default tolerance) and condition number."""
     return _rank_report(ctrb(A, B), tol)
 
 
-def observability(A, C, tol: float | None = None) -> RankReport:
+def observability(A: ArrayLike, C: ArrayLike, tol: float | None = None) -> RankReport:
     """Observability matrix, its rank and condition number."""
     return _rank_report(obsv(A, C), tol)
 
 
-def c2d(A, B, dt) -> Linearization:
+def c2d(A: ArrayLike, B: ArrayLike, dt: ArrayLike) -> Linearization:
     """Zero-order-hold discretisation by one matrix exponential.
 
     ``expm([[A, B], [0, 0]] dt) = [[A_d, B_d], [0, I]]``, so that
@@ -228,7 +233,9 @@ def _labels(names, size):
     return names
 
 
-def to_statespace(A, B=None, C=None, D=None, dt=None, *, x_eq=None, u_eq=None):
+def to_statespace(A: Any, B: ArrayLike | None = None, C: ArrayLike | None = None,
+                  D: ArrayLike | None = None, dt: float | None = None, *, x_eq: npt.ArrayLike | None = None,
+                  u_eq: npt.ArrayLike | None = None) -> control.StateSpace:
     """A ``control.StateSpace`` from matrices, a :class:`Linearization`, or a plant.
 
     Parameters
@@ -324,7 +331,7 @@ def to_statespace(A, B=None, C=None, D=None, dt=None, *, x_eq=None, u_eq=None):
     return control.ss(A, B, C, D, dt, **labels)
 
 
-def from_statespace(sys) -> StateSpaceMatrices:
+def from_statespace(sys: control.StateSpace) -> StateSpaceMatrices:
     """``(A, B, C, D)`` of a ``control.StateSpace`` as JAX arrays (its ``sys.dt`` says which timebase).
 
     For a pendjax plant of a continuous-time system, with its labels, see
@@ -367,7 +374,8 @@ def _gain_of(K, input, n):
     return gain, period
 
 
-def closed_loop(system, K, *, input: str = "u", x_eq=None, u_eq=None):
+def closed_loop(system: Any, K: Any, *, input: str = "u", x_eq: npt.ArrayLike | None = None,
+                u_eq: npt.ArrayLike | None = None) -> control.StateSpace:
     """The closed loop of state feedback ``u = v - K x`` (python-control's sign) as a ``control.StateSpace``.
 
     Parameters

@@ -8,9 +8,16 @@ from __future__ import annotations
 
 import dataclasses
 import math
-from typing import Optional
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, overload
 
+import jax
 import jax.numpy as jnp
+import numpy as np
+from jax.typing import ArrayLike
+
+if TYPE_CHECKING:
+    from .sim.trajectory import Trajectory
 
 __all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at_end", "wrap_angle",
            "angle_error", "Upright", "ANGLE_TOL"]
@@ -20,7 +27,13 @@ __all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at
 ANGLE_TOL = math.radians(2.0)
 
 
-def wrap_angle(theta):
+@overload
+def wrap_angle(theta: jax.Array) -> jax.Array: ...
+@overload
+def wrap_angle(theta: np.ndarray) -> np.ndarray: ...
+@overload
+def wrap_angle(theta: float) -> float: ...
+def wrap_angle(theta: jax.Array | np.ndarray | float) -> jax.Array | np.ndarray | float:
     """Angle wrapped to ``[-π, π)``: upright is 0 whichever way round the pendulum went."""
     return (theta + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
@@ -30,27 +43,27 @@ def _trapezoid(y, ts):
     return jnp.sum(0.5 * (y[..., 1:] + y[..., :-1]) * dt, axis=-1)
 
 
-def ise(ts, e):
+def ise(ts: ArrayLike, e: ArrayLike) -> jax.Array:
     """Integral of the squared error ``∫ e² dt`` (trapezoidal); ``e`` shape (..., T+1)."""
     return _trapezoid(e**2, ts)
 
 
-def iae(ts, e):
+def iae(ts: ArrayLike, e: ArrayLike) -> jax.Array:
     """Integral of the absolute error ``∫ |e| dt``."""
     return _trapezoid(jnp.abs(e), ts)
 
 
-def itae(ts, e):
+def itae(ts: ArrayLike, e: ArrayLike) -> jax.Array:
     """Integral of time times absolute error ``∫ t |e| dt``."""
     return _trapezoid(ts * jnp.abs(e), ts)
 
 
-def total_variation(u):
+def total_variation(u: ArrayLike) -> jax.Array:
     """``Σ |u_{k+1} - u_k|`` over time, axis -2 of (..., T, m), summed over inputs: chattering."""
     return jnp.sum(jnp.abs(jnp.diff(u, axis=-2)), axis=(-2, -1))
 
 
-def settling_time(ts, e, band):
+def settling_time(ts: jax.Array | np.ndarray, e: jax.Array | np.ndarray, band: ArrayLike) -> jax.Array:
     """First time after which ``|e| ≤ band`` holds to the end; ``inf`` if it never settles.
 
     ``e`` (..., T+1). A trajectory already inside the band throughout settles at ``ts[0]``.
@@ -64,7 +77,8 @@ def settling_time(ts, e, band):
     return jnp.where(last_outside == T1 - 1, jnp.inf, t)
 
 
-def upright_at_end(xs, angle_index, velocity_index, angle_tol=ANGLE_TOL, rate_tol=0.5, window=100):
+def upright_at_end(xs: jax.Array | np.ndarray, angle_index: int, velocity_index: int, angle_tol: ArrayLike = ANGLE_TOL,
+                   rate_tol: ArrayLike = 0.5, window: int = 100) -> jax.Array:
     """True where the pendulum stayed near upright over the last ``window`` samples.
 
     ``|wrap(θ)| < angle_tol`` rad and ``|θ̇| < rate_tol`` rad/s throughout the
@@ -76,7 +90,7 @@ def upright_at_end(xs, angle_index, velocity_index, angle_tol=ANGLE_TOL, rate_to
     return finite & jnp.all(jnp.abs(theta) < angle_tol, axis=-1) & jnp.all(jnp.abs(rate) < rate_tol, axis=-1)
 
 
-def angle_error(xs, angles):
+def angle_error(xs: jax.Array | np.ndarray, angles: Sequence[int] | ArrayLike) -> jax.Array:
     """``sqrt(Σ_i wrap(θ_i)²)`` over the angle indices ``angles``, shape ``xs.shape[:-1]``: |wrap(θ)| for one angle."""
     wrapped = wrap_angle(xs[..., jnp.asarray(angles)])
     return jnp.sqrt(jnp.sum(wrapped**2, axis=-1))
@@ -119,11 +133,11 @@ class Upright:
     angle_tol: float = ANGLE_TOL
     rate_tol: float = 0.5
     window: float = 0.5
-    angles: Optional[tuple] = None
-    rates: Optional[tuple] = None
-    position_limit: Optional[float] = None
+    angles: tuple | None = None
+    rates: tuple | None = None
+    position_limit: float | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.position_limit is not None and not (isinstance(self.position_limit, (int, float))
                                                     and math.isfinite(self.position_limit) and self.position_limit > 0):
             raise ValueError(f"Upright.position_limit must be a positive number or None, got {self.position_limit!r}")
@@ -132,7 +146,7 @@ class Upright:
             if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v) or v <= 0:
                 raise ValueError(f"Upright.{name} must be a positive number, got {v!r}")
 
-    def indices(self, plant=None) -> tuple[tuple, tuple]:
+    def indices(self, plant: Any = None) -> tuple[tuple[int, ...], tuple[int, ...]]:
         """``(angles, rates)`` judged for ``plant``; a clear error if neither the criterion nor the plant names any."""
         angles, rates = self.angles, self.rates
         if angles is None or rates is None:
@@ -151,14 +165,14 @@ class Upright:
             raise ValueError(f"Upright: angles {angles} and rates {rates} must be as many")
         return tuple(angles), tuple(rates)
 
-    def within(self, traj, plant=None):
+    def within(self, traj: Trajectory, plant: Any = None) -> jax.Array:
         """Per sample: every judged angle within ``angle_tol`` and its rate within ``rate_tol``, shape ``xs.shape[:-1]``."""
         angles, rates = self.indices(plant)
         xs = traj.xs
         return jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & \
             jnp.all(jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1)
 
-    def settling_time(self, traj, plant=None):
+    def settling_time(self, traj: Trajectory, plant: Any = None) -> jax.Array:
         """First time from which every judged angle and rate stays within tolerance to the end (s); ``inf`` if never.
 
         The same band as the success test, so a trajectory that settles
@@ -172,7 +186,7 @@ class Upright:
         t = jnp.take_along_axis(ts, idx[..., None], axis=-1)[..., 0]
         return jnp.where(last_outside == T1 - 1, jnp.inf, t)
 
-    def __call__(self, traj, plant=None):
+    def __call__(self, traj: Trajectory, plant: Any = None) -> jax.Array:
         """Success per trajectory: bool array of shape ``traj.xs.shape[:-2]``."""
         angles, rates = self.indices(plant)
         xs, ts = traj.xs, jnp.asarray(traj.ts)
@@ -194,6 +208,6 @@ class Upright:
         return success
 
     @staticmethod
-    def positions(n: int, angles) -> tuple:
+    def positions(n: int, angles: Sequence[int]) -> tuple[int, ...]:
         """The position states that are not angles: the first ``n/2`` states without ``angles``."""
         return tuple(i for i in range(n // 2) if i not in tuple(angles))

@@ -46,10 +46,14 @@ class Outcome(NamedTuple):
     final_state: np.ndarray
 
 
-def _summarise(traj, plant, criterion: metrics.Upright) -> Outcome:
-    """Success by ``criterion`` and the ITAE of the wrapped angle error (all the plant's angles)."""
-    angles, _ = criterion.indices(plant)
-    return Outcome(criterion(traj, plant), metrics.itae(traj.ts, metrics.angle_error(traj.xs, angles)),
+def _summarise(traj: Any, plant: Any, criterion: Callable[[Any, Any], Any]) -> Outcome:
+    """Success by ``criterion`` and the ITAE of the wrapped angle error (the criterion's angles, or the plant's)."""
+    if isinstance(criterion, metrics.Upright):
+        angles, _ = criterion.indices(plant)
+    else:  # any callable (traj, plant) -> success: the angle error is the plant's own angles'
+        angles = describe(plant).angle_indices
+    # Device arrays here; the caller turns each chunk's into numpy before they are joined.
+    return Outcome(criterion(traj, plant), metrics.itae(traj.ts, metrics.angle_error(traj.xs, angles)),  # type: ignore[arg-type]
                    traj.xs[..., -1, :])
 
 

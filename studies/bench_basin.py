@@ -14,7 +14,9 @@ import json
 import os
 import subprocess
 import sys
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 _CHILD = r"""
 import os, sys, time, json
@@ -37,7 +39,7 @@ print(json.dumps({"devices": len(jax.devices()), "dtype": dtype, "shard": shard,
 """
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench basin", description=__doc__.splitlines()[0])
@@ -46,7 +48,7 @@ def main(argv=None):
     p.add_argument("--devices", type=int, default=2, help="forced host devices for the sharded runs")
     p.add_argument("--out", type=Path, default=Path("results") / "bench_basin.json")
     args = p.parse_args(argv)
-    rows = []
+    rows: list[dict[str, Any]] = []
     for dtype in ("float64", "float32"):
         for devices in (1, args.devices):
             env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}

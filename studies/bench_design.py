@@ -19,6 +19,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -106,7 +107,7 @@ def _large_problem(n, seed=0):
     return dict(A=A, B=B * np.sqrt(dt), Bc=B, F=F, Fd=Fd, E=E, Ad=Ad, Q=np.eye(n), R=np.eye(8))
 
 
-def run_large(n: int, repeats: int, solves=("lyapunov", "stein", "care", "dare")) -> dict:
+def run_large(n: int, repeats: int, solves: Sequence[str] = ("lyapunov", "stein", "care", "dare")) -> dict:
     """Lyapunov, Stein, CARE and DARE (those in ``solves``) at n states: pendjax (jit), its gradients, scipy."""
     import scipy.linalg as sl
 
@@ -144,7 +145,7 @@ def run_large(n: int, repeats: int, solves=("lyapunov", "stein", "care", "dare")
     return {"n": n, "rows": rows}
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench design", description=__doc__.splitlines()[0])

@@ -40,7 +40,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Callable, Sequence
 from pathlib import Path
+from typing import Any
 
 #: The functions timed, in the order of the table.
 CASES = ("lqr", "place", "linearize", "simulate", "control.lqr", "control.place")
@@ -139,8 +141,8 @@ def _median(runs, key):
     return float(statistics.median(r[key] for r in runs))
 
 
-def measure(cases=CASES, repeats: int = 3, root: str = "", cached: bool = True, min_compile_seconds: float = 0.5,
-            progress=print) -> list:
+def measure(cases: Sequence[str] = CASES, repeats: int = 3, root: str = "", cached: bool = True,
+            min_compile_seconds: float = 0.5, progress: Callable[[str], object] | None = print) -> list[dict[str, Any]]:
     """For each case: medians over ``repeats`` fresh processes without a cache, and (``cached``) over as many
     pairs of processes sharing a fresh cache folder, the second of each pair measured."""
     inputs = model()
@@ -171,7 +173,7 @@ def _fmt(v, width=8):
     return f"{v:{width}.3f}" if isinstance(v, (int, float)) else " " * (width - 1) + "-"
 
 
-def table(rows, before=None) -> str:
+def table(rows: Sequence[dict[str, Any]], before: Sequence[dict[str, Any]] | None = None) -> str:
     """The figures as a text table, with the ``before`` rows (same format) beside them where given."""
     old = {r["function"]: r for r in (before or [])}
     head = f"{'function':14s} {'first':>8s} {'cpu':>8s} {'second':>8s} {'cached':>8s}"
@@ -190,7 +192,7 @@ def table(rows, before=None) -> str:
     return "\n".join(lines)
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench first-call", description=__doc__.splitlines()[0])

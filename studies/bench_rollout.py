@@ -27,7 +27,9 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -160,8 +162,9 @@ def _variants(plant, controller, x0, batch, n_steps, dtype):
             "pendjax, one device": batch_call(shard=False)}
 
 
-def run(batches, n_steps, repeats, grad_batches, grad_configs=(("auto", True), ("auto", False), ("vmap", True)),
-        forward_mode=True):
+def run(batches: Sequence[int], n_steps: int, repeats: int, grad_batches: Sequence[int],
+        grad_configs: Sequence[tuple[str, bool]] = (("auto", True), ("auto", False), ("vmap", True)),
+        forward_mode: bool = True) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, float]]:
     import pendjax as pj
 
     rows, checks = [], {}
@@ -276,7 +279,7 @@ def _print(rows, grads, checks):
         print(f"  {k}: {v:.2e}")
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench", description=__doc__.splitlines()[0])
@@ -285,6 +288,7 @@ def main(argv=None):
     p.add_argument("--repeats", type=int, default=None)
     args = p.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
+    batches: tuple[int, ...]
     if args.quick:
         batches, n_steps, repeats, grad_batches = (1, 256), 200, args.repeats or 2, (64,)
     else:

@@ -37,7 +37,9 @@ import subprocess
 import sys
 import tempfile
 import time
+from collections.abc import Sequence
 from pathlib import Path
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -74,19 +76,20 @@ def _loop(dtype, batch, seed=0):
     return plant, K, x0
 
 
-def saturation_kinds(batch, n_steps, repeats, c_reference=True):
+def saturation_kinds(batch: int, n_steps: int, repeats: int, c_reference: bool = True) -> list[dict[str, Any]]:
     """State-steps/s of each saturation kind, fast kernels on and off, float64 and float32, and C."""
     import pendjax as pj
     from pendjax import fastmath
 
     from . import _c_reference
 
-    rows = []
+    rows: list[dict[str, Any]] = []
     for dtype in (jnp.float64, jnp.float32):
         name = jnp.dtype(dtype).name
         plant, K, x0 = _loop(dtype, batch)
         for kind, sharpness in KINDS:
-            sat = pj.Saturation(U_MAX) if kind == "hard" else pj.Saturation(U_MAX, kind, sharpness)
+            # Every kind but "hard" comes with its sharpness.
+            sat = pj.Saturation(U_MAX) if kind == "hard" else pj.Saturation(U_MAX, kind, cast(float, sharpness))
             ctrl = pj.StateFeedback(K=K, saturation=sat)
             for fast in ((True, False) if kind in ("tanh", "softplus") else (True,)):
                 def run():
@@ -98,7 +101,7 @@ def saturation_kinds(batch, n_steps, repeats, c_reference=True):
                              "sharpness": sharpness, "dtype": name, "batch": batch, "seconds": t,
                              "state_steps_per_s": batch * n_steps / t})
         if c_reference and _c_reference.available():
-            threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else os.cpu_count()
+            threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
             for kind, sharpness in KINDS[:3]:
                 exe = _c_reference.build(np.asarray(K)[0], name, kind)
                 t, _ = _c_reference.run(exe, batch, n_steps, repeats, U_MAX, sharpness or 1.0, threads)
@@ -111,13 +114,12 @@ def saturation_kinds(batch, n_steps, repeats, c_reference=True):
     return rows
 
 
-def gradient_step(batch, horizon, repeats):
+def gradient_step(batch: int, horizon: float, repeats: int) -> dict[str, Any]:
     """The main job's loss: its gradient (reverse and forward mode) and optimiser step against forward passes."""
     import optax
 
     import pendjax as pj
-    from pendjax.cli import DEFAULT_TUNE
-    from pendjax.tune import TuneConfig
+    from pendjax.tune import DEFAULT_TUNE, TuneConfig
 
     cfg = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=batch, horizon=horizon))
     problem = cfg.problem()
@@ -125,7 +127,7 @@ def gradient_step(batch, horizon, repeats):
     x0 = problem.sample_x0(jax.random.PRNGKey(0), batch)
     hard = problem.family.build(params, smooth=False)
     n_steps = problem.n_steps
-    out = {"batch": batch, "horizon_s": horizon, "dt_s": problem.dt, "n_steps": n_steps}
+    out: dict[str, Any] = {"batch": batch, "horizon_s": horizon, "dt_s": problem.dt, "n_steps": n_steps}
 
     def timed(label, fn):
         t0 = time.perf_counter()
@@ -200,7 +202,7 @@ def _plain_rollout_with_arguments(n_steps):
     return jax.jit(run)
 
 
-def call_overhead(n_steps, repeats):
+def call_overhead(n_steps: int, repeats: int) -> dict[str, dict[str, float]]:
     """Eager ``simulate`` at batch 1 against plain ``jit`` loops (values as constants, values as arguments).
 
     "values as arguments" is what any jitted loop that takes the plant and gain as inputs compiles to: XLA's
@@ -241,7 +243,7 @@ def call_overhead(n_steps, repeats):
     return out
 
 
-def compilation_cache(steps=20):
+def compilation_cache(steps: int = 20) -> dict[str, float]:
     """Wall time of ``pendjax tune`` three times: cache off, then twice on one fresh cache folder."""
     results = {}
     with tempfile.TemporaryDirectory(prefix="pendjax_cache_bench_") as tmp:
@@ -289,7 +291,7 @@ def _print(res):
             print(f"  {k:<28} {v:.2f}")
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench smooth", description=__doc__.splitlines()[0])
@@ -309,7 +311,7 @@ def main(argv=None):
     parts = set(args.only or ["saturation", "gradient", "overhead"])
     devices = jax.local_devices()
     print(f"devices: {len(devices)} × {devices[0].device_kind} ({devices[0].platform})\n")
-    res = {}
+    res: dict[str, Any] = {}
     if "saturation" in parts:
         res["saturation"] = saturation_kinds(batch, n_steps, args.repeats, c_reference=not args.no_c)
     if "gradient" in parts:

@@ -13,6 +13,7 @@ from __future__ import annotations
 import argparse
 import sys
 import time
+from collections.abc import Sequence
 from pathlib import Path
 
 import jax
@@ -22,8 +23,7 @@ import numpy as np
 def run(batch: int, steps: int, horizon: float) -> dict:
     import optax
 
-    from pendjax.cli import DEFAULT_TUNE
-    from pendjax.tune import TuneConfig
+    from pendjax.tune import DEFAULT_TUNE, TuneConfig
 
     cfg = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=batch, horizon=horizon))
     problem = cfg.problem()
@@ -65,7 +65,7 @@ def run(batch: int, steps: int, horizon: float) -> dict:
     return {"batch": batch, "horizon_s": horizon, "dt_s": cfg.dt, "rows": rows}
 
 
-def main(argv=None):
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax import storage as io
 
     p = argparse.ArgumentParser(prog="pendjax bench tune", description=__doc__.splitlines()[0])

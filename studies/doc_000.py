@@ -21,6 +21,9 @@ from __future__ import annotations
 
 import sys
 import time
+from collections.abc import Sequence
+from pathlib import Path
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -168,7 +171,7 @@ def _tuning_table(table) -> str:
                           rows)
 
 
-def findings(sw_cells, tu) -> list[str]:
+def findings(sw_cells: dict[tuple[float, str], tuple[bool, float]], tu: dict[str, Any]) -> list[str]:
     ok = {k: v[0] for k, v in sw_cells.items()}
     settle = {k: v[1] for k, v in sw_cells.items()}
     at30 = [p for p in POLES if ok[(p, "30°")]]
@@ -222,7 +225,7 @@ def findings(sw_cells, tu) -> list[str]:
     return out
 
 
-def figures(result, out, quick):
+def figures(result: dict[str, Any], out: Path, quick: bool) -> None:
     import matplotlib
     from matplotlib.figure import Figure
 
@@ -291,7 +294,7 @@ def figures(result, out, quick):
               title="000 cart-rod from 28°, |F| ≤ 0.45 N", input_label="F [N]", duration=1.0 if quick else 3.0)
 
 
-def main(argv=None) -> dict:
+def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, write_outputs
 
     args = begin("doc_000", __doc__, argv)

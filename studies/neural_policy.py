@@ -73,8 +73,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     import jax
     import optax
 
-    from pendjax.cli import DEFAULT_TUNE
-    from pendjax.tune import TuneConfig, tune
+    from pendjax.tune import DEFAULT_TUNE, TuneConfig, tune
     from pendjax.tune.report import compare
 
     start = time.perf_counter()

@@ -65,6 +65,7 @@ SLOW = {
     ],
     "tests/test_estimators.py": [
         "test_schedule_stages_and_the_history_records_them",
+        "test_zeroth_order_estimate_points_along_the_analytic_gradient",
         "test_per_trajectory_gradients_average_to_the_batch_gradient",
         "test_clipping_bounds_the_pull_of_an_outlier_trajectory",
     ],
@@ -107,6 +108,9 @@ SLOW = {
         "test_qube_lqr_weights_tuned_with_every_default_beat_their_start",
         "test_an_optimiser_that_climbs_returns_the_start_and_says_so", "test_diagnose_says_when_the_step_size_climbs",
         "test_first_step_search_shrinks_a_step_that_climbs",
+        "test_objective_wraps_angles_and_its_smooth_gradient_matches_finite_differences",
+        "test_a_run_stopped_for_divergences_stays_stopped_when_resumed",
+        "test_keep_last_returns_the_last_iterate_even_when_it_is_worse",
     ],
     "tests/test_tune.py": [
         "test_000_lqr_tuning_beats_the_documents_best_poles",
@@ -117,9 +121,10 @@ SLOW = {
     "tests/test_workbench.py": [
         "test_any_optax_transformation_runs_through_tune", "test_keep_best_returns_the_parameters_best_on_the_validation_draw",
         "test_a_user_plant_and_family_through_pendjax_tune_config_factories",
+        "test_a_user_plant_and_family_tune_through_the_public_api",
     ],
     "tests/test_compiles.py": ["test_a_new_structure_is_a_new_program", "test_a_users_optimizer_object_is_compiled_once"],
-    "tests/test_zoo.py": ["test_quick_zoo_is_never_worse_than_the_start"],
+    "tests/test_zoo.py": ["test_quick_zoo_is_never_worse_than_the_start", "test_quick_zoo_table_and_figure"],
     # The README's longer examples (its robustness and import examples stay in the quick tier).
     "tests/test_readme.py": ["test_tuning_example_prints_what_the_readme_says",
                              "test_neural_policy_example_prints_what_the_readme_says"],

@@ -47,7 +47,7 @@ def test_count_compiles_sees_a_new_program():
 
 def test_second_tune_with_other_values_compiles_nothing(problem):
     tune(problem, steps=3, eval_every=3, progress=False)
-    other = _other_values(problem)
+    other = _other_values(problem)  # (making it runs a few eager operations: before the count)
     with pj.count_compiles() as log:
         result = tune(other, steps=5, eval_every=5, progress=False)  # other step count: the default optimiser's too
     assert log.n == 0, log.names
@@ -57,8 +57,9 @@ def test_second_tune_with_other_values_compiles_nothing(problem):
 def test_a_users_optimizer_object_is_compiled_once(problem):
     opt = optax.sgd(1e-3)
     tune(problem, opt, steps=2, eval_every=2, progress=False)
+    other = _other_values(problem)
     with pj.count_compiles() as log:
-        tune(_other_values(problem), opt, steps=2, eval_every=2, progress=False)
+        tune(other, opt, steps=2, eval_every=2, progress=False)
     assert log.n == 0, log.names
 
 

@@ -182,6 +182,19 @@ def test_003_speed_gradient_law_raises_the_energy():
     assert float(E[-1]) > float(E[0]) + 0.5 * 2 * plant.m * plant.g * plant.l
 
 
+def test_speed_gradient_smooth_mode_tends_to_the_hard_law():
+    """smooth=True (the softplus saturation) runs, and a sharp one gives the hard law's force away from the limit
+    (it failed with an AttributeError: the law had no sharpness)."""
+    plant = cartpole_003()
+    x = plant.hanging().at[THETA_DOT].set(0.5)
+    hard = SpeedGradient(model=plant, k=1.0, n=0.5)
+    soft = SpeedGradient(model=plant, k=1.0, n=0.5, smooth=True, sharpness=1e3)
+    u_hard, u_soft = float(hard.output(0.0, x, ())[0]), float(soft.output(0.0, x, ())[0])
+    a = hard.acceleration(0.0, x)
+    assert 0 < abs(float(a)) < 0.5 * 0.5 * plant.g  # unsaturated: the smooth clip must agree here
+    assert np.isfinite(u_soft) and abs(u_soft - u_hard) <= 1e-3 * abs(u_hard)
+
+
 def test_003_predictive_control_sampling_period_honest_account():
     """The document: T0 = 0.05 s unstable, T0 = 0.01 s stable. On the model (30) with this
     unconstrained MPC, what decides is the horizon in time, N T0, against the pendulum's

@@ -7,9 +7,8 @@ import jax
 import numpy as np
 import pytest
 
-from pendjax.cli import DEFAULT_TUNE
 from pendjax.storage import to_jsonable
-from pendjax.tune import PolePlacementFamily, TuneConfig, diagnose
+from pendjax.tune import DEFAULT_TUNE, PolePlacementFamily, TuneConfig, diagnose
 
 # One worker for the file, so that the cached diagnosis is computed once.
 pytestmark = pytest.mark.xdist_group("diagnose")

@@ -9,8 +9,8 @@ import pytest
 from jax.flatten_util import ravel_pytree
 
 from pendjax._pytree import is_trainable, partition
-from pendjax.cli import DEFAULT_TUNE
 from pendjax.tune import (
+    DEFAULT_TUNE,
     Analytic,
     AntitheticSmoothing,
     BatchLoss,

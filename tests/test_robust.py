@@ -159,3 +159,15 @@ def test_sampling_sweep_of_the_predictive_controller():
     res = robust.sampling_sweep(plant, lambda T0: presets.predictive_003(period=T0, horizon=10, lam=0.1),
                                 [0.05, 0.01], jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=3.0)
     assert res[0.05]["success_rate"] == 1.0 and res[0.01]["success_rate"] == 0.0
+
+
+def test_any_callable_success_criterion_gives_the_same_angle_itae_as_upright():
+    """success= may be any function (traj, plant) -> bool per rollout; the angle ITAE is then the plant's angles'
+    (it failed with an AttributeError: the summary asked the criterion for its angle indices)."""
+    x0 = jnp.zeros((6, 4)).at[:, 1].set(jnp.linspace(-0.3, 0.3, 6))
+    kw = dict(x0_axis=0, duration=0.5, dt=1e-3)
+    ref = robust.evaluate_batch(cartpole_000(), CTRL, x0, **kw)
+    mine = robust.evaluate_batch(cartpole_000(), CTRL, x0, success=lambda traj, plant: jnp.abs(traj.xs[..., -1, 1]) < 0.5,
+                                 **kw)
+    np.testing.assert_array_equal(mine.angle_itae, ref.angle_itae)
+    assert mine.success.all() and mine.success.shape == (6,)

@@ -5,8 +5,7 @@ import jax.numpy as jnp
 import numpy as np
 import pytest
 
-from pendjax.cli import DEFAULT_TUNE
-from pendjax.tune import TuneConfig, perturb, search
+from pendjax.tune import DEFAULT_TUNE, TuneConfig, perturb, search
 
 
 def _problem():

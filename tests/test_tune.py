@@ -11,8 +11,7 @@ import numpy as np
 import pytest
 
 import pendjax as pj
-from pendjax.cli import DEFAULT_TUNE
-from pendjax.tune import CheckpointError, ConfigError, TuneConfig, aggregate, tune
+from pendjax.tune import DEFAULT_TUNE, CheckpointError, ConfigError, TuneConfig, aggregate, tune
 
 SMALL = dict(batch=8, test_batch=16, horizon=0.3, steps=12, eval_every=6, checkpoint_every=4)
 
@@ -87,7 +86,7 @@ def test_non_finite_steps_are_rejected_and_counted_whatever_the_cause():
     assert result.n_rejected == len(poisoned)
     assert {h["step"] for h in result.history if not h["accepted"]} == poisoned
     assert all(h["loss"] is None for h in result.history if not h["accepted"])
-    for (step, accepted, params), (_, _, before) in zip(seen[1:], seen[:-1]):
+    for (_, accepted, params), (_, _, before) in zip(seen[1:], seen[:-1]):
         if not accepted:
             for k in params:
                 np.testing.assert_array_equal(params[k], before[k])

@@ -84,9 +84,9 @@ class EnergySupervisor(Controller):
     model: Any
     stabilizer: Controller
     pump: Controller
-    capture_angle: float = param(default=0.35, unit="rad", constraint="positive")
+    capture_angle: float | jax.Array = param(default=0.35, unit="rad", constraint="positive")
     E_coast: float = param(default=0.0, unit="J")
-    energy_scale: float = param(default=0.01, unit="J", constraint="positive")
+    energy_scale: float | jax.Array = param(default=0.01, unit="J", constraint="positive")
     angle_index: int = static_field(default=1)
     smooth: bool = static_field(default=False)
     sharpness: float = param(default=50.0, constraint="positive")

@@ -37,7 +37,7 @@ class BangBang(Controller):
     ``smooth=True`` uses ``tanh(sharpness θ̇)``.
     """
 
-    u_max: float = param(default=0.45, unit="N", constraint="positive")
+    u_max: float | jax.Array = param(default=0.45, unit="N", constraint="positive")
     smooth: bool = static_field(default=False)
     sharpness: float = param(default=20.0, unit="s/rad", constraint="positive")
 
@@ -77,14 +77,13 @@ class EnergySwingUp(Controller):
     """
 
     model: CartPole
-    k: float = param(default=50.0, constraint="positive")
-    n: float = param(default=0.5, constraint="positive")
+    k: float | jax.Array = param(default=50.0, constraint="positive")
+    n: float | jax.Array = param(default=0.5, constraint="positive")
     E0: float = param(default=0.0, unit="J")
-    k_x: float = param(default=0.0, unit="1/s^2", constraint="nonnegative")
-    k_v: float = param(default=0.0, unit="1/s", constraint="nonnegative")
+    k_x: float | jax.Array = param(default=0.0, unit="1/s^2", constraint="nonnegative")
+    k_v: float | jax.Array = param(default=0.0, unit="1/s", constraint="nonnegative")
     smooth: bool = static_field(default=False)
     sharpness: float = param(default=20.0, constraint="positive")
-
 
     def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         """The commanded cart acceleration in m/s²."""
@@ -112,11 +111,11 @@ class SpeedGradient(Controller):
     """
 
     model: CartPole
-    k: float = param(default=50.0, constraint="positive")
-    n: float = param(default=0.5, constraint="positive")
+    k: float | jax.Array = param(default=50.0, constraint="positive")
+    n: float | jax.Array = param(default=0.5, constraint="positive")
     E0: float = param(default=0.0, unit="J")
     smooth: bool = static_field(default=False)
-
+    sharpness: float = param(default=20.0, constraint="positive")
 
     def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         E = self.model.pendulum_energy(x)

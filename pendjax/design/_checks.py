@@ -2,16 +2,23 @@
 
 from __future__ import annotations
 
+from collections.abc import Iterable, Sequence
+from typing import TYPE_CHECKING, Any
+
 import numpy as np
 
 from .._pytree import is_traced
+
+if TYPE_CHECKING:
+    import control
+    import jax
 
 
 def _eps(dtype) -> float:
     return float(np.finfo(dtype).eps) if np.issubdtype(dtype, np.inexact) else float(np.finfo(float).eps)
 
 
-def as_matrix(name, M, shape=None):
+def as_matrix(name: str, M: Any, shape: Sequence[int | None] | None = None) -> np.ndarray | jax.Array:
     """A 2-D real float array (a 0-D one becomes 1×1, a 1-D one a column); checks dtype, shape and finiteness.
 
     Integer and boolean input becomes the default float type; float32 stays
@@ -57,7 +64,7 @@ def as_matrix(name, M, shape=None):
     return M
 
 
-def common_dtype(*arrays):
+def common_dtype(*arrays: np.ndarray | jax.Array) -> tuple[np.ndarray | jax.Array, ...]:
     """Cast to one float dtype: float32 only when every input is float32 (or lower), as JAX promotes.
 
     numpy arrays stay numpy arrays when none of the inputs is traced (see :func:`as_matrix`).
@@ -70,12 +77,12 @@ def common_dtype(*arrays):
     return tuple(jnp.asarray(a, dt) for a in arrays)
 
 
-def check_square(name, M):
+def check_square(name: str, M: np.ndarray | jax.Array) -> None:
     if M.shape[0] != M.shape[1]:
         raise ValueError(f"{name} must be square, got shape {M.shape}")
 
 
-def check_symmetric_definite(name, M, positive: bool):
+def check_symmetric_definite(name: str, M: np.ndarray | jax.Array, positive: bool) -> None:
     """Symmetric and positive definite (or semidefinite), to tolerances scaled to M's dtype.
 
     "Positive definite" is read numerically: an R whose smallest eigenvalue
@@ -105,7 +112,8 @@ def check_symmetric_definite(name, M, positive: bool):
         raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
 
 
-def check_joint_weight(Q, R, N, names=("Q", "R", "N")):
+def check_joint_weight(Q: np.ndarray | jax.Array, R: np.ndarray | jax.Array, N: np.ndarray | jax.Array | None,
+                       names: tuple[str, str, str] = ("Q", "R", "N")) -> None:
     """The cost ``xᵀQx + uᵀRu + 2xᵀNu`` is bounded below only if ``[[Q, N], [Nᵀ, R]] ⪰ 0``."""
     if N is None or is_traced(Q, R, N):
         return
@@ -130,15 +138,15 @@ def _pbh_ratio(M, lam, W, side):
     return s[-1] / max(1.0, s[0])
 
 
-def needs_stabilising(lam, discrete, tol=1e-12):
+def needs_stabilising(lam: complex, discrete: bool, tol: float = 1e-12) -> bool:
     return abs(lam) >= 1 - tol if discrete else lam.real >= -tol
 
 
-def on_boundary(lam, discrete, tol):
+def on_boundary(lam: complex, discrete: bool, tol: float) -> bool:
     return abs(abs(lam) - 1) <= tol if discrete else abs(lam.real) <= tol * max(1.0, abs(lam))
 
 
-def weakest_mode(A, W, modes, side):
+def weakest_mode(A: np.ndarray, W: np.ndarray, modes: Iterable[complex], side: str) -> tuple[complex, float] | None:
     """The mode among ``modes`` that ``W`` reaches least (PBH test), with its relative margin."""
     best = None
     for lam in modes:
@@ -148,7 +156,7 @@ def weakest_mode(A, W, modes, side):
     return best
 
 
-def as_statespace(obj, fn: str):
+def as_statespace(obj: Any, fn: str) -> control.StateSpace | None:
     """The python-control ``StateSpace`` ``obj`` is, or None for anything else (matrices).
 
     Only objects from the ``control`` package are looked at, so python-control
@@ -168,7 +176,7 @@ def as_statespace(obj, fn: str):
     return None
 
 
-def is_discrete(sys) -> bool:
+def is_discrete(sys: control.StateSpace) -> bool:
     """python-control's strict test: ``dt`` is a positive period or True (unspecified period)."""
     dt = sys.dt
     return dt is not None and dt is not False and dt != 0

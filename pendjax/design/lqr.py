@@ -276,7 +276,8 @@ def lqr(A, B, Q=None, R=None, N=None) -> LQRResult:
     A, B, Q, R, N, sys_discrete = _from_system("lqr", A, B, Q, R, N)
     if sys_discrete:
         return dlqr(A, B, Q, R, N)
-    return _solve("lqr", *_checked(A, B, Q, R, N), discrete=False, words=_LQR_WORDS)
+    A, B, Q, R, N = _checked(A, B, Q, R, N)
+    return _solve("lqr", A, B, Q, R, N, discrete=False, words=_LQR_WORDS)
 
 
 def dlqr(A, B, Q=None, R=None, N=None) -> LQRResult:
@@ -291,7 +292,8 @@ def dlqr(A, B, Q=None, R=None, N=None) -> LQRResult:
     if sys_discrete is False:
         raise ValueError("dlqr: sys must be a discrete-time system (sys.dt is 0, continuous time): use lqr, "
                          "or discretise it (control.c2d / pendjax.c2d)")
-    return _solve("dlqr", *_checked(A, B, Q, R, N), discrete=True, words=_LQR_WORDS)
+    A, B, Q, R, N = _checked(A, B, Q, R, N)
+    return _solve("dlqr", A, B, Q, R, N, discrete=True, words=_LQR_WORDS)
 
 
 def _solve_numpy(A, B, Q, R, N, discrete):

@@ -49,9 +49,9 @@ class PoleParametrization:
     """
 
     n_real: int = static_field()
-    n_pairs: int = static_field(0)
-    margin: float = static_field(0.0)
-    kind: str = static_field("independent")
+    n_pairs: int = static_field(default=0)
+    margin: float = static_field(default=0.0)
+    kind: str = static_field(default="independent")
 
     def __post_init__(self):
         if self.kind not in _KINDS:

@@ -72,10 +72,13 @@ fresh process).
 
 from __future__ import annotations
 
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 from jax.scipy.linalg import lu_factor, lu_solve
+from jax.typing import ArrayLike
 
 __all__ = [
     "care", "care_gain", "dare", "dare_gain", "lyapunov", "stein", "care_residual", "dare_residual", "care_newton",
@@ -259,7 +262,7 @@ def _dtype_of(*arrays):
     return dt if jnp.issubdtype(dt, jnp.inexact) else jnp.result_type(float)
 
 
-def lyapunov(F, E):
+def lyapunov(F: ArrayLike, E: ArrayLike) -> jax.Array:
     """Solve ``Fᵀ X + X F + E = 0`` for X, with F stable (all eigenvalues in the open left half-plane).
 
     Matrix-sign-function iteration: O(n³) time and O(n²) memory, on any
@@ -289,7 +292,7 @@ def lyapunov(F, E):
     )
 
 
-def stein(F, E):
+def stein(F: ArrayLike, E: ArrayLike) -> jax.Array:
     """Solve ``X = Fᵀ X F + E`` for X, with F Schur-stable (spectral radius < 1).
 
     Squared Smith (doubling) iteration: O(n³ log) time, O(n²) memory, any
@@ -564,7 +567,7 @@ def _remove_cross_weight(A, B, Q, R, N, ops=JAX):
     return A - B @ RiNt, Q - _sym(N @ RiNt)
 
 
-def _prepare(A, B, Q, R, N, ops=JAX):
+def _prepare(A, B, Q, R, N, ops=JAX) -> tuple[Any, Any, Any, Any, Any]:  # arrays of ops.xp: JAX's or numpy's
     dt = _dtype_of(A, B, Q, R, *(() if N is None else (N,)))
     A, B, Q, R = (ops.xp.asarray(M, dt) for M in (A, B, Q, R))
     Q, R = _sym(Q), _sym(R)
@@ -574,7 +577,8 @@ def _prepare(A, B, Q, R, N, ops=JAX):
     return A, B, Q, R, N
 
 
-def care_gain(A, B, Q, R, N=None):
+def care_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike,
+              N: ArrayLike | None = None) -> tuple[jax.Array, jax.Array]:
     """``(P, K)``: the stabilising CARE solution of :func:`care` and the LQR gain ``K = R⁻¹(BᵀP + Nᵀ)``.
 
     K is computed from the Riccati pencil's deflating subspace rather than
@@ -586,7 +590,8 @@ def care_gain(A, B, Q, R, N=None):
     return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
 
 
-def gain_numpy(A, B, Q, R, N=None, *, discrete: bool):
+def gain_numpy(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray | None = None, *,
+               discrete: bool) -> tuple[np.ndarray, np.ndarray]:
     """``(P, K)`` of :func:`care_gain` (or :func:`dare_gain` when ``discrete``), computed eagerly in numpy.
 
     The same algorithm step for step (:class:`_Ops`), for concrete numpy
@@ -604,7 +609,7 @@ def gain_numpy(A, B, Q, R, N=None, *, discrete: bool):
         return P, (K if N is None else K + NUMPY.solve(R, N.T))
 
 
-def care(A, B, Q, R, N=None):
+def care(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None = None) -> jax.Array:
     """Stabilising solution P of the continuous algebraic Riccati equation; no checks.
 
     ``AᵀP + PA - (PB + N) R⁻¹ (BᵀP + Nᵀ) + Q = 0``, the equation of
@@ -634,7 +639,8 @@ def care(A, B, Q, R, N=None):
     return care_gain(A, B, Q, R, N)[0]
 
 
-def care_residual(A, B, Q, R, P, N=None):
+def care_residual(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike,
+                  N: ArrayLike | None = None) -> jax.Array:
     """Backward error of a CARE solution, ``‖Res‖ / (‖Q‖ + 2‖A‖‖P‖ + (‖P‖‖B‖ + ‖N‖)²‖R⁻¹‖)``.
 
     ``Res = AᵀP + PA - (PB + N)R⁻¹(BᵀP + Nᵀ) + Q`` (Frobenius norms, ``N = 0``
@@ -661,7 +667,8 @@ def _care_residual(A, B, Q, R, P, N, ops):
     return (xp.linalg.norm(res) / xp.maximum(scale, jnp.finfo(dt).tiny)).astype(dt)
 
 
-def care_newton(A, B, Q, R, K0, iterations: int = 30):
+def care_newton(A: jax.Array | np.ndarray, B: jax.Array | np.ndarray, Q: jax.Array | np.ndarray,
+                R: jax.Array | np.ndarray, K0: ArrayLike, iterations: int = 30) -> jax.Array:
     """Newton–Kleinman iteration from a stabilising gain ``K0`` (differentiable by autodiff through the steps).
 
     Slower than :func:`care` and needs a stabilising start, but every step is
@@ -710,7 +717,8 @@ def _dare_jvp(primals, tangents):
     return (P, K), (dP, dK)
 
 
-def dare_gain(A, B, Q, R, N=None):
+def dare_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike,
+              N: ArrayLike | None = None) -> tuple[jax.Array, jax.Array]:
     """``(P, K)``: the stabilising DARE solution of :func:`dare` and the gain ``(R + BᵀPB)⁻¹(BᵀPA + Nᵀ)``.
 
     K is computed from the Riccati pencil's deflating subspace, as in
@@ -722,7 +730,7 @@ def dare_gain(A, B, Q, R, N=None):
     return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
 
 
-def dare(A, B, Q, R, N=None):
+def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None = None) -> jax.Array:
     """Stabilising solution P of the discrete algebraic Riccati equation; no checks.
 
     ``P = AᵀPA - (AᵀPB + N)(R + BᵀPB)⁻¹(BᵀPA + Nᵀ) + Q``, as
@@ -732,7 +740,8 @@ def dare(A, B, Q, R, N=None):
     return dare_gain(A, B, Q, R, N)[0]
 
 
-def dare_residual(A, B, Q, R, P, N=None):
+def dare_residual(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike,
+                  N: ArrayLike | None = None) -> jax.Array:
     """Backward error of a DARE solution, as :func:`care_residual`.
 
     ``Res = AᵀPA - P - (AᵀPB + N)S⁻¹(BᵀPA + Nᵀ) + Q`` with ``S = R + BᵀPB``,

@@ -23,11 +23,13 @@ from __future__ import annotations
 import dataclasses
 import warnings
 import weakref
-from collections.abc import Sequence
-from typing import Any, ClassVar, NamedTuple, dataclass_transform
+from collections.abc import Callable, Sequence
+from typing import Any, ClassVar, NamedTuple, Self, TypeVar, cast, dataclass_transform, overload
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import numpy.typing as npt
 
 from .._pytree import check_fields, is_dynamic, param, pytree_dataclass, static_field
 
@@ -43,8 +45,15 @@ class NotAPytreeWarning(UserWarning):
     """A plant is not a JAX pytree of its parameters: they cannot be sampled, differentiated or batched."""
 
 
+_C = TypeVar("_C", bound=type)
+
+
+@overload
+def plant_dataclass(cls: _C, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> _C: ...
+@overload
+def plant_dataclass(cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> Callable[[_C], _C]: ...
 @dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field, param))
-def plant_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str] = ()):
+def plant_dataclass(cls: type | None = None, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> Any:
     """Make a plain plant class a frozen dataclass registered as a JAX pytree, in one line.
 
     Its annotated fields become dataclass fields: numbers (``float``,
@@ -107,7 +116,7 @@ def plant_dataclass(cls=None, *, static: Sequence[str] = (), data: Sequence[str]
             return dataclasses.replace(self, **changes)
 
         replace.__qualname__ = f"{cls.__qualname__}.replace"
-        cls.replace = replace
+        cls.replace = replace  # type: ignore[attr-defined]  # added to the user's class here
     return cls
 
 
@@ -179,6 +188,7 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
     for attr, v in (("state_dim", n), ("input_dim", m)):
         if not (isinstance(v, int) and not isinstance(v, bool) and v >= 1):
             raise ValueError(f"{name} ({kind}) must have a positive integer {attr}, got {v!r}")
+    n, m = cast(int, n), cast(int, m)  # checked just above
     angles = tuple(int(i) for i in getattr(plant, "angle_indices", ()) or ())
     rates = getattr(plant, "rate_indices", None)
     rates = tuple(int(i) + n // 2 for i in angles) if rates is None else tuple(int(i) for i in rates)
@@ -189,7 +199,8 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
     return PlantInfo(n, m, angles, rates, bool(getattr(type(plant), "elementwise", False)), kind)
 
 
-def mechanical_linearization(D, K, C, e):
+def mechanical_linearization(D: npt.ArrayLike, K: npt.ArrayLike, C: npt.ArrayLike,
+                             e: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of ``D q̈ = K q + C q̇ + e u`` with ``x = (q, q̇)``: ``A = [[0, I], [D⁻¹K, D⁻¹C]]``, ``B = [0; D⁻¹e]``.
 
     The linearisation of a mechanical system at an equilibrium, from its mass
@@ -254,7 +265,7 @@ class Plant:
         """The rates of :attr:`angle_indices` (positions then velocities: ``i + n/2``)."""
         return tuple(i + self.state_dim // 2 for i in self.angle_indices)
 
-    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: jax.Array = 0.0) -> jax.Array:
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """State derivative ``ẋ = f(x, u, d)``.
 
         Parameters
@@ -289,7 +300,7 @@ class Plant:
         """The named equilibria at zero input: ``{"upright": ..., "hanging": ...}``."""
         return {"upright": self.upright(), "hanging": self.hanging()}
 
-    def check(self):
+    def check(self) -> Self:
         """Validate the parameters; return ``self`` so it chains.
 
         Raises
@@ -301,6 +312,6 @@ class Plant:
         check_fields(self)
         return self
 
-    def replace(self, **changes):
+    def replace(self, **changes: Any) -> Self:
         """A copy with some fields changed (``dataclasses.replace``)."""
-        return dataclasses.replace(self, **changes)
+        return dataclasses.replace(self, **changes)  # type: ignore[type-var]  # every concrete plant is a dataclass

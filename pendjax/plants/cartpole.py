@@ -6,6 +6,8 @@ from typing import ClassVar
 
 import jax
 import jax.numpy as jnp
+import numpy as np
+import numpy.typing as npt
 
 from .._pytree import param, pytree_dataclass
 from ..fastmath import sincos
@@ -42,12 +44,12 @@ class CartPole(Plant):
     M: float = param(unit="kg", constraint="positive", doc="cart mass")
     m: float = param(unit="kg", constraint="positive", doc="pendulum mass")
     l: float = param(unit="m", constraint="positive", doc="pivot to pendulum centre of mass")
-    J: float = param(0.0, unit="kg m^2", constraint="nonnegative", doc="pendulum inertia about its centre of mass")
-    f_c: float = param(0.0, unit="N s/m", constraint="nonnegative", doc="cart viscous friction")
-    f_p: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="pivot viscous friction")
-    g: float = param(9.81, unit="m/s^2", constraint="positive", doc="gravity")
-    force_per_input: float = param(1.0, unit="N per unit input", constraint="nonzero", doc="motor gain p1")
-    force_per_velocity: float = param(0.0, unit="N s/m", constraint="nonpositive", doc="motor back-EMF term p2")
+    J: float = param(default=0.0, unit="kg m^2", constraint="nonnegative", doc="pendulum inertia about its centre of mass")
+    f_c: float = param(default=0.0, unit="N s/m", constraint="nonnegative", doc="cart viscous friction")
+    f_p: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="pivot viscous friction")
+    g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
+    force_per_input: float = param(default=1.0, unit="N per unit input", constraint="nonzero", doc="motor gain p1")
+    force_per_velocity: float = param(default=0.0, unit="N s/m", constraint="nonpositive", doc="motor back-EMF term p2")
 
     state_names: ClassVar[tuple[str, ...]] = ("x", "theta", "x_dot", "theta_dot")
     input_dim: ClassVar[int] = 1
@@ -64,20 +66,20 @@ class CartPole(Plant):
         return "F [N]" if force else "u (motor command)"
 
     @property
-    def total_mass(self):
+    def total_mass(self) -> float | jax.Array:
         """``M + m`` in kg."""
         return self.M + self.m
 
     @property
-    def pivot_inertia(self):
+    def pivot_inertia(self) -> float | jax.Array:
         """``J_p = J + m l²`` in kg m², the pendulum inertia about the pivot."""
         return self.J + self.m * self.l**2
 
-    def cart_force(self, x: jax.Array, u: jax.Array, disturbance=0.0) -> jax.Array:
+    def cart_force(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """Force on the cart in N: ``p1 u + p2 ẋ + d``."""
         return self.force_per_input * _scalar_input(u) + self.force_per_velocity * x[X_DOT] + disturbance
 
-    def dynamics(self, x, u, disturbance=0.0):
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ`` for state ``x`` (4,), input ``u`` (1,) or (), cart force disturbance ``d`` (N)."""
         theta, x_dot, theta_dot = x[THETA], x[X_DOT], x[THETA_DOT]
         s, c = sincos(theta)
@@ -91,7 +93,7 @@ class CartPole(Plant):
         theta_ddot = (m_tot * r_pend - ml * c * r_cart) / det
         return jnp.stack([x_dot, theta_dot, x_ddot, theta_ddot])
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
 
         ``D q̈ = K q + C q̇ + e u`` with ``D = [[M + m, m l], [m l, J_p]]``,
@@ -105,7 +107,7 @@ class CartPole(Plant):
         return mechanical_linearization([[M + m, ml], [ml, J + m * l * l]], [[0.0, 0.0], [0.0, ml * g]],
                                         [[p2 - f_c, 0.0], [0.0, -f_p]], [p1, 0.0])
 
-    def energy(self, x):
+    def energy(self, x: jax.Array) -> jax.Array:
         """Total mechanical energy in J, zero at rest upright.
 
         ``½(M+m)ẋ² + m l cos θ ẋ θ̇ + ½ J_p θ̇² + m g l (cos θ - 1)``. Without
@@ -121,7 +123,7 @@ class CartPole(Plant):
         )
         return kinetic + ml * self.g * (sincos(theta)[1] - 1.0)
 
-    def pendulum_energy(self, x):
+    def pendulum_energy(self, x: jax.Array) -> jax.Array:
         """Energy of the pendulum alone, ``½ J_p θ̇² + m g l (cos θ - 1)`` in J.
 
         This is the quantity the 003 swing-up laws regulate to ``E0 = 0``; it is
@@ -130,7 +132,7 @@ class CartPole(Plant):
         theta, theta_dot = x[THETA], x[THETA_DOT]
         return 0.5 * self.pivot_inertia * theta_dot**2 + self.m * self.g * self.l * (sincos(theta)[1] - 1.0)
 
-    def sketch(self, x) -> dict:
+    def sketch(self, x: npt.ArrayLike) -> dict:
         """Geometry for drawing state ``x`` (one state, numpy): see :func:`pendjax.animation.animate`.
 
         The rod is drawn from the pivot to twice the centre-of-mass distance

@@ -4,8 +4,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from .._pytree import param, pytree_dataclass, static_field
 from ..fastmath import sincos
@@ -58,11 +60,11 @@ class DoublePendulumCart(Plant):
     m2: float = param(unit="kg", constraint="positive", doc="mass of link 2")
     l1: float = param(unit="m", constraint="positive", doc="length of link 1 (pivot to joint)")
     l2: float = param(unit="m", constraint="positive", doc="length of link 2")
-    f_c: float = param(0.0, unit="N s/m", constraint="nonnegative", doc="cart viscous friction")
-    f1: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="pivot friction (link 1 to cart)")
-    f2: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="joint friction (link 2 to link 1)")
-    g: float = param(9.81, unit="m/s^2", constraint="positive", doc="gravity")
-    links: str = static_field("rods")
+    f_c: float = param(default=0.0, unit="N s/m", constraint="nonnegative", doc="cart viscous friction")
+    f1: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="pivot friction (link 1 to cart)")
+    f2: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="joint friction (link 2 to link 1)")
+    g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
+    links: str = static_field(default="rods")
 
     state_names: ClassVar[tuple[str, ...]] = ("x", "theta1", "theta2", "x_dot", "theta1_dot", "theta2_dot")
     input_dim: ClassVar[int] = 1
@@ -77,27 +79,27 @@ class DoublePendulumCart(Plant):
 
     # Link geometry, derived from the masses and lengths.
     @property
-    def c1(self):
+    def c1(self) -> float | jax.Array:
         """Joint-to-centre-of-mass distance of link 1, m."""
         return self.l1 / 2 if self.links == "rods" else self.l1
 
     @property
-    def c2(self):
+    def c2(self) -> float | jax.Array:
         """Joint-to-centre-of-mass distance of link 2, m."""
         return self.l2 / 2 if self.links == "rods" else self.l2
 
     @property
-    def J1(self):
+    def J1(self) -> float | jax.Array:
         """Inertia of link 1 about its centre of mass, kg m²."""
         return self.m1 * self.l1**2 / 12 if self.links == "rods" else 0.0 * self.m1
 
     @property
-    def J2(self):
+    def J2(self) -> float | jax.Array:
         """Inertia of link 2 about its centre of mass, kg m²."""
         return self.m2 * self.l2**2 / 12 if self.links == "rods" else 0.0 * self.m2
 
     @property
-    def total_mass(self):
+    def total_mass(self) -> float | jax.Array:
         """``M + m1 + m2`` in kg."""
         return self.M + self.m1 + self.m2
 
@@ -109,7 +111,7 @@ class DoublePendulumCart(Plant):
         b12 = self.m2 * self.l1 * self.c2
         return a1, a2, b1, b2, b12
 
-    def mass_matrix(self, x):
+    def mass_matrix(self, x: jax.Array) -> jax.Array:
         """``D(q)``, shape (3, 3) (or (3, 3, B) for component states)."""
         s1, c1 = sincos(x[THETA1])
         s2, c2 = sincos(x[THETA2])
@@ -120,7 +122,7 @@ class DoublePendulumCart(Plant):
                           jnp.stack([a1 * c1, b1 * one, b12 * c12]),
                           jnp.stack([a2 * c2, b12 * c12, b2 * one])])
 
-    def dynamics(self, x, u, disturbance=0.0):
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ`` for state ``x`` (6,), input ``u`` (1,) or () (cart force, N), cart force disturbance ``d`` (N)."""
         th1_dot, th2_dot, x_dot = x[THETA1_DOT], x[THETA2_DOT], x[X_DOT]
         s1, c1 = sincos(x[THETA1])
@@ -141,7 +143,7 @@ class DoublePendulumCart(Plant):
         th2_ddot = (A13 * r0 + A23 * r1 + A33 * r2) / det
         return jnp.stack([x_dot, th1_dot, th2_dot, x_ddot, th1_ddot, th2_ddot])
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
 
         ``D₀ q̈ = K q + C q̇ + e u`` with ``D₀`` the mass matrix at upright,
@@ -153,7 +155,7 @@ class DoublePendulumCart(Plant):
         C = [[-f_c, 0.0, 0.0], [0.0, -(f1 + f2), f2], [0.0, f2, -f2]]
         return mechanical_linearization(D, np.diag([0.0, a1 * g, a2 * g]), C, [1.0, 0.0, 0.0])
 
-    def energy(self, x):
+    def energy(self, x: jax.Array) -> jax.Array:
         """Total mechanical energy in J, zero at rest upright: ``½ q̇ᵀ D(q) q̇ + a1 g (cos θ1 - 1) + a2 g (cos θ2 - 1)``."""
         s1, c1 = sincos(x[THETA1])
         s2, c2 = sincos(x[THETA2])
@@ -163,7 +165,7 @@ class DoublePendulumCart(Plant):
                    + a1 * c1 * xd * w1 + a2 * c2 * xd * w2 + b12 * (c1 * c2 + s1 * s2) * w1 * w2)
         return kinetic + a1 * self.g * (c1 - 1.0) + a2 * self.g * (c2 - 1.0)
 
-    def sketch(self, x) -> dict:
+    def sketch(self, x: npt.ArrayLike) -> dict:
         """Geometry for drawing state ``x``: cart, joint and tip (to scale)."""
         import numpy as np
 

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
+import numpy as np
+import numpy.typing as npt
 
 from .._pytree import param, pytree_dataclass
 from ..fastmath import sincos
@@ -72,9 +75,9 @@ class FurutaPendulum(Plant):
     Lr: float = param(unit="m", constraint="positive", doc="arm length, motor shaft to pendulum pivot")
     mp: float = param(unit="kg", constraint="positive", doc="pendulum mass")
     Lp: float = param(unit="m", constraint="positive", doc="pendulum length (uniform rod)")
-    Dr: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="arm viscous damping")
-    Dp: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="pendulum joint viscous damping")
-    g: float = param(9.81, unit="m/s^2", constraint="positive", doc="gravity")
+    Dr: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="arm viscous damping")
+    Dp: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="pendulum joint viscous damping")
+    g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
 
     state_names: ClassVar[tuple[str, ...]] = ("theta", "alpha", "theta_dot", "alpha_dot")
     input_dim: ClassVar[int] = 1
@@ -85,25 +88,25 @@ class FurutaPendulum(Plant):
 
     # Derived geometry, from the fields.
     @property
-    def arm_inertia(self):
+    def arm_inertia(self) -> float | jax.Array:
         """``Jr = mr Lr²/3`` in kg m², the arm's inertia about the motor shaft."""
         return self.mr * self.Lr**2 / 3.0
 
     @property
-    def pendulum_com(self):
+    def pendulum_com(self) -> float | jax.Array:
         """``lp = Lp/2`` in m, the pendulum's pivot-to-centre-of-mass distance."""
         return self.Lp / 2.0
 
     @property
-    def pendulum_inertia(self):
+    def pendulum_inertia(self) -> float | jax.Array:
         """``Jp = mp Lp²/3`` in kg m², the pendulum's inertia about its pivot (``mp Lp²/12 + mp lp²``)."""
         return self.mp * self.Lp**2 / 3.0
 
-    def motor_torque(self, x, u):
+    def motor_torque(self, x: jax.Array, u: jax.Array) -> jax.Array:
         """Motor torque on the arm in N m: ``kt (V - km θ̇) / Rm``."""
         return self.kt * (_scalar_input(u) - self.km * x[ARM_DOT]) / self.Rm
 
-    def dynamics(self, x, u, disturbance=0.0):
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ`` for state ``x`` (4,), input ``u`` (1,) or () (motor voltage, V), pendulum torque ``d`` (N m).
 
         Returns
@@ -125,7 +128,7 @@ class FurutaPendulum(Plant):
         al_ddot = (d11 * r2 - d12 * r1) / det
         return jnp.stack([th_dot, al_dot, th_ddot, al_ddot])
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
 
         ``D q̈ = K q + C q̇ + e V`` with ``D = [[Jr + mp Lr², mp Lr lp], [mp Lr lp, Jp]]``,
@@ -139,7 +142,7 @@ class FurutaPendulum(Plant):
         return mechanical_linearization([[Jr + mp * Lr**2, mLl], [mLl, Jp]], [[0.0, 0.0], [0.0, mp * g * lp]],
                                         [[-Dr - kt * km / Rm, 0.0], [0.0, -Dp]], [kt / Rm, 0.0])
 
-    def energy(self, x):
+    def energy(self, x: jax.Array) -> jax.Array:
         """Total mechanical energy in J, zero at rest upright.
 
         ``½ (Jr + mp Lr² + Jp sin² α) θ̇² + mp Lr lp cos α θ̇ α̇ + ½ Jp α̇² + mp g lp (cos α - 1)``;
@@ -153,7 +156,7 @@ class FurutaPendulum(Plant):
                    + self.mp * self.Lr * lp * c * th_dot * al_dot + 0.5 * Jp * al_dot**2)
         return kinetic + self.mp * self.g * lp * (c - 1.0)
 
-    def sketch(self, x) -> dict:
+    def sketch(self, x: npt.ArrayLike) -> dict:
         """Geometry for drawing state ``x`` (one state, numpy): see :func:`pendjax.animation.animate`.
 
         The arm is drawn unrolled: its tip's arc length ``Lr θ`` is the

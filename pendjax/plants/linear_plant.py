@@ -2,15 +2,21 @@
 
 from __future__ import annotations
 
-from typing import Any
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any, NoReturn, Self
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.typing import ArrayLike
 
 from .._pytree import is_traced, pytree_dataclass, static_field
 from ..fastmath import matvec
 from .base import Plant
+
+if TYPE_CHECKING:
+    import control
 
 __all__ = ["LinearPlant"]
 
@@ -65,11 +71,12 @@ class LinearPlant(Plant):
     C: Any | None = None
     D: Any | None = None
     E: Any | None = None
-    state_names: tuple | None = static_field(None)
-    input_names: tuple | None = static_field(None)
-    output_names: tuple | None = static_field(None)
-    angle_indices: tuple = static_field(())
-    rate_indices: tuple | None = static_field(None)
+    # Per instance here, per class on the built-in plants (the protocol reads either).
+    state_names: tuple | None = static_field(default=None)  # type: ignore[misc,assignment]
+    input_names: tuple | None = static_field(default=None)
+    output_names: tuple | None = static_field(default=None)
+    angle_indices: tuple = static_field(default=())  # type: ignore[misc]
+    rate_indices: tuple | None = static_field(default=None)  # type: ignore[misc,assignment]
 
     def __post_init__(self):
         # JAX rebuilds the object from arbitrary leaves (tracers, vmap axis specs, None), so only a
@@ -94,7 +101,9 @@ class LinearPlant(Plant):
         object.__setattr__(self, "rate_indices", None if rates is None else tuple(int(i) for i in rates))
 
     @classmethod
-    def from_statespace(cls, sys, *, angle_indices=(), rate_indices=None, disturbance_matrix=None) -> LinearPlant:
+    def from_statespace(cls, sys: control.StateSpace, *, angle_indices: Sequence[int] = (),
+                        rate_indices: Sequence[int] | None = None,
+                        disturbance_matrix: npt.ArrayLike | None = None) -> LinearPlant:
         """The plant of a continuous-time ``control.StateSpace``, its labels as names.
 
         Parameters
@@ -135,7 +144,7 @@ class LinearPlant(Plant):
         return int(np.shape(self.A)[-1])
 
     @property
-    def input_dim(self) -> int:
+    def input_dim(self) -> int:  # type: ignore[override]  # the plants' class attribute, derived from B here
         """Number of inputs ``m``."""
         return int(np.shape(self.B)[-1])
 
@@ -149,7 +158,7 @@ class LinearPlant(Plant):
         """The first input's name, for figures."""
         return self.input_names[0] if self.input_names else "u"
 
-    def dynamics(self, x, u, disturbance=0.0):
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ = A x + B u + E d`` for ``x`` (n,), ``u`` (m,) (or () for one input) and ``d``.
 
         With the default ``E`` the disturbance adds to the input, ``B (u + d)``:
@@ -163,11 +172,11 @@ class LinearPlant(Plant):
         q = int(np.shape(self.E)[-1])
         return matvec(self.A, x) + matvec(self.B, u) + matvec(self.E, jnp.broadcast_to(d, (q,)))
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` as numpy arrays (concrete values only): the plant is its own linearisation, at every point."""
         return np.asarray(self.A, dtype=float), np.asarray(self.B, dtype=float)
 
-    def outputs(self, x, u=None):
+    def outputs(self, x: ArrayLike, u: ArrayLike | None = None) -> jax.Array:
         """``y = C x + D u`` for states ``x`` (..., n) and inputs ``u`` (..., m) with the same leading axes.
 
         ``u`` may be left out when ``D`` is zero. For a :class:`~pendjax.Trajectory`,
@@ -183,11 +192,11 @@ class LinearPlant(Plant):
             y = y + jnp.einsum("pm,...m->...p", jnp.asarray(self.D), jnp.asarray(u))
         return y
 
-    def upright(self):
+    def upright(self) -> jax.Array:
         """The operating point the model describes: the origin."""
         return jnp.zeros(self.state_dim)
 
-    def hanging(self):
+    def hanging(self) -> NoReturn:
         """Not defined: a linear model knows only the operating point it was linearised about."""
         raise ValueError("LinearPlant has no hanging equilibrium: it is a model about one operating point "
                          "(the origin); linearise the nonlinear plant about its hanging state for that")
@@ -196,11 +205,11 @@ class LinearPlant(Plant):
         """``{"origin": 0}``: the operating point (every state with ``A x = 0`` is one too)."""
         return {"origin": self.upright()}
 
-    def energy(self, x):
+    def energy(self, x: jax.Array) -> NoReturn:
         """Not defined for a general linear model."""
         raise NotImplementedError("LinearPlant has no energy: a general linear model has no mechanical meaning")
 
-    def check(self):
+    def check(self) -> Self:
         """Validate shapes, values and indices at the Python boundary; return ``self``.
 
         Raises

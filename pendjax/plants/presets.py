@@ -12,7 +12,9 @@ import dataclasses
 from collections.abc import Callable
 
 import numpy as np
+import numpy.typing as npt
 
+from .base import Plant
 from .cartpole import CartPole
 from .double_pendulum import DoublePendulumCart
 from .furuta import FurutaPendulum
@@ -64,24 +66,24 @@ class DocumentFrame:
         T[np.arange(n), self.order] = self.signs
         return T
 
-    def state_to_doc(self, x):
+    def state_to_doc(self, x: npt.ArrayLike) -> np.ndarray:
         """``x_doc = T x`` for x of shape (..., n)."""
         return np.asarray(x) @ self.T.T
 
-    def state_from_doc(self, x_doc):
+    def state_from_doc(self, x_doc: npt.ArrayLike) -> np.ndarray:
         """``x = T⁻¹ x_doc`` (T is orthogonal, so ``T⁻¹ = Tᵀ``)."""
         return np.asarray(x_doc) @ self.T
 
-    def system_to_doc(self, A, B):
+    def system_to_doc(self, A: npt.ArrayLike, B: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
         """``(T A Tᵀ, T B)``: our linear model in the document's coordinates."""
         T = self.T
         return T @ np.asarray(A) @ T.T, T @ np.asarray(B)
 
-    def gain_to_doc(self, K):
+    def gain_to_doc(self, K: npt.ArrayLike) -> np.ndarray:
         """``K Tᵀ``: a gain for ``u = -K x`` written for ``u = -K_doc x_doc``."""
         return np.asarray(K) @ self.T.T
 
-    def gain_from_doc(self, K_doc):
+    def gain_from_doc(self, K_doc: npt.ArrayLike) -> np.ndarray:
         """``K_doc T``: the document's gain in our coordinates."""
         return np.asarray(K_doc) @ self.T
 
@@ -201,7 +203,7 @@ def qube_servo2() -> FurutaPendulum:
                           Dr=0.0005, Dp=0.0005, g=9.81).check()
 
 
-PRESETS: dict[str, Callable[[], object]] = {
+PRESETS: dict[str, Callable[[], Plant]] = {
     "000": cartpole_000,
     "002": cartpole_002,
     "003": cartpole_003,
@@ -211,7 +213,7 @@ PRESETS: dict[str, Callable[[], object]] = {
 }
 
 
-def preset(name: str):
+def preset(name: str) -> Plant:
     """A plant preset by name: ``"000"`` ... ``"004"``, ``"double_pendulum"`` or ``"qube"``.
 
     The numbers are the source documents'; ``"qube"`` is the Quanser

@@ -4,7 +4,10 @@ from __future__ import annotations
 
 from typing import ClassVar
 
+import jax
 import jax.numpy as jnp
+import numpy as np
+import numpy.typing as npt
 
 from .. import fastmath
 from .._pytree import param, pytree_dataclass, static_field
@@ -49,11 +52,11 @@ class ReactionWheel(Plant):
     J_r: float = param(unit="kg m^2", constraint="positive", doc="wheel inertia about its axle")
     m: float = param(unit="kg", constraint="positive", doc="total mass")
     l: float = param(unit="m", constraint="positive", doc="pivot to centre of mass")
-    motor_gain: float = param(1.0, unit="N m per unit input", constraint="nonzero", doc="motor torque per unit command")
-    viscous: float = param(0.0, unit="N m s/rad", constraint="nonnegative", doc="bearing viscous friction")
-    coulomb: float = param(0.0, unit="N m", constraint="nonnegative", doc="bearing Coulomb friction")
-    g: float = param(9.81, unit="m/s^2", constraint="positive", doc="gravity")
-    coulomb_sharpness: float | None = static_field(None)
+    motor_gain: float = param(default=1.0, unit="N m per unit input", constraint="nonzero", doc="motor torque per unit command")
+    viscous: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="bearing viscous friction")
+    coulomb: float = param(default=0.0, unit="N m", constraint="nonnegative", doc="bearing Coulomb friction")
+    g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
+    coulomb_sharpness: float | None = static_field(default=None)
 
     state_names: ClassVar[tuple[str, ...]] = ("theta_p", "theta_r", "theta_p_dot", "theta_r_dot")
     input_dim: ClassVar[int] = 1
@@ -64,21 +67,21 @@ class ReactionWheel(Plant):
     input_label: ClassVar[str] = "u (motor command)"
 
     @property
-    def a(self):
+    def a(self) -> float | jax.Array:
         """``m g l / J_p`` in 1/s², the document's ``a = ω²``."""
         return self.m * self.g * self.l / self.J_p
 
     @property
-    def b_p(self):
+    def b_p(self) -> float | jax.Array:
         """``-k_m / J_p``: pendulum acceleration per unit input."""
         return -self.motor_gain / self.J_p
 
     @property
-    def b_r(self):
+    def b_r(self) -> float | jax.Array:
         """``k_m / J_r``: wheel acceleration per unit input."""
         return self.motor_gain / self.J_r
 
-    def bearing_torque(self, x, u):
+    def bearing_torque(self, x: jax.Array, u: jax.Array) -> jax.Array:
         """Net torque from the motor on the wheel, ``k_m u`` minus bearing friction."""
         omega = x[THETA_R_DOT] - x[THETA_P_DOT]
         if self.coulomb_sharpness is None:
@@ -88,7 +91,7 @@ class ReactionWheel(Plant):
             coulomb = fastmath.tanh(float(self.coulomb_sharpness) * omega)
         return self.motor_gain * _scalar_input(u) - self.viscous * omega - self.coulomb * coulomb
 
-    def dynamics(self, x, u, disturbance=0.0):
+    def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ`` for state ``x`` (4,), input ``u`` (1,) or (), pendulum torque disturbance ``d``."""
         tau = self.bearing_torque(x, u)
         gravity = self.m * self.g * self.l * sincos(x[THETA_P])[0]
@@ -96,7 +99,7 @@ class ReactionWheel(Plant):
         theta_r_ddot = tau / self.J_r
         return jnp.stack([x[THETA_P_DOT], x[THETA_R_DOT], theta_p_ddot, theta_r_ddot])
 
-    def linear_model(self):
+    def linear_model(self) -> tuple[np.ndarray, np.ndarray]:
         """``(A, B)`` at rest upright with zero input, in closed form (numpy; concrete scalar parameters).
 
         The bearing's viscous friction acts on the relative speed; the hard
@@ -118,7 +121,7 @@ class ReactionWheel(Plant):
         B[THETA_P_DOT, 0], B[THETA_R_DOT, 0] = -k / J_p, k / J_r
         return A, B
 
-    def energy(self, x):
+    def energy(self, x: jax.Array) -> jax.Array:
         """``½ J_p θ̇_p² + ½ J_r θ̇_r² + m g l (cos θ_p - 1)``, zero at rest upright."""
         return (
             0.5 * self.J_p * x[THETA_P_DOT] ** 2
@@ -126,11 +129,11 @@ class ReactionWheel(Plant):
             + self.m * self.g * self.l * (sincos(x[THETA_P])[1] - 1.0)
         )
 
-    def pendulum_energy(self, x):
+    def pendulum_energy(self, x: jax.Array) -> jax.Array:
         """``½ J_p θ̇_p² + m g l (cos θ_p - 1)``: the pendulum's share of :meth:`energy`."""
         return 0.5 * self.J_p * x[THETA_P_DOT] ** 2 + self.m * self.g * self.l * (sincos(x[THETA_P])[1] - 1.0)
 
-    def sketch(self, x) -> dict:
+    def sketch(self, x: npt.ArrayLike) -> dict:
         """Geometry for drawing state ``x``: 004 fixes only ``m l``, not ``l``, so the rod has unit length."""
         import numpy as np
 

@@ -11,11 +11,14 @@ static and never batched.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Collection, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
+from jax.tree_util import PyTreeDef
 
 from .. import fastmath
 from .._pytree import filter_jit, is_dynamic, tracing
@@ -43,7 +46,7 @@ _NAMES = ("plant", "controller", "x0", "disturbance")
 _SCALARS_SHARED = (True, False, False, True)
 
 
-def batch_parts(args, axes):
+def batch_parts(args: Sequence[Any], axes: Sequence[int | None]) -> list[tuple[list[Any], PyTreeDef, list[bool]]]:
     """Per argument: its leaves, tree structure, and which leaves carry the batch."""
     parts = []
     for tree, axis, scalars_shared in zip(args, axes, _SCALARS_SHARED):
@@ -54,14 +57,15 @@ def batch_parts(args, axes):
     return parts
 
 
-def batch_size(parts, axes) -> int:
+def batch_size(parts: Sequence[tuple[list[Any], PyTreeDef, list[bool]]], axes: Sequence[int | None]) -> int:
     """The common batch size ``B`` of the batched leaves; a clear error, naming the leaf, if they disagree."""
-    sizes, short = {}, []
+    sizes: dict[int, str] = {}
+    short: list = []
     for name, axis, (leaves, treedef, flags) in zip(_NAMES, axes, parts):
         for i, (leaf, f) in enumerate(zip(leaves, flags)):
             if f:
                 shape = np.shape(leaf)
-                if len(shape) <= axis:
+                if len(shape) <= axis:  # type: ignore[operator]  # a batched leaf (f) has an axis
                     short.append((name, axis, treedef, leaves, i, shape))
                 else:
                     sizes.setdefault(int(shape[axis]), _leaf_name(name, treedef, leaves, i))
@@ -107,7 +111,7 @@ def _opaque_hint(parts, axes) -> str:
     return ""
 
 
-def check_axes(axes, allowed=None):
+def check_axes(axes: Sequence[int | None], allowed: Collection[int | None] | None = None) -> tuple[int | None, ...]:
     """The four batch axes as ints or None; a clear error naming the one that is neither (``allowed``: a set of
     permitted values, e.g. ``{None, 0}``)."""
     out = []
@@ -125,7 +129,8 @@ def check_axes(axes, allowed=None):
     return tuple(out)
 
 
-def check_batch(plant, controller, x0, disturbance, axes):
+def check_batch(plant: Any, controller: Any, x0: jax.Array, disturbance: Any,
+                axes: Sequence[int | None]) -> tuple[list[tuple[list[Any], PyTreeDef, list[bool]]], int]:
     """Batch size and every member's values, before any rollout: ``(parts, B)`` (see :func:`batch_parts`).
 
     Every member of a batched plant, controller and disturbance has its
@@ -201,14 +206,14 @@ _batch_jit = filter_jit(
 
 
 def simulate_batch(
-    plant,
-    controller,
-    x0,
+    plant: Any,
+    controller: Any,
+    x0: npt.ArrayLike,
     *,
     plant_axis: int | None = None,
     controller_axis: int | None = None,
     x0_axis: int | None = 0,
-    disturbance=None,
+    disturbance: Callable[[Any], Any] | None = None,
     disturbance_axis: int | None = None,
     duration: float | None = None,
     n_steps: int | None = None,

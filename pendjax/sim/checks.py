@@ -32,10 +32,13 @@ import operator
 import os
 import warnings
 import weakref
+from collections.abc import Callable
+from typing import Any, TypeVar
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from .._pytree import (
     CONSTRAINTS,
@@ -48,17 +51,20 @@ from .._pytree import (
     real_array,
     tracing,
 )
-from ..controllers.base import as_controller
+from ..controllers.base import Controller, as_controller
 from ..controllers.hybrid import AngleSwitch, EnergySupervisor
 from ..controllers.reaction_wheel import UpDownSwitch
 from ..controllers.state_feedback import StateFeedback
-from ..plants.base import describe
+from ..plants.base import PlantInfo, describe
 from ..signals import Zero
 from .integrators import INTEGRATORS
 
 __all__ = ["resolve", "check_single", "check_save_every", "check_members", "member_violations", "positive_seconds",
            "positive_int", "as_state", "check_memory", "available_memory", "fastest_mode", "valid_flags",
            "StepSizeWarning", "TrajectoryTooLarge", "STABILITY_LIMIT"]
+
+
+_T = TypeVar("_T")
 
 
 class StepSizeWarning(RuntimeWarning):
@@ -93,7 +99,7 @@ def _real_scalar(value, name: str, what: str) -> float:
     raise ValueError(f"{name} must be {what}, got {type(value).__name__} {value!r}")
 
 
-def positive_seconds(value, name: str) -> float:
+def positive_seconds(value: Any, name: str) -> float:
     """``value`` as a float if it is a positive, finite real number (numpy and 0-d JAX scalars included);
     else a ValueError naming ``name``."""
     v = _real_scalar(value, name, "a positive number of seconds")
@@ -102,7 +108,7 @@ def positive_seconds(value, name: str) -> float:
     return v
 
 
-def positive_int(value, name: str) -> int:
+def positive_int(value: Any, name: str) -> int:
     """``value`` as an int if it is a positive integer (numpy and 0-d JAX integers included); else a ValueError."""
     if type(value) is int and value >= 1:
         return value
@@ -124,7 +130,7 @@ def positive_int(value, name: str) -> int:
 MAX_STEPS = 2**40
 
 
-def steps_for(duration, dt: float) -> int:
+def steps_for(duration: Any, dt: float) -> int:
     """Steps of ``dt`` covering ``duration`` (rounded to the nearest); a clear error when that is none or absurd."""
     duration = positive_seconds(duration, "duration")
     ratio = duration / dt
@@ -138,7 +144,7 @@ def steps_for(duration, dt: float) -> int:
     return n
 
 
-def as_state(x0, name: str = "x0"):
+def as_state(x0: Any, name: str = "x0") -> np.ndarray | jax.Array:
     """``x0`` as an array (numpy for concrete values, as given when traced); a clear error for a non-numeric one.
 
     Lists, tuples, numpy and JAX arrays of integers or floats pass; bools,
@@ -166,11 +172,11 @@ def _floating_dtype(x0_dtype, x64: bool):
     return jnp.dtype(jnp.result_type(x0_dtype, float))
 
 
-def check_dtype(dtype, x0):
+def check_dtype(dtype: Any, x0: Any) -> np.dtype:
     """The rollout's floating dtype: ``dtype`` if given (checked), else ``x0``'s promoted to floating."""
     if dtype is None:
         x0_dtype = x0.dtype if hasattr(x0, "dtype") else jnp.asarray(x0).dtype
-        return _floating_dtype(np.dtype(x0_dtype), bool(jax.config.jax_enable_x64))
+        return _floating_dtype(np.dtype(x0_dtype), bool(jax.config.jax_enable_x64))  # type: ignore[attr-defined]  # options are dynamic attributes
     try:
         dt = jnp.dtype(dtype)
     except TypeError:
@@ -182,7 +188,7 @@ def check_dtype(dtype, x0):
     return dt
 
 
-def check_t0(t0):
+def check_t0(t0: _T) -> _T:
     """``t0`` as given if it is a real scalar (traced or not); a clear error otherwise."""
     if isinstance(t0, jax.core.Tracer):
         if np.shape(t0) != ():
@@ -197,7 +203,9 @@ def check_t0(t0):
 _ZERO = Zero()
 
 
-def resolve(controller, x0, duration, n_steps, dt, disturbance, dtype):
+def resolve(controller: Any, x0: Any, duration: float | None, n_steps: int | None, dt: float,
+            disturbance: Callable[[Any], Any] | None,
+            dtype: Any) -> tuple[Controller, int, float, Callable[[Any], Any], np.dtype]:
     """Normalise the horizon, disturbance and dtype of a call; returns ``(controller, n_steps, dt, disturbance, dtype)``."""
     controller = as_controller(controller)
     dt = positive_seconds(dt, "dt")
@@ -214,18 +222,18 @@ def resolve(controller, x0, duration, n_steps, dt, disturbance, dtype):
     return controller, n_steps, dt, disturbance, check_dtype(dtype, as_state(x0))
 
 
-def check_method(method):
+def check_method(method: Any) -> None:
     if not isinstance(method, str) or method not in INTEGRATORS:
         raise ValueError(f"method must be one of {sorted(INTEGRATORS)}, got {method!r}")
 
 
-def check_flag(value, name: str) -> bool:
+def check_flag(value: Any, name: str) -> bool:
     if not isinstance(value, (bool, np.bool_)):
         raise ValueError(f"{name} must be True or False, got {type(value).__name__} {value!r}")
     return bool(value)
 
 
-def check_save_every(save_every, n_steps):
+def check_save_every(save_every: Any, n_steps: int) -> int:
     """``save_every`` as an int if it is a positive integer dividing ``n_steps``; else a ValueError naming it."""
     try:
         value = positive_int(save_every, "save_every")
@@ -239,7 +247,8 @@ def check_save_every(save_every, n_steps):
 # ------------------------------------------------------------------ one closed loop
 
 
-def check_single(plant, controller, x0, dt, n_steps, method, disturbance, *, plant_check=True):
+def check_single(plant: Any, controller: Any, x0: np.ndarray | jax.Array, dt: float, n_steps: int, method: str,
+                 disturbance: Any, *, plant_check: bool = True) -> PlantInfo:
     """Validate one closed loop (or one member of a batch); returns the plant's :class:`~pendjax.plants.PlantInfo`.
 
     A plant and controller that passed together are remembered by identity
@@ -250,7 +259,7 @@ def check_single(plant, controller, x0, dt, n_steps, method, disturbance, *, pla
     integrator's stability limit for the loop's fastest linear mode.
     """
     check_method(method)
-    passed = _PASSED.get((id(plant), id(controller), plant_check))
+    passed: Any = _PASSED.get((id(plant), id(controller), plant_check))  # an entry of _PASSED or None: `hit` says which
     hit = passed is not None and passed[0]() is plant and passed[1]() is controller
     info, mode = (passed[2], passed[3]) if hit else (describe(plant), None)
     if np.shape(x0) != (info.state_dim,):
@@ -322,7 +331,7 @@ def _weak(obj):
 _SIGNALS: dict = {}
 
 
-def check_signal(disturbance, name: str = "disturbance"):
+def check_signal(disturbance: Any, name: str = "disturbance") -> None:
     """Validate a disturbance's constrained parameters (recursively: a :class:`~pendjax.Sum`'s parts too)."""
     entry = _SIGNALS.get(id(disturbance))
     if entry is not None and entry() is disturbance:
@@ -455,7 +464,7 @@ def _first_bad(arr, axis: int):
     return int(np.argmin(per_member)), int((~per_member).sum()), per_member.size
 
 
-def member_violations(tree, axis: int = 0):
+def member_violations(tree: Any, axis: int = 0) -> list[tuple[str, str, tuple[np.ndarray, np.ndarray] | None]]:
     """The constrained parameters of a batched pytree that some members violate, by vectorised numpy.
 
     Returns a list of ``(field, expected, bad)``: ``field`` as
@@ -465,7 +474,7 @@ def member_violations(tree, axis: int = 0):
     marking the members that violate it (a shared 0-d value marks all or
     none). Traced values are skipped.
     """
-    out = []
+    out: list[tuple[str, str, tuple[np.ndarray, np.ndarray] | None]] = []
     for node, f, value in constrained_fields(tree):
         if is_traced(value):
             continue
@@ -487,7 +496,7 @@ def member_violations(tree, axis: int = 0):
     return out
 
 
-def check_members(tree, axis, name: str):
+def check_members(tree: Any, axis: int | None, name: str) -> None:
     """A ValueError naming ``name`` and the first offending member if any member of a batched pytree
     violates a parameter constraint; every member is checked, as one numpy operation per field."""
     if axis is None:
@@ -504,7 +513,7 @@ def check_members(tree, axis, name: str):
                          f"{np.asarray(value).tolist()!r} ({int(bad.sum())} of {bad.size} members are out of range)")
 
 
-def check_batched_finite(tree, axis, name: str):
+def check_batched_finite(tree: Any, axis: int | None, name: str) -> None:
     """Every floating array leaf of a batched pytree (a batch of controllers: gains, weights) is finite in every
     member; a ValueError naming the leaf and the first member that is not. Vectorised; tracers are skipped."""
     if axis is None:
@@ -522,7 +531,7 @@ def check_batched_finite(tree, axis, name: str):
                              f"batch ({name}_axis={axis}) is not ({n_bad} of {n} members)")
 
 
-def check_batched_states(x0, axis, name: str = "x0"):
+def check_batched_states(x0: ArrayLike, axis: int | None, name: str = "x0") -> None:
     """Every member of a batch of initial states is finite (vectorised); a ValueError naming the first that is not."""
     if axis is None or is_traced(x0):
         return
@@ -546,7 +555,7 @@ _JNP_TESTS = {
 }
 
 
-def valid_flags(tree, batch: int | None = None):
+def valid_flags(tree: Any, batch: int | None = None) -> jax.Array | None:
     """Whether every constrained parameter of ``tree`` holds, as a traced bool (None: nothing to check).
 
     Inside a compiled rollout the values cannot be checked at the boundary;
@@ -625,7 +634,8 @@ def _bytes(n: float) -> str:
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
-def check_memory(where: str, n_steps: int, save_every: int, state_dim: int, input_dim: int, dtype, batch: int = 1):
+def check_memory(where: str, n_steps: int, save_every: int, state_dim: int, input_dim: int, dtype: Any,
+                 batch: int = 1) -> None:
     """A :class:`TrajectoryTooLarge` before anything compiles when the recorded trajectory cannot fit.
 
     The estimate is what the rollout holds at its peak: the recorded states
@@ -657,7 +667,7 @@ def check_memory(where: str, n_steps: int, save_every: int, state_dim: int, inpu
 STABILITY_LIMIT = {"rk4": 2.785, "euler": 2.0}
 
 
-def warn_if_step_unstable(mode, dt: float, method: str):
+def warn_if_step_unstable(mode: tuple[float, str], dt: float, method: str) -> None:
     rate, what = mode
     limit = STABILITY_LIMIT.get(method)
     if limit is None or not rate * dt > limit:
@@ -669,7 +679,7 @@ def warn_if_step_unstable(mode, dt: float, method: str):
         StepSizeWarning, stacklevel=4)
 
 
-def fastest_mode(plant, controller, info) -> tuple | None:
+def fastest_mode(plant: Any, controller: Any, info: PlantInfo) -> tuple[float, str] | None:
     """``(|λ|max, what)`` of the loop linearised at upright, or None where that cannot be had cheaply.
 
     The closed loop ``A - B K`` where the controller's linear gain at

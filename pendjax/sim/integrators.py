@@ -8,6 +8,7 @@ control input there without evaluating the law twice).
 from __future__ import annotations
 
 from collections.abc import Callable
+from typing import Any
 
 import jax
 
@@ -18,13 +19,13 @@ def _axpy(a, x, y):
     return jax.tree.map(lambda xi, yi: yi + a * xi, x, y)
 
 
-def euler_step(f: Callable, t, y, dt):
+def euler_step(f: Callable, t: float | jax.Array, y: Any, dt: float | jax.Array) -> tuple[Any, Any]:
     """Forward Euler: ``y + dt f(t, y)``."""
     k1, aux = f(t, y)
     return _axpy(dt, k1, y), aux
 
 
-def rk4_step(f: Callable, t, y, dt):
+def rk4_step(f: Callable, t: float | jax.Array, y: Any, dt: float | jax.Array) -> tuple[Any, Any]:
     """Classical fourth-order Runge–Kutta step."""
     k1, aux = f(t, y)
     k2, _ = f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y))

@@ -12,9 +12,13 @@ Both give the same results as the plain vmapped rollout, to rounding.
 
 from __future__ import annotations
 
+from collections.abc import Callable, Sequence
+from typing import Any
+
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.tree_util import PyTreeDef
 
 from .._pytree import is_dynamic
 from .integrators import INTEGRATORS
@@ -35,7 +39,8 @@ def _ndim(leaf):
     return np.ndim(leaf) if is_dynamic(leaf) else 0
 
 
-def choose_layout(layout, axes, plant, controller, x0, disturbance, plant_elementwise) -> str:
+def choose_layout(layout: str, axes: Sequence[int | None], plant: Any, controller: Any, x0: jax.Array, disturbance: Any,
+                  plant_elementwise: bool) -> str:
     """``"components"`` where the batch can be laid out as state components, else ``"vmap"``."""
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -68,7 +73,7 @@ def choose_layout(layout, axes, plant, controller, x0, disturbance, plant_elemen
     return "components"
 
 
-def choose_shards(shard, axes, batch_size: int) -> int:
+def choose_shards(shard: bool | None, axes: Sequence[int | None], batch_size: int) -> int:
     """How many local devices a batch is split over (1: not split)."""
     if shard is not None and not isinstance(shard, bool):
         raise ValueError(f"shard must be True, False or None (automatic), got {shard!r}")
@@ -84,7 +89,8 @@ def choose_shards(shard, axes, batch_size: int) -> int:
     return n
 
 
-def components_rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every):
+def components_rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: float | jax.Array, *, dt: float,
+                       n_steps: int, method: str, checkpoint: bool, save_every: int) -> Trajectory:
     """The batched scan in the component layout: the state is a tuple of ``n`` arrays of shape (B,).
 
     For an elementwise plant and a stateless, continuous, elementwise
@@ -125,7 +131,8 @@ def components_rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, m
     return Trajectory(ts=jnp.broadcast_to(ts, xs.shape[:2]), xs=xs, us=us)
 
 
-def sharded(run, parts, batch_size: int, shards: int, t0):
+def sharded(run: Callable[..., Any], parts: Sequence[tuple[list[Any], PyTreeDef, list[bool]]], batch_size: int,
+            shards: int, t0: float | jax.Array) -> Any:
     """``run(*args, t0)`` with the batch split over ``shards`` local devices by ``shard_map``.
 
     ``parts`` is, per argument, ``(leaves, treedef, batched_flags)``; the

@@ -5,11 +5,13 @@ from __future__ import annotations
 import collections
 import warnings
 import weakref
+from collections.abc import Callable, Sequence
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+import numpy.typing as npt
 
 from .. import fastmath
 from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced, tracing
@@ -31,7 +33,7 @@ from .trajectory import Trajectory
 __all__ = ["simulate"]
 
 
-def cast(tree, dtype):
+def cast(tree: Any, dtype: Any) -> Any:
     """Floating leaves of ``tree`` as ``dtype``; integer, bool and non-array leaves as they are."""
     def one(leaf):
         if not is_dynamic(leaf):
@@ -42,7 +44,8 @@ def cast(tree, dtype):
     return jax.tree.map(one, tree)
 
 
-def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, checkpoint, save_every=1, poison=True):
+def rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: float | jax.Array, *, dt: float,
+            n_steps: int, method: str, checkpoint: bool, save_every: int = 1, poison: bool = True) -> Trajectory:
     """The scan itself: no checks, traceable and vmappable.
 
     ``controller`` follows :class:`~pendjax.controllers.Controller`. ``poison``: make the states NaN where a
@@ -96,7 +99,8 @@ def rollout(plant, controller, x0, disturbance, t0, *, dt, n_steps, method, chec
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-def poison_if_invalid(x0, plant, controller, disturbance, batch=None):
+def poison_if_invalid(x0: jax.Array, plant: Any, controller: Any, disturbance: Any,
+                      batch: int | None = None) -> jax.Array:
     """``x0`` made NaN where a traced parameter is outside its constraint (:func:`~pendjax.sim.checks.valid_flags`).
 
     At the Python boundary such a value is an error; inside a trace there is
@@ -113,7 +117,8 @@ def poison_if_invalid(x0, plant, controller, disturbance, batch=None):
     return jnp.where(ok[..., None] if jnp.ndim(ok) else ok, x0, jnp.nan)
 
 
-def cast_and_run(run, dtype, args, fast_math, flag_finite=True, **kw):
+def cast_and_run(run: Callable[..., Trajectory], dtype: Any, args: tuple, fast_math: tuple, flag_finite: bool = True,
+                 **kw: Any) -> tuple[Trajectory, jax.Array | None]:
     """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results.
 
     ``fast_math`` (:func:`pendjax.fastmath.switches`) is part of the compilation key, so switching
@@ -164,7 +169,7 @@ _HOST_CHECKED_DTYPES = (np.dtype(np.float32), np.dtype(np.float64))
 _PREPARED: dict = {}
 
 
-def prepared(obj):
+def prepared(obj: Any) -> tuple[Any, tuple, bool] | None:
     """``(obj with its number leaves as device arrays, its node types, valid)``, remembered; None if a leaf is
     static. ``valid``: every constrained parameter holds (:func:`_valid`)."""
     entry = _PREPARED.get(id(obj))
@@ -176,7 +181,7 @@ def prepared(obj):
     # device_put, not jnp.asarray: the latter compiles a small program per shape on its first use (a fresh
     # process paid for that on its first simulate).
     with jax.ensure_compile_time_eval():  # inside a user's jit too: concrete arrays, never its tracers
-        converted = (treedef.unflatten(jax.device_put(leaves)), _node_types(treedef), _valid(obj))
+        converted = (treedef.unflatten(jax.device_put(leaves)), _node_types(treedef), _valid(obj))  # type: ignore[attr-defined]  # jax.tree.flatten's PyTreeDef is opaque to mypy
     if not is_frozen(obj):  # a mutable object may change between calls: converted every call
         return converted
     key = id(obj)
@@ -233,7 +238,8 @@ def _value_key(obj, original):
     return result
 
 
-def folded(objects, originals, x0, static):
+def folded(objects: Sequence[Any], originals: Sequence[Any], x0: jax.Array,
+           static: dict[str, Any]) -> Callable[[jax.Array, float | jax.Array], tuple[Trajectory, jax.Array | None]]:
     """The rollout compiled with these objects' values as constants: ``(x0, t0) -> (Trajectory, finite)``.
 
     With the parameters as arguments, XLA on the CPU threads them through the loop and, at batch 1, runs the
@@ -260,7 +266,7 @@ def folded(objects, originals, x0, static):
     return program
 
 
-def run_guarded(where, program, *args, **kw):
+def run_guarded(where: str, program: Callable[..., tuple[Trajectory, Any]], *args: Any, **kw: Any) -> Trajectory:
     """Run a compiled rollout and read its finiteness flag; XLA running out of memory becomes a clear
     :class:`~pendjax.sim.checks.TrajectoryTooLarge` with a hint, never a hang or a raw runtime error."""
     try:
@@ -278,7 +284,7 @@ def run_guarded(where, program, *args, **kw):
     return traj
 
 
-def warn_if_not_finite(finite, stacklevel=3):
+def warn_if_not_finite(finite: bool | jax.Array, stacklevel: int = 3) -> None:
     if not is_traced(finite) and not bool(finite):
         warnings.warn(
             "simulate: the trajectory contains NaN or Inf (the closed loop diverged, or a "
@@ -289,14 +295,14 @@ def warn_if_not_finite(finite, stacklevel=3):
 
 
 def simulate(
-    plant,
-    controller,
-    x0,
+    plant: Any,
+    controller: Any,
+    x0: npt.ArrayLike,
     *,
     duration: float | None = None,
     n_steps: int | None = None,
     dt: float = 1e-3,
-    disturbance=None,
+    disturbance: Callable[[Any], Any] | None = None,
     t0: float = 0.0,
     method: str = "rk4",
     checkpoint: bool = False,
@@ -419,18 +425,19 @@ def simulate(
         # as_state gave a numpy array; integer states are cast here (the scan's carry must be floating), and
         # device_put does not compile anything, unlike jnp.asarray and astype on a device array.
         x0 = jax.device_put(x0 if np.issubdtype(x0.dtype, np.floating) else x0.astype(dtype))
-    if not jnp.issubdtype(x0.dtype, jnp.floating):  # integer states: the scan's carry must be floating
-        x0 = x0.astype(dtype)
+    # x0 is an array here; device_put returns Any, which mypy reads as x0's declared type (hence the ignores).
+    if not jnp.issubdtype(x0.dtype, jnp.floating):  # type: ignore[union-attr]  # integer states: the scan's carry must be floating
+        x0 = x0.astype(dtype)  # type: ignore[union-attr]
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
     if fold_parameters and not any(is_traced(leaf) for leaf in jax.tree.leaves((x0, t0, plant, controller, disturbance))):
         if not all(p is not None for p in parts):
             raise ValueError("fold_parameters=True needs a plant, controller and disturbance whose leaves are all "
                              "numbers or arrays (a static leaf such as a function cannot be folded)")
-        program = folded([p[0] for p in parts], (plant, controller, disturbance), x0, static)
+        program = folded([p[0] for p in parts], (plant, controller, disturbance), x0, static)  # type: ignore[index,arg-type]  # every part is given (checked just above)
         return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps,
                            save_every=save_every)
     if all(p is not None for p in parts):
-        (plant, types_p, ok_p), (controller, types_c, ok_c), (disturbance, types_d, ok_d) = parts
+        (plant, types_p, ok_p), (controller, types_c, ok_c), (disturbance, types_d, ok_d) = parts  # type: ignore[misc]  # every part is given
         checked = (ok_p and ok_c and ok_d and np.dtype(dtype) in _HOST_CHECKED_DTYPES and not is_traced(x0, t0)
                    and not tracing())
         return run_guarded("simulate", _simulate_plain, plant, controller, x0, disturbance, t0,

@@ -8,19 +8,26 @@ CLI) is a thin adapter that builds a Problem.
 """
 
 from .config import DEFAULT_TUNE, ConfigError, TuneConfig, load_config, resolve_factory
-from .engine import CheckpointError, Schedule, StepInfo, TuneResult, step_gradient, tune, with_sharpness
-from .optimizers import default_optimizer
-from .step_control import StepControl
-from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
 from .diagnose import Diagnosis, diagnose
+from .engine import CheckpointError, Schedule, StepInfo, TuneResult, step_gradient, tune, with_sharpness
+from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
 from .families import (
-    FAMILIES, EnergyFamily, Family, FunctionFamily, LQRFamily, PolePlacementFamily, SlidingModeFamily, as_family,
+    FAMILIES,
+    EnergyFamily,
+    Family,
+    FunctionFamily,
+    LQRFamily,
+    PolePlacementFamily,
+    SlidingModeFamily,
+    as_family,
     default_stabilizer,
 )
 from .hybrid import SwingUpFamily, WheelSwingUpFamily
 from .objectives import FunctionObjective, Objective, aggregate, as_objective
+from .optimizers import default_optimizer
 from .problem import Box, Design, Problem, RelativeSpread, evaluate
 from .search import SearchResult, perturb, search
+from .step_control import StepControl
 
 __all__ = [
     "Problem", "Box", "RelativeSpread", "Design", "evaluate", "search", "perturb", "SearchResult", "tune", "TuneResult", "StepInfo",

@@ -13,10 +13,17 @@ import dataclasses
 import importlib
 import math
 import numbers
+import os
+from collections.abc import Callable
 from pathlib import Path
-from typing import Optional
+from typing import TYPE_CHECKING, Any
 
 import numpy as np
+
+if TYPE_CHECKING:
+    import optax
+
+    from .problem import Problem
 
 __all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory", "DEFAULT_TUNE"]
 
@@ -33,7 +40,7 @@ class ConfigError(ValueError):
     """A configuration value is missing, of the wrong type or out of range (the message names the key)."""
 
 
-def resolve_factory(spec: str, key: str):
+def resolve_factory(spec: str, key: str) -> Callable[..., Any]:
     """The callable named by ``"package.module:function"`` (``key`` names the config entry in errors)."""
     module_name, sep, attr = spec.partition(":")
     if not sep or not module_name or not attr:
@@ -113,7 +120,7 @@ class TuneConfig:
     family: str = "lqr"
     family_args: dict = dataclasses.field(default_factory=dict)
     init: dict = dataclasses.field(default_factory=dict)
-    reference: Optional[dict] = None
+    reference: dict | None = None
     x0_low: tuple = (0.0, -0.5235987755982988, 0.0, 0.0)
     x0_high: tuple = (0.0, 0.5235987755982988, 0.0, 0.0)
     horizon: float = 2.0
@@ -138,7 +145,7 @@ class TuneConfig:
         return {k: (list(v) if isinstance(v, tuple) else v) for k, v in d.items()}
 
     @classmethod
-    def from_dict(cls, raw: dict) -> "TuneConfig":
+    def from_dict(cls, raw: dict) -> TuneConfig:
         """Build and check a config; unknown keys, wrong types and bad values raise :class:`ConfigError`."""
         if not isinstance(raw, dict):
             raise ConfigError(f"config must be a table of keys, got {type(raw).__name__}")
@@ -156,7 +163,7 @@ class TuneConfig:
 
     # ------------------------------------------------------------ building
 
-    def make_plant(self):
+    def make_plant(self) -> Any:
         """The nominal plant: a preset, or the factory called with ``plant_args``."""
         from ..plants import PRESETS, describe
 
@@ -176,7 +183,7 @@ class TuneConfig:
             raise ConfigError(f"plant: {e}") from None
         return plant
 
-    def make_family(self, plant, name: str, init: dict):
+    def make_family(self, plant: Any, name: str, init: dict) -> Any:
         """A family by preset name or factory, for ``plant``."""
         from .families import FAMILIES, as_family
 
@@ -195,7 +202,7 @@ class TuneConfig:
         except (TypeError, ValueError) as e:
             raise ConfigError(f"family: {name}(plant, **family_args) failed: {e}") from None
 
-    def problem(self):
+    def problem(self) -> Problem:
         """The :class:`~pendjax.tune.Problem` this config describes (checked; nothing compiles)."""
         from ..metrics import Upright
         from .objectives import Objective
@@ -212,7 +219,9 @@ class TuneConfig:
             baselines[self.reference.get("label", "reference")] = Design.from_family(
                 ref, _init(ref, ref_init, "reference.init"))
         try:
-            objective = Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()})
+            objective_kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                            for k, v in self.objective.items()}
+            objective = Objective(**objective_kw)
             return Problem(plant=plant, family=family, initial_states=Box(self.x0_low, self.x0_high),
                            objective=objective, plants=dict(self.plant_spreads) or None, start=start,
                            horizon=self.horizon, dt=self.dt, batch=self.batch, test_batch=self.test_batch,
@@ -225,7 +234,7 @@ class TuneConfig:
         except ValueError as e:
             raise ConfigError(str(e)) from None
 
-    def optimizer(self):
+    def optimizer(self) -> optax.GradientTransformationExtraArgs:
         """The configured optax transformation (:func:`~pendjax.tune.default_optimizer`)."""
         from .optimizers import default_optimizer
 
@@ -233,7 +242,7 @@ class TuneConfig:
 
     # ------------------------------------------------------------ checking
 
-    def validate(self) -> "TuneConfig":
+    def validate(self) -> TuneConfig:
         def need(cond, key, msg):
             if not cond:
                 raise ConfigError(f"{key}: {msg}")
@@ -275,7 +284,9 @@ class TuneConfig:
         from .objectives import Objective
 
         try:
-            Objective(**{k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()}).bind(plant)
+            objective_kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
+                                            for k, v in self.objective.items()}
+            Objective(**objective_kw).bind(plant)
         except TypeError as e:
             raise ConfigError(f"objective: {e}") from None
         except ValueError as e:
@@ -318,7 +329,7 @@ def _coerce(name, value, default):
     return value
 
 
-def load_config(path) -> TuneConfig:
+def load_config(path: str | os.PathLike) -> TuneConfig:
     """Read a TOML file into a checked :class:`TuneConfig`."""
     import tomllib
 

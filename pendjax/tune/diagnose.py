@@ -25,7 +25,8 @@ parametrisation), and say so when the gradient is healthy.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional, Sequence
+from collections.abc import Sequence
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
@@ -36,6 +37,9 @@ from .._pytree import combine, is_trainable, partition
 from .engine import with_sharpness
 from .estimators import BatchLoss
 from .problem import Problem
+
+if TYPE_CHECKING:
+    import optax
 
 __all__ = ["Diagnosis", "diagnose"]
 
@@ -54,7 +58,7 @@ class Diagnosis:
     snr: float
     snr_per_parameter: np.ndarray
     horizons: list
-    useful_horizon: Optional[float]
+    useful_horizon: float | None
     sharpness: list
     top_share: float
     top_count: int
@@ -126,13 +130,13 @@ def diagnose(
     params: Any = None,
     *,
     draws: int = 8,
-    horizons: Optional[Sequence[float]] = None,
-    sharpness: Optional[Sequence[float]] = None,
+    horizons: Sequence[float] | None = None,
+    sharpness: Sequence[float] | None = None,
     fd_step: float = 1e-5,
     fd_directions: int = 6,
     max_coordinates: int = 16,
     seed: int = 0,
-    optimizer=None,
+    optimizer: optax.GradientTransformation | None = None,
     descent_steps: int = 10,
 ) -> Diagnosis:
     """Measure the gradient of ``problem``'s smooth loss at ``params`` (default: ``problem.start``).
@@ -257,7 +261,6 @@ def diagnose(
                     for fd in (fd_along(f_h, flat, batches[0], jnp.asarray(d), factor) for factor in (1.0, 0.1)))
         horizon_rows.append({"horizon": h, "grad_norm": float(np.mean(np.linalg.norm(Gh, axis=1))), "snr": snr_h,
                              "fd_error": float(err_h)})
-    useful = [r["horizon"] for r in horizon_rows if r["snr"] >= 1.0 and r["fd_error"] < 0.1]
     # The longest horizon up to which every shorter one is also useful.
     useful_horizon = None
     for r in horizon_rows:
@@ -349,7 +352,7 @@ def _climbs(row) -> bool:
 
 def _groups(pairs) -> list:
     """Connected groups of the equal-gradient pairs, each sorted."""
-    parent = {}
+    parent: dict[int, int] = {}
 
     def find(i):
         while parent.setdefault(i, i) != i:
@@ -358,7 +361,7 @@ def _groups(pairs) -> list:
 
     for i, j in pairs:
         parent[find(i)] = find(j)
-    groups = {}
+    groups: dict[int, list[int]] = {}
     for i in parent:
         groups.setdefault(find(i), []).append(i)
     return sorted(sorted(g) for g in groups.values())

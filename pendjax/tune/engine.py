@@ -6,8 +6,9 @@ import dataclasses
 import functools
 import io as _io
 import json
+from collections.abc import Callable
 from pathlib import Path
-from typing import Any, Callable, NamedTuple, Optional
+from typing import TYPE_CHECKING, Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +23,9 @@ from .estimators import Analytic, BatchLoss
 from .optimizers import default_optimizer
 from .problem import Problem
 from .step_control import StepControl
+
+if TYPE_CHECKING:
+    from .config import TuneConfig
 
 __all__ = ["TuneResult", "StepInfo", "Schedule", "StepControl", "with_sharpness", "tune", "step_gradient",
            "default_optimizer", "CheckpointError"]
@@ -47,13 +51,14 @@ def _with_extra_args(optimizer):
     return entry[1]
 
 
-def with_sharpness(family, sharpness: float):
+def with_sharpness(family: Any, sharpness: float) -> Any:
     """``family`` with its smooth surrogates at ``sharpness``: ``family.with_sharpness(s)`` if it defines it,
     else a copy of a dataclass family with its ``sharpness`` field replaced."""
     if callable(getattr(family, "with_sharpness", None)):
         return family.with_sharpness(sharpness)
     if dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family)):
-        return dataclasses.replace(family, sharpness=float(sharpness))
+        # is_dataclass admits a dataclass type too; a family is an instance (replace raises TypeError otherwise).
+        return dataclasses.replace(family, sharpness=float(sharpness))  # type: ignore[type-var]
     raise ValueError(f"{type(family).__name__} has no sharpness to schedule: give it a with_sharpness(s) method "
                      "or a 'sharpness' dataclass field")
 
@@ -73,7 +78,7 @@ class Schedule:
     horizon: tuple = ()
     sharpness: tuple = ()
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         for name in ("horizon", "sharpness"):
             stages = tuple((int(k), float(v)) for k, v in getattr(self, name))
             if stages and (stages[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(stages, stages[1:]))):
@@ -100,8 +105,8 @@ class StepInfo(NamedTuple):
 
     step: int
     params: Any
-    loss: Optional[float]
-    grad_norm: Optional[float]
+    loss: float | None
+    grad_norm: float | None
     accepted: bool
     record: dict
 
@@ -138,8 +143,8 @@ class TuneResult:
     n_rejected: int
     problem: Problem
     config: Any = None
-    best_step: Optional[int] = None
-    improved: Optional[bool] = None
+    best_step: int | None = None
+    improved: bool | None = None
     n_diverged: int = 0
     events: list = dataclasses.field(default_factory=list)
     step_scale: float = 1.0
@@ -157,7 +162,7 @@ class TuneResult:
         tail = f" {self.n_diverged} divergence(s) answered; {self.n_rejected} non-finite step(s) rejected."
         return head + tail + "".join(f" {e[0].upper()}{e[1:].rstrip('.')}." for e in self.events)
 
-    def controller(self, smooth: bool = False):
+    def controller(self, smooth: bool = False) -> Any:
         """The tuned controller, hard (default) or smooth."""
         return self.problem.family.build(self.params, smooth)
 
@@ -169,7 +174,7 @@ def _leaves(tree):
     return [np.asarray(leaf) for leaf in jax.tree.leaves(tree)]
 
 
-def save_checkpoint(path: Path, state: dict, identity: dict):
+def save_checkpoint(path: Path, state: dict, identity: dict) -> None:
     """Atomically write the trainable parameters, optimiser state and loop state with the run's identity."""
     groups = {"p": _leaves(state["trainable"]), "o": _leaves(state["opt_state"]),
               "b": _leaves(state["best"]) if state["best"] is not None else [],
@@ -296,7 +301,8 @@ def _train_step(problem, static, estimator, update, trainable, opt_state, lr_sca
     return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
 
 
-def step_gradient(problem, step: int = 0, params=None, gradient=None):
+def step_gradient(problem: Problem, step: int = 0, params: Any = None,
+                  gradient: Callable[..., Any] | None = None) -> tuple[jax.Array, Any]:
     """The loss and gradient a tuning step sees: the training draw of ``step`` at ``params``.
 
     What :func:`tune` computes at that step before the optimiser update
@@ -373,20 +379,20 @@ def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
 
 
 def tune(
-    problem,
-    optimizer: Optional[optax.GradientTransformation] = None,
+    problem: Problem | TuneConfig,
+    optimizer: optax.GradientTransformation | None = None,
     *,
     steps: int = 150,
-    out: Optional[Path] = None,
+    out: Path | None = None,
     resume: bool = False,
     eval_every: int = 25,
     checkpoint_every: int = 25,
     keep: str = "best",
-    validation_batch: Optional[int] = None,
-    gradient=None,
-    schedule: Optional[Schedule] = None,
-    step_control: Optional[StepControl] = StepControl(),
-    callback: Optional[Callable[[StepInfo], Optional[bool]]] = None,
+    validation_batch: int | None = None,
+    gradient: Callable[..., Any] | None = None,
+    schedule: Schedule | None = None,
+    step_control: StepControl | None = StepControl(),
+    callback: Callable[[StepInfo], bool | None] | None = None,
     progress: bool = True,
 ) -> TuneResult:
     """Tune ``problem.family`` by gradient descent on smooth rollouts; evaluate hard on held-out states.
@@ -501,7 +507,7 @@ def tune(
         raise ValueError(f"schedule must be a pendjax.tune.Schedule, got {type(schedule).__name__}")
     if step_control is not None and not isinstance(step_control, StepControl):
         raise ValueError(f"step_control must be a pendjax.tune.StepControl or None, got {type(step_control).__name__}")
-    estimator = Analytic() if gradient is None else gradient
+    estimator: Any = Analytic() if gradient is None else gradient  # Any: its rollouts() is optional
     if not callable(estimator):
         raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
                          f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
@@ -526,10 +532,12 @@ def tune(
         if ckpt is not None and ckpt.exists() and not resume:
             raise CheckpointError(f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another "
                                   "folder")
-        if resume and not ckpt.exists():
+        # resume without a run folder was refused above: with resume, ckpt is a Path.
+        if resume and not cast(Path, ckpt).exists():
             raise CheckpointError(f"{ckpt}: no checkpoint to resume from")
         if config is not None:
             problem = config.problem()
+        problem = cast(Problem, problem)  # a TuneConfig was turned into its Problem just above
 
         opt = _with_extra_args(optimizer if optimizer is not None else default_optimizer(steps))
         trainable0, static = partition(problem.start, is_trainable)
@@ -544,7 +552,7 @@ def tune(
                  "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None, "stage": None,
                  "stopped_early": False}
         if resume:
-            state = load_checkpoint(ckpt, identity, state)
+            state = load_checkpoint(cast(Path, ckpt), identity, state)
         if several:
             from jax.experimental import multihost_utils
 
@@ -704,7 +712,7 @@ def tune(
                     stop = state["stopped_early"] = True
                 if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
                     save_checkpoint(ckpt, state, identity)
-                    save_json(out / "history.json", state["history"])
+                    save_json(cast(Path, out) / "history.json", state["history"])  # ckpt is in out
                 if stop:
                     break
         finally:
@@ -716,7 +724,8 @@ def tune(
             if not improved:
                 state["events"].append("no step beat the start on the hard validation draw: the start is returned")
             else:
-                test = last_test if last_test_step == final_step else hard_eval(final, x_test, plants_test)
+                # last_test_step is set with last_test: at final_step (an int) last_test holds that step's metrics.
+                test = cast(dict, last_test) if last_test_step == final_step else hard_eval(final, x_test, plants_test)
                 start_test = hard_eval(trainable0, x_test, plants_test)
                 if _score(test) > _score(start_test):
                     state["events"].append(
@@ -728,7 +737,7 @@ def tune(
         params = combine(final, static)
         if test is None:
             fresh = last_test is not None and last_test_step == state["step"] and final_step == state["step"]
-            test = last_test if fresh else hard_eval(final, x_test, plants_test)
+            test = cast(dict, last_test) if fresh else hard_eval(final, x_test, plants_test)  # fresh: not None
         physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
         return TuneResult(params=params, physical=physical, history=state["history"], test=test,
                           n_rejected=state["n_rejected"], problem=problem, config=config,

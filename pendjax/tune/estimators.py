@@ -18,7 +18,8 @@ and gradients, and the hard batch loss, all for the step's draw.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Callable
+from collections.abc import Callable
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -26,7 +27,7 @@ import jax.numpy as jnp
 from .._pytree import combine
 
 
-def _real(v) -> bool:
+def _real(v: Any) -> bool:
     """A finite real number (numpy scalars included), not a bool or a string."""
     import math
     import numbers
@@ -45,20 +46,20 @@ class BatchLoss:
     x0: Any
     plants: Any
 
-    def params(self, trainable):
+    def params(self, trainable: Any) -> Any:
         return combine(trainable, self.static)
 
-    def smooth(self, trainable):
+    def smooth(self, trainable: Any) -> jax.Array:
         """The problem's smooth loss (its aggregation) on the draw."""
         return self.problem.loss(self.params(trainable), self.x0, self.plants)
 
-    def hard(self, trainable):
+    def hard(self, trainable: Any) -> jax.Array:
         """The same loss with the hard controller: the true objective, not differentiable."""
         p = self.problem
         traj = p.rollouts(p.family.build(self.params(trainable), False), self.x0, plants=self.plants)
         return p.objective.reduce(p.objective.per_trajectory(traj, False))
 
-    def per_trajectory(self, trainable):
+    def per_trajectory(self, trainable: Any) -> tuple[jax.Array, Any]:
         """``(costs (B,), gradients)``: each trajectory's smooth cost and its own gradient (leading axis B)."""
         p = self.problem
 
@@ -76,7 +77,7 @@ class Analytic:
 
     name: str = "analytic"
 
-    def __call__(self, batch: BatchLoss, trainable, key):
+    def __call__(self, batch: BatchLoss, trainable: Any, key: jax.Array) -> tuple[jax.Array, Any]:
         return jax.value_and_grad(batch.smooth)(trainable)
 
     def rollouts(self, batch_size: int) -> int:
@@ -107,7 +108,7 @@ class RobustAggregate:
     clip_factor: float = 3.0
     name: str = "robust"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.method not in ("trimmed", "median", "clip"):
             raise ValueError(f"RobustAggregate.method must be 'trimmed', 'median' or 'clip', got {self.method!r}")
         if not _real(self.fraction) or not 0 <= self.fraction < 0.5:
@@ -115,7 +116,7 @@ class RobustAggregate:
         if not _real(self.clip_factor) or not self.clip_factor > 0:
             raise ValueError(f"RobustAggregate.clip_factor must be a number > 0, got {self.clip_factor!r}")
 
-    def __call__(self, batch: BatchLoss, trainable, key):
+    def __call__(self, batch: BatchLoss, trainable: Any, key: jax.Array) -> tuple[jax.Array, Any]:
         costs, grads = batch.per_trajectory(trainable)
         leaves, treedef = jax.tree.flatten(grads)
         if self.method == "clip":
@@ -128,7 +129,7 @@ class RobustAggregate:
             out = [jnp.median(l, axis=0) for l in leaves]
         else:
             out = [_trimmed_mean(l, self.fraction) for l in leaves]
-        return jnp.mean(costs), treedef.unflatten(out)
+        return jnp.mean(costs), jax.tree.unflatten(treedef, out)
 
     def rollouts(self, batch_size: int) -> int:
         return batch_size
@@ -150,13 +151,13 @@ class AntitheticSmoothing:
     hard: bool = True
     name: str = "zeroth order"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not _real(self.sigma) or not self.sigma > 0:
             raise ValueError(f"AntitheticSmoothing.sigma must be a number > 0, got {self.sigma!r}")
         if isinstance(self.directions, bool) or not isinstance(self.directions, int) or self.directions < 1:
             raise ValueError(f"AntitheticSmoothing.directions must be an integer >= 1, got {self.directions!r}")
 
-    def __call__(self, batch: BatchLoss, trainable, key):
+    def __call__(self, batch: BatchLoss, trainable: Any, key: jax.Array) -> tuple[jax.Array, Any]:
         loss_fn: Callable = batch.hard if self.hard else batch.smooth
         leaves, treedef = jax.tree.flatten(trainable)
         keys = jax.random.split(key, len(leaves))
@@ -170,7 +171,7 @@ class AntitheticSmoothing:
         up, down = shifted(1.0), shifted(-1.0)
         diff = (up - down) / (2.0 * self.sigma)
         grads = [jnp.mean(jnp.reshape(diff, (-1,) + (1,) * (e.ndim - 1)) * e, axis=0) for e in eps]
-        return 0.5 * jnp.mean(up + down), treedef.unflatten(grads)
+        return 0.5 * jnp.mean(up + down), jax.tree.unflatten(treedef, grads)
 
     def rollouts(self, batch_size: int) -> int:
         return 2 * self.directions * batch_size

@@ -31,11 +31,13 @@ from __future__ import annotations
 
 import dataclasses
 import inspect
-from typing import Any, Callable, Optional
+from collections.abc import Callable, Sequence
+from typing import Any, Protocol, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from .._pytree import register_fields
 from ..actuators import Saturation
@@ -52,6 +54,16 @@ __all__ = ["Family", "FunctionFamily", "as_family", "PolePlacementFamily", "LQRF
 SMOOTH_SATURATIONS = ("softplus", "tanh", "algebraic", "polynomial")
 
 
+class _Limited(Protocol):
+    """What :meth:`Family.limit` reads: a family with an actuator limit and a sharpness."""
+
+    @property
+    def u_max(self) -> float | None: ...
+
+    @property
+    def sharpness(self) -> float: ...
+
+
 def _saturation(u_max, smooth, sharpness, kind="softplus"):
     """The actuator limit of a built controller: ``Saturation(u_max, kind, sharpness)`` if smooth, else the hard clip."""
     if u_max is None:
@@ -59,7 +71,7 @@ def _saturation(u_max, smooth, sharpness, kind="softplus"):
     return Saturation(u_max, kind, sharpness) if smooth else Saturation(u_max)
 
 
-def check_saturation_kind(family) -> None:
+def check_saturation_kind(family: Any) -> None:
     """Raise a ``ValueError`` naming ``family``'s ``saturation_kind`` unless it is one of :data:`SMOOTH_SATURATIONS`."""
     kind = getattr(family, "saturation_kind", "softplus")
     if kind not in SMOOTH_SATURATIONS:
@@ -88,16 +100,17 @@ class Family:
 
     name = "family"
 
-    def init(self, **classical):
+    # Subclasses take their own classical keywords (a narrower signature: their overrides say so to mypy).
+    def init(self, **classical: Any) -> Any:
         raise NotImplementedError(f"{type(self).__name__} has no classical starting point: give the start params")
 
-    def build(self, params, smooth: bool):
+    def build(self, params: Any, smooth: bool) -> Any:
         raise NotImplementedError
 
-    def physical(self, params) -> dict:
+    def physical(self, params: Any) -> dict:
         return {}
 
-    def limit(self, smooth: bool):
+    def limit(self: _Limited, smooth: bool) -> Saturation | None:
         """The actuator limit of a built controller: the ``saturation_kind`` surrogate if ``smooth``, else the hard clip.
 
         From the family's ``u_max`` (``None``: no limit), ``sharpness`` and
@@ -128,11 +141,11 @@ class FunctionFamily(Family):
         return "smooth" in params or len([p for p in params.values() if p.kind in
                                           (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
 
-    def build(self, params, smooth: bool):
+    def build(self, params: Any, smooth: bool) -> Any:
         return self.fn(params, smooth) if self.takes_smooth else self.fn(params)
 
 
-def as_family(obj: Any, name: str = "family"):
+def as_family(obj: Any, name: str = "family") -> Any:
     """``obj`` if it follows the family protocol (has ``build``), a :class:`FunctionFamily` if it is callable."""
     if callable(getattr(obj, "build", None)):
         return obj
@@ -165,15 +178,15 @@ class PolePlacementFamily(Family):
     """
 
     model: Any
-    u_max: Optional[float] = None
-    n_real: Optional[int] = None
+    u_max: float | None = None
+    n_real: int | None = None
     n_pairs: int = 0
     sharpness: float = 20.0
     pole_kind: str = "independent"
     saturation_kind: str = "softplus"
     name = "poles"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
         info = _single_input(self.model, "PolePlacementFamily")
         n_real = info.state_dim - 2 * self.n_pairs if self.n_real is None else self.n_real
@@ -183,30 +196,33 @@ class PolePlacementFamily(Family):
         object.__setattr__(self, "n_real", n_real)
 
     @property
-    def parametrization(self):
-        return PoleParametrization(self.n_real, self.n_pairs, kind=self.pole_kind)
+    def parametrization(self) -> PoleParametrization:
+        # __post_init__ has set n_real (None: what remains of the states).
+        return PoleParametrization(cast(int, self.n_real), self.n_pairs, kind=self.pole_kind)
 
-    def init(self, poles=None, pairs=()) -> dict:
+    def init(  # type: ignore[override]
+        self, poles: Sequence[float] | np.ndarray | None = None, pairs: Sequence[Sequence[float]] = ()
+    ) -> dict:
         """From real ``poles`` and conjugate ``pairs`` given as ``[re, im]`` (``im > 0``)."""
         if poles is None:
             raise ValueError(f"poles: give the {self.n_real} real starting poles (and {self.n_pairs} pairs)")
-        pairs = [complex(re, im) for re, im in pairs]
-        allp = np.concatenate([np.asarray(poles, dtype=complex), pairs, np.conj(pairs)])
-        if len(poles) != self.n_real or len(pairs) != self.n_pairs:
+        upper = [complex(re, im) for re, im in pairs]
+        allp = np.concatenate([np.asarray(poles, dtype=complex), upper, np.conj(upper)])
+        if len(poles) != self.n_real or len(upper) != self.n_pairs:
             raise ValueError(f"poles: expected {self.n_real} real poles and {self.n_pairs} pairs, "
-                             f"got {len(poles)} and {len(pairs)}")
+                             f"got {len(poles)} and {len(upper)}")
         if np.any(allp.real >= 0):
             raise ValueError(f"poles: every pole must be stable (real part < 0), got {allp.tolist()}")
         return {"theta": self.parametrization.from_poles(allp)}
 
-    def gain(self, params):
+    def gain(self, params: Any) -> jax.Array:
         A, B = linearize(self.model)
         return acker(A, B, self.parametrization.to_poles(params["theta"]))
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> StateFeedback:
         return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
 
-    def physical(self, params):
+    def physical(self, params: Any) -> dict:
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
         return {"poles": [complex(p) if abs(p.imag) > 0 else float(p.real) for p in poles],
                 "K": _gain_rows(self.gain(params))}
@@ -222,15 +238,15 @@ class LQRFamily(Family):
     """
 
     model: Any
-    u_max: Optional[float] = None
+    u_max: float | None = None
     sharpness: float = 20.0
     saturation_kind: str = "softplus"
     name = "lqr"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
 
-    def init(self, Q_diag=None, R_diag=None) -> dict:
+    def init(self, Q_diag: ArrayLike | None = None, R_diag: ArrayLike | None = None) -> dict:  # type: ignore[override]
         """From diagonal weights (default: identities)."""
         info = describe(self.model, "model")
         Q_diag = np.ones(info.state_dim) if Q_diag is None else np.asarray(Q_diag, dtype=float)
@@ -243,14 +259,14 @@ class LQRFamily(Family):
                              f"{Q_diag.tolist()} and {R_diag.tolist()}")
         return {"log_q": jnp.log(jnp.asarray(Q_diag)), "log_r": jnp.log(jnp.asarray(R_diag))}
 
-    def gain(self, params):
+    def gain(self, params: Any) -> jax.Array:
         A, B = linearize(self.model)
         return lqr(A, B, jnp.diag(jnp.exp(params["log_q"])), jnp.diag(jnp.exp(params["log_r"]))).K
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> StateFeedback:
         return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
 
-    def physical(self, params):
+    def physical(self, params: Any) -> dict:
         return {"Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
                 "R_diag": np.exp(np.asarray(params["log_r"])).tolist(),
                 "K": _gain_rows(self.gain(params))}
@@ -280,34 +296,37 @@ class SlidingModeFamily(Family):
     """
 
     model: Any
-    u_max: Optional[float] = 1e9
+    u_max: float | None = 1e9
     sampled_period: float = 1e-3
     sharpness: float = 20.0
     saturation_kind: str = "softplus"
     name = "smc"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
         _cartpole(self.model, "SlidingModeFamily")
 
-    def init(self, lam=3.0, beta=5.0, K_theta=20.0, K_x=0.5, eps=0.7) -> dict:
+    def init(  # type: ignore[override]
+        self, lam: float = 3.0, beta: float = 5.0, K_theta: float = 20.0, K_x: float = 0.5, eps: float = 0.7
+    ) -> dict:
         values = dict(lam=lam, beta=beta, K_theta=K_theta, K_x=K_x, eps=eps)
         bad = [k for k, v in values.items() if not float(v) > 0]
         if bad:
             raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
         return {f"log_{k}": jnp.log(_scalar(v)) for k, v in values.items()}
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> Sampled:
+        # The dict holds the five gains only; mypy checks a ** dict against every other field too (bools, str).
         law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
                           saturation=self.limit(smooth),
-                          **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})
+                          **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})  # type: ignore[arg-type]
         return Sampled(law, self.sampled_period)
 
-    def physical(self, params):
+    def physical(self, params: Any) -> dict:
         return {k: float(np.exp(np.asarray(params[f"log_{k}"]))) for k in _SMC_FIELDS}
 
 
-def default_stabilizer(model, u_max: Optional[float] = None) -> StateFeedback:
+def default_stabilizer(model: Any, u_max: float | None = None) -> StateFeedback:
     """LQR with ``Q = diag(1, 50, 1, 1)``, ``R = 1`` on ``model``'s own linearisation (003's preset, for any cart-pole)."""
     A, B = linearize(model)
     K = lqr(A, B, jnp.diag(jnp.array([1.0, 50.0, 1.0, 1.0])), jnp.eye(1)).K
@@ -333,20 +352,20 @@ class EnergyFamily(Family):
     saturation_kind: str = "softplus"
     name = "energy"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
         _cartpole(self.model, "EnergyFamily", energy=True)
         if self.stabilizer is None:
             object.__setattr__(self, "stabilizer", default_stabilizer(self.model, self.u_max))
 
-    def init(self, k=50.0, n=0.5, capture_angle=0.35) -> dict:
+    def init(self, k: float = 50.0, n: float = 0.5, capture_angle: float = 0.35) -> dict:  # type: ignore[override]
         if not (float(k) > 0 and float(n) > 0 and 0 < float(capture_angle) < np.pi / 2):
             raise ValueError(f"need k > 0, n > 0 and 0 < capture_angle < π/2, got k={k}, n={n}, "
                              f"capture_angle={capture_angle}")
         return {"log_k": jnp.log(_scalar(k)), "log_n": jnp.log(_scalar(n)),
                 "capture": _logit(_scalar(capture_angle) / (jnp.pi / 2))}
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> EnergySupervisor:
         pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
                              k_x=self.k_x, k_v=self.k_v, smooth=smooth, sharpness=self.sharpness)
         stabilizer = self.stabilizer.replace(saturation=self.limit(smooth))
@@ -354,7 +373,7 @@ class EnergyFamily(Family):
                                 capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2, smooth=smooth,
                                 sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
 
-    def physical(self, params):
+    def physical(self, params: Any) -> dict:
         return {"k": float(np.exp(params["log_k"])), "n": float(np.exp(params["log_n"])),
                 "capture_angle_deg": float(np.rad2deg(jax.nn.sigmoid(params["capture"]) * np.pi / 2))}
 

@@ -11,11 +11,13 @@ hard actuator limit. As the sharpness grows the two converge
 from __future__ import annotations
 
 import dataclasses
-from typing import Any, Optional
+from collections.abc import Sequence
+from typing import Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from .._pytree import register_fields
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
@@ -78,7 +80,7 @@ class SwingUpFamily(Family):
     saturation_kind: str = "softplus"
     name = "swing-up"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
         _cartpole(self.model, "SwingUpFamily", energy=True)
         if self.pump not in _PUMPS:
@@ -89,15 +91,19 @@ class SwingUpFamily(Family):
             raise ValueError(f"SwingUpFamily.u_max must be > 0, got {self.u_max!r}")
 
     @property
-    def mgl(self):
+    def mgl(self) -> float | jax.Array:
         return self.model.m * self.model.g * self.model.l
 
     @property
     def _poles(self):
         return PoleParametrization(4, 0, kind="ordered")
 
-    def init(self, k=300.0, n=1.0, k_x=2.0, k_v=2.0, amplitude=0.99, capture_angle=float(np.deg2rad(30.0)),
-             E_coast=0.0, poles=(-9.0, -9.5, -10.0, -10.5), Q_diag=(1.0, 1.0, 1.0, 1.0), R_diag=(1.0,)) -> dict:
+    def init(  # type: ignore[override]
+        self, k: float = 300.0, n: float = 1.0, k_x: float = 2.0, k_v: float = 2.0, amplitude: float = 0.99,
+        capture_angle: float = float(np.deg2rad(30.0)), E_coast: float = 0.0,
+        poles: Sequence[float] | ArrayLike = (-9.0, -9.5, -10.0, -10.5),
+        Q_diag: Sequence[float] | ArrayLike = (1.0, 1.0, 1.0, 1.0), R_diag: Sequence[float] | ArrayLike = (1.0,),
+    ) -> dict:
         """From physical values (``E_coast`` in units of m g l; ``amplitude`` a fraction of u_max)."""
         if not 0 < capture_angle < np.pi / 2:
             raise ValueError(f"capture_angle must be in (0, π/2) rad, got {capture_angle}")
@@ -119,13 +125,14 @@ class SwingUpFamily(Family):
             params.update(log_q=jnp.log(jnp.asarray(Q_diag, dtype=float)), log_r=jnp.log(jnp.asarray(R_diag, dtype=float)))
         return params
 
-    def gain(self, params):
+    def gain(self, params: Any) -> jax.Array:
         A, B = linearize(self.model)
         if self.stabilizer == "poles":
             return acker(A, B, self._poles.to_poles(params["poles"]))
         return lqr(A, B, jnp.diag(jnp.exp(params["log_q"])), jnp.diag(jnp.exp(params["log_r"]))).K
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> EnergySupervisor:
+        pump: EnergySwingUp | BangBang
         if self.pump == "energy":
             pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
                                  k_x=jnp.exp(params["log_kx"]), k_v=jnp.exp(params["log_kv"]), smooth=smooth,
@@ -138,8 +145,8 @@ class SwingUpFamily(Family):
                                 E_coast=params["coast"] * self.mgl, energy_scale=0.05 * self.mgl, smooth=smooth,
                                 sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
 
-    def physical(self, params):
-        out = {"capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
+    def physical(self, params: Any) -> dict:
+        out: dict[str, Any] = {"capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
                "E_coast_mgl": float(params["coast"])}
         if self.pump == "energy":
             out.update({name: float(np.exp(params[f"log_{key}"])) for name, key in
@@ -174,7 +181,7 @@ class WheelSwingUpFamily(Family):
     saturation_kind: str = "softplus"
     name = "wheel swing-up"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         check_saturation_kind(self)
 
     @property
@@ -185,7 +192,10 @@ class WheelSwingUpFamily(Family):
     def _down(self):
         return PoleParametrization(2, 1, kind="free")
 
-    def init(self, up=(-3.9, -0.05, (-3.9, 8.65)), down=(5.0, 0.0, (5.0, 8.65)), switch_angle=np.pi / 2) -> dict:
+    def init(  # type: ignore[override]
+        self, up: tuple[float, float, tuple[float, float]] = (-3.9, -0.05, (-3.9, 8.65)),
+        down: tuple[float, float, tuple[float, float]] = (5.0, 0.0, (5.0, 8.65)), switch_angle: float = np.pi / 2,
+    ) -> dict:
         """Poles as ``(real, real, (re, im))``; the document's up (its 0 as -0.05, stable) and down poles."""
         if not 0 < switch_angle < np.pi:
             raise ValueError(f"switch_angle must be in (0, π), got {switch_angle}")
@@ -197,17 +207,17 @@ class WheelSwingUpFamily(Family):
         return {"up": self._up.from_poles(poles(up)), "down": self._down.from_poles(poles(down)),
                 "switch": _logit(_scalar(switch_angle) / jnp.pi)}
 
-    def gains(self, params):
+    def gains(self, params: Any) -> tuple[jax.Array, jax.Array]:
         A_up, B_up = linearize(self.model)
         A_dn, B_dn = linearize(self.model, self.model.hanging())
         return acker(A_up, B_up, self._up.to_poles(params["up"])), acker(A_dn, B_dn, self._down.to_poles(params["down"]))
 
-    def build(self, params, smooth):
+    def build(self, params: Any, smooth: bool) -> UpDownSwitch:
         K_up, K_down = self.gains(params)
         return UpDownSwitch(K_up=K_up, K_down=K_down, model=self.model, smooth=smooth, sharpness=self.sharpness,
                             switch_angle=_angle(params["switch"], jnp.pi), saturation=self.limit(smooth))
 
-    def physical(self, params):
+    def physical(self, params: Any) -> dict:
         K_up, K_down = self.gains(params)
         as_list = lambda p: [complex(v) if abs(complex(v).imag) > 0 else float(complex(v).real) for v in np.asarray(p)]  # noqa: E731
         return {"up_poles": as_list(self._up.to_poles(params["up"])),

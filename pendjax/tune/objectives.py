@@ -10,13 +10,17 @@ from __future__ import annotations
 
 import dataclasses
 import numbers
-from typing import Any, Callable, Optional
+from collections.abc import Callable
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from .. import fastmath, metrics
+
+if TYPE_CHECKING:
+    from ..sim.trajectory import Trajectory
 
 __all__ = ["Objective", "FunctionObjective", "as_objective", "aggregate", "fall_indicator"]
 
@@ -82,21 +86,21 @@ class Objective:
     """
 
     kind: str = "itae"
-    state_weights: Optional[tuple] = None
+    state_weights: tuple | None = None
     effort_weight: float = 0.0
     tv_weight: float = 0.0
     aggregate: str = "mean"
     alpha: float = 0.9
     temperature: float = 1.0
-    angle_index: Optional[int] = None
+    angle_index: int | None = None
     upright_angle: float = 0.35
     delta: float = 1e-3
-    fall_angle: Optional[float] = float(np.pi / 2)
+    fall_angle: float | None = float(np.pi / 2)
     fall_sharpness: float = 20.0
     fall_weight: float = 10.0
-    angles: Optional[tuple] = None
+    angles: tuple | None = None
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if self.kind not in _KINDS:
             raise ValueError(f"objective.kind must be one of {_KINDS}, got {self.kind!r}")
         _check_aggregate(self.aggregate, self.alpha)
@@ -117,7 +121,7 @@ class Objective:
         if self.angles is not None:
             object.__setattr__(self, "angles", tuple(int(i) for i in self.angles))
 
-    def bind(self, plant) -> "Objective":
+    def bind(self, plant: Any) -> Objective:
         """A copy with the defaults that depend on the plant filled in (weights on the positions, the first angle)."""
         from ..plants.base import describe
 
@@ -140,7 +144,7 @@ class Objective:
                              f"({info.state_dim} states)")
         return dataclasses.replace(self, state_weights=weights, angle_index=angle, angles=tuple(angles))
 
-    def error(self, xs, smooth: bool):
+    def error(self, xs: jax.Array, smooth: bool) -> jax.Array:
         """The weighted error ``e`` of every sample, angles wrapped and falls held: shape ``xs.shape[:-1]``."""
         n = xs.shape[-1]
         weights = self.state_weights or tuple(1.0 if i < n // 2 else 0.0 for i in range(n))
@@ -160,7 +164,7 @@ class Objective:
             e = (1.0 - fallen) * e + self.fall_weight * jnp.cumsum(e * rise, axis=-1)
         return e
 
-    def per_trajectory(self, traj, smooth: bool):
+    def per_trajectory(self, traj: Trajectory, smooth: bool) -> jax.Array:
         """Cost of each trajectory, shape (B,)."""
         ts, xs, us = traj.ts, traj.xs, traj.us
         if self.kind == "swing_up_time":
@@ -183,11 +187,11 @@ class Objective:
             cost = cost + self.tv_weight * tv
         return cost
 
-    def reduce(self, costs):
+    def reduce(self, costs: jax.Array) -> jax.Array:
         """The batch aggregate of per-trajectory costs."""
         return aggregate(costs, self.aggregate, self.alpha, self.temperature)
 
-    def __call__(self, traj, smooth: bool):
+    def __call__(self, traj: Trajectory, smooth: bool) -> jax.Array:
         return self.reduce(self.per_trajectory(traj, smooth))
 
     @property
@@ -205,20 +209,20 @@ class FunctionObjective:
     temperature: float = 1.0
     label: str = "objective"
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         _check_aggregate(self.aggregate, self.alpha, "FunctionObjective")
 
-    def per_trajectory(self, traj, smooth: bool):
+    def per_trajectory(self, traj: Trajectory, smooth: bool) -> jax.Array:
         return self.fn(traj, smooth)
 
-    def reduce(self, costs):
+    def reduce(self, costs: jax.Array) -> jax.Array:
         return aggregate(costs, self.aggregate, self.alpha, self.temperature)
 
-    def __call__(self, traj, smooth: bool):
+    def __call__(self, traj: Trajectory, smooth: bool) -> jax.Array:
         return self.reduce(self.per_trajectory(traj, smooth))
 
 
-def fall_indicator(angles, fall_angle: float, sharpness: Optional[float] = None):
+def fall_indicator(angles: jax.Array, fall_angle: float, sharpness: float | None = None) -> jax.Array:
     """``F(t)`` (..., T+1): 1 from the moment a pendulum angle left ``±fall_angle`` (its running maximum), else 0.
 
     ``angles`` (..., T+1, k) are the wrapped pendulum angles. Hard
@@ -235,7 +239,7 @@ def fall_indicator(angles, fall_angle: float, sharpness: Optional[float] = None)
     return jax.lax.cummax(indicator, axis=indicator.ndim - 1) * starts_up
 
 
-def as_objective(obj: Any, plant=None):
+def as_objective(obj: Any, plant: Any = None) -> Any:
     """An objective object for ``obj``: ours bound to ``plant``, a function wrapped, a protocol object as it is."""
     if obj is None:
         obj = Objective()
@@ -251,7 +255,7 @@ def as_objective(obj: Any, plant=None):
                      f"object with per_trajectory and reduce; got {type(obj).__name__}")
 
 
-def aggregate(costs, how: str = "mean", alpha: float = 0.9, temperature: float = 1.0):
+def aggregate(costs: jax.Array, how: str = "mean", alpha: float = 0.9, temperature: float = 1.0) -> jax.Array:
     """Mean, CVaR_α (mean of the worst ``ceil((1-α) B)`` costs) or soft maximum of a batch of costs."""
     if how == "mean":
         return jnp.mean(costs)

@@ -16,11 +16,13 @@ import hashlib
 import math
 import numbers
 import re
-from typing import Any, Callable, Mapping, Optional
+from collections.abc import Mapping
+from typing import TYPE_CHECKING, Any
 
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.typing import ArrayLike
 
 from .. import metrics
 from .._pytree import combine, filter_jit, is_trainable, partition, register_fields
@@ -31,6 +33,9 @@ from ..sim import simulate_batch
 from ..sim.checks import check_members, check_memory, check_single, positive_seconds
 from .families import as_family
 from .objectives import as_objective
+
+if TYPE_CHECKING:
+    from ..sim.trajectory import Trajectory
 
 __all__ = ["Problem", "Box", "RelativeSpread", "Design", "evaluate"]
 
@@ -43,7 +48,7 @@ class Box:
     low: tuple
     high: tuple
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         low, high = tuple(float(v) for v in self.low), tuple(float(v) for v in self.high)
         if len(low) != len(high):
             raise ValueError(f"Box: low and high must have one entry per state, got {len(low)} and {len(high)}")
@@ -55,7 +60,7 @@ class Box:
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
 
-    def __call__(self, key, n):
+    def __call__(self, key: jax.Array, n: int) -> jax.Array:
         lo, hi = jnp.asarray(self.low), jnp.asarray(self.high)
         return lo + (hi - lo) * jax.random.uniform(key, (n, lo.shape[0]))
 
@@ -71,7 +76,7 @@ class RelativeSpread:
     nominal: Any
     spreads: Mapping[str, float]
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         if not self.spreads:
             raise ValueError("plant spreads: give at least one field, e.g. {'m': 0.3}")
         for name, s in self.spreads.items():
@@ -82,7 +87,7 @@ class RelativeSpread:
                                  f"spread of 1 or more draws non-positive parameters), got {s!r}")
         object.__setattr__(self, "spreads", dict(sorted(self.spreads.items())))
 
-    def __call__(self, key, n):
+    def __call__(self, key: jax.Array, n: int) -> Any:
         keys = jax.random.split(key, len(self.spreads))
         return self.nominal.replace(**{
             name: getattr(self.nominal, name) * (1.0 + s * jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0))
@@ -103,7 +108,7 @@ class Design:
     physical: Mapping = dataclasses.field(default_factory=dict)
 
     @classmethod
-    def from_family(cls, family, params) -> "Design":
+    def from_family(cls, family: Any, params: Any) -> Design:
         family = as_family(family)
         physical = family.physical(params) if callable(getattr(family, "physical", None)) else {}
         return cls(family.build(params, False), family.build(params, True), physical)
@@ -197,11 +202,11 @@ class Problem:
     test_seed: int = 1
     success: metrics.Upright = metrics.Upright()
     baselines: Mapping[str, Any] = dataclasses.field(default_factory=dict)
-    input_limit: Optional[float] = None
+    input_limit: float | None = None
     method: str = "rk4"
     name: str = ""
 
-    def __post_init__(self):
+    def __post_init__(self) -> None:
         set_ = lambda k, v: object.__setattr__(self, k, v)  # noqa: E731 (frozen dataclass normalisation)
         info = describe(self.plant)
         set_("family", as_family(self.family))
@@ -289,31 +294,31 @@ class Problem:
     def n_steps(self) -> int:
         return int(round(self.horizon / self.dt))
 
-    def sample_x0(self, key, n):
+    def sample_x0(self, key: jax.Array, n: int) -> jax.Array:
         """``n`` initial states, shape (n, state_dim)."""
         return jnp.asarray(self.initial_states(key, n))
 
-    def sample_plants(self, key, n):
+    def sample_plants(self, key: jax.Array, n: int) -> Any:
         """``n`` plants from the plant sampler (``None`` without one)."""
         return None if self.plants is None else self.plants(key, n)
 
-    def train_batch(self, step):
+    def train_batch(self, step: int | jax.Array) -> tuple[jax.Array, Any]:
         """The training draw of ``step``: ``(x0, plants)``, from ``fold_in(seed, step)``."""
         key = jax.random.fold_in(jax.random.PRNGKey(self.seed), step)
         return self.sample_x0(key, self.batch), self.sample_plants(jax.random.fold_in(key, 1), self.batch)
 
-    def test_set(self):
+    def test_set(self) -> tuple[jax.Array, Any]:
         """The held-out initial states (and plants, when robust), from ``test_seed``."""
         return _held_out(self, n=self.test_batch, validation=False)
 
-    def validation_set(self, n: Optional[int] = None):
+    def validation_set(self, n: int | None = None) -> tuple[jax.Array, Any]:
         """A second held-out draw, independent of the test set, for choosing the best parameters of a run."""
         n = self.test_batch if n is None else _positive_int(n, "validation_batch")
         return _held_out(self, n=n, validation=True)
 
     # ------------------------------------------------------------ rollouts and costs
 
-    def rollouts(self, controller, x0, plants=None, checkpoint=False):
+    def rollouts(self, controller: Any, x0: ArrayLike, plants: Any = None, checkpoint: bool = False) -> Trajectory:
         """Hard or smooth rollouts of ``controller`` from ``x0`` (B, n), on ``plants`` (batched) or the nominal plant."""
         # Several processes: the batch is laid over the global mesh by the caller (pendjax.distributed), and a
         # shard_map over this process's devices alone would fight that layout; XLA splits the batch instead.
@@ -324,25 +329,25 @@ class Problem:
         return simulate_batch(plants, controller, x0, plant_axis=0, x0_axis=0, n_steps=self.n_steps, dt=self.dt,
                               method=self.method, checkpoint=checkpoint, shard=shard)
 
-    def rollout_one(self, controller, x0, plant=None, checkpoint=False):
+    def rollout_one(self, controller: Any, x0: ArrayLike, plant: Any = None, checkpoint: bool = False) -> Trajectory:
         """One rollout from ``x0`` (n,) on ``plant`` (default: the nominal plant); traceable, vmappable."""
         from ..sim import simulate
 
         return simulate(self.plant if plant is None else plant, controller, x0, n_steps=self.n_steps, dt=self.dt,
                         method=self.method, checkpoint=checkpoint)
 
-    def loss(self, params, x0, plants=None):
+    def loss(self, params: Any, x0: ArrayLike, plants: Any = None) -> jax.Array:
         """Smooth objective of the smooth controller on the batch ``x0`` (and ``plants``)."""
         traj = self.rollouts(self.family.build(params, True), x0, plants=plants, checkpoint=True)
         return self.objective.reduce(self.objective.per_trajectory(traj, True))
 
-    def evaluate(self, hard, smooth=None, x0=None, plants=None) -> dict:
+    def evaluate(self, hard: Any, smooth: Any = None, x0: ArrayLike | None = None, plants: Any = None) -> dict:
         """Held-out metrics of a design (default: on the test set); see :func:`evaluate`."""
         if x0 is None:
             x0, plants = self.test_set()
         return evaluate(self, hard, hard if smooth is None else smooth, x0, plants)
 
-    def score(self, hard, x0=None, plants=None) -> dict:
+    def score(self, hard: Any, x0: ArrayLike | None = None, plants: Any = None) -> dict:
         """Success rate and hard objective of the hard controller ``hard`` (default: on the test set).
 
         The two numbers a tuning run ranks its candidates by (see
@@ -353,7 +358,7 @@ class Problem:
             x0, plants = self.test_set()
         return _score_floats(_controller_score(self, hard, x0, plants))
 
-    def evaluate_params(self, params, x0=None, plants=None, family=None) -> dict:
+    def evaluate_params(self, params: Any, x0: ArrayLike | None = None, plants: Any = None, family: Any = None) -> dict:
         """:meth:`evaluate` of the family's design at ``params`` (built inside one compiled program).
 
         ``family`` defaults to the problem's (a schedule's stage passes its
@@ -365,16 +370,16 @@ class Problem:
         family = self.family if family is None else family
         return _metric_floats(_family_metrics(self, family, trainable, static, x0, plants), self.input_limit)
 
-    def score_params(self, params, x0=None, plants=None) -> dict:
+    def score_params(self, params: Any, x0: ArrayLike | None = None, plants: Any = None) -> dict:
         """:meth:`score` of the family's hard design at ``params`` (built inside one compiled program)."""
         if x0 is None:
             x0, plants = self.test_set()
         trainable, static = partition(params, is_trainable)
         return _score_floats(_family_score(self, trainable, static, x0, plants))
 
-    def designs(self, params=None) -> dict:
+    def designs(self, params: Any = None) -> dict:
         """label -> :class:`Design`: ``"tuned"`` (for ``params``), ``"classical (start)"``, then the baselines."""
-        out = {}
+        out: dict[str, Design] = {}
         if params is not None:
             out["tuned"] = Design.from_family(self.family, params)
         out["classical (start)"] = Design.from_family(self.family, self.start)
@@ -395,7 +400,7 @@ class Problem:
         return self.name or f"{fam} on {describe(self.plant).name}"
 
 
-def evaluate(problem: Problem, controller_hard, controller_smooth, x0, plants=None) -> dict:
+def evaluate(problem: Problem, controller_hard: Any, controller_smooth: Any, x0: ArrayLike, plants: Any = None) -> dict:
     """Held-out metrics: hard objective, success rate, effort, chattering, saturation, and the smooth-vs-hard gap.
 
     The success criterion and the objective are the problem's; every number

@@ -15,7 +15,7 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from typing import Any, Optional
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -38,17 +38,18 @@ class SearchResult:
     best: Any
     rollouts: int
 
-    def best_n(self, candidates, k: int):
+    def best_n(self, candidates: Any, k: int) -> Any:
         """The ``k`` best candidates (a batched pytree)."""
         idx = jnp.asarray(self.order[:k])
         return jax.tree.map(lambda a: a[idx] if hasattr(a, "ndim") and a.ndim else a, candidates)
 
 
-def _nonnegative(v) -> bool:
-    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v) and v >= 0
+def _nonnegative(v: Any) -> bool:
+    # typeshed's numbers.Real declares no __ge__: the comparison is a Real's own.
+    return isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) and math.isfinite(v) and v >= 0  # type: ignore[operator]
 
 
-def perturb(params, n: int, scale=0.5, key=None):
+def perturb(params: Any, n: int, scale: float | dict[str, float] = 0.5, key: jax.Array | None = None) -> Any:
     """``n`` candidates around ``params``: every trainable array plus uniform noise in ``±scale``.
 
     ``scale`` is a number or a dict of numbers by top-level key of
@@ -80,8 +81,8 @@ def perturb(params, n: int, scale=0.5, key=None):
     return combine(batched, static)
 
 
-def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chunk: int = 64, key=None,
-           progress: bool = False) -> SearchResult:
+def search(problem: Problem, candidates: Any, *, n_states: int | None = None, chunk: int = 64,
+           key: jax.Array | None = None, progress: bool = False) -> SearchResult:
     """Judge every candidate (a batched params pytree, leading axis C) on the hard closed loop.
 
     Each candidate runs on the same ``n_states`` initial states (and
@@ -101,7 +102,7 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
     if None in sizes or len(sizes) != 1:
         raise ValueError(f"candidates: every floating-point array needs the same leading (candidate) axis, got "
                          f"shapes {[tuple(a.shape) for a in leaves]}")
-    C = sizes.pop()
+    C = cast(int, sizes.pop())  # None ruled out above
     n_states = problem.batch if n_states is None else positive_int(n_states, "n_states")
     chunk = positive_int(chunk, "chunk")
     key = jax.random.PRNGKey(problem.seed + 40_000) if key is None else key
@@ -110,7 +111,8 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
     trainable, static = partition(candidates, is_trainable)
     first = [None if t is None else t[0] for t in trainable]
     ctrl_static = partition(problem.family.build(combine(first, static), False), is_dynamic)[1]
-    success, objective = [], []
+    success_parts: list[np.ndarray] = []
+    objective_parts: list[np.ndarray] = []
     starts = range(0, C, chunk)
     if progress:
         from tqdm.auto import tqdm
@@ -135,9 +137,9 @@ def search(problem: Problem, candidates, *, n_states: Optional[int] = None, chun
                                   dt=problem.dt, method=problem.method)
         ok = np.asarray(problem.success(traj, problem.plant)).reshape(c, n_states)
         cost = np.asarray(problem.objective.per_trajectory(traj, False)).reshape(c, n_states)
-        success.append(ok.mean(axis=1))
-        objective.append(np.where(np.isfinite(cost), cost, np.inf).mean(axis=1))
-    success, objective = np.concatenate(success), np.concatenate(objective)
+        success_parts.append(ok.mean(axis=1))
+        objective_parts.append(np.where(np.isfinite(cost), cost, np.inf).mean(axis=1))
+    success, objective = np.concatenate(success_parts), np.concatenate(objective_parts)
     order = np.lexsort((objective, -success))
     best = jax.tree.map(lambda a: a[int(order[0])] if hasattr(a, "ndim") and a.ndim else a, candidates)
     return SearchResult(success=success, objective=objective, order=order, best=best, rollouts=C * n_states)

@@ -23,7 +23,6 @@ from __future__ import annotations
 import dataclasses
 import math
 import numbers
-from typing import Optional
 
 import numpy as np
 
@@ -98,18 +97,18 @@ class StepControl:
 
     # ------------------------------------------------------------ tests on the loop's scalars
 
-    def first_scales(self):
+    def first_scales(self) -> list[float]:
         """The step scales the first step tries, largest first."""
         return [self.shrink**i for i in range(self.first_step_tries)]
 
-    def window_median(self, history: list, since: int) -> Optional[float]:
+    def window_median(self, history: list, since: int) -> float | None:
         """Median loss of the last ``window`` accepted steps after step ``since``; ``None`` until there are as many."""
         losses = [h["loss"] for h in history if h["step"] > since and h["accepted"] and h["loss"] is not None]
         if len(losses) < self.window:
             return None
         return float(np.median(losses[-self.window:]))
 
-    def loss_rose(self, median: Optional[float], best_median: Optional[float]) -> bool:
+    def loss_rose(self, median: float | None, best_median: float | None) -> bool:
         """The window's median is more than ``1 + rise`` times the best (both finite; negative losses compared by
         their excess over the best)."""
         if median is None or best_median is None:
@@ -123,7 +122,7 @@ class StepControl:
             return False
         return grad_norm > self.grad_jump * max(float(np.median(norms[-self.window:])), 1e-300)
 
-    def validation_fell(self, score: list, best: Optional[list]) -> bool:
+    def validation_fell(self, score: list, best: list | None) -> bool:
         """``score`` (``[-success, objective]``) is far worse than ``best``: success fell by ``validation_drop``,
         or the objective rose by ``rise`` at no better success."""
         if best is None:
