@@ -58,8 +58,9 @@ def missing(fn: ast.FunctionDef | ast.AsyncFunctionDef, params: bool) -> list[st
     if params:
         a = fn.args
         every = a.posonlyargs + a.args + a.kwonlyargs + [v for v in (a.vararg, a.kwarg) if v is not None]
-        out += [p.arg for i, p in enumerate(every)
-                if p.annotation is None and not (i == 0 and p.arg in ("self", "cls"))]
+        out += [
+            p.arg for i, p in enumerate(every) if p.annotation is None and not (i == 0 and p.arg in ("self", "cls"))
+        ]
     return out
 
 
@@ -97,8 +98,10 @@ def main(argv: list[str] | None = None) -> int:
         if not ok:
             failed.append(rel)
     what = "an annotation" if args.params else "a return annotation"
-    print(f"{total} public function(s) lack {what}; {pending} of them in files of the allow-list; "
-          f"{len(failed)} file(s) fail")
+    print(
+        f"{total} public function(s) lack {what}; {pending} of them in files of the allow-list; "
+        f"{len(failed)} file(s) fail"
+    )
     return 1 if failed else 0
 
 

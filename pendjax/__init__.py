@@ -24,19 +24,56 @@ from .sim import Trajectory, simulate, simulate_batch
 __version__ = "0.1.0"
 
 __all__ = [
-    "__version__", "stack", "unstack", "partition", "combine", "filter_jit",
-    "actuators", "controllers", "fastmath", "linear", "plants", "signals", "sim", "enable_compilation_cache",
-    "count_compiles", "CompileLog",
-    "Saturation", "Controller", "Policy", "Sampled", "StateFeedback",
-    "linearize", "ctrb", "obsv", "controllability", "observability", "c2d", "to_statespace", "from_statespace",
-    "CartPole", "ReactionWheel", "DoublePendulumCart", "FurutaPendulum", "LinearPlant", "preset", "plant_dataclass",
-    "Trajectory", "simulate", "simulate_batch", "Step", "SmoothStep", "Pulse", "Impulse",
+    "__version__",
+    "stack",
+    "unstack",
+    "partition",
+    "combine",
+    "filter_jit",
+    "actuators",
+    "controllers",
+    "fastmath",
+    "linear",
+    "plants",
+    "signals",
+    "sim",
+    "enable_compilation_cache",
+    "count_compiles",
+    "CompileLog",
+    "Saturation",
+    "Controller",
+    "Policy",
+    "Sampled",
+    "StateFeedback",
+    "linearize",
+    "ctrb",
+    "obsv",
+    "controllability",
+    "observability",
+    "c2d",
+    "to_statespace",
+    "from_statespace",
+    "CartPole",
+    "ReactionWheel",
+    "DoublePendulumCart",
+    "FurutaPendulum",
+    "LinearPlant",
+    "preset",
+    "plant_dataclass",
+    "Trajectory",
+    "simulate",
+    "simulate_batch",
+    "Step",
+    "SmoothStep",
+    "Pulse",
+    "Impulse",
 ]
 
 #: Modules imported on first attribute access: the layers above the simulator, and the tools beside it.
 #: (``studies`` is the ``studies/`` folder, installed as ``pendjax.studies``.)
-_LAZY = frozenset({"design", "metrics", "animation", "tune", "robust", "storage", "plots", "distributed", "cli",
-                   "studies"})
+_LAZY = frozenset(
+    {"design", "metrics", "animation", "tune", "robust", "storage", "plots", "distributed", "cli", "studies"}
+)
 
 
 def __getattr__(name):

@@ -26,8 +26,23 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-__all__ = ["pytree_dataclass", "register_fields", "static_by_type", "static_field", "param", "stack", "unstack", "is_traced", "is_frozen",
-           "is_dynamic", "is_trainable", "partition", "combine", "filter_jit", "tracing"]
+__all__ = [
+    "pytree_dataclass",
+    "register_fields",
+    "static_by_type",
+    "static_field",
+    "param",
+    "stack",
+    "unstack",
+    "is_traced",
+    "is_frozen",
+    "is_dynamic",
+    "is_trainable",
+    "partition",
+    "combine",
+    "filter_jit",
+    "tracing",
+]
 
 _C = TypeVar("_C", bound=type)
 
@@ -68,20 +83,21 @@ def param(
     """
     if constraint not in CONSTRAINTS:
         raise ValueError(f"unknown constraint {constraint!r}")
-    return dataclasses.field(
-        default=default, metadata={"unit": unit, "constraint": constraint, "doc": doc}
-    )
+    return dataclasses.field(default=default, metadata={"unit": unit, "constraint": constraint, "doc": doc})
 
 
 @overload
-def pytree_dataclass(cls: _C, *, static: Sequence[str] = (), data: Sequence[str] = (),
-                     infer_static: bool = False) -> _C: ...
+def pytree_dataclass(
+    cls: _C, *, static: Sequence[str] = (), data: Sequence[str] = (), infer_static: bool = False
+) -> _C: ...
 @overload
-def pytree_dataclass(cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = (),
-                     infer_static: bool = False) -> Callable[[_C], _C]: ...
+def pytree_dataclass(
+    cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = (), infer_static: bool = False
+) -> Callable[[_C], _C]: ...
 @typing.dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field, param))
-def pytree_dataclass(cls: type | None = None, *, static: Sequence[str] = (), data: Sequence[str] = (),
-                     infer_static: bool = False) -> Any:
+def pytree_dataclass(
+    cls: type | None = None, *, static: Sequence[str] = (), data: Sequence[str] = (), infer_static: bool = False
+) -> Any:
     """Turn ``cls`` into a frozen dataclass registered as a pytree.
 
     Fields made with :func:`static_field` become pytree metadata (hashable,
@@ -118,13 +134,17 @@ def pytree_dataclass(cls: type | None = None, *, static: Sequence[str] = (), dat
     names = {f.name for f in fields}
     for arg, given in (("static", static_set), ("data", data_set)):
         if given - names:
-            raise ValueError(f"{arg}: {cls.__name__} has no field(s) {sorted(given - names)}; its fields are "
-                             f"{sorted(names)}")
+            raise ValueError(
+                f"{arg}: {cls.__name__} has no field(s) {sorted(given - names)}; its fields are {sorted(names)}"
+            )
     if static_set & data_set:
         raise ValueError(f"static and data both name {sorted(static_set & data_set)}")
     inferred = set(static_by_type(cls)) if infer_static else set()
-    meta = [f.name for f in fields
-            if f.metadata.get("static") or f.name in static_set or (f.name in inferred and f.name not in data_set)]
+    meta = [
+        f.name
+        for f in fields
+        if f.metadata.get("static") or f.name in static_set or (f.name in inferred and f.name not in data_set)
+    ]
     leaves = [f.name for f in fields if f.name not in meta]
     return jax.tree_util.register_dataclass(cls, data_fields=leaves, meta_fields=meta)
 

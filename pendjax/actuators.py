@@ -55,8 +55,11 @@ def saturate_tanh(u: ArrayLike, u_max: ArrayLike, sharpness: ArrayLike = 1.0) ->
     width = u_max / k
     core = u_max - width
     r = jnp.abs(u)
-    bent = fastmath.tanh((r - core) / width) if fastmath.fast_smooth_enabled() else \
-        1.0 - 2.0 * jax.nn.sigmoid(-2.0 * (r - core) / width)  # a tanh whose derivative is not 1 - 1 = 0 far out
+    bent = (
+        fastmath.tanh((r - core) / width)
+        if fastmath.fast_smooth_enabled()
+        else 1.0 - 2.0 * jax.nn.sigmoid(-2.0 * (r - core) / width)
+    )  # a tanh whose derivative is not 1 - 1 = 0 far out
     return jnp.where(r > core, jnp.copysign(core + width * bent, u), u)
 
 

@@ -48,8 +48,10 @@ _COLOURS = ("#1f77b4", "#d62728", "#2ca02c", "#9467bd")
 def _single(traj, name):
     ts, xs, us = (np.asarray(a, dtype=float) for a in (traj.ts, traj.xs, traj.us))
     if ts.ndim != 1 or xs.ndim != 2 or xs.shape[0] != ts.shape[0]:
-        raise ValueError(f"{name}: expected one rollout (ts (T+1,), xs (T+1, n)), got ts {ts.shape}, xs {xs.shape}; "
-                         "index a batch first, e.g. jax.tree.map(lambda a: a[0], traj)")
+        raise ValueError(
+            f"{name}: expected one rollout (ts (T+1,), xs (T+1, n)), got ts {ts.shape}, xs {xs.shape}; "
+            "index a batch first, e.g. jax.tree.map(lambda a: a[0], traj)"
+        )
     if us.ndim == 1:
         us = us[:, None]
     return ts, xs, us
@@ -116,8 +118,10 @@ def animate(
     plants = list(plants) if isinstance(plants, (list, tuple)) else [plants] * len(trajectories)
     labels = list(labels)
     if len(plants) != len(trajectories) or len(labels) != len(trajectories):
-        raise ValueError(f"need one plant and one label per trajectory: got {len(trajectories)} trajectories, "
-                         f"{len(plants)} plants, {len(labels)} labels")
+        raise ValueError(
+            f"need one plant and one label per trajectory: got {len(trajectories)} trajectories, "
+            f"{len(plants)} plants, {len(labels)} labels"
+        )
     sketches = [_sketcher(p, f"plants[{i}]") for i, p in enumerate(plants)]
     if isinstance(fps, (bool, np.bool_)) or not isinstance(fps, (int, np.integer)) or fps < 1:
         raise ValueError(f"fps must be a positive integer, got {fps!r}")
@@ -172,8 +176,12 @@ def animate(
         if carts is not None:
             ax.axhline(0.0, color="0.6", lw=1)
             w, h = 0.5 * size / max(1, len(geoms[0]["points"]) - 1), 0.25 * size / max(1, len(geoms[0]["points"]) - 1)
-            parts.update(cart=ax.add_patch(Rectangle((0, 0), w, h, color="0.35")), w=w, h=h,
-                         follow=float(np.max(np.abs(carts))) + 0.5 * w > span)
+            parts.update(
+                cart=ax.add_patch(Rectangle((0, 0), w, h, color="0.35")),
+                w=w,
+                h=h,
+                follow=float(np.max(np.abs(carts))) + 0.5 * w > span,
+            )
         else:
             ax.plot([0], [0], "ko", ms=4)
         (parts["line"],) = ax.plot([], [], color=colour, lw=3, solid_capstyle="round", marker="o", ms=3)
@@ -236,8 +244,12 @@ def _positive(v) -> bool:
     import math
     import numbers
 
-    return not isinstance(v, (bool, np.bool_)) and isinstance(v, (numbers.Real, np.floating, np.integer)) \
-        and math.isfinite(float(v)) and float(v) > 0
+    return (
+        not isinstance(v, (bool, np.bool_))
+        and isinstance(v, (numbers.Real, np.floating, np.integer))
+        and math.isfinite(float(v))
+        and float(v) > 0
+    )
 
 
 def generic_sketch(plant: Any, name: str = "plant") -> Callable[[Any], dict]:
@@ -252,13 +264,17 @@ def generic_sketch(plant: Any, name: str = "plant") -> Callable[[Any], dict]:
         When ``plant`` is not a plant, or has no ``angle_indices``: there is nothing to draw.
     """
     if not callable(getattr(plant, "dynamics", None)):
-        raise ValueError(f"{name}: {type(plant).__name__} has no sketch(x) method and is not a plant (it has no "
-                         "dynamics), so it cannot be drawn")
+        raise ValueError(
+            f"{name}: {type(plant).__name__} has no sketch(x) method and is not a plant (it has no "
+            "dynamics), so it cannot be drawn"
+        )
     angles = describe(plant, name).angle_indices
     if not angles:
-        raise ValueError(f"{name}: {type(plant).__name__} has no sketch(x) method and no angle_indices, so it "
-                         "cannot be drawn; give it a sketch(x) returning points, cart, wheel, length and to_scale "
-                         "(see pendjax.animation)")
+        raise ValueError(
+            f"{name}: {type(plant).__name__} has no sketch(x) method and no angle_indices, so it "
+            "cannot be drawn; give it a sketch(x) returning points, cart, wheel, length and to_scale "
+            "(see pendjax.animation)"
+        )
 
     def sketch(x):
         x = np.asarray(x, dtype=float)
@@ -279,19 +295,26 @@ def _plant_record(plant) -> dict:
     import dataclasses
 
     if not dataclasses.is_dataclass(plant) or isinstance(plant, type):
-        raise ValueError(f"plant must be a dataclass plant (its fields are what is saved), got {type(plant).__name__}; "
-                         "make its class one with @pendjax.plant_dataclass")
+        raise ValueError(
+            f"plant must be a dataclass plant (its fields are what is saved), got {type(plant).__name__}; "
+            "make its class one with @pendjax.plant_dataclass"
+        )
     values = {f.name: getattr(plant, f.name) for f in dataclasses.fields(plant)}
     try:
         fields = {k: np.asarray(v).tolist() for k, v in values.items()}
         json.dumps(fields)
     except (TypeError, ValueError):
-        raise ValueError(f"plant: {type(plant).__name__} has a field that is not a number or array, so it cannot "
-                         "be saved") from None
+        raise ValueError(
+            f"plant: {type(plant).__name__} has a field that is not a number or array, so it cannot be saved"
+        ) from None
     cls = type(plant)
     # JSON has lists only: the tuples (static indices, names) are named so that they come back hashable.
-    return {"type": cls.__name__, "class": f"{cls.__module__}:{cls.__qualname__}", "fields": fields,
-            "tuples": sorted(k for k, v in values.items() if isinstance(v, tuple))}
+    return {
+        "type": cls.__name__,
+        "class": f"{cls.__module__}:{cls.__qualname__}",
+        "fields": fields,
+        "tuples": sorted(k for k, v in values.items() if isinstance(v, tuple)),
+    }
 
 
 def import_plant_class(spec: str, name: str = "plant type", hint: str | None = None) -> type:
@@ -315,12 +338,16 @@ def import_plant_class(spec: str, name: str = "plant type", hint: str | None = N
     if not sep or not module_name or not qualname:
         raise ValueError(f"{name} must be 'module:Class' (e.g. 'user_rig:MotorPendulum'), got {spec!r}")
     if hint is None:
-        hint = (f"make {module_name!r} importable (PYTHONPATH) or pass the class itself in plant_types= "
-                "(pendjax animate: --plant-type MODULE:CLASS)")
+        hint = (
+            f"make {module_name!r} importable (PYTHONPATH) or pass the class itself in plant_types= "
+            "(pendjax animate: --plant-type MODULE:CLASS)"
+        )
     hint = f"; {hint}" if hint else ""
     if module_name == "__main__" or "<locals>" in qualname:
-        raise ValueError(f"{name} {spec!r} was defined in a script or inside a function, so it cannot be "
-                         "imported; pass the class itself in plant_types=")
+        raise ValueError(
+            f"{name} {spec!r} was defined in a script or inside a function, so it cannot be "
+            "imported; pass the class itself in plant_types="
+        )
     try:
         obj = importlib.import_module(module_name)
     except ImportError as e:
@@ -401,8 +428,10 @@ def load_trajectory(path: str | os.PathLike, plant_types: Sequence[type] = ()) -
     record = meta.get("plant") if isinstance(meta, dict) else None
     if not isinstance(record, dict) or not isinstance(record.get("fields"), dict):
         raise ValueError(f"{path}: not a pendjax trajectory file (no plant record)")
-    given: dict[Any, type] = {**{c.__name__: c for c in plant_types},
-                              **{f"{c.__module__}:{c.__qualname__}": c for c in plant_types}}
+    given: dict[Any, type] = {
+        **{c.__name__: c for c in plant_types},
+        **{f"{c.__module__}:{c.__qualname__}": c for c in plant_types},
+    }
     spec = record.get("class")
     if spec in given or record.get("type") in given:
         cls = given.get(spec) or given[record["type"]]
@@ -418,8 +447,11 @@ def load_trajectory(path: str | os.PathLike, plant_types: Sequence[type] = ()) -
         cls = kinds[record["type"]]
     names = {f.name for f in dataclasses.fields(cls)}
     tuples = set(record.get("tuples", ()))
-    values = {k: _as_tuple(v) if k in tuples else (np.asarray(v) if isinstance(v, list) else v)
-              for k, v in record["fields"].items() if k in names}
+    values = {
+        k: _as_tuple(v) if k in tuples else (np.asarray(v) if isinstance(v, list) else v)
+        for k, v in record["fields"].items()
+        if k in names
+    }
     try:
         plant = cls(**values)
     except (TypeError, ValueError) as e:

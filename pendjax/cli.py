@@ -119,28 +119,50 @@ def _given_only_with(parser, args, flags, condition, what):
 def _host_port(text):
     host, sep, port = text.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise argparse.ArgumentTypeError(f"expected HOST:PORT with a port in 1..65535 (e.g. 10.0.0.1:1234), got "
-                                         f"{text!r}")
+        raise argparse.ArgumentTypeError(
+            f"expected HOST:PORT with a port in 1..65535 (e.g. 10.0.0.1:1234), got {text!r}"
+        )
     return text
 
 
 def _add_distributed_flags(p) -> None:
     """``--distributed`` and the layout flags (default: what JAX finds, SLURM and Open MPI included)."""
-    p.add_argument("--distributed", action="store_const", const=True, default=None,
-                   help="join a multi-process run (jax.distributed; start the same command in every process): "
-                        "the batch is split over every device of every process and process 0 writes the results")
-    p.add_argument("--coordinator", type=_host_port, default=None, metavar="HOST:PORT",
-                   help="with --distributed: address of process 0 (default: JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)")
-    p.add_argument("--num-processes", type=_positive_int, default=None, metavar="N",
-                   help="with --distributed: number of processes (default: found by JAX)")
-    p.add_argument("--process-id", type=_non_negative_int, default=None, metavar="I",
-                   help="with --distributed: this process's index, 0 .. N-1 (default: found by JAX)")
+    p.add_argument(
+        "--distributed",
+        action="store_const",
+        const=True,
+        default=None,
+        help="join a multi-process run (jax.distributed; start the same command in every process): "
+        "the batch is split over every device of every process and process 0 writes the results",
+    )
+    p.add_argument(
+        "--coordinator",
+        type=_host_port,
+        default=None,
+        metavar="HOST:PORT",
+        help="with --distributed: address of process 0 (default: JAX_COORDINATOR_ADDRESS, SLURM, Open MPI)",
+    )
+    p.add_argument(
+        "--num-processes",
+        type=_positive_int,
+        default=None,
+        metavar="N",
+        help="with --distributed: number of processes (default: found by JAX)",
+    )
+    p.add_argument(
+        "--process-id",
+        type=_non_negative_int,
+        default=None,
+        metavar="I",
+        help="with --distributed: this process's index, 0 .. N-1 (default: found by JAX)",
+    )
 
 
 def _start_distributed(p, args) -> bool:
     """Join the multi-process run if ``--distributed``; True if this process writes (process 0, or alone)."""
-    _given_only_with(p, args, ("--coordinator", "--num-processes", "--process-id"), args.distributed,
-                     "with --distributed")
+    _given_only_with(
+        p, args, ("--coordinator", "--num-processes", "--process-id"), args.distributed, "with --distributed"
+    )
     if not args.distributed:
         return True
     if args.num_processes is not None and args.process_id is not None and args.process_id >= args.num_processes:
@@ -150,10 +172,17 @@ def _start_distributed(p, args) -> bool:
     try:
         info = distributed.initialize(args.coordinator, args.num_processes, args.process_id)
     except ValueError as e:
-        p.error(str(e).replace("coordinator_address", "--coordinator").replace("num_processes", "--num-processes")
-                .replace("process_id", "--process-id"))
-    print(f"{p.prog}: process {info.process_id} of {info.process_count} ({info.local_device_count} of "
-          f"{info.device_count} devices here)", file=sys.stderr)
+        p.error(
+            str(e)
+            .replace("coordinator_address", "--coordinator")
+            .replace("num_processes", "--num-processes")
+            .replace("process_id", "--process-id")
+        )
+    print(
+        f"{p.prog}: process {info.process_id} of {info.process_count} ({info.local_device_count} of "
+        f"{info.device_count} devices here)",
+        file=sys.stderr,
+    )
     return info.process_id == 0
 
 
@@ -201,8 +230,10 @@ def _study(args, rest) -> int:
 
     if args.action == "list":
         if args.name or rest:
-            print(f"pendjax study list: takes no arguments, got {' '.join(([args.name] if args.name else []) + rest)}",
-                  file=sys.stderr)
+            print(
+                f"pendjax study list: takes no arguments, got {' '.join(([args.name] if args.name else []) + rest)}",
+                file=sys.stderr,
+            )
             return 2
         for name, (_, description) in STUDIES.items():
             print(f"{name:<18} {description}")
@@ -230,8 +261,15 @@ def _bench(rest) -> int:
         bench_tune,
     )
 
-    benches = {"rollout": bench_rollout, "design": bench_design, "tune": bench_tune, "basin": bench_basin,
-               "smooth": bench_smooth, "compiles": bench_compiles, "first-call": bench_first_call}
+    benches = {
+        "rollout": bench_rollout,
+        "design": bench_design,
+        "tune": bench_tune,
+        "basin": bench_basin,
+        "smooth": bench_smooth,
+        "compiles": bench_compiles,
+        "first-call": bench_first_call,
+    }
     if rest and not rest[0].startswith("-") and rest[0] not in benches:
         print(f"pendjax bench: unknown benchmark {rest[0]!r}; known: {', '.join(benches)}", file=sys.stderr)
         return 2
@@ -264,25 +302,52 @@ def _tune(rest) -> int:
     from .tune.engine import read_checkpoint_meta
     from .tune.report import write_report
 
-    p = argparse.ArgumentParser(prog="pendjax tune", description="tune a controller family by gradient descent and "
-                                "compare it with the classical design on held-out states under hard limits")
-    p.add_argument("--config", type=Path, help="TOML file with TuneConfig keys (default: the 000 LQR study); "
-                   "plant and family may name factories 'package.module:function'")
-    p.add_argument("--out", type=Path, default=None, help="run folder (default results/tune); a folder another live "
-                   "run is using is refused")
+    p = argparse.ArgumentParser(
+        prog="pendjax tune",
+        description="tune a controller family by gradient descent and "
+        "compare it with the classical design on held-out states under hard limits",
+    )
+    p.add_argument(
+        "--config",
+        type=Path,
+        help="TOML file with TuneConfig keys (default: the 000 LQR study); "
+        "plant and family may name factories 'package.module:function'",
+    )
+    p.add_argument(
+        "--out",
+        type=Path,
+        default=None,
+        help="run folder (default results/tune); a folder another live run is using is refused",
+    )
     p.add_argument("--resume", type=Path, metavar="DIR", help="continue the run in DIR with its stored config")
-    p.add_argument("--set", action="append", default=[], metavar="KEY=VALUE",
-                   help="override a config key (VALUE as JSON, e.g. --set steps=50 --set family='\"poles\"')")
+    p.add_argument(
+        "--set",
+        action="append",
+        default=[],
+        metavar="KEY=VALUE",
+        help="override a config key (VALUE as JSON, e.g. --set steps=50 --set family='\"poles\"')",
+    )
     p.add_argument("--no-progress", action="store_true")
-    p.add_argument("--diagnose", action="store_true",
-                   help="measure the gradient's health at the starting parameters instead of tuning "
-                        "(finite differences, SNR across draws, horizon and sharpness sweeps); writes "
-                        "diagnosis.json, diagnosis.md and diagnosis.png to --out")
+    p.add_argument(
+        "--diagnose",
+        action="store_true",
+        help="measure the gradient's health at the starting parameters instead of tuning "
+        "(finite differences, SNR across draws, horizon and sharpness sweeps); writes "
+        "diagnosis.json, diagnosis.md and diagnosis.png to --out",
+    )
     p.add_argument("--draws", type=_at_least(2), default=None, help="batch draws for --diagnose (default 8)")
-    p.add_argument("--horizons", default=None, metavar="T1,T2,...",
-                   help="horizons [s] for --diagnose (default: 10, 25, 50, 75 and 100 %% of the config's)")
-    p.add_argument("--sharpness", default=None, metavar="S1,S2,...",
-                   help="surrogate sharpness values for --diagnose ('' for none; default: ×¼ … ×4 the config's)")
+    p.add_argument(
+        "--horizons",
+        default=None,
+        metavar="T1,T2,...",
+        help="horizons [s] for --diagnose (default: 10, 25, 50, 75 and 100 %% of the config's)",
+    )
+    p.add_argument(
+        "--sharpness",
+        default=None,
+        metavar="S1,S2,...",
+        help="surrogate sharpness values for --diagnose ('' for none; default: ×¼ … ×4 the config's)",
+    )
     _add_distributed_flags(p)
     args = p.parse_args(rest)
     if args.diagnose and args.resume:
@@ -292,20 +357,26 @@ def _tune(rest) -> int:
     primary = _start_distributed(p, args)  # before anything starts JAX's devices
     _given_only_with(p, args, ("--draws", "--horizons", "--sharpness"), args.diagnose, "with --diagnose")
     if args.resume is not None and args.out is not None and args.out.resolve() != args.resume.resolve():
-        p.error(f"--resume {args.resume} continues the run in that folder; --out {args.out} names another "
-                "(give one of them)")
+        p.error(
+            f"--resume {args.resume} continues the run in that folder; --out {args.out} names another "
+            "(give one of them)"
+        )
     try:
         if args.resume:
             if args.config is not None or args.set:
-                raise ConfigError("--resume continues a run with its stored config; --config and --set cannot "
-                                  "change it (start a new run with --out instead)")
+                raise ConfigError(
+                    "--resume continues a run with its stored config; --config and --set cannot "
+                    "change it (start a new run with --out instead)"
+                )
             out = args.resume
             if not out.is_dir():
                 raise CheckpointError(f"--resume {out}: no such run folder")
             stored = read_checkpoint_meta(out / "checkpoint.npz").get("identity", {}).get("config")
             if stored is None:
-                raise CheckpointError(f"{out}: this run was started from Python with a Problem, not a config; "
-                                      "resume it there with tune(problem, ..., out=..., resume=True)")
+                raise CheckpointError(
+                    f"{out}: this run was started from Python with a Problem, not a config; "
+                    "resume it there with tune(problem, ..., out=..., resume=True)"
+                )
             config = TuneConfig.from_dict(stored)
         else:
             out = args.out if args.out is not None else Path("results") / "tune"
@@ -361,8 +432,9 @@ def _diagnose(config, out, draws, horizons=None, sharpness=None, before=None) ->
 
     problem = config.problem()
     d = diagnose(problem, draws=draws, horizons=horizons, sharpness=sharpness)
-    storage.save_json(out / "diagnosis.json", {"config": config.to_dict(), **d.to_dict(),
-                                               "metadata": storage.run_metadata()})
+    storage.save_json(
+        out / "diagnosis.json", {"config": config.to_dict(), **d.to_dict(), "metadata": storage.run_metadata()}
+    )
     storage.save_text(out / "diagnosis.md", d.text())
     storage.save_figure(plots.plot_diagnosis(d, title=f"gradient health: {problem.describe()}"), out / "diagnosis.png")
     print(d.text())
@@ -390,19 +462,29 @@ def _robust(rest) -> int:
     from .controllers import presets
     from .plants import cartpole_000
 
-    p = argparse.ArgumentParser(prog="pendjax robust", description="robustness of the 000 pole-placement design "
-                                "(0.45 N) at scale; margins runs the robustness study (its own flags follow)")
+    p = argparse.ArgumentParser(
+        prog="pendjax robust",
+        description="robustness of the 000 pole-placement design "
+        "(0.45 N) at scale; margins runs the robustness study (its own flags follow)",
+    )
     p.add_argument("what", choices=["basin", "montecarlo", "margins", "sampling"])
     p.add_argument("--pole", type=_finite_float, default=None, help="000 design: all poles at this value (default -10)")
     p.add_argument("--resolution", type=_at_least(2), default=None, help="basin grid per axis (default 128)")
     p.add_argument("--n", type=_positive_int, default=None, help="Monte Carlo draws (default 10000)")
-    p.add_argument("--spread", action="append", type=_spread, default=None, metavar="FIELD=S",
-                   help="relative spread of a plant field (default m=0.3 and l=0.3)")
+    p.add_argument(
+        "--spread",
+        action="append",
+        type=_spread,
+        default=None,
+        metavar="FIELD=S",
+        help="relative spread of a plant field (default m=0.3 and l=0.3)",
+    )
     p.add_argument("--theta0-deg", type=_finite_float, default=None, help="Monte Carlo initial angle (default 30)")
     p.add_argument("--duration", type=_positive_float, default=None, help="simulated seconds (default 3)")
     p.add_argument("--chunk-size", type=_positive_int, default=None, help="rollouts per chunk (default 16384)")
-    p.add_argument("--shard", action="store_const", const=True, default=None,
-                   help="spread each chunk over all local devices")
+    p.add_argument(
+        "--shard", action="store_const", const=True, default=None, help="spread each chunk over all local devices"
+    )
     p.add_argument("--out", type=Path, default=None, help="output folder (default results/robust)")
     _add_distributed_flags(p)
     args, extra = p.parse_known_args(rest)
@@ -431,8 +513,12 @@ def _robust(rest) -> int:
                 robustness.main(["--out", str(out)] + extra)
             print(_wrote(out, before))
             return 0
-        kw = dict(duration=duration, chunk_size=16_384 if args.chunk_size is None else args.chunk_size,
-                  shard=bool(args.shard), progress=True)
+        kw = dict(
+            duration=duration,
+            chunk_size=16_384 if args.chunk_size is None else args.chunk_size,
+            shard=bool(args.shard),
+            progress=True,
+        )
         plant = cartpole_000()
         # Checked (and held) before the rollouts, not found bad after them; with --distributed by process 0,
         # the one that writes.
@@ -456,13 +542,28 @@ def _robust(rest) -> int:
 def _robust_basin(args, out, plant, ctrl, pole, kw, primary=True):
     from . import plots, robust, storage
 
-    res = robust.basin(plant, ctrl, theta_range=(-1.2, 1.2), theta_dot_range=(-10, 10),
-                       resolution=128 if args.resolution is None else args.resolution, **kw)
+    res = robust.basin(
+        plant,
+        ctrl,
+        theta_range=(-1.2, 1.2),
+        theta_dot_range=(-10, 10),
+        resolution=128 if args.resolution is None else args.resolution,
+        **kw,
+    )
     if not primary:
         return
-    storage.save_json(out / "basin.json", {"theta": res.theta, "theta_dot": res.theta_dot, "success": res.success,
-                                           "area_fraction": res.area_fraction, "area": res.area, "pole": pole,
-                                           "metadata": storage.run_metadata()})
+    storage.save_json(
+        out / "basin.json",
+        {
+            "theta": res.theta,
+            "theta_dot": res.theta_dot,
+            "success": res.success,
+            "area_fraction": res.area_fraction,
+            "area": res.area,
+            "pole": pole,
+            "metadata": storage.run_metadata(),
+        },
+    )
     storage.save_figure(plots.plot_basin(res, title=f"000, poles at {pole:g}, |F| ≤ 0.45 N"), out / "basin.png")
     print(f"basin: {100 * res.area_fraction:.1f}% of the grid, area {res.area:.3g} rad²/s")
 
@@ -481,12 +582,18 @@ def _robust_montecarlo(args, out, plant, ctrl, pole, kw, primary=True):
     if not primary:
         return
     storage.save_json(out / "montecarlo.json", {"spreads": spreads, **mc.summary(), "metadata": storage.run_metadata()})
-    storage.save_figure(plots.plot_outcome_histogram(mc.outcome.angle_itae, mc.outcome.success,
-                                                     title=f"000 poles at {pole:g}, θ0 = {theta0:g}°, "
-                                                           f"spreads {spreads}: {100 * mc.success_rate:.1f}% recover"),
-                        out / "montecarlo.png")
-    print(f"Monte Carlo over {n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
-          f"angle ITAE quantiles {mc.angle_itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}")
+    storage.save_figure(
+        plots.plot_outcome_histogram(
+            mc.outcome.angle_itae,
+            mc.outcome.success,
+            title=f"000 poles at {pole:g}, θ0 = {theta0:g}°, spreads {spreads}: {100 * mc.success_rate:.1f}% recover",
+        ),
+        out / "montecarlo.png",
+    )
+    print(
+        f"Monte Carlo over {n} plants ({spreads}): success {100 * mc.success_rate:.1f}%, "
+        f"angle ITAE quantiles {mc.angle_itae_quantiles}; worst: {mc.worst[0] if mc.worst else None}"
+    )
 
 
 def _robust_sampling(out, duration, primary=True):
@@ -497,8 +604,13 @@ def _robust_sampling(out, duration, primary=True):
     from .plants import cartpole_003
 
     periods = [0.1, 0.05, 0.02, 0.01, 0.005]
-    res = robust.sampling_sweep(cartpole_003(), lambda T0: presets.predictive_003(period=T0, horizon=10), periods,
-                                jnp.array([[0.0, 0.05, 0.0, 0.0]]), duration=duration)
+    res = robust.sampling_sweep(
+        cartpole_003(),
+        lambda T0: presets.predictive_003(period=T0, horizon=10),
+        periods,
+        jnp.array([[0.0, 0.05, 0.0, 0.0]]),
+        duration=duration,
+    )
     if not primary:
         return
     storage.save_json(out / "sampling.json", {"periods": res, "metadata": storage.run_metadata()})
@@ -517,8 +629,11 @@ def _robust_sampling(out, duration, primary=True):
 def _animate(rest) -> int:
     from pathlib import Path
 
-    p = argparse.ArgumentParser(prog="pendjax animate", description="render saved trajectories (.npz, written by "
-                                "pendjax.animation.save_trajectory or any study) side by side as an animated GIF")
+    p = argparse.ArgumentParser(
+        prog="pendjax animate",
+        description="render saved trajectories (.npz, written by "
+        "pendjax.animation.save_trajectory or any study) side by side as an animated GIF",
+    )
     p.add_argument("files", nargs="+", type=Path, help="trajectory files, one panel each")
     p.add_argument("--out", type=Path, default=Path("animation.gif"), help="output GIF (default animation.gif)")
     p.add_argument("--fps", type=_positive_int, default=15)
@@ -526,9 +641,14 @@ def _animate(rest) -> int:
     p.add_argument("--duration", type=_positive_float, help="simulated seconds to show (default: the longest)")
     p.add_argument("--title", default=None)
     p.add_argument("--input-label", default="u", help="name and unit of the input, e.g. 'F [N]'")
-    p.add_argument("--plant-type", action="append", default=[], metavar="MODULE:CLASS",
-                   help="a plant class to rebuild the files' plants with (repeatable), e.g. user_rig:MotorPendulum; "
-                        "needed only when the module a file records is not importable as it is named")
+    p.add_argument(
+        "--plant-type",
+        action="append",
+        default=[],
+        metavar="MODULE:CLASS",
+        help="a plant class to rebuild the files' plants with (repeatable), e.g. user_rig:MotorPendulum; "
+        "needed only when the module a file records is not importable as it is named",
+    )
     args = p.parse_args(rest)
     from .animation import animate, import_plant_class, load_trajectory
     from .storage import writable_folder
@@ -537,12 +657,27 @@ def _animate(rest) -> int:
         p.error(f"--out must end in .gif, got {str(args.out)!r}")
     try:
         writable_folder(args.out.parent, "--out")  # before the files are read and the frames drawn
-        types = [import_plant_class(spec, "--plant-type", hint="make the module importable (PYTHONPATH, or run "
-                                    "python -m pendjax.cli from its folder)") for spec in args.plant_type]
+        types = [
+            import_plant_class(
+                spec,
+                "--plant-type",
+                hint="make the module importable (PYTHONPATH, or run python -m pendjax.cli from its folder)",
+            )
+            for spec in args.plant_type
+        ]
         loaded = [load_trajectory(f, plant_types=types) for f in args.files]
         labels = [label or f.stem for (_, _, label), f in zip(loaded, args.files)]
-        path = animate([t for t, _, _ in loaded], [pl for _, pl, _ in loaded], labels, args.out, fps=args.fps,
-                       speed=args.speed, duration=args.duration, title=args.title, input_label=args.input_label)
+        path = animate(
+            [t for t, _, _ in loaded],
+            [pl for _, pl, _ in loaded],
+            labels,
+            args.out,
+            fps=args.fps,
+            speed=args.speed,
+            duration=args.duration,
+            title=args.title,
+            input_label=args.input_label,
+        )
     except ValueError as e:
         print(f"pendjax animate: {e}", file=sys.stderr)
         return 2
@@ -556,21 +691,28 @@ def main(argv: Sequence[str] | None = None) -> int:
 
     enable_compilation_cache()  # PENDJAX_COMPILATION_CACHE=0 opts out
     argv = list(sys.argv[1:] if argv is None else argv)
-    parser = argparse.ArgumentParser(prog="pendjax", description="JAX workbench for differentiable tuning of pendulum controllers",
-                                     epilog="Compiled programs are kept in JAX's persistent cache (~/.cache/pendjax/jax) "
-                                     "so a repeated run starts faster; PENDJAX_COMPILATION_CACHE=0 opts out, "
-                                     "PENDJAX_COMPILATION_CACHE=DIR moves it.")
+    parser = argparse.ArgumentParser(
+        prog="pendjax",
+        description="JAX workbench for differentiable tuning of pendulum controllers",
+        epilog="Compiled programs are kept in JAX's persistent cache (~/.cache/pendjax/jax) "
+        "so a repeated run starts faster; PENDJAX_COMPILATION_CACHE=0 opts out, "
+        "PENDJAX_COMPILATION_CACHE=DIR moves it.",
+    )
     sub = parser.add_subparsers(dest="command", required=True)
     p_info = sub.add_parser("info", help="versions, devices and the x64 flag")
     p_info.add_argument("--x64", action="store_true", help="enable float64 before reporting")
     p_study = sub.add_parser("study", help="list or run the studies")
     p_study.add_argument("action", choices=["list", "run"])
     p_study.add_argument("name", nargs="?")
-    sub.add_parser("bench", help="benchmarks: rollout (default), design, tune, basin, smooth, compiles or first-call; options: pendjax bench rollout --help",
-                   add_help=False)
+    sub.add_parser(
+        "bench",
+        help="benchmarks: rollout (default), design, tune, basin, smooth, compiles or first-call; options: pendjax bench rollout --help",
+        add_help=False,
+    )
     sub.add_parser("tune", help="a tuning study (options: pendjax tune --help)", add_help=False)
-    sub.add_parser("robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)",
-                   add_help=False)
+    sub.add_parser(
+        "robust", help="robustness: basin, montecarlo, margins, sampling (pendjax robust --help)", add_help=False
+    )
     sub.add_parser("animate", help="render saved trajectories as a GIF (pendjax animate --help)", add_help=False)
     args, rest = parser.parse_known_args(argv)
     if args.command == "info":

@@ -26,8 +26,16 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-__all__ = ["ProcessInfo", "initialize", "is_distributed", "is_primary", "process_span", "gather", "any_process",
-           "constrain_batch"]
+__all__ = [
+    "ProcessInfo",
+    "initialize",
+    "is_distributed",
+    "is_primary",
+    "process_span",
+    "gather",
+    "any_process",
+    "constrain_batch",
+]
 
 
 class ProcessInfo(NamedTuple):
@@ -45,12 +53,15 @@ def _info() -> ProcessInfo:
 
 def _check_address(address):
     if not isinstance(address, str):
-        raise ValueError(f"coordinator_address must be a string 'HOST:PORT' (e.g. '10.0.0.1:1234'), got "
-                         f"{type(address).__name__} {address!r}")
+        raise ValueError(
+            f"coordinator_address must be a string 'HOST:PORT' (e.g. '10.0.0.1:1234'), got "
+            f"{type(address).__name__} {address!r}"
+        )
     host, sep, port = address.rpartition(":")
     if not sep or not host or not port.isdigit() or not 0 < int(port) < 65536:
-        raise ValueError(f"coordinator_address must be 'HOST:PORT' with a port in 1..65535 (e.g. "
-                         f"'10.0.0.1:1234'), got {address!r}")
+        raise ValueError(
+            f"coordinator_address must be 'HOST:PORT' with a port in 1..65535 (e.g. '10.0.0.1:1234'), got {address!r}"
+        )
 
 
 def _check_count(value, name, low):
@@ -59,9 +70,14 @@ def _check_count(value, name, low):
     return int(value)
 
 
-def initialize(coordinator_address: str | None = None, num_processes: int | None = None,
-               process_id: int | None = None, *, local_device_ids: int | Sequence[int] | None = None,
-               timeout_s: int = 300) -> ProcessInfo:
+def initialize(
+    coordinator_address: str | None = None,
+    num_processes: int | None = None,
+    process_id: int | None = None,
+    *,
+    local_device_ids: int | Sequence[int] | None = None,
+    timeout_s: int = 300,
+) -> ProcessInfo:
     """Join this process to a multi-process JAX run (``jax.distributed.initialize``); idempotent.
 
     Call it first, before any JAX computation in the process. Arguments
@@ -112,21 +128,30 @@ def initialize(coordinator_address: str | None = None, num_processes: int | None
     except (ImportError, AttributeError):
         started = False
     if started:
-        raise ValueError("initialize must be called before any JAX computation in this process (JAX has already "
-                         "started its devices); call pendjax.distributed.initialize() first")
+        raise ValueError(
+            "initialize must be called before any JAX computation in this process (JAX has already "
+            "started its devices); call pendjax.distributed.initialize() first"
+        )
     # The CPU client's cross-process collectives (the all-gather of results, the all-reduce of gradients)
     # need an implementation; gloo ships with jaxlib. Older JAX defaults to none, so set it unless chosen.
     if jax.config.jax_cpu_collectives_implementation in (None, "", "none"):  # type: ignore[attr-defined]
         jax.config.update("jax_cpu_collectives_implementation", "gloo")
     try:
-        jax.distributed.initialize(coordinator_address, num_processes, process_id, local_device_ids=local_device_ids,
-                                   initialization_timeout=timeout_s)
+        jax.distributed.initialize(
+            coordinator_address,
+            num_processes,
+            process_id,
+            local_device_ids=local_device_ids,
+            initialization_timeout=timeout_s,
+        )
     except ValueError as e:
         if "should be defined" in str(e) or "must be defined" in str(e):
-            raise ValueError("initialize: no cluster found in the environment (SLURM, Open MPI) and not all of "
-                             "coordinator_address, num_processes and process_id given "
-                             f"(got {coordinator_address!r}, {num_processes!r}, {process_id!r}): give all three, "
-                             "e.g. initialize('10.0.0.1:1234', 2, 0) on process 0") from None
+            raise ValueError(
+                "initialize: no cluster found in the environment (SLURM, Open MPI) and not all of "
+                "coordinator_address, num_processes and process_id given "
+                f"(got {coordinator_address!r}, {num_processes!r}, {process_id!r}): give all three, "
+                "e.g. initialize('10.0.0.1:1234', 2, 0) on process 0"
+            ) from None
         raise
     return _info()
 
@@ -185,7 +210,7 @@ def gather(tree: Any, batch: int) -> Any:
         return np.concatenate([leaf, np.zeros((longest - mine,) + leaf.shape[1:], leaf.dtype)])
 
     stacked = multihost_utils.process_allgather(jax.tree.map(pad, tree), tiled=False)
-    return jax.tree.map(lambda g: np.concatenate([g[i, :hi - lo] for i, (lo, hi) in enumerate(spans)]), stacked)
+    return jax.tree.map(lambda g: np.concatenate([g[i, : hi - lo] for i, (lo, hi) in enumerate(spans)]), stacked)
 
 
 def any_process(flag: bool) -> bool:
@@ -213,6 +238,9 @@ def constrain_batch(tree: Any, batch: int) -> Any:
     from jax.sharding import Mesh, NamedSharding, PartitionSpec
 
     sharding = NamedSharding(Mesh(np.array(jax.devices()), ("batch",)), PartitionSpec("batch"))
-    return jax.tree.map(lambda a: jax.lax.with_sharding_constraint(a, sharding)
-                        if getattr(a, "ndim", 0) >= 1 and a.shape[0] == batch else a, tree)
-
+    return jax.tree.map(
+        lambda a: (
+            jax.lax.with_sharding_constraint(a, sharding) if getattr(a, "ndim", 0) >= 1 and a.shape[0] == batch else a
+        ),
+        tree,
+    )

@@ -79,9 +79,29 @@ import jax.numpy as jnp
 import numpy as np
 from jax.typing import ArrayLike
 
-__all__ = ["sincos", "fast_sincos", "fast_trig", "set_fast_trig", "fast_trig_enabled", "matvec",
-           "fast_expm1", "fast_exp", "fast_log1p", "fast_softplus", "expm1", "log1p", "tanh", "sigmoid", "softplus",
-           "fast_smooth", "set_fast_smooth", "fast_smooth_enabled", "switches", "switched", "FAST_BY_DEFAULT"]
+__all__ = [
+    "sincos",
+    "fast_sincos",
+    "fast_trig",
+    "set_fast_trig",
+    "fast_trig_enabled",
+    "matvec",
+    "fast_expm1",
+    "fast_exp",
+    "fast_log1p",
+    "fast_softplus",
+    "expm1",
+    "log1p",
+    "tanh",
+    "sigmoid",
+    "softplus",
+    "fast_smooth",
+    "set_fast_smooth",
+    "fast_smooth_enabled",
+    "switches",
+    "switched",
+    "FAST_BY_DEFAULT",
+]
 
 
 def _env_switch(name):
@@ -103,6 +123,7 @@ _SMOOTH_ENABLED = _env_switch("PENDJAX_FAST_SMOOTH")
 
 def _backend_default() -> bool:
     return FAST_BY_DEFAULT.get(jax.default_backend(), False)
+
 
 # π/2 = C1 + C2 + C3 (+ C4) (+ < 1e-37 for float64, < 1e-19 for float32): the leading parts are π/2
 # rounded towards zero to 33 (float32: 11) significant bits, each next part the remainder likewise, the
@@ -224,10 +245,12 @@ def _ln2_split(bits: int):
 # Per dtype: ints of the same width, mantissa bits, exponent bias, ln 2 split (hi has 53-11 resp. 24-8 bits:
 # n·hi is exact for |n| ≤ 1024 resp. 128), the clamp of exp's argument, and the polynomial degrees.
 _EXP_FORMAT = {
-    np.dtype("float64"): dict(int=np.int64, mant=52, bias=1023, ln2=_ln2_split(42), clamp=710.0, n_min=-1023,
-                              exp_degree=13, log_terms=11),
-    np.dtype("float32"): dict(int=np.int32, mant=23, bias=127, ln2=_ln2_split(16), clamp=89.0, n_min=-127,
-                              exp_degree=8, log_terms=5),
+    np.dtype("float64"): dict(
+        int=np.int64, mant=52, bias=1023, ln2=_ln2_split(42), clamp=710.0, n_min=-1023, exp_degree=13, log_terms=11
+    ),
+    np.dtype("float32"): dict(
+        int=np.int32, mant=23, bias=127, ln2=_ln2_split(16), clamp=89.0, n_min=-127, exp_degree=8, log_terms=5
+    ),
 }
 
 
@@ -394,11 +417,19 @@ def _dispatch(name, fast, reference, doc):
 expm1 = _dispatch("expm1", fast_expm1, jnp.expm1, "``exp x - 1``: :func:`fast_expm1` (1.5-3x XLA's on a CPU).")
 log1p = _dispatch("log1p", fast_log1p, jnp.log1p, "``log(1 + x)``: :func:`fast_log1p` (2-3x XLA's on a CPU).")
 softplus = _dispatch("softplus", fast_softplus, jax.nn.softplus, "``log(1 + e^x)``: :func:`fast_softplus`.")
-tanh = _dispatch("tanh", _tanh_positive, jnp.tanh,
-                 "``tanh x``: XLA's tanh with the derivative ``4e/(1+e)²``, ``e = exp(-2|x|)``, positive far out.")
-sigmoid = _dispatch("sigmoid", _sigmoid_positive, jax.nn.sigmoid,
-                    "``1/(1 + e^{-x})`` as ``(1 + tanh(x/2))/2`` (cheaper on a CPU than XLA's logistic), with the "
-                    "derivative ``σ(x)σ(-x)``, positive far out.")
+tanh = _dispatch(
+    "tanh",
+    _tanh_positive,
+    jnp.tanh,
+    "``tanh x``: XLA's tanh with the derivative ``4e/(1+e)²``, ``e = exp(-2|x|)``, positive far out.",
+)
+sigmoid = _dispatch(
+    "sigmoid",
+    _sigmoid_positive,
+    jax.nn.sigmoid,
+    "``1/(1 + e^{-x})`` as ``(1 + tanh(x/2))/2`` (cheaper on a CPU than XLA's logistic), with the "
+    "derivative ``σ(x)σ(-x)``, positive far out.",
+)
 
 
 def fast_smooth_enabled() -> bool:
@@ -460,7 +491,7 @@ def matvec(A: ArrayLike, x: ArrayLike | tuple[jax.Array, ...]) -> jax.Array:
             raise ValueError(f"matvec: A of shape {A.shape} does not match {len(x)} state components")
         acc = A[:, 0:1] * x[0]
         for j in range(1, len(x)):
-            acc = acc + A[:, j:j + 1] * x[j]
+            acc = acc + A[:, j : j + 1] * x[j]
         return acc
     x = jnp.asarray(x)
     if A.ndim != 2 or x.ndim != 1 or A.shape[1] > _UNROLL_COLUMNS or A.shape[1] != x.shape[0]:

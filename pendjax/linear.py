@@ -201,8 +201,9 @@ class StateSpaceMatrices(NamedTuple):
 def _concrete(name, M) -> np.ndarray:
     """``M`` as a real float64 numpy array; python-control works on numbers, not on traced values."""
     if is_traced(M):
-        raise TypeError(f"{name} is traced: python-control works on concrete numbers, so call this outside "
-                        "jit, grad and vmap")
+        raise TypeError(
+            f"{name} is traced: python-control works on concrete numbers, so call this outside jit, grad and vmap"
+        )
     arr = np.asarray(M)
     if arr.dtype.kind == "c":
         raise ValueError(f"{name} must be real, got a complex array")
@@ -233,9 +234,16 @@ def _labels(names, size):
     return names
 
 
-def to_statespace(A: Any, B: ArrayLike | None = None, C: ArrayLike | None = None,
-                  D: ArrayLike | None = None, dt: float | None = None, *, x_eq: npt.ArrayLike | None = None,
-                  u_eq: npt.ArrayLike | None = None) -> control.StateSpace:
+def to_statespace(
+    A: Any,
+    B: ArrayLike | None = None,
+    C: ArrayLike | None = None,
+    D: ArrayLike | None = None,
+    dt: float | None = None,
+    *,
+    x_eq: npt.ArrayLike | None = None,
+    u_eq: npt.ArrayLike | None = None,
+) -> control.StateSpace:
     """A ``control.StateSpace`` from matrices, a :class:`Linearization`, or a plant.
 
     Parameters
@@ -326,8 +334,11 @@ def to_statespace(A: Any, B: ArrayLike | None = None, C: ArrayLike | None = None
         D = np.full((p, m), float(D))
     if D.shape != (p, m):
         raise ValueError(f"D must have shape ({p}, {m}), got shape {D.shape}")
-    labels = {k: v for k, v in (("states", _labels(states, n)), ("inputs", _labels(inputs, m)),
-                                ("outputs", _labels(outputs, p))) if v is not None}
+    labels = {
+        k: v
+        for k, v in (("states", _labels(states, n)), ("inputs", _labels(inputs, m)), ("outputs", _labels(outputs, p)))
+        if v is not None
+    }
     return control.ss(A, B, C, D, dt, **labels)
 
 
@@ -361,21 +372,28 @@ def _gain_of(K, input, n):
         law = law.law
     gain = getattr(law, "K", None)
     if gain is None:
-        raise TypeError(f"K must be a gain (m, n) or a state-feedback controller with a gain K "
-                        f"(pendjax.StateFeedback), got {type(K).__name__}")
+        raise TypeError(
+            f"K must be a gain (m, n) or a state-feedback controller with a gain K "
+            f"(pendjax.StateFeedback), got {type(K).__name__}"
+        )
     # An observer-based law also holds a K, but its loop has the estimate's dynamics too: not this model.
     state = law.init(jnp.zeros(n)) if callable(getattr(law, "init", None)) else ()
     if jax.tree.leaves(state):
-        raise TypeError(f"K ({type(law).__name__}) has an internal state (an observer, a filter); closed_loop "
-                        "exports static state feedback u = v - K x only")
+        raise TypeError(
+            f"K ({type(law).__name__}) has an internal state (an observer, a filter); closed_loop "
+            "exports static state feedback u = v - K x only"
+        )
     if getattr(law, "x_ref", None) is not None and input == "u":
-        raise ValueError(f"K ({type(law).__name__}) has a set point x_ref, which a loop driven by u leaves out: "
-                         "pass input='reference' to make the set point the loop's input")
+        raise ValueError(
+            f"K ({type(law).__name__}) has a set point x_ref, which a loop driven by u leaves out: "
+            "pass input='reference' to make the set point the loop's input"
+        )
     return gain, period
 
 
-def closed_loop(system: Any, K: Any, *, input: str = "u", x_eq: npt.ArrayLike | None = None,
-                u_eq: npt.ArrayLike | None = None) -> control.StateSpace:
+def closed_loop(
+    system: Any, K: Any, *, input: str = "u", x_eq: npt.ArrayLike | None = None, u_eq: npt.ArrayLike | None = None
+) -> control.StateSpace:
     """The closed loop of state feedback ``u = v - K x`` (python-control's sign) as a ``control.StateSpace``.
 
     Parameters
@@ -432,8 +450,10 @@ def closed_loop(system: Any, K: Any, *, input: str = "u", x_eq: npt.ArrayLike | 
             raise ValueError("x_eq and u_eq linearise a plant; system is a StateSpace already")
         sys = system
     elif isinstance(system, control.LTI):
-        raise TypeError(f"system must be a control.StateSpace (realise a transfer function with control.ss(sys)), "
-                        f"a plant or (A, B); got {type(system).__name__}")
+        raise TypeError(
+            f"system must be a control.StateSpace (realise a transfer function with control.ss(sys)), "
+            f"a plant or (A, B); got {type(system).__name__}"
+        )
     elif isinstance(system, tuple):
         if x_eq is not None or u_eq is not None:
             raise ValueError("x_eq and u_eq linearise a plant; system is (A, B) matrices")
@@ -447,18 +467,29 @@ def closed_loop(system: Any, K: Any, *, input: str = "u", x_eq: npt.ArrayLike | 
     if gain.ndim == 1 and m == 1:
         gain = gain[None, :]
     if gain.shape != (m, n):
-        raise ValueError(f"K must have shape ({m}, {n}) for a system of {n} states and {m} inputs, "
-                         f"got shape {gain.shape}")
+        raise ValueError(
+            f"K must have shape ({m}, {n}) for a system of {n} states and {m} inputs, got shape {gain.shape}"
+        )
     dt = sys.dt
     if period is not None:
         if sys.isdtime(strict=True):
-            raise ValueError(f"K is a sampled controller (period {period} s) and system is discrete time already "
-                             f"(dt = {sys.dt}); give the continuous-time system, or the gain alone")
+            raise ValueError(
+                f"K is a sampled controller (period {period} s) and system is discrete time already "
+                f"(dt = {sys.dt}); give the continuous-time system, or the gain alone"
+            )
         A, B = (np.asarray(M, dtype=float) for M in c2d(A, B, period))
         dt = float(period)
     if input == "u":
         B_cl, D_cl, inputs = B, D, list(sys.input_labels)
     else:
         B_cl, D_cl, inputs = B @ gain, D @ gain, [f"{s}_ref" for s in sys.state_labels]
-    return control.ss(A - B @ gain, B_cl, C - D @ gain, D_cl, dt, states=list(sys.state_labels),
-                      inputs=inputs, outputs=list(sys.output_labels))
+    return control.ss(
+        A - B @ gain,
+        B_cl,
+        C - D @ gain,
+        D_cl,
+        dt,
+        states=list(sys.state_labels),
+        inputs=inputs,
+        outputs=list(sys.output_labels),
+    )

@@ -19,8 +19,18 @@ from jax.typing import ArrayLike
 if TYPE_CHECKING:
     from .sim.trajectory import Trajectory
 
-__all__ = ["ise", "iae", "itae", "total_variation", "settling_time", "upright_at_end", "wrap_angle",
-           "angle_error", "Upright", "ANGLE_TOL"]
+__all__ = [
+    "ise",
+    "iae",
+    "itae",
+    "total_variation",
+    "settling_time",
+    "upright_at_end",
+    "wrap_angle",
+    "angle_error",
+    "Upright",
+    "ANGLE_TOL",
+]
 
 #: The angle tolerance of "upright" that every layer shares (tuning, the robustness layer, the reports): 2°, in rad.
 #: One number, so that a success rate means the same thing wherever it is printed.
@@ -77,8 +87,14 @@ def settling_time(ts: jax.Array | np.ndarray, e: jax.Array | np.ndarray, band: A
     return jnp.where(last_outside == T1 - 1, jnp.inf, t)
 
 
-def upright_at_end(xs: jax.Array | np.ndarray, angle_index: int, velocity_index: int, angle_tol: ArrayLike = ANGLE_TOL,
-                   rate_tol: ArrayLike = 0.5, window: int = 100) -> jax.Array:
+def upright_at_end(
+    xs: jax.Array | np.ndarray,
+    angle_index: int,
+    velocity_index: int,
+    angle_tol: ArrayLike = ANGLE_TOL,
+    rate_tol: ArrayLike = 0.5,
+    window: int = 100,
+) -> jax.Array:
     """True where the pendulum stayed near upright over the last ``window`` samples.
 
     ``|wrap(θ)| < angle_tol`` rad and ``|θ̇| < rate_tol`` rad/s throughout the
@@ -138,8 +154,11 @@ class Upright:
     position_limit: float | None = None
 
     def __post_init__(self) -> None:
-        if self.position_limit is not None and not (isinstance(self.position_limit, (int, float))
-                                                    and math.isfinite(self.position_limit) and self.position_limit > 0):
+        if self.position_limit is not None and not (
+            isinstance(self.position_limit, (int, float))
+            and math.isfinite(self.position_limit)
+            and self.position_limit > 0
+        ):
             raise ValueError(f"Upright.position_limit must be a positive number or None, got {self.position_limit!r}")
         for name in ("angle_tol", "rate_tol", "window"):
             v = getattr(self, name)
@@ -156,11 +175,15 @@ class Upright:
                 raise ValueError("Upright: give the plant, or angles= and rates=")
             info = describe(plant)
             angles = info.angle_indices if angles is None else tuple(angles)
-            rates = (info.rate_indices if self.angles is None else tuple(i + info.state_dim // 2 for i in angles)) \
-                if rates is None else tuple(rates)
+            rates = (
+                (info.rate_indices if self.angles is None else tuple(i + info.state_dim // 2 for i in angles))
+                if rates is None
+                else tuple(rates)
+            )
         if not angles:
-            raise ValueError(f"Upright: {type(plant).__name__} declares no angle_indices; "
-                             "give Upright(angles=..., rates=...)")
+            raise ValueError(
+                f"Upright: {type(plant).__name__} declares no angle_indices; give Upright(angles=..., rates=...)"
+            )
         if len(angles) != len(rates):
             raise ValueError(f"Upright: angles {angles} and rates {rates} must be as many")
         return tuple(angles), tuple(rates)
@@ -169,8 +192,9 @@ class Upright:
         """Per sample: every judged angle within ``angle_tol`` and its rate within ``rate_tol``, shape ``xs.shape[:-1]``."""
         angles, rates = self.indices(plant)
         xs = traj.xs
-        return jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & \
-            jnp.all(jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1)
+        return jnp.all(jnp.abs(wrap_angle(xs[..., jnp.asarray(angles)])) < self.angle_tol, axis=-1) & jnp.all(
+            jnp.abs(xs[..., jnp.asarray(rates)]) < self.rate_tol, axis=-1
+        )
 
     def settling_time(self, traj: Trajectory, plant: Any = None) -> jax.Array:
         """First time from which every judged angle and rate stays within tolerance to the end (s); ``inf`` if never.

@@ -16,9 +16,20 @@ if TYPE_CHECKING:
 
 __all__ = ["plot_rollouts", "plot_basin", "plot_outcome_histogram", "plot_diagnosis", "save_figure"]
 
-_UNITS = {"x": "m", "theta": "rad", "x_dot": "m/s", "theta_dot": "rad/s",
-          "theta_p": "rad", "theta_r": "rad", "theta_p_dot": "rad/s", "theta_r_dot": "rad/s",
-          "theta1": "rad", "theta2": "rad", "theta1_dot": "rad/s", "theta2_dot": "rad/s"}
+_UNITS = {
+    "x": "m",
+    "theta": "rad",
+    "x_dot": "m/s",
+    "theta_dot": "rad/s",
+    "theta_p": "rad",
+    "theta_r": "rad",
+    "theta_p_dot": "rad/s",
+    "theta_r_dot": "rad/s",
+    "theta1": "rad",
+    "theta2": "rad",
+    "theta1_dot": "rad/s",
+    "theta2_dot": "rad/s",
+}
 
 
 def _figure(nrows, ncols, size):
@@ -92,8 +103,14 @@ def plot_rollouts(
     for i, label in enumerate(labels):
         colour = f"C{i % 10}"
         for k, ia in enumerate(angles):
-            ax_th.plot(ts[i], np.rad2deg(xs[i, :, ia]), styles[k % len(styles)], color=colour, lw=1.2,
-                       label=label if k == 0 else None)
+            ax_th.plot(
+                ts[i],
+                np.rad2deg(xs[i, :, ia]),
+                styles[k % len(styles)],
+                color=colour,
+                lw=1.2,
+                label=label if k == 0 else None,
+            )
         ax_x.plot(ts[i], xs[i, :, other], color=colour, lw=1.2)
         ax_u.plot(ts[i, :-1], us[i, :, 0], color=colour, lw=1.0)
     angle_names = ", ".join(names[ia] + (f" ({styles[k]})" if len(angles) > 1 else "") for k, ia in enumerate(angles))
@@ -123,14 +140,25 @@ def plot_basin(result: Any, *, title: str | None = None, label: str = "recovers"
 
     fig, axes = _figure(1, 1, (6.0, 4.6))
     ax = axes[0, 0]
-    ax.pcolormesh(np.rad2deg(result.theta), result.theta_dot, result.success.astype(float),
-                  cmap=ListedColormap(["#f2d7d5", "#2e86c1"]), vmin=0, vmax=1, shading="nearest")
+    ax.pcolormesh(
+        np.rad2deg(result.theta),
+        result.theta_dot,
+        result.success.astype(float),
+        cmap=ListedColormap(["#f2d7d5", "#2e86c1"]),
+        vmin=0,
+        vmax=1,
+        shading="nearest",
+    )
     ax.set_xlabel("initial θ [deg]")
     ax.set_ylabel("initial θ̇ [rad/s]")
-    ax.legend(handles=[Patch(color="#2e86c1", label=label), Patch(color="#f2d7d5", label="falls")],
-              loc="upper right", fontsize=8)
-    ax.set_title(title or f"basin: {100 * result.area_fraction:.1f}% of the grid, area {result.area:.3g} rad²/s",
-                 fontsize=10)
+    ax.legend(
+        handles=[Patch(color="#2e86c1", label=label), Patch(color="#f2d7d5", label="falls")],
+        loc="upper right",
+        fontsize=8,
+    )
+    ax.set_title(
+        title or f"basin: {100 * result.area_fraction:.1f}% of the grid, area {result.area:.3g} rad²/s", fontsize=10
+    )
     return fig
 
 
@@ -142,8 +170,13 @@ def plot_outcome_histogram(itae: ArrayLike, success: ArrayLike, *, title: str | 
     ax = axes[0, 0]
     if finite.any():
         bins = np.geomspace(itae[finite].min(), itae[finite].max() * 1.0001, 40)
-        ax.hist([itae[finite & success], itae[finite & ~success]], bins=bins, stacked=True,
-                label=[f"recovers ({success.sum()})", f"falls ({(~success).sum()})"], color=["#2e86c1", "#e74c3c"])
+        ax.hist(
+            [itae[finite & success], itae[finite & ~success]],
+            bins=bins,
+            stacked=True,
+            label=[f"recovers ({success.sum()})", f"falls ({(~success).sum()})"],
+            color=["#2e86c1", "#e74c3c"],
+        )
         ax.set_xscale("log")
     ax.set_xlabel("ITAE of θ [rad s²]")
     ax.set_ylabel("plants")

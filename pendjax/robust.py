@@ -34,8 +34,18 @@ from .signals import Impulse, Pulse, Step, Zero
 from .sim import simulate_batch
 from .sim.checks import as_state, check_dtype, member_violations, positive_int, positive_seconds, steps_for
 
-__all__ = ["Outcome", "evaluate_batch", "MonteCarloResult", "monte_carlo", "BasinResult", "basin",
-           "MarginResult", "disturbance_margin", "initial_margin", "sampling_sweep"]
+__all__ = [
+    "Outcome",
+    "evaluate_batch",
+    "MonteCarloResult",
+    "monte_carlo",
+    "BasinResult",
+    "basin",
+    "MarginResult",
+    "disturbance_margin",
+    "initial_margin",
+    "sampling_sweep",
+]
 
 
 class Outcome(NamedTuple):
@@ -53,17 +63,35 @@ def _summarise(traj: Any, plant: Any, criterion: Callable[[Any, Any], Any]) -> O
     else:  # any callable (traj, plant) -> success: the angle error is the plant's own angles'
         angles = describe(plant).angle_indices
     # Device arrays here; the caller turns each chunk's into numpy before they are joined.
-    return Outcome(criterion(traj, plant), metrics.itae(traj.ts, metrics.angle_error(traj.xs, angles)),  # type: ignore[arg-type]
-                   traj.xs[..., -1, :])
+    return Outcome(
+        criterion(traj, plant),
+        metrics.itae(traj.ts, metrics.angle_error(traj.xs, angles)),  # type: ignore[arg-type]
+        traj.xs[..., -1, :],
+    )
 
 
-def evaluate_batch(plant: Any, controller: Any, x0: ArrayLike, *, plant_axis: int | None = None,
-                   controller_axis: int | None = None, x0_axis: int | None = None,
-                   disturbance: Callable[[Any], Any] | None = None, disturbance_axis: int | None = None,
-                   duration: float = 3.0, dt: float = 1e-3, chunk_size: int = 4096, shard: bool | None = None,
-                   angle_tol: float = metrics.ANGLE_TOL, rate_tol: float = 0.5, window_s: float = 0.5,
-                   success: Callable[[Any, Any], Any] | None = None, record_every: int = 10, progress: bool = False,
-                   dtype: Any = None) -> Outcome:
+def evaluate_batch(
+    plant: Any,
+    controller: Any,
+    x0: ArrayLike,
+    *,
+    plant_axis: int | None = None,
+    controller_axis: int | None = None,
+    x0_axis: int | None = None,
+    disturbance: Callable[[Any], Any] | None = None,
+    disturbance_axis: int | None = None,
+    duration: float = 3.0,
+    dt: float = 1e-3,
+    chunk_size: int = 4096,
+    shard: bool | None = None,
+    angle_tol: float = metrics.ANGLE_TOL,
+    rate_tol: float = 0.5,
+    window_s: float = 0.5,
+    success: Callable[[Any, Any], Any] | None = None,
+    record_every: int = 10,
+    progress: bool = False,
+    dtype: Any = None,
+) -> Outcome:
     """Simulate a batch of closed loops chunk by chunk and summarise each rollout.
 
     Arguments as :func:`~pendjax.sim.simulate_batch`; the batched axes must
@@ -105,16 +133,19 @@ def evaluate_batch(plant: Any, controller: Any, x0: ArrayLike, *, plant_axis: in
     x0 = jnp.asarray(as_state(x0))
     dist = Zero() if disturbance is None else disturbance
     if not callable(dist):
-        raise ValueError(f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; "
-                         f"got {type(dist).__name__}")
+        raise ValueError(
+            f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; got {type(dist).__name__}"
+        )
     # Every member of the whole batch now, not chunk by chunk after hours of rollouts.
     parts, B = check_batch(plant, controller, x0, dist, axes)
     criterion = success if success is not None else metrics.Upright(angle_tol, rate_tol, window_s)
     if isinstance(criterion, metrics.Upright):
         criterion.indices(plant)  # a clear error now, not after the rollouts
     elif not callable(criterion):
-        raise ValueError(f"success must be a criterion (traj, plant) -> bool per trajectory, e.g. "
-                         f"pendjax.metrics.Upright; got {type(criterion).__name__}")
+        raise ValueError(
+            f"success must be a criterion (traj, plant) -> bool per trajectory, e.g. "
+            f"pendjax.metrics.Upright; got {type(criterion).__name__}"
+        )
     # The largest divisor of the horizon not above the requested recording interval.
     record_every = min(record_every, n_steps)
     while n_steps % record_every:
@@ -136,19 +167,32 @@ def evaluate_batch(plant: Any, controller: Any, x0: ArrayLike, *, plant_axis: in
     if progress and (not several or distributed.is_primary()):
         from tqdm.auto import tqdm
 
-        starts = tqdm(starts, desc="rollouts" if not several else f"rollouts (process 0 of {jax.process_count()})",
-                      unit="chunk")
+        starts = tqdm(
+            starts, desc="rollouts" if not several else f"rollouts (process 0 of {jax.process_count()})", unit="chunk"
+        )
     for lo in starts:
         hi = min(run_last, lo + chunk_size)
         args = [take(part, lo, hi) for part in parts]
-        traj = simulate_batch(args[0], args[1], args[2], plant_axis=plant_axis, controller_axis=controller_axis,
-                              x0_axis=x0_axis, disturbance=args[3], disturbance_axis=disturbance_axis,
-                              n_steps=n_steps, dt=dt, save_every=record_every, dtype=dtype, shard=shard)
+        traj = simulate_batch(
+            args[0],
+            args[1],
+            args[2],
+            plant_axis=plant_axis,
+            controller_axis=controller_axis,
+            x0_axis=x0_axis,
+            disturbance=args[3],
+            disturbance_axis=disturbance_axis,
+            n_steps=n_steps,
+            dt=dt,
+            save_every=record_every,
+            dtype=dtype,
+            shard=shard,
+        )
         out = _summarise(traj, plant, criterion)
         pieces.append(jax.tree.map(np.asarray, out))
     out = Outcome(*(np.concatenate([getattr(p, f) for p in pieces]) for f in Outcome._fields))
     if several:
-        out = Outcome(*distributed.gather(tuple(a[:last - first] for a in out), B))
+        out = Outcome(*distributed.gather(tuple(a[: last - first] for a in out), B))
     return out
 
 
@@ -163,8 +207,12 @@ class MonteCarloResult:
     worst: list
 
     def summary(self) -> dict:
-        return {"success_rate": self.success_rate, "angle_itae_quantiles": self.angle_itae_quantiles,
-                "worst": self.worst, "n": int(self.outcome.success.shape[0])}
+        return {
+            "success_rate": self.success_rate,
+            "angle_itae_quantiles": self.angle_itae_quantiles,
+            "worst": self.worst,
+            "n": int(self.outcome.success.shape[0]),
+        }
 
 
 def _draws(nominal, spreads, n, key, distribution, relative):
@@ -177,8 +225,11 @@ def _draws(nominal, spreads, n, key, distribution, relative):
         xis = {name: jnp.asarray(g.reshape(-1)) for name, g in zip(names, grid)}
     else:
         keys = jax.random.split(key, len(names))
-        draw = (lambda k: jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0)) if distribution == "uniform" else \
-            (lambda k: jax.random.normal(k, (n,)))
+        draw = (
+            (lambda k: jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0))
+            if distribution == "uniform"
+            else (lambda k: jax.random.normal(k, (n,)))
+        )
         xis = {name: draw(k) for name, k in zip(names, keys)}
     for name in names:
         base = getattr(nominal, name)
@@ -186,9 +237,19 @@ def _draws(nominal, spreads, n, key, distribution, relative):
     return params
 
 
-def monte_carlo(plant: Any, controller: Any, x0: ArrayLike, *, spreads: dict, n: int = 1000,
-                key: jax.Array | None = None, distribution: str = "uniform", relative: bool = True, worst_k: int = 5,
-                **evaluate_kw: Any) -> MonteCarloResult:
+def monte_carlo(
+    plant: Any,
+    controller: Any,
+    x0: ArrayLike,
+    *,
+    spreads: dict,
+    n: int = 1000,
+    key: jax.Array | None = None,
+    distribution: str = "uniform",
+    relative: bool = True,
+    worst_k: int = 5,
+    **evaluate_kw: Any,
+) -> MonteCarloResult:
     """Closed loops on ``n`` plants drawn around ``plant``, the controller keeping its nominal model.
 
     Parameters
@@ -209,13 +270,17 @@ def monte_carlo(plant: Any, controller: Any, x0: ArrayLike, *, spreads: dict, n:
         Passed to :func:`evaluate_batch` (duration, dt, chunk_size, shard, ...).
     """
     if not isinstance(spreads, dict) or not spreads:
-        raise ValueError(f"spreads must be a dict of plant field -> spread with at least one field, e.g. "
-                         f"{{'m': 0.3}}; got {spreads!r}")
+        raise ValueError(
+            f"spreads must be a dict of plant field -> spread with at least one field, e.g. "
+            f"{{'m': 0.3}}; got {spreads!r}"
+        )
     fields = {f.name: f for f in dataclasses.fields(plant)} if dataclasses.is_dataclass(plant) else {}
     for name, s in spreads.items():
         if not hasattr(plant, name) or (fields and name not in fields):
-            raise ValueError(f"spreads: {type(plant).__name__} has no field {name!r}"
-                             + (f"; its fields: {sorted(fields)}" if fields else ""))
+            raise ValueError(
+                f"spreads: {type(plant).__name__} has no field {name!r}"
+                + (f"; its fields: {sorted(fields)}" if fields else "")
+            )
         if name in fields and fields[name].metadata.get("static") or not _is_number(getattr(plant, name)):
             raise ValueError(f"spreads: {type(plant).__name__}.{name} is not a numeric parameter to vary")
         if not _is_number(s) or not (math.isfinite(float(s)) and float(s) >= 0):
@@ -232,15 +297,24 @@ def monte_carlo(plant: Any, controller: Any, x0: ArrayLike, *, spreads: dict, n:
     try:
         jax.random.split(key)
     except Exception:  # anything that is not a key: an int seed, a wrong shape or dtype
-        raise ValueError(f"key must be a JAX random key (jax.random.PRNGKey(seed) or jax.random.key(seed)), got "
-                         f"{type(key).__name__} {key!r}"[:300]) from None
+        raise ValueError(
+            f"key must be a JAX random key (jax.random.PRNGKey(seed) or jax.random.key(seed)), got "
+            f"{type(key).__name__} {key!r}"[:300]
+        ) from None
     params = _draws(plant, spreads, n, key, distribution, relative)
     plants = plant.replace(**params)
     _check_draws(plants, spreads, distribution, relative, n)
     out = evaluate_batch(plants, controller, jnp.asarray(as_state(x0)), plant_axis=0, **evaluate_kw)
     order = np.lexsort((-np.nan_to_num(out.angle_itae, nan=np.inf), out.success))  # failures first, then worst ITAE
-    worst = [{"index": int(i), "success": bool(out.success[i]), "angle_itae": float(out.angle_itae[i]),
-              **{k: float(np.asarray(v)[i]) for k, v in params.items()}} for i in order[:worst_k]]
+    worst = [
+        {
+            "index": int(i),
+            "success": bool(out.success[i]),
+            "angle_itae": float(out.angle_itae[i]),
+            **{k: float(np.asarray(v)[i]) for k, v in params.items()},
+        }
+        for i in order[:worst_k]
+    ]
     finite = out.angle_itae[np.isfinite(out.angle_itae)]
     q = {f"q{int(p)}": float(np.quantile(finite, p / 100)) for p in (5, 50, 95)} if finite.size else {}
     return MonteCarloResult({k: np.asarray(v) for k, v in params.items()}, out, float(np.mean(out.success)), q, worst)
@@ -249,8 +323,9 @@ def monte_carlo(plant: Any, controller: Any, x0: ArrayLike, *, spreads: dict, n:
 def _is_number(v) -> bool:
     if isinstance(v, (bool, np.bool_)):
         return False
-    return isinstance(v, numbers.Real) or (hasattr(v, "dtype") and np.shape(v) == ()
-                                           and np.dtype(v.dtype).kind in "iuf")
+    return isinstance(v, numbers.Real) or (
+        hasattr(v, "dtype") and np.shape(v) == () and np.dtype(v.dtype).kind in "iuf"
+    )
 
 
 def _check_draws(plants, spreads, distribution, relative, n):
@@ -262,13 +337,19 @@ def _check_draws(plants, spreads, distribution, relative, n):
     mask, values = found
     count = int(np.sum(mask)) if np.ndim(mask) else n
     i = int(np.argmax(mask)) if np.ndim(mask) else 0
-    hint = ("a relative uniform spread of 1 or more reaches 0 and below; use a spread below 1"
-            if distribution == "uniform" and relative else
-            "normal draws are unbounded; use distribution='uniform' with a relative spread below 1, or a smaller "
-            "spread" if distribution == "normal" else "use a smaller spread")
-    raise ValueError(f"spreads={spreads} with distribution={distribution!r} draws plants outside the model's range: "
-                     f"{field} must be {expected}, but {count} of {n} draws are not (draw {i}: "
-                     f"{float(np.ravel(values)[i] if np.ndim(values) else values):.4g}); {hint}")
+    hint = (
+        "a relative uniform spread of 1 or more reaches 0 and below; use a spread below 1"
+        if distribution == "uniform" and relative
+        else "normal draws are unbounded; use distribution='uniform' with a relative spread below 1, or a smaller "
+        "spread"
+        if distribution == "normal"
+        else "use a smaller spread"
+    )
+    raise ValueError(
+        f"spreads={spreads} with distribution={distribution!r} draws plants outside the model's range: "
+        f"{field} must be {expected}, but {count} of {n} draws are not (draw {i}: "
+        f"{float(np.ravel(values)[i] if np.ndim(values) else values):.4g}); {hint}"
+    )
 
 
 @dataclasses.dataclass
@@ -289,10 +370,17 @@ class BasinResult:
         return self.area_fraction * float(np.ptp(self.theta) * np.ptp(self.theta_dot))
 
 
-def basin(plant: Any, controller: Any, *, theta_range: tuple[float, float] = (-0.6, 0.6),
-          theta_dot_range: tuple[float, float] = (-3.0, 3.0), resolution: int | tuple[int, int] = 64,
-          base_state: ArrayLike | None = None, axes: tuple[int, int] | None = None,
-          **evaluate_kw: Any) -> BasinResult:
+def basin(
+    plant: Any,
+    controller: Any,
+    *,
+    theta_range: tuple[float, float] = (-0.6, 0.6),
+    theta_dot_range: tuple[float, float] = (-3.0, 3.0),
+    resolution: int | tuple[int, int] = 64,
+    base_state: ArrayLike | None = None,
+    axes: tuple[int, int] | None = None,
+    **evaluate_kw: Any,
+) -> BasinResult:
     """Basin of attraction over a grid of two initial states, all points in one chunked batch.
 
     ``axes = (i, j)`` are the state indices of the grid (default: the
@@ -310,16 +398,18 @@ def basin(plant: Any, controller: Any, *, theta_range: tuple[float, float] = (-0
     except (TypeError, ValueError):
         raise ValueError(f"axes must be two state indices (i, j), got {axes!r}") from None
     if not (0 <= ia < info.state_dim and 0 <= ir < info.state_dim) or ia == ir:
-        raise ValueError(f"axes must be two different state indices in [0, {info.state_dim}) of {info.name}, "
-                         f"got {tuple(axes)}")
+        raise ValueError(
+            f"axes must be two different state indices in [0, {info.state_dim}) of {info.name}, got {tuple(axes)}"
+        )
     pair: Any = resolution
     if _is_number(resolution) or isinstance(resolution, (int, np.integer)):
         pair = (resolution, resolution)
     try:
         n_t, n_w = pair
     except (TypeError, ValueError):
-        raise ValueError(f"resolution must be an integer >= 2 or a pair (n_theta, n_theta_dot), got "
-                         f"{resolution!r}") from None
+        raise ValueError(
+            f"resolution must be an integer >= 2 or a pair (n_theta, n_theta_dot), got {resolution!r}"
+        ) from None
     for r in (n_t, n_w):
         if positive_int(r, "resolution") < 2:
             raise ValueError(f"resolution must be at least 2 points per axis, got {r!r}")
@@ -328,8 +418,9 @@ def basin(plant: Any, controller: Any, *, theta_range: tuple[float, float] = (-0
     T, W = np.meshgrid(theta, theta_dot)
     base = np.zeros(info.state_dim) if base_state is None else np.asarray(as_state(base_state, "base_state"), float)
     if base.shape != (info.state_dim,) or not np.all(np.isfinite(base)):
-        raise ValueError(f"base_state must be {info.state_dim} finite numbers (one per state of {info.name}), got "
-                         f"{base.tolist()}")
+        raise ValueError(
+            f"base_state must be {info.state_dim} finite numbers (one per state of {info.name}), got {base.tolist()}"
+        )
     x0 = np.tile(base, (T.size, 1))
     x0[:, ia] = T.reshape(-1)
     x0[:, ir] = W.reshape(-1)
@@ -398,15 +489,28 @@ def _first_failure_margin(survives, B: int, high: float, iterations: int, scan: 
     return MarginResult(survives=lo, fails=hi, bracketed=inside)
 
 
-_KINDS = {"pulse": lambda m, start, duration: Pulse(m, start, duration),
-          "impulse": lambda m, start, duration: Impulse(m, start, duration),
-          "step": lambda m, start, duration: Step(m, start)}
+_KINDS = {
+    "pulse": lambda m, start, duration: Pulse(m, start, duration),
+    "impulse": lambda m, start, duration: Impulse(m, start, duration),
+    "step": lambda m, start, duration: Step(m, start),
+}
 
 
-def disturbance_margin(plant: Any, controller: Any, x0: ArrayLike, *, kind: str = "pulse", high: float = 10.0,
-                       iterations: int = 8, scan: int = 16, start: float = 0.5, width: float = 0.1,
-                       controller_axis: int | None = None, x0_axis: int | None = None,
-                       **evaluate_kw: Any) -> MarginResult:
+def disturbance_margin(
+    plant: Any,
+    controller: Any,
+    x0: ArrayLike,
+    *,
+    kind: str = "pulse",
+    high: float = 10.0,
+    iterations: int = 8,
+    scan: int = 16,
+    start: float = 0.5,
+    width: float = 0.1,
+    controller_axis: int | None = None,
+    x0_axis: int | None = None,
+    **evaluate_kw: Any,
+) -> MarginResult:
     """Largest disturbance each case survives with every smaller one, vectorised over all cases.
 
     Cases are the batch of ``controller`` (``controller_axis=0``) and/or
@@ -432,9 +536,11 @@ def disturbance_margin(plant: Any, controller: Any, x0: ArrayLike, *, kind: str 
     x0 = as_state(x0)
     n = describe(plant).state_dim
     if np.shape(x0)[-1:] != (n,) or np.ndim(x0) != (2 if x0_axis == 0 else 1):
-        raise ValueError(f"x0 must have shape {'(B, ' if x0_axis == 0 else '('}{n}{')' if x0_axis == 0 else ',)'} "
-                         f"for {describe(plant).name}"
-                         f" (x0_axis={x0_axis}), got shape {np.shape(x0)}")
+        raise ValueError(
+            f"x0 must have shape {'(B, ' if x0_axis == 0 else '('}{n}{')' if x0_axis == 0 else ',)'} "
+            f"for {describe(plant).name}"
+            f" (x0_axis={x0_axis}), got shape {np.shape(x0)}"
+        )
     from .sim.batch import batch_parts, batch_size
 
     if controller_axis == 0 or x0_axis == 0:
@@ -446,8 +552,16 @@ def disturbance_margin(plant: Any, controller: Any, x0: ArrayLike, *, kind: str 
 
     def survives(magnitudes):
         d = make(jnp.asarray(magnitudes), start, width)
-        out = evaluate_batch(plant, controller, x0, controller_axis=controller_axis,
-                             x0_axis=0 if x0_axis == 0 else None, disturbance=d, disturbance_axis=0, **evaluate_kw)
+        out = evaluate_batch(
+            plant,
+            controller,
+            x0,
+            controller_axis=controller_axis,
+            x0_axis=0 if x0_axis == 0 else None,
+            disturbance=d,
+            disturbance_axis=0,
+            **evaluate_kw,
+        )
         return out.success
 
     x0 = jnp.asarray(x0) if x0_axis == 0 else jnp.broadcast_to(jnp.asarray(x0), (B,) + jnp.shape(x0))
@@ -455,9 +569,17 @@ def disturbance_margin(plant: Any, controller: Any, x0: ArrayLike, *, kind: str 
     return _first_failure_margin(survives, B, high, iterations, scan)
 
 
-def initial_margin(plant: Any, controller: Any, *, direction: ArrayLike | None = None, high: float = 1.5,
-                   iterations: int = 8, scan: int = 16, controller_axis: int | None = None,
-                   **evaluate_kw: Any) -> MarginResult:
+def initial_margin(
+    plant: Any,
+    controller: Any,
+    *,
+    direction: ArrayLike | None = None,
+    high: float = 1.5,
+    iterations: int = 8,
+    scan: int = 16,
+    controller_axis: int | None = None,
+    **evaluate_kw: Any,
+) -> MarginResult:
     """Largest initial deviation ``a`` along ``direction`` (default: the angle) each controller recovers from,
     with every smaller one.
 
@@ -474,8 +596,10 @@ def initial_margin(plant: Any, controller: Any, *, direction: ArrayLike | None =
     else:
         d = np.asarray(as_state(direction, "direction"), float)
         if d.shape != (info.state_dim,) or not np.all(np.isfinite(d)) or not np.any(d):
-            raise ValueError(f"direction must be {info.state_dim} finite numbers, not all zero (one per state of "
-                             f"{info.name}), got {d.tolist()}")
+            raise ValueError(
+                f"direction must be {info.state_dim} finite numbers, not all zero (one per state of "
+                f"{info.name}), got {d.tolist()}"
+            )
     if controller_axis not in (None, 0) or isinstance(controller_axis, bool):
         raise ValueError(f"controller_axis must be None or 0, got {controller_axis!r}")
     if controller_axis == 0:
@@ -493,8 +617,9 @@ def initial_margin(plant: Any, controller: Any, *, direction: ArrayLike | None =
     return _first_failure_margin(survives, B, high, iterations, scan)
 
 
-def sampling_sweep(plant: Any, make_controller: Callable[[float], object], periods: Iterable[float], x0: ArrayLike,
-                   **evaluate_kw: Any) -> dict:
+def sampling_sweep(
+    plant: Any, make_controller: Callable[[float], object], periods: Iterable[float], x0: ArrayLike, **evaluate_kw: Any
+) -> dict:
     """Success of a sampled controller over sampling periods (one batched evaluation per period)."""
     if not callable(make_controller):
         raise ValueError(f"make_controller must be a function T0 -> controller, got {type(make_controller).__name__}")
@@ -506,7 +631,8 @@ def sampling_sweep(plant: Any, make_controller: Callable[[float], object], perio
         raise ValueError("periods must name at least one sampling period")
     result = {}
     for T0 in periods:
-        out = evaluate_batch(plant, make_controller(float(T0)), jnp.atleast_2d(jnp.asarray(x0)), x0_axis=0,
-                             **evaluate_kw)
+        out = evaluate_batch(
+            plant, make_controller(float(T0)), jnp.atleast_2d(jnp.asarray(x0)), x0_axis=0, **evaluate_kw
+        )
         result[float(T0)] = {"success_rate": float(np.mean(out.success)), "angle_itae": float(np.mean(out.angle_itae))}
     return result

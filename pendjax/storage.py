@@ -18,8 +18,18 @@ import numpy as np
 if TYPE_CHECKING:
     from matplotlib.figure import Figure
 
-__all__ = ["to_jsonable", "save_json", "load_json", "save_text", "save_figure", "run_metadata",
-           "RunFolderError", "writable_folder", "run_lock", "RunLock"]
+__all__ = [
+    "to_jsonable",
+    "save_json",
+    "load_json",
+    "save_text",
+    "save_figure",
+    "run_metadata",
+    "RunFolderError",
+    "writable_folder",
+    "run_lock",
+    "RunLock",
+]
 
 
 def to_jsonable(obj: Any) -> Any:
@@ -278,8 +288,9 @@ def run_lock(folder: str | os.PathLike, name: str = "out") -> RunLock:
         if not locked:
             holder = _read_holder(path)
             os.close(fd)
-            raise RunFolderError(f"{name}: {folder} is in use by another run ({holder}); wait for it to finish, "
-                                 "or choose another folder")
+            raise RunFolderError(
+                f"{name}: {folder} is in use by another run ({holder}); wait for it to finish, or choose another folder"
+            )
         try:
             same = os.stat(path).st_ino == os.fstat(fd).st_ino
         except FileNotFoundError:

@@ -117,17 +117,27 @@ def build(K: Sequence[float], dtype: str, kind: str, folder: Path | None = None)
     src.write_text(SOURCE)
     exe = folder / f"rollout_{dtype}_{kind}"
     defines = [f"-DREAL={real}", f"-DKIND={KIND_CODES[kind]}"] + [f"-DK_{i}={float(k)!r}" for i, k in enumerate(K)]
-    subprocess.run(["cc", "-O3", "-march=native", "-ffast-math", "-fopenmp", *defines, str(src), "-o", str(exe), "-lm"],
-                   check=True, capture_output=True, text=True)
+    subprocess.run(
+        ["cc", "-O3", "-march=native", "-ffast-math", "-fopenmp", *defines, str(src), "-o", str(exe), "-lm"],
+        check=True,
+        capture_output=True,
+        text=True,
+    )
     return exe
 
 
-def run(exe: Path, batch: int, steps: int, repeats: int, u_max: float, sharpness: float,
-        threads: int) -> tuple[float, float]:
+def run(
+    exe: Path, batch: int, steps: int, repeats: int, u_max: float, sharpness: float, threads: int
+) -> tuple[float, float]:
     """Median seconds of ``repeats`` runs (after one warm-up) and a checksum of the final states."""
     import os
 
     env = dict(os.environ, OMP_NUM_THREADS=str(threads))
-    out = subprocess.run([str(exe), str(batch), str(steps), str(repeats), repr(u_max), repr(sharpness)],
-                         check=True, capture_output=True, text=True, env=env).stdout.split()
+    out = subprocess.run(
+        [str(exe), str(batch), str(steps), str(repeats), repr(u_max), repr(sharpness)],
+        check=True,
+        capture_output=True,
+        text=True,
+        env=env,
+    ).stdout.split()
     return float(out[0]), float(out[1])

@@ -54,17 +54,33 @@ def main(argv: Sequence[str] | None = None) -> list[dict[str, Any]]:
             env = {k: v for k, v in os.environ.items() if k != "XLA_FLAGS"}
             if devices > 1:
                 env["XLA_FLAGS"] = f"--xla_force_host_platform_device_count={devices}"
-            out = subprocess.run([sys.executable, "-c", _CHILD, str(args.resolution), dtype, "1" if devices > 1 else "0",
-                                  str(args.chunk_size)], capture_output=True, text=True, env=env, check=True)
+            out = subprocess.run(
+                [
+                    sys.executable,
+                    "-c",
+                    _CHILD,
+                    str(args.resolution),
+                    dtype,
+                    "1" if devices > 1 else "0",
+                    str(args.chunk_size),
+                ],
+                capture_output=True,
+                text=True,
+                env=env,
+                check=True,
+            )
             row = json.loads(out.stdout.strip().splitlines()[-1])
             rows.append(row)
-            print(f"{dtype}  devices {row['devices']}  {args.resolution}x{args.resolution}: {row['wall_s']:.1f} s, "
-                  f"{row['rollouts_per_s']:.0f} rollouts/s, basin {100 * row['area_fraction']:.1f}%")
+            print(
+                f"{dtype}  devices {row['devices']}  {args.resolution}x{args.resolution}: {row['wall_s']:.1f} s, "
+                f"{row['rollouts_per_s']:.0f} rollouts/s, basin {100 * row['area_fraction']:.1f}%"
+            )
     base = {r["dtype"]: r["wall_s"] for r in rows if r["devices"] == 1}
     for r in rows:
         r["speedup_vs_one_device"] = base[r["dtype"]] / r["wall_s"]
-    io.save_json(args.out, {"benchmark": "basin", "resolution": args.resolution, "rows": rows,
-                            "metadata": io.run_metadata()})
+    io.save_json(
+        args.out, {"benchmark": "basin", "resolution": args.resolution, "rows": rows, "metadata": io.run_metadata()}
+    )
     print(f"wrote {args.out}")
     return rows
 

@@ -33,10 +33,13 @@ def _measure(fn) -> dict:
     t0 = time.perf_counter()
     with pj.count_compiles() as log:
         fn()
-    return {"programs": log.n, "compile_s": log.seconds, "wall_s": time.perf_counter() - t0,
-            "training_programs": sum("_train_step" in n for n in log.names),
-            "evaluation_programs": sum(n.startswith("jit(_family_") or n.startswith("jit(_controller_")
-                                       for n in log.names)}
+    return {
+        "programs": log.n,
+        "compile_s": log.seconds,
+        "wall_s": time.perf_counter() - t0,
+        "training_programs": sum("_train_step" in n for n in log.names),
+        "evaluation_programs": sum(n.startswith("jit(_family_") or n.startswith("jit(_controller_") for n in log.names),
+    }
 
 
 def run(steps: int) -> dict:
@@ -50,14 +53,21 @@ def run(steps: int) -> dict:
     config = TuneConfig.from_dict(dict(DEFAULT_TUNE, steps=steps))
     rows["main job: build the problem"] = _measure(lambda: holder.update(problem=config.problem()))
     problem = holder["problem"]
-    rows[f"main job: tune ({steps} steps)"] = _measure(lambda: tune(problem, config.optimizer(), steps=steps,
-                                                                    progress=False))
+    rows[f"main job: tune ({steps} steps)"] = _measure(
+        lambda: tune(problem, config.optimizer(), steps=steps, progress=False)
+    )
     other = dataclasses.replace(
-        problem, seed=11, test_seed=12, initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
-        plant=problem.plant.replace(m=problem.plant.m * 1.1), family=dataclasses.replace(problem.family, u_max=0.6),
-        start=jax.tree.map(lambda a: a + 0.1, problem.start))
+        problem,
+        seed=11,
+        test_seed=12,
+        initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
+        plant=problem.plant.replace(m=problem.plant.m * 1.1),
+        family=dataclasses.replace(problem.family, u_max=0.6),
+        start=jax.tree.map(lambda a: a + 0.1, problem.start),
+    )
     rows[f"second tune, other values ({steps + 3} steps)"] = _measure(
-        lambda: tune(other, steps=steps + 3, progress=False))
+        lambda: tune(other, steps=steps + 3, progress=False)
+    )
     for i, (name, (lo, hi)) in enumerate(doc_000.RANGES.items()):
         cfg = doc_000._config(lo, hi, -10.0, quick=True)
         rows[f"doc_000 tuning {i + 1}: {name}"] = _measure(lambda cfg=cfg: tune(cfg, progress=False))
@@ -81,8 +91,10 @@ def main(argv: list | None = None) -> dict:
     res = run(args.steps)
     print(f"{'run':<48} {'programs':>8} {'training':>8} {'evaluation':>10} {'compile s':>9} {'wall s':>7}")
     for name, r in res["rows"].items():
-        print(f"{name:<48} {r['programs']:>8} {r['training_programs']:>8} {r['evaluation_programs']:>10} "
-              f"{r['compile_s']:>9.1f} {r['wall_s']:>7.1f}")
+        print(
+            f"{name:<48} {r['programs']:>8} {r['training_programs']:>8} {r['evaluation_programs']:>10} "
+            f"{r['compile_s']:>9.1f} {r['wall_s']:>7.1f}"
+        )
     io.save_json(args.out, {"benchmark": "compiles", **res, "metadata": io.run_metadata()})
     print(f"wrote {args.out}")
     return res

@@ -71,8 +71,10 @@ def run(n_weights: int, repeats: int, loop_sample: int) -> dict:
         for j in range(5):
             e = np.zeros(5)
             e[j] = h
+
             def k_sum(v):
                 return np.sum(control.lqr(A, B, np.diag(v[:4]), np.array([[v[4]]]))[0])
+
             v0 = np.concatenate([q0, [r0]])
             out.append((k_sum(v0 + e) - k_sum(v0 - e)) / (2 * h))
         return np.array(out)
@@ -83,10 +85,14 @@ def run(n_weights: int, repeats: int, loop_sample: int) -> dict:
     g_ours = np.concatenate([np.asarray(gq), [float(gr)]])
     return {
         "n_weights": n_weights,
-        "vmap_lqr_s": t_vmap, "vmap_compile_s": compile_s,
-        "control_lqr_loop_s": t_loop, "loop_over_vmap": t_loop / t_vmap,
+        "vmap_lqr_s": t_vmap,
+        "vmap_compile_s": compile_s,
+        "control_lqr_loop_s": t_loop,
+        "loop_over_vmap": t_loop / t_vmap,
         "max_rel_diff_K_vs_control": max_rel,
-        "grad_s": t_grad, "fd_through_control_s": t_fd, "fd_over_grad": t_fd / t_grad,
+        "grad_s": t_grad,
+        "fd_through_control_s": t_fd,
+        "fd_over_grad": t_fd / t_grad,
         "max_rel_diff_grad_vs_fd": float(np.max(np.abs(g_ours - g_fd)) / np.max(np.abs(g_fd))),
     }
 
@@ -137,11 +143,19 @@ def run_large(n: int, repeats: int, solves: Sequence[str] = ("lyapunov", "stein"
         t_grad = _median(lambda: grad(*args), repeats)
         X_sp = oracle()
         t_sp = _median(oracle, repeats)
-        rows.append({
-            "solve": name, "n": n, "pendjax_s": t_ours, "pendjax_grad_s": t_grad, "scipy_s": t_sp,
-            "scipy_over_pendjax": t_sp / t_ours, "compile_s": compile_s, "grad_compile_s": grad_compile_s,
-            "max_rel_diff_vs_scipy": float(np.max(np.abs(X - X_sp)) / np.max(np.abs(X_sp))),
-        })
+        rows.append(
+            {
+                "solve": name,
+                "n": n,
+                "pendjax_s": t_ours,
+                "pendjax_grad_s": t_grad,
+                "scipy_s": t_sp,
+                "scipy_over_pendjax": t_sp / t_ours,
+                "compile_s": compile_s,
+                "grad_compile_s": grad_compile_s,
+                "max_rel_diff_vs_scipy": float(np.max(np.abs(X - X_sp)) / np.max(np.abs(X_sp))),
+            }
+        )
     return {"n": n, "rows": rows}
 
 
@@ -158,18 +172,24 @@ def main(argv: Sequence[str] | None = None) -> dict:
     n_large = args.n_large if args.n_large is not None else (16 if args.quick else 200)
     # Quick (the smoke test) compiles two of the four: each solve and gradient is its own program.
     res["large"] = run_large(n_large, 2, ("lyapunov", "care")) if args.quick else run_large(n_large, 7)
-    print(f"lqr over {res['n_weights']} weight sets: vmap {res['vmap_lqr_s']:.3f} s "
-          f"(compile {res['vmap_compile_s']:.2f} s), control.lqr loop {res['control_lqr_loop_s']:.2f} s "
-          f"-> {res['loop_over_vmap']:.0f}x; max rel. difference of K {res['max_rel_diff_K_vs_control']:.1e}")
-    print(f"gradient of sum(K) w.r.t. (Q, R): implicit {res['grad_s'] * 1e3:.2f} ms, central differences "
-          f"through control.lqr {res['fd_through_control_s'] * 1e3:.1f} ms -> {res['fd_over_grad']:.0f}x; "
-          f"max rel. difference {res['max_rel_diff_grad_vs_fd']:.1e}")
+    print(
+        f"lqr over {res['n_weights']} weight sets: vmap {res['vmap_lqr_s']:.3f} s "
+        f"(compile {res['vmap_compile_s']:.2f} s), control.lqr loop {res['control_lqr_loop_s']:.2f} s "
+        f"-> {res['loop_over_vmap']:.0f}x; max rel. difference of K {res['max_rel_diff_K_vs_control']:.1e}"
+    )
+    print(
+        f"gradient of sum(K) w.r.t. (Q, R): implicit {res['grad_s'] * 1e3:.2f} ms, central differences "
+        f"through control.lqr {res['fd_through_control_s'] * 1e3:.1f} ms -> {res['fd_over_grad']:.0f}x; "
+        f"max rel. difference {res['max_rel_diff_grad_vs_fd']:.1e}"
+    )
     print(f"n = {n_large} (medians; jit, float64): solve, its reverse-mode gradient, scipy, scipy/pendjax, agreement")
     for r in res["large"]["rows"]:
-        print(f"  {r['solve']:9s} {r['pendjax_s'] * 1e3:8.1f} ms  grad {r['pendjax_grad_s'] * 1e3:8.1f} ms  "
-              f"scipy {r['scipy_s'] * 1e3:8.1f} ms  {r['scipy_over_pendjax']:5.2f}x  "
-              f"rel. diff {r['max_rel_diff_vs_scipy']:.1e}"
-              f"  (compile {r['compile_s']:.1f} s, gradient {r['grad_compile_s']:.1f} s)")
+        print(
+            f"  {r['solve']:9s} {r['pendjax_s'] * 1e3:8.1f} ms  grad {r['pendjax_grad_s'] * 1e3:8.1f} ms  "
+            f"scipy {r['scipy_s'] * 1e3:8.1f} ms  {r['scipy_over_pendjax']:5.2f}x  "
+            f"rel. diff {r['max_rel_diff_vs_scipy']:.1e}"
+            f"  (compile {r['compile_s']:.1f} s, gradient {r['grad_compile_s']:.1f} s)"
+        )
     io.save_json(args.out, {"benchmark": "design", **res, "metadata": io.run_metadata()})
     print(f"wrote {args.out}")
     return res

@@ -53,7 +53,7 @@ Q_DIAG = [1.0, 50.0, 1.0, 1.0]
 
 # The child: setup (not timed) builds numpy inputs only, so the first timed call pays for everything JAX does
 # on a first use (backend start-up included), as a user's first call does.
-_CHILD = r'''
+_CHILD = r"""
 import json, os, sys, time
 root, case, cache_dir = sys.argv[1:4]
 min_compile, spec = float(sys.argv[4]), json.loads(sys.argv[5])
@@ -97,31 +97,46 @@ for name in ("first", "second"):
     block(fn())
     out[name + "_s"], out[name + "_cpu_s"] = time.perf_counter() - w, time.process_time() - c
 print("RESULT " + json.dumps(out))
-'''
+"""
 
 
 def _child_env() -> dict:
     """The environment without anything that would switch a compilation cache on behind our back."""
-    env = {k: v for k, v in os.environ.items()
-           if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")}
+    env = {
+        k: v
+        for k, v in os.environ.items()
+        if k not in ("JAX_COMPILATION_CACHE_DIR", "JAX_PERSISTENT_CACHE_MIN_COMPILE_TIME_SECS")
+    }
     env["PENDJAX_COMPILATION_CACHE"] = "0"
     return env
 
 
-def run_child(case: str, model: dict, root: str = "", cache_dir: str = "", min_compile_seconds: float = 0.5,
-              timeout: float = 600.0) -> dict:
+def run_child(
+    case: str,
+    model: dict,
+    root: str = "",
+    cache_dir: str = "",
+    min_compile_seconds: float = 0.5,
+    timeout: float = 600.0,
+) -> dict:
     """One fresh process timing ``case`` on ``model`` (:func:`model`):
     ``{"import_s", "first_s", "first_cpu_s", "second_s", "second_cpu_s"}``."""
     with tempfile.TemporaryDirectory() as cwd:  # not the repository: its pendjax/ would shadow --root
         spec = dict(q_diag=Q_DIAG, poles=POLES, u_max=U_MAX, **model)
-        res = subprocess.run([sys.executable, "-c", _CHILD, root, case, cache_dir, str(min_compile_seconds),
-                              json.dumps(spec)],
-                             capture_output=True, text=True, cwd=cwd, env=_child_env(), timeout=timeout)
+        res = subprocess.run(
+            [sys.executable, "-c", _CHILD, root, case, cache_dir, str(min_compile_seconds), json.dumps(spec)],
+            capture_output=True,
+            text=True,
+            cwd=cwd,
+            env=_child_env(),
+            timeout=timeout,
+        )
     lines = [line for line in res.stdout.splitlines() if line.startswith("RESULT ")]
     if res.returncode != 0 or not lines:
-        raise RuntimeError(f"bench_first_call: the {case} process failed (exit {res.returncode}):\n"
-                           f"{res.stderr[-3000:]}")
-    return json.loads(lines[-1][len("RESULT "):])
+        raise RuntimeError(
+            f"bench_first_call: the {case} process failed (exit {res.returncode}):\n{res.stderr[-3000:]}"
+        )
+    return json.loads(lines[-1][len("RESULT ") :])
 
 
 def model() -> dict:
@@ -141,8 +156,14 @@ def _median(runs, key):
     return float(statistics.median(r[key] for r in runs))
 
 
-def measure(cases: Sequence[str] = CASES, repeats: int = 3, root: str = "", cached: bool = True,
-            min_compile_seconds: float = 0.5, progress: Callable[[str], object] | None = print) -> list[dict[str, Any]]:
+def measure(
+    cases: Sequence[str] = CASES,
+    repeats: int = 3,
+    root: str = "",
+    cached: bool = True,
+    min_compile_seconds: float = 0.5,
+    progress: Callable[[str], object] | None = print,
+) -> list[dict[str, Any]]:
     """For each case: medians over ``repeats`` fresh processes without a cache, and (``cached``) over as many
     pairs of processes sharing a fresh cache folder, the second of each pair measured."""
     inputs = model()
@@ -163,9 +184,10 @@ def measure(cases: Sequence[str] = CASES, repeats: int = 3, root: str = "", cach
                 row["cached_" + key] = _median(warm, key)
         rows.append(row)
         if progress:
-            progress(f"  {case:14s} first {row['first_s']:.3f} s" +
-                     (f", second process with the cache {row['cached_first_s']:.3f} s" if "cached_first_s" in row
-                      else ""))
+            progress(
+                f"  {case:14s} first {row['first_s']:.3f} s"
+                + (f", second process with the cache {row['cached_first_s']:.3f} s" if "cached_first_s" in row else "")
+            )
     return rows
 
 
@@ -181,13 +203,16 @@ def table(rows: Sequence[dict[str, Any]], before: Sequence[dict[str, Any]] | Non
         head += f" | {'before':>8s} {'cpu':>8s} {'cached':>8s} {'speed-up':>8s}"
     lines = [head + "   (s; first call in a fresh process, cached: first call in a second process)"]
     for r in rows:
-        line = (f"{r['function']:14s} {_fmt(r['first_s'])} {_fmt(r['first_cpu_s'])} {_fmt(r['second_s'])} "
-                f"{_fmt(r.get('cached_first_s'))}")
+        line = (
+            f"{r['function']:14s} {_fmt(r['first_s'])} {_fmt(r['first_cpu_s'])} {_fmt(r['second_s'])} "
+            f"{_fmt(r.get('cached_first_s'))}"
+        )
         if before:
             b = old.get(r["function"], {})
             speed = b["first_s"] / r["first_s"] if b.get("first_s") and r["first_s"] > 0 else None
-            line += (f" | {_fmt(b.get('first_s'))} {_fmt(b.get('first_cpu_s'))} {_fmt(b.get('cached_first_s'))} "
-                     + (f"{speed:7.1f}x" if speed else "       -"))
+            line += f" | {_fmt(b.get('first_s'))} {_fmt(b.get('first_cpu_s'))} {_fmt(b.get('cached_first_s'))} " + (
+                f"{speed:7.1f}x" if speed else "       -"
+            )
         lines.append(line)
     return "\n".join(lines)
 
@@ -200,13 +225,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--repeats", type=int, default=3, help="fresh processes per figure (medians; default 3)")
     p.add_argument("--cases", nargs="+", choices=CASES, default=list(CASES))
     p.add_argument("--no-cache", action="store_true", help="skip the second-process figures with the disk cache")
-    p.add_argument("--min-compile-seconds", type=float, default=0.5,
-                   help="enable_compilation_cache's threshold for the cached runs (default: its own, 0.5 s)")
-    p.add_argument("--root", type=Path, default=None,
-                   help="import pendjax from this checkout instead (its folder holding pendjax/)")
-    p.add_argument("--before", type=Path, default=None,
-                   help="earlier JSON of this benchmark to print beside (default: results/bench_first_call_before.json "
-                        "if it exists)")
+    p.add_argument(
+        "--min-compile-seconds",
+        type=float,
+        default=0.5,
+        help="enable_compilation_cache's threshold for the cached runs (default: its own, 0.5 s)",
+    )
+    p.add_argument(
+        "--root",
+        type=Path,
+        default=None,
+        help="import pendjax from this checkout instead (its folder holding pendjax/)",
+    )
+    p.add_argument(
+        "--before",
+        type=Path,
+        default=None,
+        help="earlier JSON of this benchmark to print beside (default: results/bench_first_call_before.json "
+        "if it exists)",
+    )
     args = p.parse_args(argv)
     if args.repeats < 1:
         p.error("--repeats must be at least 1")
@@ -226,12 +263,25 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     load = os.getloadavg() if hasattr(os, "getloadavg") else None
     t0 = time.perf_counter()
     print(f"first calls in fresh processes ({args.repeats} each), load average {load}:")
-    rows = measure(args.cases, args.repeats, str(args.root.resolve()) if args.root else "", not args.no_cache,
-                   args.min_compile_seconds)
-    res = {"benchmark": "first_call", "rows": rows, "repeats": args.repeats,
-           "min_compile_seconds": args.min_compile_seconds, "root": str(args.root) if args.root else None,
-           "loadavg_start": load, "loadavg_end": os.getloadavg() if hasattr(os, "getloadavg") else None,
-           "wall_s": time.perf_counter() - t0, "cpu_count": os.cpu_count(), "metadata": io.run_metadata()}
+    rows = measure(
+        args.cases,
+        args.repeats,
+        str(args.root.resolve()) if args.root else "",
+        not args.no_cache,
+        args.min_compile_seconds,
+    )
+    res = {
+        "benchmark": "first_call",
+        "rows": rows,
+        "repeats": args.repeats,
+        "min_compile_seconds": args.min_compile_seconds,
+        "root": str(args.root) if args.root else None,
+        "loadavg_start": load,
+        "loadavg_end": os.getloadavg() if hasattr(os, "getloadavg") else None,
+        "wall_s": time.perf_counter() - t0,
+        "cpu_count": os.cpu_count(),
+        "metadata": io.run_metadata(),
+    }
     print(table(rows, before))
     io.save_json(args.out, res)
     print(f"wrote {args.out}")

@@ -66,6 +66,7 @@ def _setup(dtype, batch, seed=0):
 
 def _plain_step(M, m, l, J, g, K):
     """One RK4 step of the cart-pole under ``u = clip(-K x)``, the equations inline (``K``: shape (4,))."""
+
     def f(x):
         u = jnp.clip(-(K @ x), -U_MAX, U_MAX)
         s, c = jnp.sin(x[1]), jnp.cos(x[1])
@@ -142,29 +143,43 @@ def _variants(plant, controller, x0, batch, n_steps, dtype):
     from pendjax import fastmath
 
     def batch_call(**kw):
-        return lambda: pj.simulate_batch(plant, controller, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype,
-                                         **kw).xs
+        return lambda: (
+            pj.simulate_batch(plant, controller, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype, **kw).xs
+        )
 
     if batch == 1:
-        jitted = jax.jit(lambda K, x: pj.simulate(plant, controller.replace(K=K), x, n_steps=n_steps,
-                                                  save_every=n_steps, dtype=dtype).xs)
-        return {"pendjax": lambda: pj.simulate(plant, controller, x0[0], n_steps=n_steps, save_every=n_steps,
-                                               dtype=dtype).xs,
-                "pendjax inside the user's jit": lambda: jitted(controller.K, x0[0])}
+        jitted = jax.jit(
+            lambda K, x: (
+                pj.simulate(plant, controller.replace(K=K), x, n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
+            )
+        )
+        return {
+            "pendjax": lambda: (
+                pj.simulate(plant, controller, x0[0], n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
+            ),
+            "pendjax inside the user's jit": lambda: jitted(controller.K, x0[0]),
+        }
 
     def trig_off():
         with fastmath.fast_trig(False):
             return batch_call()()
 
-    return {"pendjax": batch_call(),
-            "pendjax, layout='vmap'": batch_call(layout="vmap"),
-            "pendjax, fast trig off": trig_off,
-            "pendjax, one device": batch_call(shard=False)}
+    return {
+        "pendjax": batch_call(),
+        "pendjax, layout='vmap'": batch_call(layout="vmap"),
+        "pendjax, fast trig off": trig_off,
+        "pendjax, one device": batch_call(shard=False),
+    }
 
 
-def run(batches: Sequence[int], n_steps: int, repeats: int, grad_batches: Sequence[int],
-        grad_configs: Sequence[tuple[str, bool]] = (("auto", True), ("auto", False), ("vmap", True)),
-        forward_mode: bool = True) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, float]]:
+def run(
+    batches: Sequence[int],
+    n_steps: int,
+    repeats: int,
+    grad_batches: Sequence[int],
+    grad_configs: Sequence[tuple[str, bool]] = (("auto", True), ("auto", False), ("vmap", True)),
+    forward_mode: bool = True,
+) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, float]]:
     import pendjax as pj
 
     rows, checks = [], {}
@@ -186,25 +201,60 @@ def run(batches: Sequence[int], n_steps: int, repeats: int, grad_batches: Sequen
                 final = np.asarray(out[..., -1, :], dtype=float).reshape(batch, 4)
                 ref64 = np.asarray(ref, dtype=float)
                 checks[f"{name}_b{batch}_{impl}_max_rel_diff_vs_plain"] = float(
-                    np.max(np.abs(final - ref64) / (1.0 + np.abs(ref64))))
-                rows.append({"impl": impl, "dtype": name, "batch": batch, "seconds": t, "compile_s": compile_s,
-                             "state_steps_per_s": work / t})
-            rows.append({"impl": "plain jit+vmap", "dtype": name, "batch": batch, "seconds": t_plain,
-                         "compile_s": compile_plain, "state_steps_per_s": work / t_plain})
+                    np.max(np.abs(final - ref64) / (1.0 + np.abs(ref64)))
+                )
+                rows.append(
+                    {
+                        "impl": impl,
+                        "dtype": name,
+                        "batch": batch,
+                        "seconds": t,
+                        "compile_s": compile_s,
+                        "state_steps_per_s": work / t,
+                    }
+                )
+            rows.append(
+                {
+                    "impl": "plain jit+vmap",
+                    "dtype": name,
+                    "batch": batch,
+                    "seconds": t_plain,
+                    "compile_s": compile_plain,
+                    "state_steps_per_s": work / t_plain,
+                }
+            )
 
     # numpy, scipy and python-control in float64, as a user would run them.
     plant, controller, x0 = _setup(jnp.float64, max(b for b in batches if b <= 1024))
     b_np = x0.shape[0]
     t_np, _ = _median_time(lambda: _numpy_rollout(plant, controller.K, x0, n_steps), max(1, repeats // 2), warmup=True)
-    rows.append({"impl": "numpy vectorised", "dtype": "float64", "batch": b_np, "seconds": t_np,
-                 "state_steps_per_s": b_np * n_steps / t_np})
-    for label, kw in [("scipy solve_ivp RK45 (defaults)", {}),
-                      ("scipy solve_ivp DOP853 rtol 1e-10", dict(method="DOP853", rtol=1e-10, atol=1e-12))]:
-        t, _ = _median_time(lambda: _scipy_one(plant, controller.K, x0[0], n_steps, **kw), max(1, repeats // 2), warmup=True)
+    rows.append(
+        {
+            "impl": "numpy vectorised",
+            "dtype": "float64",
+            "batch": b_np,
+            "seconds": t_np,
+            "state_steps_per_s": b_np * n_steps / t_np,
+        }
+    )
+    for label, kw in [
+        ("scipy solve_ivp RK45 (defaults)", {}),
+        ("scipy solve_ivp DOP853 rtol 1e-10", dict(method="DOP853", rtol=1e-10, atol=1e-12)),
+    ]:
+        t, _ = _median_time(
+            lambda: _scipy_one(plant, controller.K, x0[0], n_steps, **kw), max(1, repeats // 2), warmup=True
+        )
         rows.append({"impl": label, "dtype": "float64", "batch": 1, "seconds": t, "state_steps_per_s": n_steps / t})
     t, _ = _median_time(lambda: _control_one(plant, controller.K, x0[0], n_steps), 1, warmup=True)
-    rows.append({"impl": "python-control input_output_response", "dtype": "float64", "batch": 1, "seconds": t,
-                 "state_steps_per_s": n_steps / t})
+    rows.append(
+        {
+            "impl": "python-control input_output_response",
+            "dtype": "float64",
+            "batch": 1,
+            "seconds": t,
+            "state_steps_per_s": n_steps / t,
+        }
+    )
 
     grads = []
     for batch in grad_batches:
@@ -212,8 +262,9 @@ def run(batches: Sequence[int], n_steps: int, repeats: int, grad_batches: Sequen
             plant, controller, x0 = _setup(jnp.float64, batch)
 
             def cost(K):
-                traj = pj.simulate_batch(plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt,
-                                         layout=layout)
+                traj = pj.simulate_batch(
+                    plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt, layout=layout
+                )
                 return jnp.mean(jnp.sum(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2, axis=-1) * DT)
 
             grad_fn = jax.jit(jax.grad(cost))
@@ -233,11 +284,21 @@ def run(batches: Sequence[int], n_steps: int, repeats: int, grad_batches: Sequen
             t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
             t_jvp = _median_time(lambda: jvp_fn(controller.K), repeats)[0] if forward_mode else float("nan")
             t_jacfwd = _median_time(lambda: jacfwd_fn(controller.K), repeats)[0] if forward_mode else float("nan")
-            grads.append({"batch": batch, "layout": layout, "checkpoint": ckpt, "grad_s": t_grad, "forward_s": t_fwd,
-                          "grad_over_forward": t_grad / t_fwd, "jvp_over_forward": t_jvp / t_fwd,
-                          "jacfwd_over_forward": t_jacfwd / t_fwd, "compile_s": compile_s,
-                          "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
-                          "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None})
+            grads.append(
+                {
+                    "batch": batch,
+                    "layout": layout,
+                    "checkpoint": ckpt,
+                    "grad_s": t_grad,
+                    "forward_s": t_fwd,
+                    "grad_over_forward": t_grad / t_fwd,
+                    "jvp_over_forward": t_jvp / t_fwd,
+                    "jacfwd_over_forward": t_jacfwd / t_fwd,
+                    "compile_s": compile_s,
+                    "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
+                    "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None,
+                }
+            )
     sharded = _sharded_gradient_check(n_steps) if len(jax.local_devices()) > 1 else None
     if sharded is not None:
         checks["gradient_sharded_vs_one_device_max_rel_diff"] = sharded
@@ -266,14 +327,20 @@ def _print(rows, grads, checks):
         ours = by_key.get(("pendjax", r["dtype"], r["batch"])) or by_key.get(("pendjax", "float64", 1))
         ratio = ours["state_steps_per_s"] / r["state_steps_per_s"]
         print(f"{r['impl']:<40} {r['dtype']:<8} {r['batch']:>7} {r['state_steps_per_s']:>14.3e} {ratio:>10.2f}")
-    print("\n(pendjax × = how many times faster pendjax is at the same dtype and batch; for scipy and "
-          "python-control, against pendjax at batch 1)\n")
-    print(f"{'gradient':<9} {'batch':>6} {'layout':>7} {'ckpt':>5} {'grad [s]':>9} {'grad/fwd':>9} {'jvp/fwd':>8} "
-          f"{'jacfwd/fwd':>10} {'temp MB':>8}")
+    print(
+        "\n(pendjax × = how many times faster pendjax is at the same dtype and batch; for scipy and "
+        "python-control, against pendjax at batch 1)\n"
+    )
+    print(
+        f"{'gradient':<9} {'batch':>6} {'layout':>7} {'ckpt':>5} {'grad [s]':>9} {'grad/fwd':>9} {'jvp/fwd':>8} "
+        f"{'jacfwd/fwd':>10} {'temp MB':>8}"
+    )
     for g in grads:
         mb = g["grad_temp_bytes"] / 2**20 if g["grad_temp_bytes"] is not None else float("nan")
-        print(f"{'':<9} {g['batch']:>6} {g['layout']:>7} {str(g['checkpoint']):>5} {g['grad_s']:>9.4f} "
-              f"{g['grad_over_forward']:>9.2f} {g['jvp_over_forward']:>8.2f} {g['jacfwd_over_forward']:>10.2f} {mb:>8.1f}")
+        print(
+            f"{'':<9} {g['batch']:>6} {g['layout']:>7} {str(g['checkpoint']):>5} {g['grad_s']:>9.4f} "
+            f"{g['grad_over_forward']:>9.2f} {g['jvp_over_forward']:>8.2f} {g['jacfwd_over_forward']:>10.2f} {mb:>8.1f}"
+        )
     print("\nchecks (final states against plain, max relative difference; sharded gradient):")
     for k, v in checks.items():
         print(f"  {k}: {v:.2e}")
@@ -298,9 +365,20 @@ def main(argv: Sequence[str] | None = None) -> dict:
     configs = (("auto", True), ("auto", False)) if args.quick else (("auto", True), ("auto", False), ("vmap", True))
     rows, grads, checks = run(batches, n_steps, repeats, grad_batches, configs, forward_mode=not args.quick)
     _print(rows, grads, checks)
-    io.save_json(args.out, {"benchmark": "rollout", "n_steps": n_steps, "dt": DT, "devices": len(devices),
-                            "device_kind": devices[0].device_kind, "rows": rows, "gradients": grads,
-                            "checks": checks, "metadata": io.run_metadata()})
+    io.save_json(
+        args.out,
+        {
+            "benchmark": "rollout",
+            "n_steps": n_steps,
+            "dt": DT,
+            "devices": len(devices),
+            "device_kind": devices[0].device_kind,
+            "rows": rows,
+            "gradients": grads,
+            "checks": checks,
+            "metadata": io.run_metadata(),
+        },
+    )
     print(f"\nwrote {args.out}")
     return {"rows": rows, "gradients": grads, "checks": checks}
 

@@ -51,9 +51,15 @@ KINDS = (("hard", None), ("tanh", 1.0), ("softplus", 20.0), ("algebraic", 20.0),
 
 
 #: The timed rows of the gradient part, each also given over the hard forward pass.
-_GRADIENT_ROWS = ("smooth_forward_final_state", "smooth_loss", "value_and_grad_reverse",
-                  "value_and_grad_reverse_polynomial", "grad_forward_mode", "tuning_step",
-                  "tuning_step_previous_defaults")
+_GRADIENT_ROWS = (
+    "smooth_forward_final_state",
+    "smooth_loss",
+    "value_and_grad_reverse",
+    "value_and_grad_reverse_polynomial",
+    "grad_forward_mode",
+    "tuning_step",
+    "tuning_step_previous_defaults",
+)
 
 
 def _median(fn, repeats):
@@ -91,23 +97,40 @@ def saturation_kinds(batch: int, n_steps: int, repeats: int, c_reference: bool =
             # Every kind but "hard" comes with its sharpness.
             sat = pj.Saturation(U_MAX) if kind == "hard" else pj.Saturation(U_MAX, kind, cast(float, sharpness))
             ctrl = pj.StateFeedback(K=K, saturation=sat)
-            for fast in ((True, False) if kind in ("tanh", "softplus") else (True,)):
+            for fast in (True, False) if kind in ("tanh", "softplus") else (True,):
+
                 def run():
                     with fastmath.fast_smooth(fast):
-                        return pj.simulate_batch(plant, ctrl, x0, n_steps=n_steps, save_every=n_steps,
-                                                 dtype=dtype).xs
+                        return pj.simulate_batch(plant, ctrl, x0, n_steps=n_steps, save_every=n_steps, dtype=dtype).xs
+
                 t = _median(run, repeats)
-                rows.append({"impl": "pendjax" if fast else "pendjax, JAX's own functions", "kind": kind,
-                             "sharpness": sharpness, "dtype": name, "batch": batch, "seconds": t,
-                             "state_steps_per_s": batch * n_steps / t})
+                rows.append(
+                    {
+                        "impl": "pendjax" if fast else "pendjax, JAX's own functions",
+                        "kind": kind,
+                        "sharpness": sharpness,
+                        "dtype": name,
+                        "batch": batch,
+                        "seconds": t,
+                        "state_steps_per_s": batch * n_steps / t,
+                    }
+                )
         if c_reference and _c_reference.available():
             threads = len(os.sched_getaffinity(0)) if hasattr(os, "sched_getaffinity") else (os.cpu_count() or 1)
             for kind, sharpness in KINDS[:3]:
                 exe = _c_reference.build(np.asarray(K)[0], name, kind)
                 t, _ = _c_reference.run(exe, batch, n_steps, repeats, U_MAX, sharpness or 1.0, threads)
-                rows.append({"impl": f"C (gcc -O3 -ffast-math, libmvec, {threads} threads)", "kind": kind,
-                             "sharpness": sharpness, "dtype": name, "batch": batch, "seconds": t,
-                             "state_steps_per_s": batch * n_steps / t})
+                rows.append(
+                    {
+                        "impl": f"C (gcc -O3 -ffast-math, libmvec, {threads} threads)",
+                        "kind": kind,
+                        "sharpness": sharpness,
+                        "dtype": name,
+                        "batch": batch,
+                        "seconds": t,
+                        "state_steps_per_s": batch * n_steps / t,
+                    }
+                )
     hard = {r["dtype"]: r for r in rows if r["impl"] == "pendjax" and r["kind"] == "hard"}
     for r in rows:
         r["vs_pendjax_hard"] = r["state_steps_per_s"] / hard[r["dtype"]]["state_steps_per_s"]
@@ -135,20 +158,25 @@ def gradient_step(batch: int, horizon: float, repeats: int) -> dict[str, Any]:
         compile_s = time.perf_counter() - t0
         out[label] = {"seconds": _median(fn, repeats), "first_call_s": compile_s}
 
-    timed("hard_forward_final_state", lambda: pj.simulate_batch(problem.plant, hard, x0, n_steps=n_steps,
-                                                                save_every=n_steps, dt=problem.dt).xs)
+    timed(
+        "hard_forward_final_state",
+        lambda: pj.simulate_batch(problem.plant, hard, x0, n_steps=n_steps, save_every=n_steps, dt=problem.dt).xs,
+    )
     # The smooth step alone: a checkpointed reverse pass runs it twice (forward, then rematerialised) before
     # its transpose, so twice this over the hard forward pass is a floor for the gradient's ratio.
     smooth = problem.family.build(params, smooth=True)
-    timed("smooth_forward_final_state", lambda: pj.simulate_batch(problem.plant, smooth, x0, n_steps=n_steps,
-                                                                  save_every=n_steps, dt=problem.dt).xs)
+    timed(
+        "smooth_forward_final_state",
+        lambda: pj.simulate_batch(problem.plant, smooth, x0, n_steps=n_steps, save_every=n_steps, dt=problem.dt).xs,
+    )
     loss = jax.jit(problem.loss)
     timed("smooth_loss", lambda: loss(params, x0))
     value_and_grad = jax.jit(jax.value_and_grad(problem.loss))
     timed("value_and_grad_reverse", lambda: value_and_grad(params, x0))
     # The same with the cheapest smooth limit (the family's saturation_kind), same parameters and states.
-    problem_poly = TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=batch, horizon=horizon,
-                                             family_args={"saturation_kind": "polynomial"})).problem()
+    problem_poly = TuneConfig.from_dict(
+        dict(DEFAULT_TUNE, batch=batch, horizon=horizon, family_args={"saturation_kind": "polynomial"})
+    ).problem()
     value_and_grad_poly = jax.jit(jax.value_and_grad(problem_poly.loss))
     timed("value_and_grad_reverse_polynomial", lambda: value_and_grad_poly(params, x0))
     jacfwd = jax.jit(jax.jacfwd(problem.loss))
@@ -185,9 +213,12 @@ def gradient_step(batch: int, horizon: float, repeats: int) -> dict[str, Any]:
     out["checkpointed_gradient_floor_over_hard_forward"] = 2.0 * out["smooth_forward_final_state"]["over_hard_forward"]
     g_rev = value_and_grad(params, x0)[1]
     g_fwd = jacfwd(params, x0)
-    out["forward_vs_reverse_max_rel_diff"] = float(max(
-        np.max(np.abs(np.asarray(a) - np.asarray(b))) / max(np.max(np.abs(np.asarray(b))), 1e-300)
-        for a, b in zip(jax.tree.leaves(g_fwd), jax.tree.leaves(g_rev))))
+    out["forward_vs_reverse_max_rel_diff"] = float(
+        max(
+            np.max(np.abs(np.asarray(a) - np.asarray(b))) / max(np.max(np.abs(np.asarray(b))), 1e-300)
+            for a, b in zip(jax.tree.leaves(g_fwd), jax.tree.leaves(g_rev))
+        )
+    )
     return out
 
 
@@ -221,25 +252,30 @@ def call_overhead(n_steps: int, repeats: int) -> dict[str, dict[str, float]]:
         plain_args = _plain_rollout_with_arguments(n_steps)
         values = [jnp.asarray(getattr(plant, name), dtype) for name in ("M", "m", "l", "J", "g")]
         K_row = jnp.asarray(K, dtype)[0]
-        inside = jax.jit(lambda K_, x: pj.simulate(plant, ctrl.replace(K=K_), x, n_steps=n_steps,
-                                                   save_every=n_steps).xs)
+        inside = jax.jit(
+            lambda K_, x: pj.simulate(plant, ctrl.replace(K=K_), x, n_steps=n_steps, save_every=n_steps).xs
+        )
         jit_args = jax.jit(lambda p, c, x: pj.simulate(p, c, x, n_steps=n_steps, save_every=n_steps).xs)
         x = x0[0]
         t_eager = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps).xs, repeats)
-        t_folded = _median(lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps,
-                                               fold_parameters=True).xs, repeats)
+        t_folded = _median(
+            lambda: pj.simulate(plant, ctrl, x, n_steps=n_steps, save_every=n_steps, fold_parameters=True).xs, repeats
+        )
         t_plain = _median(lambda: plain(x0), repeats)
         t_plain_args = _median(lambda: plain_args(*values, K_row, x0), repeats)
         t_jit_args = _median(lambda: jit_args(plant, ctrl, x), repeats)
         t_inside = _median(lambda: inside(K, x), repeats)
-        out[jnp.dtype(dtype).name] = {"eager_simulate_ms": 1e3 * t_eager, "plain_jit_ms": 1e3 * t_plain,
-                                      "plain_jit_arguments_ms": 1e3 * t_plain_args,
-                                      "jit_simulate_arguments_ms": 1e3 * t_jit_args,
-                                      "eager_folded_ms": 1e3 * t_folded,
-                                      "inside_user_jit_ms": 1e3 * t_inside,
-                                      "eager_minus_plain_ms": 1e3 * (t_eager - t_plain),
-                                      "eager_minus_jit_simulate_arguments_ms": 1e3 * (t_eager - t_jit_args),
-                                      "folded_minus_plain_ms": 1e3 * (t_folded - t_plain)}
+        out[jnp.dtype(dtype).name] = {
+            "eager_simulate_ms": 1e3 * t_eager,
+            "plain_jit_ms": 1e3 * t_plain,
+            "plain_jit_arguments_ms": 1e3 * t_plain_args,
+            "jit_simulate_arguments_ms": 1e3 * t_jit_args,
+            "eager_folded_ms": 1e3 * t_folded,
+            "inside_user_jit_ms": 1e3 * t_inside,
+            "eager_minus_plain_ms": 1e3 * (t_eager - t_plain),
+            "eager_minus_jit_simulate_arguments_ms": 1e3 * (t_eager - t_jit_args),
+            "folded_minus_plain_ms": 1e3 * (t_folded - t_plain),
+        }
     return out
 
 
@@ -247,13 +283,30 @@ def compilation_cache(steps: int = 20) -> dict[str, float]:
     """Wall time of ``pendjax tune`` three times: cache off, then twice on one fresh cache folder."""
     results = {}
     with tempfile.TemporaryDirectory(prefix="pendjax_cache_bench_") as tmp:
-        for label, setting in (("cache off", "0"), ("first run, empty cache", tmp + "/cache"),
-                               ("second run, same cache", tmp + "/cache")):
+        for label, setting in (
+            ("cache off", "0"),
+            ("first run, empty cache", tmp + "/cache"),
+            ("second run, same cache", tmp + "/cache"),
+        ):
             env = dict(os.environ, PENDJAX_COMPILATION_CACHE=setting)
             out = Path(tmp) / label.replace(" ", "_").replace(",", "")
             t = time.perf_counter()
-            subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--out", str(out), "--no-progress",
-                            "--set", f"steps={steps}"], check=True, capture_output=True, env=env)
+            subprocess.run(
+                [
+                    sys.executable,
+                    "-m",
+                    "pendjax.cli",
+                    "tune",
+                    "--out",
+                    str(out),
+                    "--no-progress",
+                    "--set",
+                    f"steps={steps}",
+                ],
+                check=True,
+                capture_output=True,
+                env=env,
+            )
             results[label] = time.perf_counter() - t
     results["second_over_first"] = results["second run, same cache"] / results["first run, empty cache"]
     return results
@@ -263,28 +316,34 @@ def _print(res):
     if "saturation" in res:
         print(f"{'implementation':<44} {'kind':<9} {'dtype':<8} {'state-steps/s':>14} {'÷ hard':>7}")
         for r in res["saturation"]:
-            print(f"{r['impl']:<44} {r['kind']:<9} {r['dtype']:<8} {r['state_steps_per_s']:>14.3e} "
-                  f"{r['vs_pendjax_hard']:>7.2f}")
+            print(
+                f"{r['impl']:<44} {r['kind']:<9} {r['dtype']:<8} {r['state_steps_per_s']:>14.3e} "
+                f"{r['vs_pendjax_hard']:>7.2f}"
+            )
     if "gradient" in res:
         g = res["gradient"]
         print(f"\nmain job's loss, batch {g['batch']}, {g['n_steps']} steps (medians, s; ÷ hard forward):")
         print(f"  hard forward, final state   {g['hard_forward_final_state']['seconds']:.4f}")
         for key in _GRADIENT_ROWS:
             print(f"  {key:<34} {g[key]['seconds']:.4f}  ({g[key]['over_hard_forward']:.2f}×)")
-        print(f"  a checkpointed gradient runs the smooth step twice: floor "
-              f"{g['checkpointed_gradient_floor_over_hard_forward']:.2f}× the hard forward pass")
+        print(
+            f"  a checkpointed gradient runs the smooth step twice: floor "
+            f"{g['checkpointed_gradient_floor_over_hard_forward']:.2f}× the hard forward pass"
+        )
         print(f"  tuning step, previous defaults / now: {g['tuning_step_speedup']:.2f}×")
         print(f"  forward vs reverse gradient: {g['forward_vs_reverse_max_rel_diff']:.1e} max relative difference")
     if "overhead" in res:
         print("\nbatch-1 rollout, 2000 steps (ms):")
         for dt, o in res["overhead"].items():
-            print(f"  {dt}: eager simulate {o['eager_simulate_ms']:.3f}, with fold_parameters=True "
-                  f"{o['eager_folded_ms']:.3f}, plain jit (values as constants) {o['plain_jit_ms']:.3f}, plain jit "
-                  f"(values as arguments) {o['plain_jit_arguments_ms']:.3f}, jit(simulate) (plant and controller "
-                  f"as arguments) {o['jit_simulate_arguments_ms']:.3f}, inside the user's jit "
-                  f"{o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}, eager - "
-                  f"jit(simulate) {o['eager_minus_jit_simulate_arguments_ms']:+.3f}, folded - plain "
-                  f"{o['folded_minus_plain_ms']:+.3f}")
+            print(
+                f"  {dt}: eager simulate {o['eager_simulate_ms']:.3f}, with fold_parameters=True "
+                f"{o['eager_folded_ms']:.3f}, plain jit (values as constants) {o['plain_jit_ms']:.3f}, plain jit "
+                f"(values as arguments) {o['plain_jit_arguments_ms']:.3f}, jit(simulate) (plant and controller "
+                f"as arguments) {o['jit_simulate_arguments_ms']:.3f}, inside the user's jit "
+                f"{o['inside_user_jit_ms']:.3f}; eager - plain {o['eager_minus_plain_ms']:+.3f}, eager - "
+                f"jit(simulate) {o['eager_minus_jit_simulate_arguments_ms']:+.3f}, folded - plain "
+                f"{o['folded_minus_plain_ms']:+.3f}"
+            )
     if "cache" in res:
         print("\npendjax tune, wall time of the whole process (s):")
         for k, v in res["cache"].items():
@@ -302,8 +361,12 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     p.add_argument("--quick", action="store_true", help="small batches and few steps (a smoke run)")
     p.add_argument("--no-c", action="store_true", help="skip the C reference")
     p.add_argument("--cache", action="store_true", help="also time pendjax tune with and without the compilation cache")
-    p.add_argument("--only", choices=["saturation", "gradient", "overhead"], action="append",
-                   help="run only these parts (repeatable)")
+    p.add_argument(
+        "--only",
+        choices=["saturation", "gradient", "overhead"],
+        action="append",
+        help="run only these parts (repeatable)",
+    )
     args = p.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     n_steps, horizon = (200, 0.2) if args.quick else (2000, 2.0)
@@ -321,8 +384,18 @@ def main(argv: Sequence[str] | None = None) -> dict[str, Any]:
     if args.cache:
         res["cache"] = compilation_cache(steps=5 if args.quick else 20)
     _print(res)
-    io.save_json(args.out, {"benchmark": "smooth", "n_steps": n_steps, "dt": DT, "devices": len(devices),
-                            "device_kind": devices[0].device_kind, **res, "metadata": io.run_metadata()})
+    io.save_json(
+        args.out,
+        {
+            "benchmark": "smooth",
+            "n_steps": n_steps,
+            "dt": DT,
+            "devices": len(devices),
+            "device_kind": devices[0].device_kind,
+            **res,
+            "metadata": io.run_metadata(),
+        },
+    )
     print(f"\nwrote {args.out}")
     return res
 

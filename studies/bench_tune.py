@@ -31,6 +31,7 @@ def run(batch: int, steps: int, horizon: float) -> dict:
     opt = optax.chain(optax.clip_by_global_norm(cfg.clip_norm), optax.adam(cfg.lr))
     rows = {}
     for ckpt in (True, False):
+
         def loss(p, x0):
             ctrl = problem.family.build(p, smooth=True)
             return problem.objective(problem.rollouts(ctrl, x0, checkpoint=ckpt), smooth=True)
@@ -58,8 +59,11 @@ def run(batch: int, steps: int, horizon: float) -> dict:
             times.append(time.perf_counter() - t)
         med = float(np.median(times))
         rows["checkpoint" if ckpt else "no_checkpoint"] = {
-            "compile_s": compile_s, "step_s_median": med, "steps_per_s": 1.0 / med,
-            "implied_300_steps_s": 300 * med, "temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
+            "compile_s": compile_s,
+            "step_s_median": med,
+            "steps_per_s": 1.0 / med,
+            "implied_300_steps_s": 300 * med,
+            "temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
             "timed_steps": steps,
         }
     return {"batch": batch, "horizon_s": horizon, "dt_s": cfg.dt, "rows": rows}
@@ -78,9 +82,11 @@ def main(argv: Sequence[str] | None = None) -> dict:
     res = run(args.batch, args.steps, args.horizon)
     for name, r in res["rows"].items():
         mb = r["temp_bytes"] / 2**20 if r["temp_bytes"] is not None else float("nan")
-        print(f"{name:>14}: compile {r['compile_s']:.1f} s, step {r['step_s_median']:.3f} s (median of "
-              f"{r['timed_steps']}), {r['steps_per_s']:.2f} steps/s, 300 steps ≈ {r['implied_300_steps_s']:.0f} s "
-              f"(implied), temporaries {mb:.0f} MB")
+        print(
+            f"{name:>14}: compile {r['compile_s']:.1f} s, step {r['step_s_median']:.3f} s (median of "
+            f"{r['timed_steps']}), {r['steps_per_s']:.2f} steps/s, 300 steps ≈ {r['implied_300_steps_s']:.0f} s "
+            f"(implied), temporaries {mb:.0f} MB"
+        )
     io.save_json(args.out, {"benchmark": "tune", **res, "metadata": io.run_metadata()})
     print(f"wrote {args.out}")
     return res

@@ -51,6 +51,7 @@ def begin(name: str, doc: str, argv: Sequence[str] | None = None) -> argparse.Na
 
 def markdown_table(headers: Sequence[str], rows: Sequence[Sequence]) -> str:
     """A GitHub-flavoured markdown table."""
+
     def fmt(v):
         if isinstance(v, float):
             return f"{v:.4g}"
@@ -77,8 +78,9 @@ def held_out(problem: Problem, controllers: dict, smooth: dict | None = None) ->
     return {label: evaluate(problem, c, smooth.get(label, c), x_test, plants_test) for label, c in controllers.items()}
 
 
-def tune_against(problem: Problem | TuneConfig, classical: dict, progress: bool = True,
-                 **tune_kw: Any) -> tuple[TuneResult, dict]:
+def tune_against(
+    problem: Problem | TuneConfig, classical: dict, progress: bool = True, **tune_kw: Any
+) -> tuple[TuneResult, dict]:
     """Tune ``problem`` (a Problem or a TuneConfig) and evaluate the tuned design beside the ``classical``
     hard controllers.
 
@@ -94,14 +96,22 @@ def tune_against(problem: Problem | TuneConfig, classical: dict, progress: bool 
     from pendjax.tune import tune
 
     result = tune(problem, progress=progress, **tune_kw)
-    metrics = held_out(result.problem, {"tuned": result.controller(smooth=False), **classical},
-                       smooth={"tuned": result.controller(smooth=True)})
+    metrics = held_out(
+        result.problem,
+        {"tuned": result.controller(smooth=False), **classical},
+        smooth={"tuned": result.controller(smooth=True)},
+    )
     return result, metrics
 
 
-METRIC_ROWS = (("objective_hard", "held-out objective (hard)"), ("success_rate", "success rate"),
-               ("cvar90_hard", "worst 10 % (CVaR₀.₉)"), ("effort", "effort ∫u² dt"),
-               ("chattering_tv", "input variation Σ|Δu|"), ("time_saturated", "time saturated"))
+METRIC_ROWS = (
+    ("objective_hard", "held-out objective (hard)"),
+    ("success_rate", "success rate"),
+    ("cvar90_hard", "worst 10 % (CVaR₀.₉)"),
+    ("effort", "effort ∫u² dt"),
+    ("chattering_tv", "input variation Σ|Δu|"),
+    ("time_saturated", "time saturated"),
+)
 
 
 def metrics_table(metrics: dict, rows: Sequence[tuple[str, str]] = METRIC_ROWS) -> str:
@@ -110,8 +120,15 @@ def metrics_table(metrics: dict, rows: Sequence[tuple[str, str]] = METRIC_ROWS) 
     body = []
     for key, name in rows:
         vals = [metrics[label][key] for label in labels]
-        body.append([name] + [f"{100 * v:.1f}%" if key in ("success_rate", "time_saturated") else
-                              (f"{v:.4g}" if v is not None and np.isfinite(v) else "—") for v in vals])
+        body.append(
+            [name]
+            + [
+                f"{100 * v:.1f}%"
+                if key in ("success_rate", "time_saturated")
+                else (f"{v:.4g}" if v is not None and np.isfinite(v) else "—")
+                for v in vals
+            ]
+        )
     return markdown_table(["metric"] + labels, body)
 
 
@@ -123,8 +140,10 @@ def write_outputs(out: Path, name: str, *, config: dict, text: str, summary: dic
     from pendjax import storage as io
 
     io.save_text(out / "table.md", text)
-    io.save_json(out / "summary.json", {"study": name, "quick": quick, "config": config, **summary,
-                                        "metadata": io.run_metadata()})
+    io.save_json(
+        out / "summary.json",
+        {"study": name, "quick": quick, "config": config, **summary, "metadata": io.run_metadata()},
+    )
 
 
 def single(traj: Any, i: int) -> Any:
@@ -134,8 +153,18 @@ def single(traj: Any, i: int) -> Any:
     return jax.tree.map(lambda a: a[i], traj)
 
 
-def animation(out: Path, filename: str, trajs: Sequence, plants: Any, labels: Sequence[str], *, quick: bool,
-              title: str, input_label: str, duration: float | None = None) -> Path:
+def animation(
+    out: Path,
+    filename: str,
+    trajs: Sequence,
+    plants: Any,
+    labels: Sequence[str],
+    *,
+    quick: bool,
+    title: str,
+    input_label: str,
+    duration: float | None = None,
+) -> Path:
     """Side-by-side GIF of single rollouts, and each rollout saved for ``pendjax animate``."""
     from pendjax.animation import animate, save_trajectory
 
@@ -144,5 +173,14 @@ def animation(out: Path, filename: str, trajs: Sequence, plants: Any, labels: Se
         slug = "".join(ch if ch.isalnum() else "_" for ch in label).strip("_").lower()
         save_trajectory(out / "trajectories" / f"{Path(filename).stem}_{slug}.npz", traj, plant, label)
     # Quick runs render a few frames only: they check the pipeline, not the film.
-    return animate(trajs, plants, labels, out / filename, fps=4 if quick else 15, speed=2.0 if quick else 1.0,
-                   duration=duration, title=title, input_label=input_label)
+    return animate(
+        trajs,
+        plants,
+        labels,
+        out / filename,
+        fps=4 if quick else 15,
+        speed=2.0 if quick else 1.0,
+        duration=duration,
+        title=title,
+        input_label=input_label,
+    )

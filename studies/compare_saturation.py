@@ -75,8 +75,10 @@ def run(studies: Sequence[str], kinds: Sequence[str], out: Path, quick: bool) ->
         for kind in kinds:
             folder = out / kind / study
             start = time.perf_counter()
-            code = (f"from pendjax.studies.compare_saturation import run_one; from pathlib import Path; "
-                    f"run_one({study!r}, {kind!r}, Path({str(folder)!r}), {bool(quick)})")
+            code = (
+                f"from pendjax.studies.compare_saturation import run_one; from pathlib import Path; "
+                f"run_one({study!r}, {kind!r}, Path({str(folder)!r}), {bool(quick)})"
+            )
             subprocess.run([sys.executable, "-c", code], check=True)
             wall = time.perf_counter() - start
             summary = json.loads((folder / "summary.json").read_text())
@@ -87,8 +89,12 @@ def run(studies: Sequence[str], kinds: Sequence[str], out: Path, quick: bool) ->
 
 def table(results: dict, kinds: Sequence[str]) -> str:
     base, *others = kinds
-    head = ["study", "design / held-out set"] + [f"objective ({k})" for k in kinds] + \
-        [f"{k} ÷ {base}" for k in others] + [f"success ({k})" for k in kinds]
+    head = (
+        ["study", "design / held-out set"]
+        + [f"objective ({k})" for k in kinds]
+        + [f"{k} ÷ {base}" for k in others]
+        + [f"success ({k})" for k in kinds]
+    )
     lines = ["| " + " | ".join(head) + " |", "|" + "---|" * len(head)]
     walls = []
     for study, by_kind in results.items():
@@ -97,14 +103,20 @@ def table(results: dict, kinds: Sequence[str]) -> str:
             vals = [by_kind[k]["tuned"].get(path, (math.nan, None)) for k in kinds]
             ratios = [f"{v[0] / vals[0][0]:.3f}" if vals[0][0] else "" for v in vals[1:]]
             succ = ["" if v[1] is None else f"{100 * v[1]:.1f}%" for v in vals]
-            lines.append(f"| {study} | {path} | " + " | ".join(f"{v[0]:.4g}" for v in vals) + " | "
-                         + " | ".join(ratios + succ) + " |")
+            lines.append(
+                f"| {study} | {path} | "
+                + " | ".join(f"{v[0]:.4g}" for v in vals)
+                + " | "
+                + " | ".join(ratios + succ)
+                + " |"
+            )
     return "\n".join(lines) + "\n\nWall time of each run: " + "; ".join(walls) + ".\n"
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
-    p = argparse.ArgumentParser(prog="python -m pendjax.studies.compare_saturation",
-                                description=__doc__.splitlines()[0])
+    p = argparse.ArgumentParser(
+        prog="python -m pendjax.studies.compare_saturation", description=__doc__.splitlines()[0]
+    )
     p.add_argument("--kinds", default="softplus,polynomial", help="comma-separated; the first is the reference")
     p.add_argument("--studies", default=",".join(DEFAULT_STUDIES))
     p.add_argument("--quick", action="store_true")
@@ -119,8 +131,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
     studies = [s.strip() for s in args.studies.split(",") if s.strip()]
     results = run(studies, kinds, args.out, args.quick)
     args.out.mkdir(parents=True, exist_ok=True)
-    (args.out / "comparison.json").write_text(json.dumps({"kinds": kinds, "quick": args.quick, "results": results},
-                                                         indent=1, default=str))
+    (args.out / "comparison.json").write_text(
+        json.dumps({"kinds": kinds, "quick": args.quick, "results": results}, indent=1, default=str)
+    )
     text = table(results, kinds)
     (args.out / "comparison.md").write_text(text)
     print(text)

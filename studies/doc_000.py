@@ -35,10 +35,14 @@ DOC_BEST = (-10.0, -12.0, -15.0)
 U_MAX = 0.45
 LINEAR_ANGLES = (5.0, 30.0)
 #: Hybrid cases: (label, initial angle in degrees, push magnitude N, push start s, push length s).
-HYBRID_CASES = (("90°", 90.0, 0.0, 0.0, 0.01), ("150°", 150.0, 0.0, 0.0, 0.01),
-                ("180° + 0.1 N push", 180.0, 0.1, 0.0, 0.1),
-                ("push 0.1 N", 0.0, 0.1, 0.5, 0.01), ("push 1 N", 0.0, 1.0, 0.5, 0.01),
-                ("push 2 N", 0.0, 2.0, 0.5, 0.01))
+HYBRID_CASES = (
+    ("90°", 90.0, 0.0, 0.0, 0.01),
+    ("150°", 150.0, 0.0, 0.0, 0.01),
+    ("180° + 0.1 N push", 180.0, 0.1, 0.0, 0.1),
+    ("push 0.1 N", 0.0, 0.1, 0.5, 0.01),
+    ("push 1 N", 0.0, 1.0, 0.5, 0.01),
+    ("push 2 N", 0.0, 2.0, 0.5, 0.01),
+)
 #: Tuning ranges of the initial angle, degrees.
 RANGES = {"0–15°": (0.0, 15.0), "15–30°": (15.0, 30.0), "0–30°": (0.0, 30.0)}
 WHOLE = "0–30°"
@@ -58,14 +62,27 @@ def sweep(quick: bool) -> dict:
     window = 500
 
     pp_cases = [(s, deg) for s in POLES for deg in LINEAR_ANGLES]
-    pp = pj.simulate_batch(plant, pj.stack([P.pole_placement_000(s) for s, _ in pp_cases]),
-                           jnp.array([[0.0, np.deg2rad(d), 0.0, 0.0] for _, d in pp_cases]),
-                           controller_axis=0, x0_axis=0, duration=duration, dt=dt)
+    pp = pj.simulate_batch(
+        plant,
+        pj.stack([P.pole_placement_000(s) for s, _ in pp_cases]),
+        jnp.array([[0.0, np.deg2rad(d), 0.0, 0.0] for _, d in pp_cases]),
+        controller_axis=0,
+        x0_axis=0,
+        duration=duration,
+        dt=dt,
+    )
     hy_cases = [(s, c) for s in POLES for c in HYBRID_CASES]
-    hy = pj.simulate_batch(plant, pj.stack([P.hybrid_000(s) for s, _ in hy_cases]),
-                           jnp.array([[0.0, np.deg2rad(c[1]), 0.0, 0.0] for _, c in hy_cases]),
-                           disturbance=pj.stack([pj.Pulse(c[2], c[3], c[4]) for _, c in hy_cases]),
-                           controller_axis=0, x0_axis=0, disturbance_axis=0, duration=duration, dt=dt)
+    hy = pj.simulate_batch(
+        plant,
+        pj.stack([P.hybrid_000(s) for s, _ in hy_cases]),
+        jnp.array([[0.0, np.deg2rad(c[1]), 0.0, 0.0] for _, c in hy_cases]),
+        disturbance=pj.stack([pj.Pulse(c[2], c[3], c[4]) for _, c in hy_cases]),
+        controller_axis=0,
+        x0_axis=0,
+        disturbance_axis=0,
+        duration=duration,
+        dt=dt,
+    )
 
     def outcome(traj):
         theta = metrics.wrap_angle(traj.xs[..., THETA])
@@ -79,8 +96,16 @@ def sweep(quick: bool) -> dict:
         cells[(s, f"{deg:g}°")] = (bool(ok_pp[i]), float(settle_pp[i]))
     for i, (s, c) in enumerate(hy_cases):
         cells[(s, c[0])] = (bool(ok_hy[i]), float(settle_hy[i]))
-    return {"cells": cells, "pp": pp, "pp_cases": pp_cases, "hy": hy, "hy_cases": hy_cases, "plant": plant,
-            "duration": duration, "dt": dt}
+    return {
+        "cells": cells,
+        "pp": pp,
+        "pp_cases": pp_cases,
+        "hy": hy,
+        "hy_cases": hy_cases,
+        "plant": plant,
+        "duration": duration,
+        "dt": dt,
+    }
 
 
 def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False):
@@ -91,12 +116,24 @@ def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False
     lo, hi = np.deg2rad(lo_deg), np.deg2rad(hi_deg)
     spread = 1.0 if ordered else 0.002
     init = [init_pole + spread * (1.5 - i) if ordered else init_pole - spread * i for i in range(4)]
-    return TuneConfig(plant="000", family="poles", init={"poles": init},
-                      family_args={"pole_kind": "ordered"} if ordered else {},
-                      x0_low=(0.0, lo, 0.0, 0.0), x0_high=(0.0, hi, 0.0, 0.0), u_max=U_MAX,
-                      horizon=1.5 if quick else 2.0, batch=16 if quick else 64, test_batch=64 if quick else 256,
-                      steps=12 if quick else 60, lr=0.2, eval_every=1000, checkpoint_every=1000,
-                      seed=seed, test_seed=test_seed)
+    return TuneConfig(
+        plant="000",
+        family="poles",
+        init={"poles": init},
+        family_args={"pole_kind": "ordered"} if ordered else {},
+        x0_low=(0.0, lo, 0.0, 0.0),
+        x0_high=(0.0, hi, 0.0, 0.0),
+        u_max=U_MAX,
+        horizon=1.5 if quick else 2.0,
+        batch=16 if quick else 64,
+        test_batch=64 if quick else 256,
+        steps=12 if quick else 60,
+        lr=0.2,
+        eval_every=1000,
+        checkpoint_every=1000,
+        seed=seed,
+        test_seed=test_seed,
+    )
 
 
 def tuning(quick: bool, progress: bool) -> dict:
@@ -142,6 +179,7 @@ def _sweep_table(cells) -> str:
     from pendjax.studies.common import markdown_table
 
     columns = [f"{d:g}°" for d in LINEAR_ANGLES] + [c[0] for c in HYBRID_CASES]
+
     def cell(s, c):
         ok, settle = cells[(s, c)]
         if not ok:
@@ -165,10 +203,12 @@ def _tuning_table(table) -> str:
     rows = []
     for name, m in table.items():
         for label, v in m.items():
-            rows.append([name, label, v["objective_hard"], f"{100 * v['success_rate']:.0f}%", v["cvar90_hard"],
-                         v["effort"]])
-    return markdown_table(["θ0 range", "design", "held-out ITAE (hard)", "success", "worst 10 %", "effort ∫F² dt"],
-                          rows)
+            rows.append(
+                [name, label, v["objective_hard"], f"{100 * v['success_rate']:.0f}%", v["cvar90_hard"], v["effort"]]
+            )
+    return markdown_table(
+        ["θ0 range", "design", "held-out ITAE (hard)", "success", "worst 10 %", "effort ∫F² dt"], rows
+    )
 
 
 def findings(sw_cells: dict[tuple[float, str], tuple[bool, float]], tu: dict[str, Any]) -> list[str]:
@@ -181,7 +221,8 @@ def findings(sw_cells: dict[tuple[float, str], tuple[bool, float]], tu: dict[str
         f"document: -10 and -12 do well from 30°, -12 best. here: -10 {'holds' if ok[(-10.0, '30°')] else 'falls'}, "
         f"-12 {'holds' if ok[(-12.0, '30°')] else 'falls'}; fastest settling from 30° at {best30}.",
         "document: the fastest poles lose control from 30°. here "
-        + ", ".join(f"{p:g} {'holds' if ok[(p, '30°')] else 'falls'}" for p in (-15.0, -18.0, -20.0)) + ".",
+        + ", ".join(f"{p:g} {'holds' if ok[(p, '30°')] else 'falls'}" for p in (-15.0, -18.0, -20.0))
+        + ".",
         f"document: the hybrid succeeds from 90° (best at -15). here it falls from 90° for "
         f"{sum(not ok[(p, '90°')] for p in POLES)} of {len(POLES)} pole sets: 0.45 N exceeds the rod's "
         "weight and bang-bang pumps it past the upright energy within one swing, so it arrives too fast "
@@ -201,27 +242,39 @@ def findings(sw_cells: dict[tuple[float, str], tuple[bool, float]], tu: dict[str
         best = min(fixed, key=lambda k: m[k]["objective_hard"])
         won = beats(m, label, best)
         t, b = m[label]["objective_hard"], m[best]["objective_hard"]
-        out.append(f"range {name}: the design tuned for it {'beats' if won else 'does NOT beat'} the best fixed "
-                   f"design there ({best}) on held-out hard ITAE, {t:.4g} vs {b:.4g} ({_relative(t, b)}), "
-                   f"success {100 * m[label]['success_rate']:.0f} % vs {100 * m[best]['success_rate']:.0f} %, "
-                   f"effort {m[label]['effort']:.3g} vs {m[best]['effort']:.3g}.")
+        out.append(
+            f"range {name}: the design tuned for it {'beats' if won else 'does NOT beat'} the best fixed "
+            f"design there ({best}) on held-out hard ITAE, {t:.4g} vs {b:.4g} ({_relative(t, b)}), "
+            f"success {100 * m[label]['success_rate']:.0f} % vs {100 * m[best]['success_rate']:.0f} %, "
+            f"effort {m[label]['effort']:.3g} vs {m[best]['effort']:.3g}."
+        )
         if name != WHOLE:
             w = m[f"tuned for {WHOLE}"]["objective_hard"]
-            out.append(f"range {name}: the single design tuned for {WHOLE} scores {w:.4g} there; the specialised "
-                       f"one is {_relative(t, w)}.")
+            out.append(
+                f"range {name}: the single design tuned for {WHOLE} scores {w:.4g} there; the specialised "
+                f"one is {_relative(t, w)}."
+            )
     m = tu["table"][WHOLE]
     o, e = m[ORDERED], m[f"tuned for {WHOLE}"]
     spread = np.ptp([complex(p).real for p in tu["ordered"].physical["poles"]])
-    out.append(f"from the document's start (poles 0.002 apart) the four poles move together and end equal; from "
-               f"poles spread by 1 s⁻¹ with the ordered parametrisation they end {spread:.2f} s⁻¹ apart, with "
-               f"held-out ITAE {o['objective_hard']:.4g} against {e['objective_hard']:.4g} "
-               f"({_relative(o['objective_hard'], e['objective_hard'])}): "
-               + ("the extra freedom buys little here." if abs(o['objective_hard'] / e['objective_hard'] - 1) < 0.05
-                  else "the spread start finds a better design." if o['objective_hard'] < e['objective_hard']
-                  else "the spread start ends in a worse design: on this objective the equal poles were not "
-                       "a trap that spreading escapes."))
-    out.append("larger angles are not tuned here: the pole family cannot change the bang-bang phase that "
-               "loses the rod from 90° and beyond (the swing_up study tunes the whole hybrid).")
+    out.append(
+        f"from the document's start (poles 0.002 apart) the four poles move together and end equal; from "
+        f"poles spread by 1 s⁻¹ with the ordered parametrisation they end {spread:.2f} s⁻¹ apart, with "
+        f"held-out ITAE {o['objective_hard']:.4g} against {e['objective_hard']:.4g} "
+        f"({_relative(o['objective_hard'], e['objective_hard'])}): "
+        + (
+            "the extra freedom buys little here."
+            if abs(o["objective_hard"] / e["objective_hard"] - 1) < 0.05
+            else "the spread start finds a better design."
+            if o["objective_hard"] < e["objective_hard"]
+            else "the spread start ends in a worse design: on this objective the equal poles were not "
+            "a trap that spreading escapes."
+        )
+    )
+    out.append(
+        "larger angles are not tuned here: the pole family cannot change the bang-bang phase that "
+        "loses the rod from 90° and beyond (the swing_up study tunes the whole hybrid)."
+    )
     return out
 
 
@@ -236,10 +289,16 @@ def figures(result: dict[str, Any], out: Path, quick: bool) -> None:
     sw = result["sweep"]
     idx = [i for i, (_, d) in enumerate(sw["pp_cases"]) if d == 30.0]
     sub = jax.tree.map(lambda a: a[jnp.array(idx)], sw["pp"])
-    fig = plots.plot_rollouts(sub, sw["plant"], [f"poles at {sw['pp_cases'][i][0]:g}" for i in idx],
-                              title=f"000 cart-rod from θ0 = 30°, |F| ≤ {U_MAX} N (falling rollouts leave the axes)",
-                              input_label="F [N]", input_limit=U_MAX, angle_range_deg=(-48, 48),
-                              second_range=(-0.6, 0.6))
+    fig = plots.plot_rollouts(
+        sub,
+        sw["plant"],
+        [f"poles at {sw['pp_cases'][i][0]:g}" for i in idx],
+        title=f"000 cart-rod from θ0 = 30°, |F| ≤ {U_MAX} N (falling rollouts leave the axes)",
+        input_label="F [N]",
+        input_limit=U_MAX,
+        angle_range_deg=(-48, 48),
+        second_range=(-0.6, 0.6),
+    )
     plots.save_figure(fig, out / "sweep_30deg.png")
 
     # The hybrid from 90° and from hanging: the angle unwrapped, so revolutions show as ramps.
@@ -249,8 +308,13 @@ def figures(result: dict[str, Any], out: Path, quick: bool) -> None:
     for ax, case in zip(axes, ("90°", "180° + 0.1 N push")):
         for j, (s, c) in enumerate(sw["hy_cases"]):
             if c[0] == case:
-                ax.plot(sw["hy"].ts[j], np.rad2deg(np.asarray(sw["hy"].xs[j, :, THETA])) / 360.0,
-                        color=colours[POLES.index(s)], lw=1.2, label=f"poles at {s:g}")
+                ax.plot(
+                    sw["hy"].ts[j],
+                    np.rad2deg(np.asarray(sw["hy"].xs[j, :, THETA])) / 360.0,
+                    color=colours[POLES.index(s)],
+                    lw=1.2,
+                    label=f"poles at {s:g}",
+                )
         ax.set_title(f"hybrid from {case}", fontsize=10)
         ax.set_xlabel("t [s]")
         ax.grid(alpha=0.3)
@@ -287,11 +351,23 @@ def figures(result: dict[str, Any], out: Path, quick: bool) -> None:
     plant = sw["plant"]
     x0 = jnp.array([0.0, np.deg2rad(28.0), 0.0, 0.0])
     tuned = result["tuning"]["tuned"][WHOLE].controller(smooth=False)
-    designs = {"poles at -10 (document)": P.pole_placement_000(-10.0), f"tuned for {WHOLE}": tuned,
-               "poles at -1 (document)": P.pole_placement_000(-1.0)}
+    designs = {
+        "poles at -10 (document)": P.pole_placement_000(-10.0),
+        f"tuned for {WHOLE}": tuned,
+        "poles at -1 (document)": P.pole_placement_000(-1.0),
+    }
     trajs = [pj.simulate(plant, c, x0, duration=3.0) for c in designs.values()]
-    animation(out, "classical_vs_tuned.gif", trajs, plant, list(designs), quick=quick,
-              title="000 cart-rod from 28°, |F| ≤ 0.45 N", input_label="F [N]", duration=1.0 if quick else 3.0)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        trajs,
+        plant,
+        list(designs),
+        quick=quick,
+        title="000 cart-rod from 28°, |F| ≤ 0.45 N",
+        input_label="F [N]",
+        duration=1.0 if quick else 3.0,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -306,27 +382,46 @@ def main(argv: Sequence[str] | None = None) -> dict:
         f"## The document's sweep\n\nSettling time to |θ| < 1° (or 'falls'), {sw['duration']:g} s rollouts at "
         f"dt = {sw['dt'] * 1e3:g} ms, {len(sw['pp_cases']) + len(sw['hy_cases'])} cases in two batched calls "
         f"({result['elapsed_sweep_s']:.1f} s including compilation). 5° and 30°: pole placement; the rest: "
-        "the hybrid (10 ms pushes from upright at t = 0.5 s).\n\n" + _sweep_table(sw["cells"])
+        "the hybrid (10 ms pushes from upright at t = 0.5 s).\n\n"
+        + _sweep_table(sw["cells"])
         + "\n## Poles tuned per initial-angle range\n\n"
         + "Starting points (best fixed design on a training draw): "
-        + ", ".join(f"{k}: {v:g}" for k, v in tu["starts"].items()) + ". Tuned poles: "
-        + "; ".join(f"{k}: " + ", ".join(f"{complex(p).real:.2f}" for p in r.physical["poles"])
-                    for k, r in tu["tuned"].items())
+        + ", ".join(f"{k}: {v:g}" for k, v in tu["starts"].items())
+        + ". Tuned poles: "
+        + "; ".join(
+            f"{k}: " + ", ".join(f"{complex(p).real:.2f}" for p in r.physical["poles"]) for k, r in tu["tuned"].items()
+        )
         + f"; {WHOLE} from a spread start (ordered): "
-        + ", ".join(f"{complex(p).real:.2f}" for p in tu["ordered"].physical["poles"]) + ".\n\n"
-        + _tuning_table(tu["table"]) + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n"
+        + ", ".join(f"{complex(p).real:.2f}" for p in tu["ordered"].physical["poles"])
+        + ".\n\n"
+        + _tuning_table(tu["table"])
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
     )
     print(text)
     out = args.out
-    config = {"poles": POLES, "u_max_N": U_MAX, "linear_angles_deg": LINEAR_ANGLES,
-              "hybrid_cases": HYBRID_CASES, "ranges_deg": RANGES, "duration_s": sw["duration"], "dt_s": sw["dt"],
-              "tune": {k: _config(*RANGES[k], tu["starts"][k], args.quick).to_dict() for k in RANGES}}
+    config = {
+        "poles": POLES,
+        "u_max_N": U_MAX,
+        "linear_angles_deg": LINEAR_ANGLES,
+        "hybrid_cases": HYBRID_CASES,
+        "ranges_deg": RANGES,
+        "duration_s": sw["duration"],
+        "dt_s": sw["dt"],
+        "tune": {k: _config(*RANGES[k], tu["starts"][k], args.quick).to_dict() for k in RANGES},
+    }
     summary = {
-        "sweep": [{"pole": s, "case": c, "upright": v[0], "settling_s": v[1] if v[0] else None}
-                  for (s, c), v in sw["cells"].items()],
+        "sweep": [
+            {"pole": s, "case": c, "upright": v[0], "settling_s": v[1] if v[0] else None}
+            for (s, c), v in sw["cells"].items()
+        ],
         "tuning": {name: {label: m for label, m in rows.items()} for name, rows in tu["table"].items()},
-        "tuned": {k: r.physical for k, r in tu["tuned"].items()}, "tuned_ordered": tu["ordered"].physical,
-        "starts": tu["starts"], "findings": found, "elapsed_s": result["elapsed_s"],
+        "tuned": {k: r.physical for k, r in tu["tuned"].items()},
+        "tuned_ordered": tu["ordered"].physical,
+        "starts": tu["starts"],
+        "findings": found,
+        "elapsed_s": result["elapsed_s"],
     }
     write_outputs(out, "doc_000", config=config, text=text, summary=summary, quick=args.quick)
     figures(result, out, args.quick)

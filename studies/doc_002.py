@@ -50,10 +50,12 @@ def tracking() -> dict:
 
     plant = cartpole_002()
     ref = SmoothStep(0.3, start=2.0, duration=2.0)
-    laws = {("SMC ε = 0.7", "literal"): P.smc_002(reference=ref, cart_loop=False, feedforward=False),
-            ("FL", "literal"): P.fl_002(reference=ref, cart_loop=False, feedforward=False),
-            ("SMC ε = 0.7", "with feedforward"): P.smc_002(reference=ref, cart_loop=False),
-            ("FL", "with feedforward"): P.fl_002(reference=ref, cart_loop=False)}
+    laws = {
+        ("SMC ε = 0.7", "literal"): P.smc_002(reference=ref, cart_loop=False, feedforward=False),
+        ("FL", "literal"): P.fl_002(reference=ref, cart_loop=False, feedforward=False),
+        ("SMC ε = 0.7", "with feedforward"): P.smc_002(reference=ref, cart_loop=False),
+        ("FL", "with feedforward"): P.fl_002(reference=ref, cart_loop=False),
+    }
     out = {}
     for key, law in laws.items():
         traj = pj.simulate(plant, pj.Sampled(law, PERIOD), jnp.zeros(4), duration=8.0)
@@ -82,20 +84,38 @@ def tradeoff(quick: bool) -> dict:
     tv = np.asarray(metrics.total_variation(traj.us[:, after:]))
     settle = np.asarray(metrics.settling_time(traj.ts, traj.xs[..., THETA], 0.01))
     itae = np.asarray(metrics.itae(traj.ts, traj.xs[..., THETA]))
-    return {"eps": eps, "tv": tv, "settling_s": settle, "itae": itae, "duration": duration,
-            "sign": {"tv": float(metrics.total_variation(sign.us[after:])),
-                     "settling_s": float(metrics.settling_time(sign.ts, sign.xs[:, THETA], 0.01)),
-                     "itae": float(metrics.itae(sign.ts, sign.xs[:, THETA]))}}
+    return {
+        "eps": eps,
+        "tv": tv,
+        "settling_s": settle,
+        "itae": itae,
+        "duration": duration,
+        "sign": {
+            "tv": float(metrics.total_variation(sign.us[after:])),
+            "settling_s": float(metrics.settling_time(sign.ts, sign.xs[:, THETA], 0.01)),
+            "itae": float(metrics.itae(sign.ts, sign.xs[:, THETA])),
+        },
+    }
 
 
 def _config(quick: bool):
     from pendjax.tune import TuneConfig
 
-    return TuneConfig(plant="002", family="smc", x0_low=(0.0, -THETA0, 0.0, 0.0), x0_high=(0.0, THETA0, 0.0, 0.0),
-                      horizon=3.0 if quick else 4.0, u_max=1e9, batch=8 if quick else 32,
-                      test_batch=32 if quick else 128, steps=10 if quick else 60, lr=0.1, eval_every=1000,
-                      checkpoint_every=1000,
-                      objective={"kind": "itae", "state_weights": [0.0, 1.0, 0.0, 0.0], "tv_weight": 1e-3})
+    return TuneConfig(
+        plant="002",
+        family="smc",
+        x0_low=(0.0, -THETA0, 0.0, 0.0),
+        x0_high=(0.0, THETA0, 0.0, 0.0),
+        horizon=3.0 if quick else 4.0,
+        u_max=1e9,
+        batch=8 if quick else 32,
+        test_batch=32 if quick else 128,
+        steps=10 if quick else 60,
+        lr=0.1,
+        eval_every=1000,
+        checkpoint_every=1000,
+        objective={"kind": "itae", "state_weights": [0.0, 1.0, 0.0, 0.0], "tv_weight": 1e-3},
+    )
 
 
 def tuning(quick: bool, progress: bool) -> dict:
@@ -106,8 +126,10 @@ def tuning(quick: bool, progress: bool) -> dict:
 
     config = _config(quick)
     fam = config.problem().family
-    classical = {"SMC λ = 3, ε = 0.7 (document)": fam.build(fam.init(), smooth=False),
-                 "FL K1 = K2 = 20 (document)": pj.Sampled(P.fl_002(), PERIOD)}
+    classical = {
+        "SMC λ = 3, ε = 0.7 (document)": fam.build(fam.init(), smooth=False),
+        "FL K1 = K2 = 20 (document)": pj.Sampled(P.fl_002(), PERIOD),
+    }
     result, metrics = tune_against(config, classical, progress=progress)
     return {"result": result, "metrics": metrics, "config": config}
 
@@ -146,7 +168,8 @@ def findings(r: dict) -> list[str]:
             f"settling to 0.01 rad takes {to['settling_s'][first]:.2f} s at ε = {to['eps'][first]:.2g}, "
             f"{np.interp(0.7, to['eps'], to['settling_s']):.2f} s at the document's 0.7 and "
             f"{to['settling_s'][-1]:.2f} s at ε = {to['eps'][-1]:.2g} "
-            f"(ITAE {to['itae'][first]:.3g} → {to['itae'][-1]:.3g}).")
+            f"(ITAE {to['itae'][first]:.3g} → {to['itae'][-1]:.3g})."
+        )
     out += verdicts(r["tuning"]["metrics"])
     phys = r["tuning"]["result"].physical
     out.append("tuned parameters: " + ", ".join(f"{k} = {v:.3g}" for k, v in phys.items()) + ".")
@@ -188,8 +211,12 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     for ax, (name, law) in zip(axes, (("SMC λ = 3, ε = 0.7", P.smc_002()), ("FL K1 = K2 = 20", P.fl_002()))):
         traj = pj.simulate_batch(plant, pj.Sampled(law, PERIOD), x0, duration=4.0)
         for k in range(len(angles)):
-            ax.plot(np.rad2deg(traj.xs[k, :, THETA]), np.rad2deg(traj.xs[k, :, THETA_DOT]), lw=1.2,
-                    label=f"θ0 = {np.rad2deg(angles[k]):.0f}°")
+            ax.plot(
+                np.rad2deg(traj.xs[k, :, THETA]),
+                np.rad2deg(traj.xs[k, :, THETA_DOT]),
+                lw=1.2,
+                label=f"θ0 = {np.rad2deg(angles[k]):.0f}°",
+            )
         th = np.linspace(-60, 60, 3)
         ax.plot(th, -3.0 * th, "k--", lw=1, label="s = 3θ + θ̇ = 0")
         ax.set_xlabel("θ [deg]")
@@ -202,15 +229,28 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     plots.save_figure(fig, out / "phase_portraits.png")
 
     tuned = r["tuning"]["result"].controller(smooth=False)
-    designs = {"SMC (document)": pj.Sampled(P.smc_002(), PERIOD), "SMC tuned": tuned,
-               "FL (document)": pj.Sampled(P.fl_002(), PERIOD)}
+    designs = {
+        "SMC (document)": pj.Sampled(P.smc_002(), PERIOD),
+        "SMC tuned": tuned,
+        "FL (document)": pj.Sampled(P.fl_002(), PERIOD),
+    }
     x0 = jnp.array([0.0, THETA0, 0.0, 0.0])
     trajs = [pj.simulate(plant, c, x0, duration=5.0) for c in designs.values()]
-    fig = plots.plot_rollouts(pj.stack(trajs), plant, list(designs), title="002 from θ0 = 36° (1 kHz)",
-                              input_label="F [N]")
+    fig = plots.plot_rollouts(
+        pj.stack(trajs), plant, list(designs), title="002 from θ0 = 36° (1 kHz)", input_label="F [N]"
+    )
     plots.save_figure(fig, out / "trajectories.png")
-    animation(out, "classical_vs_tuned.gif", trajs, plant, list(designs), quick=quick,
-              title="002 cart-pole from 36°", input_label="F [N]", duration=1.0 if quick else 5.0)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        trajs,
+        plant,
+        list(designs),
+        quick=quick,
+        title="002 cart-pole from 36°",
+        input_label="F [N]",
+        duration=1.0 if quick else 5.0,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -225,26 +265,46 @@ def main(argv: Sequence[str] | None = None) -> dict:
         if how == "literal":
             rows.append([law, "document", *DOC[law]])
     t1 = markdown_table(["law", "source", "ISE [rad² s]", "IAE [rad s]", "ITAE [rad s²]"], rows)
-    t2 = markdown_table(["ε", "Σ|ΔF| after 1 s [N]", "settling to 0.01 rad [s]", "ITAE θ [rad s²]"],
-                        [[f"{e:.3g}", tv, s if np.isfinite(s) else "—", i]
-                         for e, tv, s, i in zip(to["eps"], to["tv"], to["settling_s"], to["itae"])]
-                        + [["sign", to["sign"]["tv"], to["sign"]["settling_s"], to["sign"]["itae"]]])
+    t2 = markdown_table(
+        ["ε", "Σ|ΔF| after 1 s [N]", "settling to 0.01 rad [s]", "ITAE θ [rad s²]"],
+        [
+            [f"{e:.3g}", tv, s if np.isfinite(s) else "—", i]
+            for e, tv, s, i in zip(to["eps"], to["tv"], to["settling_s"], to["itae"])
+        ]
+        + [["sign", to["sign"]["tv"], to["sign"]["settling_s"], to["sign"]["itae"]]],
+    )
     t3 = metrics_table(tu["metrics"])
     found = findings(r)
-    text = ("# 002: sliding mode against feedback linearisation\n\n## Reference step 0.3 rad at 2 s\n\n" + t1
-            + f"\n## Boundary layer trade-off from 36° (pendulum loop, {to['duration']:g} s, 1 kHz)\n\n" + t2
-            + "\n## Tuned λ, β, K, ε on held-out initial angles in ±36° (hard sat(s/ε))\n\n"
-            + "Objective: ITAE of θ + 10⁻³ Σ|ΔF|.\n\n" + t3
-            + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    text = (
+        "# 002: sliding mode against feedback linearisation\n\n## Reference step 0.3 rad at 2 s\n\n"
+        + t1
+        + f"\n## Boundary layer trade-off from 36° (pendulum loop, {to['duration']:g} s, 1 kHz)\n\n"
+        + t2
+        + "\n## Tuned λ, β, K, ε on held-out initial angles in ±36° (hard sat(s/ε))\n\n"
+        + "Objective: ITAE of θ + 10⁻³ Σ|ΔF|.\n\n"
+        + t3
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
-    write_outputs(out, "doc_002", config={"period_s": PERIOD, "theta0_rad": THETA0, "eps": to["eps"],
-                                          "tune": tu["config"].to_dict()}, text=text, quick=args.quick,
-                  summary={"tracking": {f"{k[0]} ({k[1]})": dict(zip(("ise", "iae", "itae"), v))
-                                        for k, v in tr.items()},
-                           "document": {k: dict(zip(("ise", "iae", "itae"), v)) for k, v in DOC.items()},
-                           "tradeoff": {k: v for k, v in to.items()}, "tuning": tu["metrics"],
-                           "tuned": tu["result"].physical, "findings": found, "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "doc_002",
+        config={"period_s": PERIOD, "theta0_rad": THETA0, "eps": to["eps"], "tune": tu["config"].to_dict()},
+        text=text,
+        quick=args.quick,
+        summary={
+            "tracking": {f"{k[0]} ({k[1]})": dict(zip(("ise", "iae", "itae"), v)) for k, v in tr.items()},
+            "document": {k: dict(zip(("ise", "iae", "itae"), v)) for k, v in DOC.items()},
+            "tradeoff": {k: v for k, v in to.items()},
+            "tuning": tu["metrics"],
+            "tuned": tu["result"].physical,
+            "findings": found,
+            "elapsed_s": r["elapsed_s"],
+        },
+    )
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, figures and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}

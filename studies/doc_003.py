@@ -50,31 +50,51 @@ def gain_grid(quick: bool) -> dict:
     cases = [(k, n) for k in ks for n in ns]
     laws = [P.energy_swing_up_003(k=k, n=n) for k, n in cases]
     duration, dt = (10.0, 2e-3) if quick else (20.0, 1e-3)
-    traj = pj.simulate_batch(plant, pj.stack(laws), plant.hanging(), controller_axis=0, x0_axis=None,
-                             duration=duration, dt=dt)
-    ok = np.asarray(metrics.upright_at_end(traj.xs, THETA, THETA_DOT, angle_tol=np.deg2rad(2.0), rate_tol=0.2,
-                                           window=int(1.0 / dt)))
+    traj = pj.simulate_batch(
+        plant, pj.stack(laws), plant.hanging(), controller_axis=0, x0_axis=None, duration=duration, dt=dt
+    )
+    ok = np.asarray(
+        metrics.upright_at_end(traj.xs, THETA, THETA_DOT, angle_tol=np.deg2rad(2.0), rate_tol=0.2, window=int(1.0 / dt))
+    )
     rows = []
     for i, ((k, n), law) in enumerate(zip(cases, laws)):
         mode = np.asarray(jax.vmap(law.mode)(traj.xs[i]))
         captured = mode == 2
         first = int(np.argmax(captured)) if captured.any() else None
         upto = first if first is not None else len(mode)
-        rows.append({"k": k, "n": n, "swing_up_s": float(traj.ts[i, first]) if first is not None else None,
-                     "swings": _sign_changes(traj.xs[i, :upto, THETA_DOT]),
-                     "switches": _sign_changes(traj.us[i, :upto, 0]), "holds": bool(ok[i])})
+        rows.append(
+            {
+                "k": k,
+                "n": n,
+                "swing_up_s": float(traj.ts[i, first]) if first is not None else None,
+                "swings": _sign_changes(traj.xs[i, :upto, THETA_DOT]),
+                "switches": _sign_changes(traj.us[i, :upto, 0]),
+                "holds": bool(ok[i]),
+            }
+        )
     return {"rows": rows, "duration": duration, "dt": dt}
 
 
 def _config(quick: bool):
     from pendjax.tune import TuneConfig
 
-    return TuneConfig(plant="003", family="energy", init={"k": 50.0, "n": 0.5, "capture_angle": 0.35},
-                      x0_low=(0.0, np.pi - 0.1, 0.0, -0.1), x0_high=(0.0, np.pi + 0.1, 0.0, 0.1),
-                      horizon=6.0 if quick else 8.0, dt=4e-3 if quick else 2e-3, u_max=1.0,
-                      batch=4 if quick else 16, test_batch=16 if quick else 64, steps=6 if quick else 40, lr=0.1,
-                      eval_every=1000, checkpoint_every=1000,
-                      objective={"kind": "swing_up_time", "upright_angle": 0.35})
+    return TuneConfig(
+        plant="003",
+        family="energy",
+        init={"k": 50.0, "n": 0.5, "capture_angle": 0.35},
+        x0_low=(0.0, np.pi - 0.1, 0.0, -0.1),
+        x0_high=(0.0, np.pi + 0.1, 0.0, 0.1),
+        horizon=6.0 if quick else 8.0,
+        dt=4e-3 if quick else 2e-3,
+        u_max=1.0,
+        batch=4 if quick else 16,
+        test_batch=16 if quick else 64,
+        steps=6 if quick else 40,
+        lr=0.1,
+        eval_every=1000,
+        checkpoint_every=1000,
+        objective={"kind": "swing_up_time", "upright_angle": 0.35},
+    )
 
 
 def tuning(quick: bool, progress: bool) -> dict:
@@ -101,8 +121,13 @@ def sampling(quick: bool) -> dict:
     cells = [(T0, N) for T0 in periods for N in horizons if not (quick and (T0, N) == (0.05, 50))]
     out = {}
     for T0, N in cells:
-        traj = pj.simulate(plant, P.predictive_003(period=T0, horizon=N, lam=0.1), jnp.array([0, 0.05, 0, 0.0]),
-                           duration=3.0, disturbance=push)
+        traj = pj.simulate(
+            plant,
+            P.predictive_003(period=T0, horizon=N, lam=0.1),
+            jnp.array([0, 0.05, 0, 0.0]),
+            duration=3.0,
+            disturbance=push,
+        )
         peak = float(jnp.max(jnp.abs(traj.xs[:, THETA]))) if bool(traj.is_finite()) else float("inf")
         out[(T0, N)] = {"holds": bool(np.isfinite(peak) and peak < 0.2), "peak_theta_rad": peak}
     return {"cells": out, "periods": periods, "horizons": horizons}
@@ -120,30 +145,44 @@ def findings(r: dict) -> list[str]:
 
     rows = r["grid"]["rows"]
     held = [row for row in rows if row["holds"]]
-    out = [f"{len(held)} of {len(rows)} (k, n) pairs swing the pendulum up from rest hanging and hold it "
-           f"within {r['grid']['duration']:g} s."]
+    out = [
+        f"{len(held)} of {len(rows)} (k, n) pairs swing the pendulum up from rest hanging and hold it "
+        f"within {r['grid']['duration']:g} s."
+    ]
     if held:
         fast = min(held, key=lambda row: row["swing_up_s"])
-        out.append(f"fastest: k = {fast['k']:g}, n = {fast['n']:g} captures at {fast['swing_up_s']:.2f} s after "
-                   f"{fast['swings']} swings; larger n (more acceleration allowed) swings up in fewer swings, as the "
-                   "document describes." if _fewer_swings_with_n(rows) else
-                   f"fastest: k = {fast['k']:g}, n = {fast['n']:g} at {fast['swing_up_s']:.2f} s; the number of "
-                   "swings does NOT fall monotonically with n here.")
+        out.append(
+            f"fastest: k = {fast['k']:g}, n = {fast['n']:g} captures at {fast['swing_up_s']:.2f} s after "
+            f"{fast['swings']} swings; larger n (more acceleration allowed) swings up in fewer swings, as the "
+            "document describes."
+            if _fewer_swings_with_n(rows)
+            else f"fastest: k = {fast['k']:g}, n = {fast['n']:g} at {fast['swing_up_s']:.2f} s; the number of "
+            "swings does NOT fall monotonically with n here."
+        )
     tuned = r["tuning"]["metrics"]
     out += verdicts(tuned)
     phys = r["tuning"]["result"].physical
-    out.append("tuned: " + ", ".join(f"{k} = {v:.3g}" for k, v in phys.items())
-               + " (objective: mean time outside ±20°, hard switching on held-out states).")
+    out.append(
+        "tuned: "
+        + ", ".join(f"{k} = {v:.3g}" for k, v in phys.items())
+        + " (objective: mean time outside ±20°, hard switching on held-out states)."
+    )
     if phys["capture_angle_deg"] > 30.0:
-        out.append(f"the tuned capture angle, {phys['capture_angle_deg']:.0f}°, hands over far from upright: the "
-                   "saturated LQR catches the pendulum from there in this model. That gain rests on the model "
-                   "being right about the rig; the classical 20° leaves more margin.")
+        out.append(
+            f"the tuned capture angle, {phys['capture_angle_deg']:.0f}°, hands over far from upright: the "
+            "saturated LQR catches the pendulum from there in this model. That gain rests on the model "
+            "being right about the rig; the classical 20° leaves more margin."
+        )
     cells = r["sampling"]["cells"]
-    out.append("document: T0 = 0.05 s unstable, 0.01 s stable. here, under a 0.5 N·0.1 s push, "
-               + "; ".join(f"T0 = {T0:g} s, N = {N}: {'holds' if c['holds'] else 'falls'} (N·T0 = {N * T0:g} s)"
-                           for (T0, N), c in cells.items())
-               + ". What decides is the horizon in time N·T0 against the pendulum's 0.18 s unstable time "
-                 "constant, not T0 alone (the document does not give N).")
+    out.append(
+        "document: T0 = 0.05 s unstable, 0.01 s stable. here, under a 0.5 N·0.1 s push, "
+        + "; ".join(
+            f"T0 = {T0:g} s, N = {N}: {'holds' if c['holds'] else 'falls'} (N·T0 = {N * T0:g} s)"
+            for (T0, N), c in cells.items()
+        )
+        + ". What decides is the horizon in time N·T0 against the pendulum's 0.18 s unstable time "
+        "constant, not T0 alone (the document does not give N)."
+    )
     return out
 
 
@@ -180,8 +219,9 @@ def figures(r: dict, out: Path, quick: bool) -> None:
         held = row["holds"] and row["swing_up_s"] is not None
         text = f"{row['swing_up_s']:.1f} s\n{row['swings']} sw" if held else "fails"
         # Dark text on the light (fast) end of the colour map, light text on the dark end.
-        ax.text(j, i, text, ha="center", va="center", fontsize=7,
-                color="w" if held and row["swing_up_s"] > mid else "k")
+        ax.text(
+            j, i, text, ha="center", va="center", fontsize=7, color="w" if held and row["swing_up_s"] > mid else "k"
+        )
     ax.set_xticks(range(len(ks)), [f"{k:g}" for k in ks])
     ax.set_yticks(range(len(ns)), [f"{n:g}" for n in ns])
     ax.set_xlabel("energy gain k")
@@ -195,8 +235,10 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     classical = P.energy_swing_up_003()
     x0 = plant.hanging().at[THETA].add(0.05)
     duration = 6.0 if quick else 10.0
-    trajs = {"k = 50, n = 0.5 (fixed)": (classical, pj.simulate(plant, classical, x0, duration=duration)),
-             "tuned": (tuned, pj.simulate(plant, tuned, x0, duration=duration))}
+    trajs = {
+        "k = 50, n = 0.5 (fixed)": (classical, pj.simulate(plant, classical, x0, duration=duration)),
+        "tuned": (tuned, pj.simulate(plant, tuned, x0, duration=duration)),
+    }
     fig = Figure(figsize=(8.0, 5.2), layout="constrained")
     axes = fig.subplots(3, 1, sharex=True)
     scale = 2 * plant.m * plant.g * plant.l
@@ -218,8 +260,17 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     fig.suptitle("003 handover: energy pumping, coasting, capture by the stabiliser", fontsize=10)
     plots.save_figure(fig, out / "handover.png")
     labels = list(trajs)
-    animation(out, "classical_vs_tuned.gif", [t for _, t in trajs.values()], plant, labels, quick=quick,
-              title="003 swing-up from hanging, |u| ≤ 1", input_label="u", duration=1.0 if quick else duration)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        [t for _, t in trajs.values()],
+        plant,
+        labels,
+        quick=quick,
+        title="003 swing-up from hanging, |u| ≤ 1",
+        input_label="u",
+        duration=1.0 if quick else duration,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -228,29 +279,66 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = begin("doc_003", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     g, tu, sa = r["grid"], r["tuning"], r["sampling"]
-    t1 = markdown_table(["k", "n [g]", "capture at [s]", "swings", "switches", "holds"],
-                        [[row["k"], row["n"], row["swing_up_s"] if row["swing_up_s"] is not None else "—",
-                          row["swings"], row["switches"], "yes" if row["holds"] else "no"] for row in g["rows"]])
+    t1 = markdown_table(
+        ["k", "n [g]", "capture at [s]", "swings", "switches", "holds"],
+        [
+            [
+                row["k"],
+                row["n"],
+                row["swing_up_s"] if row["swing_up_s"] is not None else "—",
+                row["swings"],
+                row["switches"],
+                "yes" if row["holds"] else "no",
+            ]
+            for row in g["rows"]
+        ],
+    )
     t2 = metrics_table(tu["metrics"])
-    t3 = markdown_table(["T0 [s]"] + [f"N = {N}" for N in sa["horizons"]],
-                        [[T0] + [("—" if (T0, N) not in sa["cells"] else
-                                  "holds" if sa["cells"][(T0, N)]["holds"] else "falls") for N in sa["horizons"]]
-                         for T0 in sa["periods"]])
+    t3 = markdown_table(
+        ["T0 [s]"] + [f"N = {N}" for N in sa["horizons"]],
+        [
+            [T0]
+            + [
+                ("—" if (T0, N) not in sa["cells"] else "holds" if sa["cells"][(T0, N)]["holds"] else "falls")
+                for N in sa["horizons"]
+            ]
+            for T0 in sa["periods"]
+        ],
+    )
     found = findings(r)
-    text = ("# 003: energy swing-up and predictive control, |u| ≤ 1\n\n"
-            f"## Swing-up from rest hanging over k and n ({g['duration']:g} s at dt = {g['dt'] * 1e3:g} ms)\n\n" + t1
-            + "\n## Tuned k, n and capture angle (held out, hard switching)\n\nObjective: time outside ±20°.\n\n" + t2
-            + "\n## Predictive control: sampling period T0 and horizon N, 0.5 N push for 0.1 s\n\n" + t3
-            + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    text = (
+        "# 003: energy swing-up and predictive control, |u| ≤ 1\n\n"
+        f"## Swing-up from rest hanging over k and n ({g['duration']:g} s at dt = {g['dt'] * 1e3:g} ms)\n\n"
+        + t1
+        + "\n## Tuned k, n and capture angle (held out, hard switching)\n\nObjective: time outside ±20°.\n\n"
+        + t2
+        + "\n## Predictive control: sampling period T0 and horizon N, 0.5 N push for 0.1 s\n\n"
+        + t3
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
-    write_outputs(out, "doc_003", config={"grid": {"duration_s": g["duration"], "dt_s": g["dt"]},
-                                          "tune": tu["config"].to_dict(),
-                                          "sampling": {"periods_s": sa["periods"], "horizons": sa["horizons"]}},
-                  text=text, quick=args.quick,
-                  summary={"grid": g["rows"], "tuning": tu["metrics"], "tuned": tu["result"].physical,
-                           "sampling": [{"T0": k[0], "N": k[1], **v} for k, v in sa["cells"].items()],
-                           "findings": found, "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "doc_003",
+        config={
+            "grid": {"duration_s": g["duration"], "dt_s": g["dt"]},
+            "tune": tu["config"].to_dict(),
+            "sampling": {"periods_s": sa["periods"], "horizons": sa["horizons"]},
+        },
+        text=text,
+        quick=args.quick,
+        summary={
+            "grid": g["rows"],
+            "tuning": tu["metrics"],
+            "tuned": tu["result"].physical,
+            "sampling": [{"T0": k[0], "N": k[1], **v} for k, v in sa["cells"].items()],
+            "findings": found,
+            "elapsed_s": r["elapsed_s"],
+        },
+    )
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, figures and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}

@@ -65,10 +65,16 @@ def observers() -> dict:
         for decoupled in (False, True):
             law = P.observer_feedback_004(decoupled=decoupled, x_hat0=x_hat0)
             traj = pj.simulate(wheel, law, x0, duration=10.0)
-            ok = bool(metrics.upright_at_end(traj.xs, THETA_P, THETA_P_DOT, angle_tol=np.deg2rad(1.0), rate_tol=0.1,
-                                             window=1000))
+            ok = bool(
+                metrics.upright_at_end(
+                    traj.xs, THETA_P, THETA_P_DOT, angle_tol=np.deg2rad(1.0), rate_tol=0.1, window=1000
+                )
+            )
             out[("decoupled" if decoupled else "full", "with friction" if friction else "no friction")] = {
-                "traj": traj, "holds": ok, "final_wheel_speed": float(traj.final_state[THETA_R_DOT])}
+                "traj": traj,
+                "holds": ok,
+                "final_wheel_speed": float(traj.final_state[THETA_R_DOT]),
+            }
     return out
 
 
@@ -85,8 +91,9 @@ def switching() -> dict:
     out = {}
     for name, law in laws.items():
         traj = pj.simulate(wheel, law, x0, duration=10.0)
-        up = bool(metrics.upright_at_end(traj.xs, THETA_P, THETA_P_DOT, angle_tol=np.deg2rad(1.0), rate_tol=0.1,
-                                         window=1000))
+        up = bool(
+            metrics.upright_at_end(traj.xs, THETA_P, THETA_P_DOT, angle_tol=np.deg2rad(1.0), rate_tol=0.1, window=1000)
+        )
         hanging = float(jnp.abs(metrics.wrap_angle(traj.final_state[THETA_P] - jnp.pi))) < 0.01
         out[name] = {"traj": traj, "upright": up, "hanging": hanging}
     return out
@@ -96,13 +103,27 @@ def _config(quick: bool, two_pairs: bool = False):
     from pendjax.tune import TuneConfig
 
     # The document's poles (its 0 as -0.05); or, with two_pairs, the two real poles as a second pair.
-    init = {"poles": [], "pairs": [[-3.9, 8.65], [-2.0, 1.0]]} if two_pairs else \
-        {"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}
-    return TuneConfig(plant="004", family="poles", init=init,
-                      x0_low=(-0.5, 0.0, 0.0, 0.0), x0_high=(0.5, 0.0, 0.0, 0.0), u_max=U_MAX,
-                      horizon=2.0 if quick else 3.0, batch=16 if quick else 64, test_batch=64 if quick else 256,
-                      steps=12 if quick else 60, lr=0.1, eval_every=1000, checkpoint_every=1000,
-                      objective={"kind": "itae", "state_weights": [1.0, 0.0, 0.0, 1e-4]})
+    init = (
+        {"poles": [], "pairs": [[-3.9, 8.65], [-2.0, 1.0]]}
+        if two_pairs
+        else {"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}
+    )
+    return TuneConfig(
+        plant="004",
+        family="poles",
+        init=init,
+        x0_low=(-0.5, 0.0, 0.0, 0.0),
+        x0_high=(0.5, 0.0, 0.0, 0.0),
+        u_max=U_MAX,
+        horizon=2.0 if quick else 3.0,
+        batch=16 if quick else 64,
+        test_batch=64 if quick else 256,
+        steps=12 if quick else 60,
+        lr=0.1,
+        eval_every=1000,
+        checkpoint_every=1000,
+        objective={"kind": "itae", "state_weights": [1.0, 0.0, 0.0, 1e-4]},
+    )
 
 
 def tuning(quick: bool, progress: bool) -> dict:
@@ -129,10 +150,12 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     start = time.perf_counter()
     r = {"gains": gains(), "observers": observers(), "switching": switching(), "tuning": tuning(quick, progress)}
     sat = pj.Saturation(U_MAX)
-    laws = {"document K": P.up_controller_004().replace(saturation=sat),
-            "observer (full)": P.observer_feedback_004().replace(saturation=sat),
-            "observer (decoupled)": P.observer_feedback_004(decoupled=True).replace(saturation=sat),
-            "tuned poles": r["tuning"]["result"].controller(smooth=False)}
+    laws = {
+        "document K": P.up_controller_004().replace(saturation=sat),
+        "observer (full)": P.observer_feedback_004().replace(saturation=sat),
+        "observer (decoupled)": P.observer_feedback_004(decoupled=True).replace(saturation=sat),
+        "tuned poles": r["tuning"]["result"].controller(smooth=False),
+    }
     r["robustness"] = table_004(laws, quick)
     r["elapsed_s"] = time.perf_counter() - start
     return r
@@ -156,7 +179,8 @@ def findings(r: dict) -> list[str]:
         "ω = 8.363 rad/s, which the text rounds to 8.3.",
         "observers without friction: full "
         + ("holds" if ob[("full", "no friction")]["holds"] else "falls")
-        + ", decoupled " + ("holds" if ob[("decoupled", "no friction")]["holds"] else "falls")
+        + ", decoupled "
+        + ("holds" if ob[("decoupled", "no friction")]["holds"] else "falls")
         + "; with the bearing friction the decoupled observers "
         + ("still hold" if ob[("decoupled", "with friction")]["holds"] else "fail")
         + f" (wheel at {ob[('decoupled', 'with friction')]['final_wheel_speed']:.3g} rad/s after 10 s) while the full "
@@ -166,17 +190,23 @@ def findings(r: dict) -> list[str]:
         "from hanging: up/down switching "
         + ("settles hanging" if sw["up/down switching"]["hanging"] else "does not settle")
         + ", and the swing-up by the unstable down controller "
-        + ("swings up and holds" if sw["swing-up (unstable down K)"]["upright"] else "does NOT swing up") + ".",
+        + ("swings up and holds" if sw["swing-up (unstable down K)"]["upright"] else "does NOT swing up")
+        + ".",
         f"robustness (|u| ≤ {U_MAX:g} assumed; margins are the recovering interval from 0): the document's K "
         f"recovers from θ_p up to {rob['document K']['initial_deviation_rad']:.3f} rad (document 0.9), the full "
         f"observer from {rob['observer (full)']['initial_deviation_rad']:.3f} rad (document 0.6-0.7), the decoupled "
         f"one from {rob['observer (decoupled)']['initial_deviation_rad']:.3f} rad. The document does not state the "
         "units of its disturbance columns.",
-        "tuned poles against the document's K on the margins: " + "; ".join(
+        "tuned poles against the document's K on the margins: "
+        + "; ".join(
             f"{label} {rob['tuned poles'][key]:.3g} vs {rob['document K'][key]:.3g} "
             f"({'wider' if rob['tuned poles'][key] > rob['document K'][key] else 'NOT wider'})"
-            for key, label in (("initial_deviation_rad", "initial θ_p"), ("pulse", "0.1 s pulse"),
-                               ("constant", "constant torque")))
+            for key, label in (
+                ("initial_deviation_rad", "initial θ_p"),
+                ("pulse", "0.1 s pulse"),
+                ("constant", "constant torque"),
+            )
+        )
         + ". The tuning optimised ITAE from ±0.5 rad, not the margins.",
     ]
     out += verdicts({k: v for k, v in r["tuning"]["metrics"].items() if k != TWO_PAIRS})
@@ -184,11 +214,13 @@ def findings(r: dict) -> list[str]:
     out.append("tuned poles: " + ", ".join(f"{complex(p):.3g}" for p in poles) + ".")
     m = r["tuning"]["metrics"]
     a, b = m[TWO_PAIRS]["objective_hard"], m["tuned"]["objective_hard"]
-    out.append("started from two complex pairs instead (-3.9 ± 8.65j, -2 ± 1j), the tuning ends at "
-               + ", ".join(f"{complex(p):.3g}" for p in r["tuning"]["two_pairs"].physical["poles"])
-               + f" with held-out ITAE {a:.4g} against {b:.4g} from the document's start "
-               + f"({100 * abs(1 - a / b):.0f} % {'lower' if a < b else 'higher'}), success "
-               + f"{100 * m[TWO_PAIRS]['success_rate']:.0f} %.")
+    out.append(
+        "started from two complex pairs instead (-3.9 ± 8.65j, -2 ± 1j), the tuning ends at "
+        + ", ".join(f"{complex(p):.3g}" for p in r["tuning"]["two_pairs"].physical["poles"])
+        + f" with held-out ITAE {a:.4g} against {b:.4g} from the document's start "
+        + f"({100 * abs(1 - a / b):.0f} % {'lower' if a < b else 'higher'}), success "
+        + f"{100 * m[TWO_PAIRS]['success_rate']:.0f} %."
+    )
     return out
 
 
@@ -235,13 +267,28 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     doc = P.up_controller_004().replace(saturation=pj.Saturation(U_MAX))
     x0 = jnp.array([0.45, 0.0, 0.0, 0.0])
     trajs = [pj.simulate(wheel, c, x0, duration=3.0) for c in (doc, tuned)]
-    fig = plots.plot_rollouts(pj.stack(trajs), wheel, ["document K", "tuned poles"], second_state=3,
-                              title=f"004 from θ_p = 0.45 rad, |u| ≤ {U_MAX:g}", input_label="u", input_limit=U_MAX)
+    fig = plots.plot_rollouts(
+        pj.stack(trajs),
+        wheel,
+        ["document K", "tuned poles"],
+        second_state=3,
+        title=f"004 from θ_p = 0.45 rad, |u| ≤ {U_MAX:g}",
+        input_label="u",
+        input_limit=U_MAX,
+    )
     plots.save_figure(fig, out / "tuned_vs_document.png")
     swing = r["switching"]["swing-up (unstable down K)"]["traj"]
-    animation(out, "classical_vs_tuned.gif", trajs + [swing], wheel,
-              ["document K from 0.45 rad", "tuned poles from 0.45 rad", "swing-up from hanging"], quick=quick,
-              title="004 reaction-wheel pendulum", input_label="u", duration=1.0 if quick else 3.0)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        trajs + [swing],
+        wheel,
+        ["document K from 0.45 rad", "tuned poles from 0.45 rad", "swing-up from hanging"],
+        quick=quick,
+        title="004 reaction-wheel pendulum",
+        input_label="u",
+        duration=1.0 if quick else 3.0,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -251,39 +298,64 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = begin("doc_004", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     g = r["gains"]
-    t1 = markdown_table(["source", "K_up (θ_p, θ̇_p, θ_r, θ̇_r)", "K_down"],
-                        [[k, ", ".join(f"{v:.4g}" for v in g[k]["up"]), ", ".join(f"{v:.4g}" for v in g[k]["down"])]
-                         for k in ("document", "a = 69.94 (implied)", "a = 8.3² (text)")])
-    t2 = markdown_table(["observer", "bearing friction", "holds θ_p", "wheel speed at 10 s [rad/s]"],
-                        [[k[0], k[1], "yes" if v["holds"] else "no", v["final_wheel_speed"]]
-                         for k, v in r["observers"].items()])
+    t1 = markdown_table(
+        ["source", "K_up (θ_p, θ̇_p, θ_r, θ̇_r)", "K_down"],
+        [
+            [k, ", ".join(f"{v:.4g}" for v in g[k]["up"]), ", ".join(f"{v:.4g}" for v in g[k]["down"])]
+            for k in ("document", "a = 69.94 (implied)", "a = 8.3² (text)")
+        ],
+    )
+    t2 = markdown_table(
+        ["observer", "bearing friction", "holds θ_p", "wheel speed at 10 s [rad/s]"],
+        [[k[0], k[1], "yes" if v["holds"] else "no", v["final_wheel_speed"]] for k, v in r["observers"].items()],
+    )
     rows = []
     for name, m in r["robustness"].items():
         doc = DOC_004.get(name.replace("document K", "state feedback"), ("—", "—", "—"))
         ic = f"{m['initial_deviation_rad']:.3f}" + ("" if m["ic_bracketed"] else "+")
         rows.append([name, ic, f"{m['pulse']:.3g}", f"{m['constant']:.3g}", *doc])
-    t3 = markdown_table(["controller", "max θ_p0 [rad]", "max 0.1 s pulse", "max constant", "doc θ_p0", "doc pulse",
-                         "doc constant"], rows)
+    t3 = markdown_table(
+        ["controller", "max θ_p0 [rad]", "max 0.1 s pulse", "max constant", "doc θ_p0", "doc pulse", "doc constant"],
+        rows,
+    )
     t4 = metrics_table(r["tuning"]["metrics"])
     found = findings(r)
-    text = ("# 004: reaction-wheel pendulum\n\n## Gains from the document's poles\n\n" + t1
-            + "\n## Observers (estimate off by 0.05 rad)\n\n" + t2
-            + f"\n## Robustness (|u| ≤ {U_MAX:g}; `+`: recovered from the largest deviation tried)\n\n" + t3
-            + "\n## Tuned poles against the document's K (held out, hard limit)\n\n"
-            + "Objective: ITAE of √(θ_p² + 10⁻⁴ θ̇_r²), θ_p0 uniform in ±0.5 rad.\n\n" + t4
-            + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    text = (
+        "# 004: reaction-wheel pendulum\n\n## Gains from the document's poles\n\n"
+        + t1
+        + "\n## Observers (estimate off by 0.05 rad)\n\n"
+        + t2
+        + f"\n## Robustness (|u| ≤ {U_MAX:g}; `+`: recovered from the largest deviation tried)\n\n"
+        + t3
+        + "\n## Tuned poles against the document's K (held out, hard limit)\n\n"
+        + "Objective: ITAE of √(θ_p² + 10⁻⁴ θ̇_r²), θ_p0 uniform in ±0.5 rad.\n\n"
+        + t4
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
-    write_outputs(out, "doc_004", config={"u_max": U_MAX, "tune": r["tuning"]["config"].to_dict()}, text=text,
-                  quick=args.quick,
-                  summary={"gains": g, "observers": {f"{k[0]}, {k[1]}": {kk: vv for kk, vv in v.items() if kk != "traj"}
-                                                     for k, v in r["observers"].items()},
-                           "switching": {k: {kk: vv for kk, vv in v.items() if kk != "traj"}
-                                         for k, v in r["switching"].items()},
-                           "robustness": r["robustness"], "tuning": r["tuning"]["metrics"],
-                           "tuned": r["tuning"]["result"].physical,
-                           "tuned_two_pairs": r["tuning"]["two_pairs"].physical, "findings": found,
-                           "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "doc_004",
+        config={"u_max": U_MAX, "tune": r["tuning"]["config"].to_dict()},
+        text=text,
+        quick=args.quick,
+        summary={
+            "gains": g,
+            "observers": {
+                f"{k[0]}, {k[1]}": {kk: vv for kk, vv in v.items() if kk != "traj"} for k, v in r["observers"].items()
+            },
+            "switching": {k: {kk: vv for kk, vv in v.items() if kk != "traj"} for k, v in r["switching"].items()},
+            "robustness": r["robustness"],
+            "tuning": r["tuning"]["metrics"],
+            "tuned": r["tuning"]["result"].physical,
+            "tuned_two_pairs": r["tuning"]["two_pairs"].physical,
+            "findings": found,
+            "elapsed_s": r["elapsed_s"],
+        },
+    )
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, figures and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}

@@ -44,10 +44,14 @@ def mlp_init(key: jax.Array, K0: ArrayLike, width: int = WIDTH) -> dict:
     import jax.numpy as jnp
 
     k1, k2 = jax.random.split(key)
-    return {"skip": -jnp.asarray(K0),
-            "hidden": [{"w": jax.random.normal(k1, (width, 4)) / 2.0, "b": jnp.zeros(width)},
-                       {"w": jax.random.normal(k2, (width, width)) / jnp.sqrt(width), "b": jnp.zeros(width)}],
-            "out": {"w": jnp.zeros((1, width)), "b": jnp.zeros(1)}}
+    return {
+        "skip": -jnp.asarray(K0),
+        "hidden": [
+            {"w": jax.random.normal(k1, (width, 4)) / 2.0, "b": jnp.zeros(width)},
+            {"w": jax.random.normal(k2, (width, width)) / jnp.sqrt(width), "b": jnp.zeros(width)},
+        ],
+        "out": {"w": jnp.zeros((1, width)), "b": jnp.zeros(1)},
+    }
 
 
 def mlp(params: dict, x: jax.Array) -> jax.Array:
@@ -84,8 +88,9 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     lqr = tune(config, progress=progress)
     t_lqr = time.perf_counter() - t0
     K0 = lqr_problem.family.gain(lqr_problem.start)
-    nn_problem = dataclasses.replace(lqr_problem, family=policy, start=mlp_init(jax.random.PRNGKey(0), K0),
-                                     name="MLP policy on plant 000")
+    nn_problem = dataclasses.replace(
+        lqr_problem, family=policy, start=mlp_init(jax.random.PRNGKey(0), K0), name="MLP policy on plant 000"
+    )
     steps = config.steps
     # The MLP's weights are not log-parameters: a smaller step than the LQR's 0.2 (0.03; 0.01 converged slower).
     opt = optax.chain(optax.clip_by_global_norm(1.0), optax.adam(optax.cosine_decay_schedule(0.03, steps, 0.05)))
@@ -93,12 +98,22 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     nn = tune(nn_problem, opt, steps=steps, eval_every=config.eval_every, progress=progress)
     t_nn = time.perf_counter() - t0
     rows = compare(lqr)
-    metrics = {"MLP policy": nn.test, "LQR tuned": rows["tuned"]["metrics"],
-               "LQR Q = I (both starts)": rows["classical (start)"]["metrics"],
-               "document poles at -10": rows["document poles at -10"]["metrics"]}
+    metrics = {
+        "MLP policy": nn.test,
+        "LQR tuned": rows["tuned"]["metrics"],
+        "LQR Q = I (both starts)": rows["classical (start)"]["metrics"],
+        "document poles at -10": rows["document poles at -10"]["metrics"],
+    }
     n_params = sum(int(np.size(a)) for a in jax.tree.leaves(nn.params))
-    return {"metrics": metrics, "lqr": lqr, "nn": nn, "config": config, "n_params": n_params,
-            "train_s": {"LQR tuned": t_lqr, "MLP policy": t_nn}, "elapsed_s": time.perf_counter() - start}
+    return {
+        "metrics": metrics,
+        "lqr": lqr,
+        "nn": nn,
+        "config": config,
+        "n_params": n_params,
+        "train_s": {"LQR tuned": t_lqr, "MLP policy": t_nn},
+        "elapsed_s": time.perf_counter() - start,
+    }
 
 
 def findings(r: dict) -> list[str]:
@@ -106,9 +121,11 @@ def findings(r: dict) -> list[str]:
 
     m = r["metrics"]
     out = verdicts({k: v for k, v in m.items() if k != "LQR Q = I (both starts)"}, tuned="MLP policy")
-    out.append(f"The MLP has {r['n_params']} parameters against the LQR family's 5, and its training took "
-               f"{r['train_s']['MLP policy']:.0f} s against {r['train_s']['LQR tuned']:.0f} s for the same number of "
-               "steps on the same batches.")
+    out.append(
+        f"The MLP has {r['n_params']} parameters against the LQR family's 5, and its training took "
+        f"{r['train_s']['MLP policy']:.0f} s against {r['train_s']['LQR tuned']:.0f} s for the same number of "
+        "steps on the same batches."
+    )
     return out
 
 
@@ -123,24 +140,45 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     designs = {"MLP policy": r["nn"].controller(False), "LQR tuned": r["lqr"].controller(False)}
     x0 = jnp.array([0.0, np.deg2rad(28.0), 0.0, 0.0])
     trajs = [pj.simulate(problem.plant, c, x0, duration=2.0) for c in designs.values()]
-    fig = plots.plot_rollouts(pj.stack(trajs), problem.plant, list(designs), input_label="F [N]", input_limit=U_MAX,
-                              title="000 from 28°, |F| ≤ 0.45 N: MLP policy and tuned LQR")
+    fig = plots.plot_rollouts(
+        pj.stack(trajs),
+        problem.plant,
+        list(designs),
+        input_label="F [N]",
+        input_limit=U_MAX,
+        title="000 from 28°, |F| ≤ 0.45 N: MLP policy and tuned LQR",
+    )
     plots.save_figure(fig, out / "neural_vs_lqr.png")
     fig = plots._figure(1, 1, (6.5, 3.6))[0]
     ax = fig.axes[0]
     for label, res in (("MLP policy", r["nn"]), ("LQR tuned", r["lqr"])):
         ev = [h for h in res.history if "test" in h]
-        ax.semilogy([h["step"] for h in res.history], [h["loss"] for h in res.history], lw=1, alpha=0.6,
-                    label=f"{label}: training (smooth)")
-        ax.semilogy([h["step"] for h in ev], [h["test"]["objective_hard"] for h in ev], "o-",
-                    label=f"{label}: held out (hard)")
+        ax.semilogy(
+            [h["step"] for h in res.history],
+            [h["loss"] for h in res.history],
+            lw=1,
+            alpha=0.6,
+            label=f"{label}: training (smooth)",
+        )
+        ax.semilogy(
+            [h["step"] for h in ev], [h["test"]["objective_hard"] for h in ev], "o-", label=f"{label}: held out (hard)"
+        )
     ax.set_xlabel("step")
     ax.set_ylabel("ITAE of √(x² + θ²)")
     ax.grid(alpha=0.3)
     ax.legend(fontsize=8)
     plots.save_figure(fig, out / "loss.png")
-    animation(out, "classical_vs_tuned.gif", trajs, problem.plant, list(designs), quick=quick,
-              title="000 from 28°, |F| ≤ 0.45 N", input_label="F [N]", duration=0.5 if quick else 2.0)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        trajs,
+        problem.plant,
+        list(designs),
+        quick=quick,
+        title="000 from 28°, |F| ≤ 0.45 N",
+        input_label="F [N]",
+        duration=0.5 if quick else 2.0,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -149,14 +187,30 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = begin("neural_policy", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     found = findings(r)
-    text = ("# 000: an MLP policy against the tuned LQR (held out, hard 0.45 N)\n\n" + metrics_table(r["metrics"])
-            + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    text = (
+        "# 000: an MLP policy against the tuned LQR (held out, hard 0.45 N)\n\n"
+        + metrics_table(r["metrics"])
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
-    write_outputs(out, "neural_policy", config={"tune": r["config"].to_dict(), "width": WIDTH, "scale": list(SCALE)},
-                  text=text, quick=args.quick,
-                  summary={"metrics": r["metrics"], "n_params": r["n_params"], "train_s": r["train_s"],
-                           "lqr": r["lqr"].physical, "findings": found, "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "neural_policy",
+        config={"tune": r["config"].to_dict(), "width": WIDTH, "scale": list(SCALE)},
+        text=text,
+        quick=args.quick,
+        summary={
+            "metrics": r["metrics"],
+            "n_params": r["n_params"],
+            "train_s": r["train_s"],
+            "lqr": r["lqr"].physical,
+            "findings": found,
+            "elapsed_s": r["elapsed_s"],
+        },
+    )
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, neural_vs_lqr.png, loss.png and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}

@@ -49,20 +49,53 @@ CONE_DEG = 5.0
 X_SOFT = 0.8
 X_LIMIT = 1.0
 #: 000's probe start: the issue's settings (pump gain, acceleration limit near g, capture 30°, centring, poles -10).
-START_000 = dict(k=300.0, n=1.0, k_x=2.0, k_v=2.0, capture_angle=float(np.deg2rad(30.0)), E_coast=0.0,
-                 poles=(-9.0, -9.5, -10.0, -10.5))
+START_000 = dict(
+    k=300.0,
+    n=1.0,
+    k_x=2.0,
+    k_v=2.0,
+    capture_angle=float(np.deg2rad(30.0)),
+    E_coast=0.0,
+    poles=(-9.0, -9.5, -10.0, -10.5),
+)
 SPREADS = {"m": 0.2, "l": 0.2}
 SHARPNESS = 200.0
 SETS_000 = (("near hanging", np.pi), ("150°", np.deg2rad(150.0)), ("90°", np.pi / 2), ("2 N push", None))
 #: Sizes of the full run and of the quick one (the test suite's: it checks the pipeline and the document's
 #: claims, every part at a few rollouts; the tuning's claims are the full run's).
 SIZES = {
-    False: dict(horizon=10.0, dt=2e-3, batch=32, test_batch=96, held_out=256, budget=5120, zo_nominal=80,
-                search_robust=512, search_states=48, zo_robust=120, zo_other=40, draws=6,
-                diag_horizons=(1.0, 2.5, 5.0, 7.5, 10.0), all_methods=True),
-    True: dict(horizon=2.0, dt=4e-3, batch=4, test_batch=8, held_out=8, budget=16, zo_nominal=1,
-               search_robust=4, search_states=4, zo_robust=1, zo_other=1, draws=2, diag_horizons=(2.0,),
-               all_methods=False),
+    False: dict(
+        horizon=10.0,
+        dt=2e-3,
+        batch=32,
+        test_batch=96,
+        held_out=256,
+        budget=5120,
+        zo_nominal=80,
+        search_robust=512,
+        search_states=48,
+        zo_robust=120,
+        zo_other=40,
+        draws=6,
+        diag_horizons=(1.0, 2.5, 5.0, 7.5, 10.0),
+        all_methods=True,
+    ),
+    True: dict(
+        horizon=2.0,
+        dt=4e-3,
+        batch=4,
+        test_batch=8,
+        held_out=8,
+        budget=16,
+        zo_nominal=1,
+        search_robust=4,
+        search_states=4,
+        zo_robust=1,
+        zo_other=1,
+        draws=2,
+        diag_horizons=(2.0,),
+        all_methods=False,
+    ),
 }
 
 
@@ -120,18 +153,34 @@ def problem_000(quick: bool, plants: Any = None) -> Problem:
     z = SIZES[quick]
     plant = pj.preset("000")
     family = SwingUpFamily(plant, 0.45, sharpness=SHARPNESS)
-    return Problem(plant=plant, family=family, start=family.init(**START_000),
-                   initial_states=_near([np.pi, np.deg2rad(150.0), np.pi / 2], 1, 4, 3),
-                   objective=FunctionObjective(_cost(1, 0), label="time outside 5°"), plants=plants,
-                   horizon=z["horizon"], dt=z["dt"], batch=z["batch"], test_batch=z["test_batch"],
-                   success=success(), input_limit=0.45, name="swing-up hybrid on plant 000")
+    return Problem(
+        plant=plant,
+        family=family,
+        start=family.init(**START_000),
+        initial_states=_near([np.pi, np.deg2rad(150.0), np.pi / 2], 1, 4, 3),
+        objective=FunctionObjective(_cost(1, 0), label="time outside 5°"),
+        plants=plants,
+        horizon=z["horizon"],
+        dt=z["dt"],
+        batch=z["batch"],
+        test_batch=z["test_batch"],
+        success=success(),
+        input_limit=0.45,
+        name="swing-up hybrid on plant 000",
+    )
 
 
 # ---------------------------------------------------------------- held-out evaluation (hard, 1 ms)
 
 
-def held_out_sets(n: int, angle_index: int, rate_index: int, n_states: int,
-                  names_angles: Sequence[tuple[str, float | None]], seed: int = 123) -> dict:
+def held_out_sets(
+    n: int,
+    angle_index: int,
+    rate_index: int,
+    n_states: int,
+    names_angles: Sequence[tuple[str, float | None]],
+    seed: int = 123,
+) -> dict:
     """name -> (x0 (n, n_states), disturbance or None): the held-out starts, and pushes from upright."""
     import jax
     import jax.numpy as jnp
@@ -148,9 +197,13 @@ def held_out_sets(n: int, angle_index: int, rate_index: int, n_states: int,
             sets[name] = (jnp.zeros((n, n_states)), push)
         else:
             k1, k2 = jax.random.split(k)
-            x0 = jnp.zeros((n, n_states)).at[:, angle_index].set(
-                angle + jax.random.uniform(k1, (n,), minval=-0.1, maxval=0.1)).at[:, rate_index].set(
-                jax.random.uniform(k2, (n,), minval=-0.3, maxval=0.3))
+            x0 = (
+                jnp.zeros((n, n_states))
+                .at[:, angle_index]
+                .set(angle + jax.random.uniform(k1, (n,), minval=-0.1, maxval=0.1))
+                .at[:, rate_index]
+                .set(jax.random.uniform(k2, (n,), minval=-0.3, maxval=0.3))
+            )
             sets[name] = (x0, None)
     return sets
 
@@ -177,8 +230,10 @@ def _rollouts(plant, controller, sets, duration, plants) -> list:
 
     pushes = [push for _, push in sets.values() if push is not None]
     if not merge_sets or not pushes or len(sets) == 1:
-        return [(run(x0) if push is None else run(x0, disturbance=push, disturbance_axis=0),
-                 [(name, slice(None))]) for name, (x0, push) in sets.items()]
+        return [
+            (run(x0) if push is None else run(x0, disturbance=push, disturbance_axis=0), [(name, slice(None))])
+            for name, (x0, push) in sets.items()
+        ]
     names = list(sets)
     sizes = [int(sets[k][0].shape[0]) for k in names]
     like = pushes[0]
@@ -194,8 +249,7 @@ def _rollouts(plant, controller, sets, duration, plants) -> list:
         if len(set(sizes)) != 1:
             raise ValueError(f"the held-out sets must have one size with batched plants, got {sizes}")
         tiled = jax.tree.map(lambda a: jnp.concatenate([a] * len(names)) if np.ndim(a) else a, plants)
-        traj = pj.simulate_batch(tiled, controller, x0, plant_axis=0, disturbance=disturbance, disturbance_axis=0,
-                                 **kw)
+        traj = pj.simulate_batch(tiled, controller, x0, plant_axis=0, disturbance=disturbance, disturbance_axis=0, **kw)
     else:
         traj = run(x0, disturbance=disturbance, disturbance_axis=0)
     rows = np.cumsum([0] + sizes)
@@ -206,8 +260,16 @@ def _rollouts(plant, controller, sets, duration, plants) -> list:
 merge_sets = True
 
 
-def evaluate_sets(plant: Any, controller: Any, sets: dict, *, duration: float = 10.0, plants: Any = None,
-                  position_index: int = 0, criterion: Any = None) -> dict:
+def evaluate_sets(
+    plant: Any,
+    controller: Any,
+    sets: dict,
+    *,
+    duration: float = 10.0,
+    plants: Any = None,
+    position_index: int = 0,
+    criterion: Any = None,
+) -> dict:
     """Per held-out set, hard at 1 ms: catch rate, time to catch (median of the caught), cart excursion, effort."""
     crit = success() if criterion is None else criterion
     out = {}
@@ -217,13 +279,17 @@ def evaluate_sets(plant: Any, controller: Any, sets: dict, *, duration: float = 
         xs_all, us_all = np.asarray(traj.xs), np.asarray(traj.us)
         for name, rows in parts:
             ok, t_catch, xs, us = ok_all[rows], t_all[rows], xs_all[rows], us_all[rows]
-            excursion = (np.max(np.abs(xs[..., position_index]), axis=-1) if position_index is not None
-                         else np.zeros(len(ok)))
-            out[name] = {"catch_rate": float(np.mean(ok)),
-                         "time_to_catch_s": float(np.median(t_catch[ok])) if ok.any() else None,
-                         "excursion_95_m": float(np.quantile(excursion[np.isfinite(excursion)], 0.95))
-                         if np.isfinite(excursion).any() else None,
-                         "effort": float(np.mean(np.sum(us ** 2, axis=(-2, -1)) * 1e-2))}
+            excursion = (
+                np.max(np.abs(xs[..., position_index]), axis=-1) if position_index is not None else np.zeros(len(ok))
+            )
+            out[name] = {
+                "catch_rate": float(np.mean(ok)),
+                "time_to_catch_s": float(np.median(t_catch[ok])) if ok.any() else None,
+                "excursion_95_m": float(np.quantile(excursion[np.isfinite(excursion)], 0.95))
+                if np.isfinite(excursion).any()
+                else None,
+                "effort": float(np.mean(np.sum(us**2, axis=(-2, -1)) * 1e-2)),
+            }
     return out
 
 
@@ -247,10 +313,13 @@ def methods_000(quick: bool, progress: bool) -> dict:
     H = problem.horizon
     runs = {
         "gradient": dict(gradient=Analytic()),
-        "gradient + sharpness homotopy": dict(gradient=Analytic(), schedule=Schedule(
-            sharpness=((0, SHARPNESS / 4), (third, SHARPNESS), (2 * third, SHARPNESS * 4)))),
-        "gradient + horizon curriculum": dict(gradient=Analytic(), schedule=Schedule(
-            horizon=((0, 0.3 * H), (third, 0.6 * H), (2 * third, H)))),
+        "gradient + sharpness homotopy": dict(
+            gradient=Analytic(),
+            schedule=Schedule(sharpness=((0, SHARPNESS / 4), (third, SHARPNESS), (2 * third, SHARPNESS * 4))),
+        ),
+        "gradient + horizon curriculum": dict(
+            gradient=Analytic(), schedule=Schedule(horizon=((0, 0.3 * H), (third, 0.6 * H), (2 * third, H)))
+        ),
         "gradient + robust aggregation": dict(gradient=RobustAggregate("clip", clip_factor=3.0)),
         "zeroth order": dict(gradient=zo),
     }
@@ -263,17 +332,27 @@ def methods_000(quick: bool, progress: bool) -> dict:
         steps = zo_steps if label == "zeroth order" else g_steps
         t0 = time.perf_counter()
         r = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress, **kw)
-        out[label] = {"result": r, "params": r.params, "rollouts": r.history[-1].get("rollouts", steps * B),
-                      "steps": steps, "wall_s": time.perf_counter() - t0, "test": r.test}
+        out[label] = {
+            "result": r,
+            "params": r.params,
+            "rollouts": r.history[-1].get("rollouts", steps * B),
+            "steps": steps,
+            "wall_s": time.perf_counter() - t0,
+            "test": r.test,
+        }
     n_states = z["search_states"] if quick else 40
     t0 = time.perf_counter()
     cands = perturb(problem.start, max(2, budget // n_states), scale=_SEARCH_SCALE, key=jax.random.PRNGKey(3))
     found = search(problem, cands, n_states=n_states)
     x_test, p_test = problem.test_set()
     fam = problem.family
-    out["search"] = {"params": found.best, "rollouts": found.rollouts, "steps": 1, "wall_s": time.perf_counter() - t0,
-                     "test": problem.evaluate(fam.build(found.best, False), fam.build(found.best, True), x_test,
-                                              p_test)}
+    out["search"] = {
+        "params": found.best,
+        "rollouts": found.rollouts,
+        "steps": 1,
+        "wall_s": time.perf_counter() - t0,
+        "test": problem.evaluate(fam.build(found.best, False), fam.build(found.best, True), x_test, p_test),
+    }
     return out
 
 
@@ -315,8 +394,15 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
     if quick:
         nom = methods["zeroth order"]["result"]
     else:
-        nom = tune(nominal, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress,
-                   gradient=AntitheticSmoothing(0.05, 4, hard=True))
+        nom = tune(
+            nominal,
+            optax.adam(0.02),
+            steps=steps,
+            eval_every=steps,
+            **_AS_PUBLISHED,
+            progress=progress,
+            gradient=AntitheticSmoothing(0.05, 4, hard=True),
+        )
     t_nom = time.perf_counter() - t0
     robust = problem_000(quick, plants=SPREADS)
     t0 = time.perf_counter()
@@ -326,12 +412,22 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
     if quick:
         rob = _Found(robust.family, found.best)
     else:
-        rob = tune(dc.replace(robust, start=found.best, batch=48), optax.adam(0.02), steps=steps, eval_every=steps,
-                   **_AS_PUBLISHED,
-                   progress=progress, gradient=AntitheticSmoothing(0.05, 8, hard=True))
+        rob = tune(
+            dc.replace(robust, start=found.best, batch=48),
+            optax.adam(0.02),
+            steps=steps,
+            eval_every=steps,
+            **_AS_PUBLISHED,
+            progress=progress,
+            gradient=AntitheticSmoothing(0.05, 8, hard=True),
+        )
     t_rob = time.perf_counter() - t0
-    return {"nominal": nom, "robust": rob, "search_rollouts": found.rollouts,
-            "wall_s": {"nominal": t_nom, "robust": t_rob}}
+    return {
+        "nominal": nom,
+        "robust": rob,
+        "search_rollouts": found.rollouts,
+        "wall_s": {"nominal": t_nom, "robust": t_rob},
+    }
 
 
 # ---------------------------------------------------------------- 003 and 004
@@ -349,8 +445,16 @@ def _other(quick: bool, progress: bool, which: str) -> dict:
     if which == "003":
         plant = pj.preset("003")
         family = SwingUpFamily(plant, 1.0, stabilizer="lqr", sharpness=SHARPNESS)
-        start = family.init(k=50.0, n=0.5, k_x=2.0, k_v=2.0, capture_angle=float(np.deg2rad(20.0)), E_coast=0.0,
-                            Q_diag=(1.0, 50.0, 1.0, 1.0), R_diag=(1.0,))
+        start = family.init(
+            k=50.0,
+            n=0.5,
+            k_x=2.0,
+            k_v=2.0,
+            capture_angle=float(np.deg2rad(20.0)),
+            E_coast=0.0,
+            Q_diag=(1.0, 50.0, 1.0, 1.0),
+            R_diag=(1.0,),
+        )
         classical = {"document supervisor (k = 50, n = 0.5, 20°)": P.energy_swing_up_003()}
         # The rig's rail length is not given: no limit, the excursion is reported (the cost still pulls the
         # cart in beyond 0.8 m).
@@ -360,25 +464,47 @@ def _other(quick: bool, progress: bool, which: str) -> dict:
         plant = pj.preset("004")
         family = WheelSwingUpFamily(plant, 50.0, sharpness=SHARPNESS)
         start = family.init()
-        classical = {"document swing-up (down poles 5 ± 8.65j, 5, 0)": P.swing_up_004().replace(
-            saturation=pj.Saturation(50.0))}
+        classical = {
+            "document swing-up (down poles 5 ± 8.65j, 5, 0)": P.swing_up_004().replace(saturation=pj.Saturation(50.0))
+        }
         angle, rate, position = 0, 2, None
         crit = Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5)  # the wheel may keep turning
     z = SIZES[quick]
-    problem = Problem(plant=plant, family=family, start=start, initial_states=_near([np.pi], angle, 4, rate),
-                      objective=FunctionObjective(_cost(angle, position), label="time outside 5°"),
-                      horizon=z["horizon"], dt=z["dt"], batch=z["batch"], test_batch=z["test_batch"],
-                      success=crit, baselines=classical, input_limit=family.u_max,
-                      name=f"swing-up on plant {which}")
+    problem = Problem(
+        plant=plant,
+        family=family,
+        start=start,
+        initial_states=_near([np.pi], angle, 4, rate),
+        objective=FunctionObjective(_cost(angle, position), label="time outside 5°"),
+        horizon=z["horizon"],
+        dt=z["dt"],
+        batch=z["batch"],
+        test_batch=z["test_batch"],
+        success=crit,
+        baselines=classical,
+        input_limit=family.u_max,
+        name=f"swing-up on plant {which}",
+    )
     steps = z["zo_other"]
     t0 = time.perf_counter()
-    result = tune(problem, optax.adam(0.02), steps=steps, eval_every=steps, **_AS_PUBLISHED, progress=progress,
-                  gradient=AntitheticSmoothing(0.05, 4, hard=True))
+    result = tune(
+        problem,
+        optax.adam(0.02),
+        steps=steps,
+        eval_every=steps,
+        **_AS_PUBLISHED,
+        progress=progress,
+        gradient=AntitheticSmoothing(0.05, 4, hard=True),
+    )
     wall = time.perf_counter() - t0
     sets = held_out_sets(z["held_out"], angle, rate, 4, [("near hanging", np.pi)])
     designs = {**classical, "tuned": result.controller(False)}
-    table = {label: evaluate_sets(plant, c, sets, duration=z["horizon"], position_index=position,
-                                  criterion=crit)["near hanging"] for label, c in designs.items()}
+    table = {
+        label: evaluate_sets(plant, c, sets, duration=z["horizon"], position_index=position, criterion=crit)[
+            "near hanging"
+        ]
+        for label, c in designs.items()
+    }
     return {"plant": plant, "result": result, "wall_s": wall, "table": table}
 
 
@@ -412,27 +538,44 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     t_start = time.perf_counter()
     z = SIZES[quick]
     problem = problem_000(quick)
-    diag = diagnose(problem, draws=z["draws"], horizons=list(z["diag_horizons"]),
-                    sharpness=[] if quick else [SHARPNESS / 4, SHARPNESS, SHARPNESS * 4])
+    diag = diagnose(
+        problem,
+        draws=z["draws"],
+        horizons=list(z["diag_horizons"]),
+        sharpness=[] if quick else [SHARPNESS / 4, SHARPNESS, SHARPNESS * 4],
+    )
     methods = methods_000(quick, progress)
     tuned = tuned_000(quick, progress, methods)
     plant = problem.plant
     sets = held_out_sets(z["held_out"], 1, 3, 4, SETS_000)
     perturbed = RelativeSpread(plant, SPREADS)(__import__("jax").random.PRNGKey(77), z["held_out"])
-    designs = {"document hybrid (poles -10)": P.hybrid_000(-10.0), "start (the probe's settings)":
-               problem.family.build(problem.start, False), "tuned": tuned["nominal"].controller(False),
-               "tuned robust (±20 %)": tuned["robust"].controller(False)}
+    designs = {
+        "document hybrid (poles -10)": P.hybrid_000(-10.0),
+        "start (the probe's settings)": problem.family.build(problem.start, False),
+        "tuned": tuned["nominal"].controller(False),
+        "tuned robust (±20 %)": tuned["robust"].controller(False),
+    }
     duration = z["horizon"]
     nominal = {k: evaluate_sets(plant, c, sets, duration=duration) for k, c in designs.items()}
     # Every evaluation is another compiled program: the quick run judges only the tuned designs off-nominal.
     off = designs if not quick else {k: designs[k] for k in ("tuned", "tuned robust (±20 %)")}
     robust = {k: evaluate_sets(plant, c, sets, duration=duration, plants=perturbed) for k, c in off.items()}
     doc_cases = document_cases(
-        designs if not quick else {k: designs[k] for k in ("document hybrid (poles -10)", "tuned")}, duration)
-    return {"diagnosis": diag, "methods": methods, "tuned": tuned, "designs": designs, "nominal": nominal,
-            "perturbed": robust, "sets": sets, "plant": plant, "document_cases": doc_cases,
-            "other": {"003": _other(quick, progress, "003"), "004": _other(quick, progress, "004")},
-            "elapsed_s": time.perf_counter() - t_start}
+        designs if not quick else {k: designs[k] for k in ("document hybrid (poles -10)", "tuned")}, duration
+    )
+    return {
+        "diagnosis": diag,
+        "methods": methods,
+        "tuned": tuned,
+        "designs": designs,
+        "nominal": nominal,
+        "perturbed": robust,
+        "sets": sets,
+        "plant": plant,
+        "document_cases": doc_cases,
+        "other": {"003": _other(quick, progress, "003"), "004": _other(quick, progress, "004")},
+        "elapsed_s": time.perf_counter() - t_start,
+    }
 
 
 def findings(r: dict) -> list:
@@ -442,25 +585,36 @@ def findings(r: dict) -> list:
     cells = ", ".join(f"{k} {100 * doc[k]['catch_rate']:.0f} % → {100 * t[k]['catch_rate']:.1f} %" for k in doc)
     out.append(f"000 nominal, document hybrid → tuned (catch within 10 s, |x| ≤ 1 m, hard 0.45 N): {cells}.")
     cells = ", ".join(f"{k} {100 * tr[k]['catch_rate']:.1f} %" for k in tr)
-    out.append(f"000 with rod mass and length off by up to ±20 %, the robust tuning catches: {cells} "
-               f"(the nominal tuning: " + ", ".join(f"{100 * per['tuned'][k]['catch_rate']:.0f} %" for k in tr) + ").")
+    out.append(
+        f"000 with rod mass and length off by up to ±20 %, the robust tuning catches: {cells} "
+        f"(the nominal tuning: " + ", ".join(f"{100 * per['tuned'][k]['catch_rate']:.0f} %" for k in tr) + ")."
+    )
     m = r["methods"]
     best = max(m, key=lambda k: (m[k]["test"]["success_rate"], -m[k]["test"]["objective_hard"]))
-    out.append("on one budget of rollouts from the same start, the best method is " + best + " ("
-               + ", ".join(f"{k}: {100 * v['test']['success_rate']:.0f} %" for k, v in m.items())
-               + " held-out success); "
-               + ("the analytic gradient does not win here: the swing-up's loss is chaotic in the parameters "
-                  "(see the diagnosis)." if not best.startswith("gradient") else
-                  "an analytic-gradient method wins on this budget."))
+    out.append(
+        "on one budget of rollouts from the same start, the best method is "
+        + best
+        + " ("
+        + ", ".join(f"{k}: {100 * v['test']['success_rate']:.0f} %" for k, v in m.items())
+        + " held-out success); "
+        + (
+            "the analytic gradient does not win here: the swing-up's loss is chaotic in the parameters "
+            "(see the diagnosis)."
+            if not best.startswith("gradient")
+            else "an analytic-gradient method wins on this budget."
+        )
+    )
     out += [f"diagnosis at the start: {v}" for v in r["diagnosis"].verdicts]
     for which, v in r["other"].items():
         tab = v["table"]
         cl = next(k for k in tab if k != "tuned")
         a, b = tab[cl], tab["tuned"]
-        out.append(f"{which}: tuned against {cl} from near hanging: catch {100 * b['catch_rate']:.0f} % vs "
-                   f"{100 * a['catch_rate']:.0f} %, median time to catch "
-                   f"{b['time_to_catch_s'] or float('nan'):.2f} s vs "
-                   f"{a['time_to_catch_s'] or float('nan'):.2f} s.")
+        out.append(
+            f"{which}: tuned against {cl} from near hanging: catch {100 * b['catch_rate']:.0f} % vs "
+            f"{100 * a['catch_rate']:.0f} %, median time to catch "
+            f"{b['time_to_catch_s'] or float('nan'):.2f} s vs "
+            f"{a['time_to_catch_s'] or float('nan'):.2f} s."
+        )
     return out
 
 
@@ -471,30 +625,66 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     from pendjax import plots
     from pendjax.studies.common import animation
 
-    plots.save_figure(plots.plot_diagnosis(r["diagnosis"], title="000 swing-up at the probe's settings: gradient "
-                                                                  "health of the smooth loss"), out / "diagnosis.png")
+    plots.save_figure(
+        plots.plot_diagnosis(
+            r["diagnosis"], title="000 swing-up at the probe's settings: gradient health of the smooth loss"
+        ),
+        out / "diagnosis.png",
+    )
     plant = r["plant"]
     x0 = jnp.array([0.0, np.pi - 0.05, 0.0, 0.1])
     labels = ["document hybrid (poles -10)", "start (the probe's settings)", "tuned"]
     trajs = [pj.simulate(plant, r["designs"][k], x0, duration=SIZES[quick]["horizon"]) for k in labels]
     # Fixed ranges: the document's hybrid runs the cart away (hundreds of metres), which would flatten the rest.
-    fig = plots.plot_rollouts(pj.stack(trajs), plant, labels, input_label="F [N]", input_limit=0.45,
-                              angle_range_deg=(-400.0, 400.0), second_range=(-1.5, 1.5),
-                              title="000 from near hanging, |F| ≤ 0.45 N:\nthe document's hybrid runs away, "
-                                    "the tuned hybrid catches")
+    fig = plots.plot_rollouts(
+        pj.stack(trajs),
+        plant,
+        labels,
+        input_label="F [N]",
+        input_limit=0.45,
+        angle_range_deg=(-400.0, 400.0),
+        second_range=(-1.5, 1.5),
+        title="000 from near hanging, |F| ≤ 0.45 N:\nthe document's hybrid runs away, the tuned hybrid catches",
+    )
     plots.save_figure(fig, out / "swing_up_000.png")
-    animation(out, "classical_vs_tuned.gif", trajs, plant, ["document hybrid", "probe's settings", "tuned hybrid"],
-              quick=quick, title="000 swing-up from hanging, |F| ≤ 0.45 N", input_label="F [N]",
-              duration=1.0 if quick else 8.0)
+    animation(
+        out,
+        "classical_vs_tuned.gif",
+        trajs,
+        plant,
+        ["document hybrid", "probe's settings", "tuned hybrid"],
+        quick=quick,
+        title="000 swing-up from hanging, |F| ≤ 0.45 N",
+        input_label="F [N]",
+        duration=1.0 if quick else 8.0,
+    )
 
 
 def _methods_table(m) -> str:
     from pendjax.studies.common import markdown_table
 
-    rows = [[k, v["rollouts"], v["steps"], f"{v['wall_s']:.0f}", f"{100 * v['test']['success_rate']:.1f}%",
-             v["test"]["objective_hard"]] for k, v in m.items()]
-    return markdown_table(["method (000, nominal)", "rollouts", "steps", "wall [s]", "held-out success (hard)",
-                           "held-out objective (hard)"], rows)
+    rows = [
+        [
+            k,
+            v["rollouts"],
+            v["steps"],
+            f"{v['wall_s']:.0f}",
+            f"{100 * v['test']['success_rate']:.1f}%",
+            v["test"]["objective_hard"],
+        ]
+        for k, v in m.items()
+    ]
+    return markdown_table(
+        [
+            "method (000, nominal)",
+            "rollouts",
+            "steps",
+            "wall [s]",
+            "held-out success (hard)",
+            "held-out objective (hard)",
+        ],
+        rows,
+    )
 
 
 def _sets_table(table) -> str:
@@ -503,12 +693,20 @@ def _sets_table(table) -> str:
     names = list(next(iter(table.values())))
     rows = []
     for design, row in table.items():
-        rows.append([design] + [f"{100 * row[n]['catch_rate']:.1f}%" for n in names]
-                    + [f"{row[names[0]]['time_to_catch_s']:.2f}" if row[names[0]]["time_to_catch_s"] else "—",
-                       f"{row[names[0]]['excursion_95_m']:.2f}"
-                       if row[names[0]]["excursion_95_m"] is not None else "—"])
-    return markdown_table(["design"] + [f"caught: {n}" for n in names]
-                          + [f"time to catch from {names[0]} [s]", "cart excursion (95 %) [m]"], rows)
+        rows.append(
+            [design]
+            + [f"{100 * row[n]['catch_rate']:.1f}%" for n in names]
+            + [
+                f"{row[names[0]]['time_to_catch_s']:.2f}" if row[names[0]]["time_to_catch_s"] else "—",
+                f"{row[names[0]]['excursion_95_m']:.2f}" if row[names[0]]["excursion_95_m"] is not None else "—",
+            ]
+        )
+    return markdown_table(
+        ["design"]
+        + [f"caught: {n}" for n in names]
+        + [f"time to catch from {names[0]} [s]", "cart excursion (95 %) [m]"],
+        rows,
+    )
 
 
 def main(argv: Sequence[str] | None = None) -> dict:
@@ -517,35 +715,67 @@ def main(argv: Sequence[str] | None = None) -> dict:
     args = begin("swing_up", __doc__, argv)
     r = run(args.quick, progress=not args.no_progress)
     found = findings(r)
-    other = "".join(f"\n## {which}\n\n" + _sets_table({k: {"near hanging": v} for k, v in o["table"].items()})
-                    for which, o in r["other"].items())
+    other = "".join(
+        f"\n## {which}\n\n" + _sets_table({k: {"near hanging": v} for k, v in o["table"].items()})
+        for which, o in r["other"].items()
+    )
     from pendjax.studies.common import markdown_table
 
     cases = r["document_cases"]
     names = list(next(iter(cases.values())))
-    t_cases = markdown_table(["design"] + names, [[k] + ["holds" if v[n] else "falls" for n in names]
-                                                  for k, v in cases.items()])
-    text = ("# Swing-up and catch, tuned (held out, hard limits, dt = 1 ms)\n\n## 000, the document's hybrid cases\n\n"
-            + t_cases + "\n## 000, nominal plant\n\n"
-            + _sets_table(r["nominal"]) + "\n## 000, rod mass and length off by up to ±20 %\n\n"
-            + _sets_table(r["perturbed"]) + "\n## Methods on one budget\n\n" + _methods_table(r["methods"])
-            + "\n" + r["diagnosis"].text() + other + "\n## Tuned parameters\n\n"
-            + f"- 000: {r['tuned']['nominal'].physical}\n- 000 robust: {r['tuned']['robust'].physical}\n"
-            + "".join(f"- {w}: {o['result'].physical}\n" for w, o in r["other"].items())
-            + "\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    t_cases = markdown_table(
+        ["design"] + names, [[k] + ["holds" if v[n] else "falls" for n in names] for k, v in cases.items()]
+    )
+    text = (
+        "# Swing-up and catch, tuned (held out, hard limits, dt = 1 ms)\n\n## 000, the document's hybrid cases\n\n"
+        + t_cases
+        + "\n## 000, nominal plant\n\n"
+        + _sets_table(r["nominal"])
+        + "\n## 000, rod mass and length off by up to ±20 %\n\n"
+        + _sets_table(r["perturbed"])
+        + "\n## Methods on one budget\n\n"
+        + _methods_table(r["methods"])
+        + "\n"
+        + r["diagnosis"].text()
+        + other
+        + "\n## Tuned parameters\n\n"
+        + f"- 000: {r['tuned']['nominal'].physical}\n- 000 robust: {r['tuned']['robust'].physical}\n"
+        + "".join(f"- {w}: {o['result'].physical}\n" for w, o in r["other"].items())
+        + "\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
     methods = {k: {kk: vv for kk, vv in v.items() if kk not in ("result", "params")} for k, v in r["methods"].items()}
-    write_outputs(out, "swing_up", config={"start_000": START_000, "spreads": SPREADS, "sharpness": SHARPNESS,
-                                           "cone_deg": CONE_DEG, "x_limit_m": X_LIMIT},
-                  text=text, quick=args.quick,
-                  summary={"nominal": r["nominal"], "perturbed": r["perturbed"], "methods": methods,
-                           "document_cases": r["document_cases"],
-                           "diagnosis": r["diagnosis"].to_dict(),
-                           "tuned": {"000": r["tuned"]["nominal"].physical, "000 robust": r["tuned"]["robust"].physical,
-                                     **{w: o["result"].physical for w, o in r["other"].items()}},
-                           "other": {w: o["table"] for w, o in r["other"].items()}, "findings": found,
-                           "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "swing_up",
+        config={
+            "start_000": START_000,
+            "spreads": SPREADS,
+            "sharpness": SHARPNESS,
+            "cone_deg": CONE_DEG,
+            "x_limit_m": X_LIMIT,
+        },
+        text=text,
+        quick=args.quick,
+        summary={
+            "nominal": r["nominal"],
+            "perturbed": r["perturbed"],
+            "methods": methods,
+            "document_cases": r["document_cases"],
+            "diagnosis": r["diagnosis"].to_dict(),
+            "tuned": {
+                "000": r["tuned"]["nominal"].physical,
+                "000 robust": r["tuned"]["robust"].physical,
+                **{w: o["result"].physical for w, o in r["other"].items()},
+            },
+            "other": {w: o["table"] for w, o in r["other"].items()},
+            "findings": found,
+            "elapsed_s": r["elapsed_s"],
+        },
+    )
     figures(r, out, args.quick)
     print(f"wrote {out}/table.md, summary.json, diagnosis.png, swing_up_000.png and classical_vs_tuned.gif")
     return {**r, "findings": found, "out": out}

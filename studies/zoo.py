@@ -149,27 +149,54 @@ def shipped_entries(names: Sequence[str] | None = None) -> list[ZooEntry]:
     deg = np.deg2rad
     build = {
         "000 cart-rod": lambda: ZooEntry(
-            "000 cart-rod", pj.preset("000"), 0.45, (0.0, deg(30.0), 0.0, 0.0),
+            "000 cart-rod",
+            pj.preset("000"),
+            0.45,
+            (0.0, deg(30.0), 0.0, 0.0),
             {"poles at -10 (document)": P.pole_placement_000(-10.0)},
-            "000's cart with a uniform rod, the document's 0.45 N limit, θ ±30°"),
+            "000's cart with a uniform rod, the document's 0.45 N limit, θ ±30°",
+        ),
         "002 point mass": lambda: ZooEntry(
-            "002 point mass", pj.preset("002"), 60.0, (0.0, deg(20.0), 0.0, 0.0), {},
+            "002 point mass",
+            pj.preset("002"),
+            60.0,
+            (0.0, deg(20.0), 0.0, 0.0),
+            {},
             "002's point-mass cart-pole, 60 N, θ ±20° (the document's laws are SMC and FL: no state feedback "
-            "to compare with)"),
+            "to compare with)",
+        ),
         "003 lab rig": lambda: ZooEntry(
-            "003 lab rig", pj.preset("003"), 1.0, (0.0, deg(20.0), 0.0, 0.0),
+            "003 lab rig",
+            pj.preset("003"),
+            1.0,
+            (0.0, deg(20.0), 0.0, 0.0),
             {"Q = diag(1, 50, 1, 1) (preset)": P.lqr_003(1.0)},
-            "003's lab rig with friction and motor, |u| ≤ 1, θ ±20°"),
+            "003's lab rig with friction and motor, |u| ≤ 1, θ ±20°",
+        ),
         "004 wheel": lambda: ZooEntry(
-            "004 wheel", pj.preset("004"), 50.0, (0.3, 0.0, 0.0, 0.0),
+            "004 wheel",
+            pj.preset("004"),
+            50.0,
+            (0.3, 0.0, 0.0, 0.0),
             {"printed K (document)": P.up_controller_004().replace(saturation=pj.Saturation(50.0))},
-            "004's reaction wheel, |u| ≤ 50 (assumed), θ_p ±0.3 rad"),
+            "004's reaction wheel, |u| ≤ 50 (assumed), θ_p ±0.3 rad",
+        ),
         "double pendulum": lambda: ZooEntry(
-            "double pendulum", pj.preset("double_pendulum"), 40.0, (0.0, deg(4.0), deg(4.0), 0.0, 0.0, 0.0), {},
-            "double inverted pendulum on a cart (no document), 40 N, both links ±4°"),
+            "double pendulum",
+            pj.preset("double_pendulum"),
+            40.0,
+            (0.0, deg(4.0), deg(4.0), 0.0, 0.0, 0.0),
+            {},
+            "double inverted pendulum on a cart (no document), 40 N, both links ±4°",
+        ),
         "QUBE-Servo 2": lambda: ZooEntry(
-            "QUBE-Servo 2", pj.preset("qube"), 5.0, (0.0, deg(20.0), 0.0, 0.0), {},
-            "Quanser QUBE-Servo 2 (no document), 5 V (the rig's 10 V halved so saturation matters), α ±20°"),
+            "QUBE-Servo 2",
+            pj.preset("qube"),
+            5.0,
+            (0.0, deg(20.0), 0.0, 0.0),
+            {},
+            "Quanser QUBE-Servo 2 (no document), 5 V (the rig's 10 V halved so saturation matters), α ±20°",
+        ),
     }
     return [build[n]() for n in SHIPPED if n in names]
 
@@ -284,16 +311,21 @@ def _one(entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: b
         return row
     t0 = time.perf_counter()
     try:
-        problem = Problem(plant=entry.plant, family=family, start=start,
-                          initial_states=Box(tuple(-v for v in entry.x0_high), entry.x0_high),
-                          input_limit=entry.u_max, baselines=hand_picked, name=f"{kind} on {entry.name}",
-                          **(QUICK_PROBLEM if quick else {}))
+        problem = Problem(
+            plant=entry.plant,
+            family=family,
+            start=start,
+            initial_states=Box(tuple(-v for v in entry.x0_high), entry.x0_high),
+            input_limit=entry.u_max,
+            baselines=hand_picked,
+            name=f"{kind} on {entry.name}",
+            **(QUICK_PROBLEM if quick else {}),
+        )
         result = tune(problem, progress=progress, **(QUICK_TUNE if quick else {}))
         t1 = time.perf_counter()
         comparison = compare(result)
     except Exception as e:  # noqa: BLE001 (one row's failure is reported, the zoo goes on)
-        row.update(error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(),
-                   wall_s=time.perf_counter() - t0)
+        row.update(error=f"{type(e).__name__}: {e}", traceback=traceback.format_exc(), wall_s=time.perf_counter() - t0)
         row["verdict"] = _verdict(row)
         print(f"zoo: {kind} on {entry.name} FAILED: {row['error']}", file=sys.stderr)
         return row
@@ -301,21 +333,35 @@ def _one(entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: b
     labels = list(hand_picked)
     best = min(labels, key=lambda k: _key(metrics[k]))
     row.update(
-        metrics=metrics, physical={"tuned": comparison["tuned"]["physical"], "start": comparison[START]["physical"]},
-        improved=result.improved, n_diverged=result.n_diverged, n_rejected=result.n_rejected,
-        events=list(result.events), summary=result.summary, best_step=result.best_step,
-        stopped_early=result.stopped_early, tune_s=t1 - t0, wall_s=time.perf_counter() - t0,
+        metrics=metrics,
+        physical={"tuned": comparison["tuned"]["physical"], "start": comparison[START]["physical"]},
+        improved=result.improved,
+        n_diverged=result.n_diverged,
+        n_rejected=result.n_rejected,
+        events=list(result.events),
+        summary=result.summary,
+        best_step=result.best_step,
+        stopped_early=result.stopped_early,
+        tune_s=t1 - t0,
+        wall_s=time.perf_counter() - t0,
         vs_start=vs_start(metrics["tuned"], metrics["start"]),
-        beats={k: beats(metrics, "tuned", k) for k in labels}, best_hand_picked=best, result=result)
+        beats={k: beats(metrics, "tuned", k) for k in labels},
+        best_hand_picked=best,
+        result=result,
+    )
     row["verdict"] = _verdict(row)
     if row["vs_start"] == "WORSE":
-        print(f"zoo: BUG: {kind} on {entry.name}: the returned design is WORSE than its start held out "
-              f"({metrics['tuned']} vs {metrics['start']})", file=sys.stderr)
+        print(
+            f"zoo: BUG: {kind} on {entry.name}: the returned design is WORSE than its start held out "
+            f"({metrics['tuned']} vs {metrics['start']})",
+            file=sys.stderr,
+        )
     return row
 
 
-def run(quick: bool = False, progress: bool = True, extra: Sequence[Any] = (),
-        shipped: Sequence[str] | None = None) -> dict:
+def run(
+    quick: bool = False, progress: bool = True, extra: Sequence[Any] = (), shipped: Sequence[str] | None = None
+) -> dict:
     """Tune every family on every entry (shipped, then ``extra``) with the defaults; rows in that order.
 
     ``quick``: the shipped entries :data:`QUICK_ENTRIES` (and every extra
@@ -336,8 +382,13 @@ def run(quick: bool = False, progress: bool = True, extra: Sequence[Any] = (),
         hand = _hand_picked(entry)
         for kind in families:
             rows.append(_one(entry, kind, hand, quick, progress))
-    return {"entries": entries, "families": families, "rows": rows, "quick": quick,
-            "elapsed_s": time.perf_counter() - start}
+    return {
+        "entries": entries,
+        "families": families,
+        "rows": rows,
+        "quick": quick,
+        "elapsed_s": time.perf_counter() - start,
+    }
 
 
 # ---------------------------------------------------------------- users' entries
@@ -383,8 +434,10 @@ def load_entries(spec: str) -> list[ZooEntry]:
         try:
             module = importlib.import_module(module_part)
         except ImportError as e:
-            raise ValueError(f"--with {spec!r}: cannot import {module_part!r} ({e}); put its folder on PYTHONPATH "
-                             "or give the .py file") from e
+            raise ValueError(
+                f"--with {spec!r}: cannot import {module_part!r} ({e}); put its folder on PYTHONPATH "
+                "or give the .py file"
+            ) from e
     fn = getattr(module, func_name, None)
     if not callable(fn):
         raise ValueError(f"--with {spec!r}: {module_part} has no function {func_name!r}")
@@ -392,8 +445,9 @@ def load_entries(spec: str) -> list[ZooEntry]:
     try:
         items = list(got)
     except TypeError:
-        raise ValueError(f"--with {spec!r}: {func_name}() must return a list of ZooEntry, got "
-                         f"{type(got).__name__}") from None
+        raise ValueError(
+            f"--with {spec!r}: {func_name}() must return a list of ZooEntry, got {type(got).__name__}"
+        ) from None
     return [as_entry(e) for e in items]
 
 
@@ -419,10 +473,29 @@ def table(r: dict) -> str:
             continue
         best = row["best_hand_picked"]
         div = str(row["n_diverged"]) + (f" ({row['n_rejected']} rejected)" if row["n_rejected"] else "")
-        rows.append([row["entry"], row["family"], _cell(m["start"]), _cell(m["tuned"]), f"{best}: {_cell(m[best])}",
-                     row["verdict"], div])
-    return markdown_table(["plant", "family", "start (success, ITAE)", "tuned (success, ITAE)",
-                           "best hand-picked (label: success, ITAE)", "verdict", "divergences"], rows)
+        rows.append(
+            [
+                row["entry"],
+                row["family"],
+                _cell(m["start"]),
+                _cell(m["tuned"]),
+                f"{best}: {_cell(m[best])}",
+                row["verdict"],
+                div,
+            ]
+        )
+    return markdown_table(
+        [
+            "plant",
+            "family",
+            "start (success, ITAE)",
+            "tuned (success, ITAE)",
+            "best hand-picked (label: success, ITAE)",
+            "verdict",
+            "divergences",
+        ],
+        rows,
+    )
 
 
 def step_table(r: dict) -> str:
@@ -433,8 +506,16 @@ def step_table(r: dict) -> str:
     for row in r["rows"]:
         if "metrics" not in row:
             continue
-        rows.append([row["entry"], row["family"], f"{row['tune_s']:.1f}", f"{row['wall_s']:.1f}", row["best_step"],
-                     "; ".join(e.rstrip(".") for e in row["events"]) or "—"])
+        rows.append(
+            [
+                row["entry"],
+                row["family"],
+                f"{row['tune_s']:.1f}",
+                f"{row['wall_s']:.1f}",
+                row["best_step"],
+                "; ".join(e.rstrip(".") for e in row["events"]) or "—",
+            ]
+        )
     return markdown_table(["plant", "family", "tune [s]", "with judging [s]", "returned step", "events"], rows)
 
 
@@ -444,41 +525,78 @@ def findings(r: dict) -> list[str]:
     worse = [row for row in rows if row["vs_start"] == "WORSE"]
     errors = [row for row in r["rows"] if row.get("error")]
     if worse:
-        out.append("**BUG: the returned design is WORSE than its start on the held-out set** for "
-                   + ", ".join(f"{row['family']} on {row['entry']}" for row in worse)
-                   + " (tune promises never worse than the start).")
+        out.append(
+            "**BUG: the returned design is WORSE than its start on the held-out set** for "
+            + ", ".join(f"{row['family']} on {row['entry']}" for row in worse)
+            + " (tune promises never worse than the start)."
+        )
     if errors:
-        out.append("**ERRORS** (tuning raised): " + "; ".join(f"{row['family']} on {row['entry']}: {row['error']}"
-                                                              for row in errors) + ".")
+        out.append(
+            "**ERRORS** (tuning raised): "
+            + "; ".join(f"{row['family']} on {row['entry']}: {row['error']}" for row in errors)
+            + "."
+        )
     improved = [row for row in rows if row["improved"]]
     returned = [row for row in rows if not row["improved"]]
-    out.append(f"{len(improved)} of {len(rows)} default tunings improve on their start on the held-out hard states"
-               + (f"; {len(returned)} found nothing better and return the start ("
-                  + ", ".join(f"{row['family']} on {row['entry']}" for row in returned) + ")" if returned else "")
-               + ("" if worse else "; none is worse than its start") + ".")
+    out.append(
+        f"{len(improved)} of {len(rows)} default tunings improve on their start on the held-out hard states"
+        + (
+            f"; {len(returned)} found nothing better and return the start ("
+            + ", ".join(f"{row['family']} on {row['entry']}" for row in returned)
+            + ")"
+            if returned
+            else ""
+        )
+        + ("" if worse else "; none is worse than its start")
+        + "."
+    )
     beat_best = [row for row in rows if row["beats"][row["best_hand_picked"]]]
     beat_all = [row for row in rows if all(row["beats"].values())]
-    out.append(f"The tuned design beats every hand-picked design in {len(beat_all)} of {len(rows)} rows and the best "
-               f"one in {len(beat_best)}" + (": not in " + ", ".join(
-                   f"{row['family']} on {row['entry']} (best: {row['best_hand_picked']})" for row in rows
-                   if row not in beat_best) if len(beat_best) < len(rows) else "") + ".")
-    ratios = [(row, row["metrics"]["tuned"]["objective_hard"] / row["metrics"]["start"]["objective_hard"])
-              for row in improved if _finite_ratio(row)]
+    out.append(
+        f"The tuned design beats every hand-picked design in {len(beat_all)} of {len(rows)} rows and the best "
+        f"one in {len(beat_best)}"
+        + (
+            ": not in "
+            + ", ".join(
+                f"{row['family']} on {row['entry']} (best: {row['best_hand_picked']})"
+                for row in rows
+                if row not in beat_best
+            )
+            if len(beat_best) < len(rows)
+            else ""
+        )
+        + "."
+    )
+    ratios = [
+        (row, row["metrics"]["tuned"]["objective_hard"] / row["metrics"]["start"]["objective_hard"])
+        for row in improved
+        if _finite_ratio(row)
+    ]
     if ratios:
         row, best = min(ratios, key=lambda t: t[1])
-        out.append(f"Largest gain: {row['family']} on {row['entry']}, held-out ITAE ×{best:.3g} of the start's "
-                   f"(success {100 * row['metrics']['start']['success_rate']:.0f} % → "
-                   f"{100 * row['metrics']['tuned']['success_rate']:.0f} %).")
+        out.append(
+            f"Largest gain: {row['family']} on {row['entry']}, held-out ITAE ×{best:.3g} of the start's "
+            f"(success {100 * row['metrics']['start']['success_rate']:.0f} % → "
+            f"{100 * row['metrics']['tuned']['success_rate']:.0f} %)."
+        )
     low = [row for row in rows if row["metrics"]["tuned"]["success_rate"] < 1.0]
     if low:
-        out.append("Not every held-out state ends upright with the returned design: " + ", ".join(
-            f"{row['family']} on {row['entry']} {100 * row['metrics']['tuned']['success_rate']:.1f} %" for row in low)
-            + ".")
+        out.append(
+            "Not every held-out state ends upright with the returned design: "
+            + ", ".join(
+                f"{row['family']} on {row['entry']} {100 * row['metrics']['tuned']['success_rate']:.1f} %"
+                for row in low
+            )
+            + "."
+        )
     div = sum(row["n_diverged"] for row in rows)
     stopped = [row for row in rows if row["stopped_early"]]
-    out.append(f"The step control answered {div} divergence(s) in {sum(row['n_diverged'] > 0 for row in rows)} of "
-               f"{len(rows)} runs" + ("; stopped early: " + ", ".join(f"{row['family']} on {row['entry']}"
-                                                                   for row in stopped) if stopped else "") + ".")
+    out.append(
+        f"The step control answered {div} divergence(s) in {sum(row['n_diverged'] > 0 for row in rows)} of "
+        f"{len(rows)} runs"
+        + ("; stopped early: " + ", ".join(f"{row['family']} on {row['entry']}" for row in stopped) if stopped else "")
+        + "."
+    )
     return out
 
 
@@ -509,13 +627,27 @@ def figure(r: dict, out: Path) -> Path:
                 continue
             ratio = row["metrics"]["tuned"]["objective_hard"] / row["metrics"]["start"]["objective_hard"]
             # From 1 to the ratio: up is worse than the start, down better (log axis, both ends positive).
-            ax.bar(xpos, ratio - 1.0, width * 0.9, bottom=1.0, color=colours[row["vs_start"]],
-                   hatch="//" if kind == "poles" else None, edgecolor="black", linewidth=0.5)
+            ax.bar(
+                xpos,
+                ratio - 1.0,
+                width * 0.9,
+                bottom=1.0,
+                color=colours[row["vs_start"]],
+                hatch="//" if kind == "poles" else None,
+                edgecolor="black",
+                linewidth=0.5,
+            )
             if ratio == 1.0:  # the start returned: no bar, a mark on the line
                 ax.plot(xpos, 1.0, marker="s", color=colours[row["vs_start"]], markeredgecolor="black")
             s0, s1 = row["metrics"]["start"]["success_rate"], row["metrics"]["tuned"]["success_rate"]
-            ax.text(xpos, ratio, f"{kind}\n{100 * s0:.0f}→{100 * s1:.0f} %", ha="center",
-                    va="bottom" if ratio >= 1 else "top", fontsize=6)
+            ax.text(
+                xpos,
+                ratio,
+                f"{kind}\n{100 * s0:.0f}→{100 * s1:.0f} %",
+                ha="center",
+                va="bottom" if ratio >= 1 else "top",
+                fontsize=6,
+            )
     ax.axhline(1.0, color="black", lw=0.8)
     ax.set_yscale("log")
     ax.set_xticks(range(len(names)), names, rotation=20, ha="right", fontsize=8)
@@ -523,15 +655,20 @@ def figure(r: dict, out: Path) -> Path:
     ax.grid(alpha=0.3, axis="y", which="both")
     from matplotlib.patches import Patch
 
-    handles = [Patch(color=colours["improves"], label="improves on start"),
-               Patch(color=colours["same"], label="start returned"),
-               Patch(color=colours["WORSE"], label="worse than start (bug)")]
+    handles = [
+        Patch(color=colours["improves"], label="improves on start"),
+        Patch(color=colours["same"], label="start returned"),
+        Patch(color=colours["WORSE"], label="worse than start (bug)"),
+    ]
     if "poles" in families:
         handles.append(Patch(facecolor="white", edgecolor="black", hatch="//", label="poles (plain: LQR)"))
     ax.legend(handles=handles, fontsize=7, loc="best")
     ax.margins(y=0.12)
-    ax.set_title("plant zoo, every default (LQR from Q = I, R = 1; poles from LQR's -|λ|)\nlabels: held-out success, "
-                 "start → tuned; below 1: lower ITAE than the start", fontsize=9)
+    ax.set_title(
+        "plant zoo, every default (LQR from Q = I, R = 1; poles from LQR's -|λ|)\nlabels: held-out success, "
+        "start → tuned; below 1: lower ITAE than the start",
+        fontsize=9,
+    )
     return plots.save_figure(fig, out / "zoo.png")
 
 
@@ -542,15 +679,29 @@ def _jsonable_row(row: dict) -> dict:
 def _config(r) -> dict:
     from pendjax.tune import Problem
 
-    defaults = {f.name: f.default for f in dataclasses.fields(Problem)
-                if f.name in ("horizon", "dt", "batch", "test_batch", "seed", "test_seed")}
-    return {"families": list(r["families"]),
-            "problem": {**defaults, **(QUICK_PROBLEM if r["quick"] else {})},
-            "tune": QUICK_TUNE if r["quick"] else "defaults (pendjax.tune.tune)",
-            "entries": [{"name": e.name, "plant": type(e.plant).__name__, "u_max": e.u_max, "x0_high": e.x0_high,
-                         "hand_picked": [BRYSON, *e.hand_picked], "bryson": bryson(e), "note": e.note,
-                         **({"pole_start": _safe_pole_start(e.plant)} if "poles" in r["families"] else {})}
-                        for e in r["entries"]]}
+    defaults = {
+        f.name: f.default
+        for f in dataclasses.fields(Problem)
+        if f.name in ("horizon", "dt", "batch", "test_batch", "seed", "test_seed")
+    }
+    return {
+        "families": list(r["families"]),
+        "problem": {**defaults, **(QUICK_PROBLEM if r["quick"] else {})},
+        "tune": QUICK_TUNE if r["quick"] else "defaults (pendjax.tune.tune)",
+        "entries": [
+            {
+                "name": e.name,
+                "plant": type(e.plant).__name__,
+                "u_max": e.u_max,
+                "x0_high": e.x0_high,
+                "hand_picked": [BRYSON, *e.hand_picked],
+                "bryson": bryson(e),
+                "note": e.note,
+                **({"pole_start": _safe_pole_start(e.plant)} if "poles" in r["families"] else {}),
+            }
+            for e in r["entries"]
+        ],
+    }
 
 
 def _safe_pole_start(plant):
@@ -565,8 +716,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
 
     argv = list(sys.argv[1:] if argv is None else argv)
     full = parser("zoo", __doc__.splitlines()[0])
-    full.add_argument("--with", dest="with_", action="append", default=[], metavar="MODULE:FUNCTION",
-                      help="add the entries FUNCTION() returns (a module name or a .py file); repeatable")
+    full.add_argument(
+        "--with",
+        dest="with_",
+        action="append",
+        default=[],
+        metavar="MODULE:FUNCTION",
+        help="add the entries FUNCTION() returns (a module name or a .py file); repeatable",
+    )
     full.parse_args(argv)  # --help and argument errors, with --with listed
     pre = argparse.ArgumentParser(add_help=False)
     pre.add_argument("--with", dest="with_", action="append", default=[])
@@ -581,19 +738,30 @@ def main(argv: Sequence[str] | None = None) -> dict:
     found = findings(r)
     cfg = _config(r)
     p = cfg["problem"]
-    text = ("# Plant zoo: the default tuning on every plant (held out, hard limits)\n\n"
-            f"Every default: horizon {p['horizon']:g} s, dt {1e3 * p['dt']:g} ms, batch {p['batch']}, "
-            f"{p['test_batch']} held-out states, "
-            + (f"{QUICK_TUNE['steps']} steps (quick)" if r["quick"] else "tune's defaults (150 steps)")
-            + ". Start: LQR Q = I, R = 1; poles from LQR(Q = I, R = 1) as -|λ|. Success and ITAE on the held-out "
-              "states; the best hand-picked design is ranked by success, then ITAE.\n\n"
-            + table(r) + "\n## Step control and wall time\n\n" + step_table(r)
-            + f"\nTotal {r['elapsed_s']:.0f} s.\n\n## Findings\n\n" + "\n".join(f"- {f}" for f in found) + "\n")
+    text = (
+        "# Plant zoo: the default tuning on every plant (held out, hard limits)\n\n"
+        f"Every default: horizon {p['horizon']:g} s, dt {1e3 * p['dt']:g} ms, batch {p['batch']}, "
+        f"{p['test_batch']} held-out states, "
+        + (f"{QUICK_TUNE['steps']} steps (quick)" if r["quick"] else "tune's defaults (150 steps)")
+        + ". Start: LQR Q = I, R = 1; poles from LQR(Q = I, R = 1) as -|λ|. Success and ITAE on the held-out "
+        "states; the best hand-picked design is ranked by success, then ITAE.\n\n"
+        + table(r)
+        + "\n## Step control and wall time\n\n"
+        + step_table(r)
+        + f"\nTotal {r['elapsed_s']:.0f} s.\n\n## Findings\n\n"
+        + "\n".join(f"- {f}" for f in found)
+        + "\n"
+    )
     print(text)
     out = args.out
-    write_outputs(out, "zoo", config=cfg, text=text, quick=args.quick,
-                  summary={"rows": [_jsonable_row(row) for row in r["rows"]], "findings": found,
-                           "elapsed_s": r["elapsed_s"]})
+    write_outputs(
+        out,
+        "zoo",
+        config=cfg,
+        text=text,
+        quick=args.quick,
+        summary={"rows": [_jsonable_row(row) for row in r["rows"]], "findings": found, "elapsed_s": r["elapsed_s"]},
+    )
     figure(r, out)
     print(f"wrote {out}/table.md, summary.json and zoo.png")
     return {**r, "findings": found, "out": out}

@@ -148,8 +148,12 @@ time.sleep(120)
 def holder(folder):
     """A separate process (pendjax's storage module alone: it starts in a blink) holding the run lock of ``folder``;
     SIGKILLed on exit unless the body already killed it."""
-    proc = subprocess.Popen([sys.executable, "-c", _HOLDER, str(ROOT / "pendjax" / "storage.py"), str(folder)],
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    proc = subprocess.Popen(
+        [sys.executable, "-c", _HOLDER, str(ROOT / "pendjax" / "storage.py"), str(folder)],
+        stdout=subprocess.PIPE,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     try:
         line = proc.stdout.readline()
         if line.strip() != "locked":

@@ -28,8 +28,9 @@ os.environ.setdefault("MPLBACKEND", "Agg")
 _USE_CACHE = os.environ.get("PENDJAX_TEST_NO_CACHE", "") in ("", "0")
 if _USE_CACHE:
     # The controlling process picks the folder; xdist workers and subprocesses inherit the variables.
-    os.environ.setdefault("PENDJAX_TEST_CACHE_DIR",
-                          str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "pendjax-jax"))
+    os.environ.setdefault(
+        "PENDJAX_TEST_CACHE_DIR", str(Path(__file__).resolve().parents[1] / ".pytest_cache" / "pendjax-jax")
+    )
     os.environ["PENDJAX_COMPILATION_CACHE"] = os.environ["PENDJAX_TEST_CACHE_DIR"]
 
 import jax  # noqa: E402
@@ -52,15 +53,19 @@ SLOW_FILES = {"tests/test_studies.py", "tests/test_distributed.py"}
 SLOW = {
     # Large sweeps against python-control and scipy (the quick tier checks the same synthesis on fewer systems).
     "tests/test_design.py": [
-        "test_lqr_equals_python_control_on_200_random_systems", "test_dlqr_equals_python_control",
-        "test_riccati_gradients_pass_check_grads", "test_lqr_and_dlqr_with_a_cross_weight_equal_python_control",
+        "test_lqr_equals_python_control_on_200_random_systems",
+        "test_dlqr_equals_python_control",
+        "test_riccati_gradients_pass_check_grads",
+        "test_lqr_and_dlqr_with_a_cross_weight_equal_python_control",
         "test_lqr_is_at_least_as_accurate_as_python_control_when_ill_conditioned",
-        "test_place_gradients_with_respect_to_poles_pass_check_grads", "test_float32_without_x64_and_under_grad",
+        "test_place_gradients_with_respect_to_poles_pass_check_grads",
+        "test_float32_without_x64_and_under_grad",
         "test_float32_lqr_and_dlqr_on_every_preset_match_float64",
     ],
     # Finite-difference gradients and smooth-to-hard limits of every controller: many programs each.
     "tests/test_controllers.py": [
-        "test_controller_jits_vmaps_and_has_finite_difference_gradients", "test_smooth_modes_converge_to_hard_modes",
+        "test_controller_jits_vmaps_and_has_finite_difference_gradients",
+        "test_smooth_modes_converge_to_hard_modes",
         "test_every_preset_runs_in_float32_close_to_float64",
     ],
     "tests/test_estimators.py": [
@@ -106,7 +111,8 @@ SLOW = {
     # interrupted and resumed runs in subprocesses, optimisers that climb.
     "tests/test_trust.py": [
         "test_qube_lqr_weights_tuned_with_every_default_beat_their_start",
-        "test_an_optimiser_that_climbs_returns_the_start_and_says_so", "test_diagnose_says_when_the_step_size_climbs",
+        "test_an_optimiser_that_climbs_returns_the_start_and_says_so",
+        "test_diagnose_says_when_the_step_size_climbs",
         "test_first_step_search_shrinks_a_step_that_climbs",
         "test_objective_wraps_angles_and_its_smooth_gradient_matches_finite_differences",
         "test_a_run_stopped_for_divergences_stays_stopped_when_resumed",
@@ -116,18 +122,25 @@ SLOW = {
         "test_000_lqr_tuning_beats_the_documents_best_poles",
         "test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants",
         "test_a_second_run_into_a_live_folder_is_refused_and_nothing_is_lost",
-        "test_tuning_loss_gradient_matches_central_differences", "test_sigkill_mid_run_then_resume_gives_the_same_final_parameters",
+        "test_tuning_loss_gradient_matches_central_differences",
+        "test_sigkill_mid_run_then_resume_gives_the_same_final_parameters",
     ],
     "tests/test_workbench.py": [
-        "test_any_optax_transformation_runs_through_tune", "test_keep_best_returns_the_parameters_best_on_the_validation_draw",
+        "test_any_optax_transformation_runs_through_tune",
+        "test_keep_best_returns_the_parameters_best_on_the_validation_draw",
         "test_a_user_plant_and_family_through_pendjax_tune_config_factories",
         "test_a_user_plant_and_family_tune_through_the_public_api",
     ],
-    "tests/test_compiles.py": ["test_a_new_structure_is_a_new_program", "test_a_users_optimizer_object_is_compiled_once"],
+    "tests/test_compiles.py": [
+        "test_a_new_structure_is_a_new_program",
+        "test_a_users_optimizer_object_is_compiled_once",
+    ],
     "tests/test_zoo.py": ["test_quick_zoo_is_never_worse_than_the_start", "test_quick_zoo_table_and_figure"],
     # The README's longer examples (its robustness and import examples stay in the quick tier).
-    "tests/test_readme.py": ["test_tuning_example_prints_what_the_readme_says",
-                             "test_neural_policy_example_prints_what_the_readme_says"],
+    "tests/test_readme.py": [
+        "test_tuning_example_prints_what_the_readme_says",
+        "test_neural_policy_example_prints_what_the_readme_says",
+    ],
 }
 
 

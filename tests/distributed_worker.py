@@ -39,21 +39,39 @@ def main(argv):
     import user_rig
 
     family = user_rig.PDFamily(0.4)
-    user = robust.evaluate_batch(user_rig.MotorPendulum(), family.build(family.init(kp=2.0, kd=0.1), False),
-                                 np.linspace([-1.2, 0.0], [1.2, 0.0], 5), x0_axis=0, duration=1.0, chunk_size=2)
-    problem = TuneConfig(family="poles", init={"poles": [-10.0, -10.002, -10.004, -10.006]}, horizon=0.3, batch=5,
-                         test_batch=4, plant_spreads={"m": 0.2}).problem()
+    user = robust.evaluate_batch(
+        user_rig.MotorPendulum(),
+        family.build(family.init(kp=2.0, kd=0.1), False),
+        np.linspace([-1.2, 0.0], [1.2, 0.0], 5),
+        x0_axis=0,
+        duration=1.0,
+        chunk_size=2,
+    )
+    problem = TuneConfig(
+        family="poles",
+        init={"poles": [-10.0, -10.002, -10.004, -10.006]},
+        horizon=0.3,
+        batch=5,
+        test_batch=4,
+        plant_spreads={"m": 0.2},
+    ).problem()
     loss, grad = step_gradient(problem, 0)
     res = tune(problem, steps=2, eval_every=2, checkpoint_every=1, progress=False, out=argv[1])
     leaves = lambda tree: [np.asarray(v).tolist() for v in jax.tree.leaves(tree)]  # noqa: E731
     result = {
         "process_count": jax.process_count(),
-        "mc": {"success": mc.outcome.success.tolist(), "itae": mc.outcome.angle_itae.tolist(),
-               "final_state": mc.outcome.final_state.tolist(), "success_rate": mc.success_rate},
+        "mc": {
+            "success": mc.outcome.success.tolist(),
+            "itae": mc.outcome.angle_itae.tolist(),
+            "final_state": mc.outcome.final_state.tolist(),
+            "success_rate": mc.success_rate,
+        },
         "basin": bas.success.tolist(),
         "user": {"success": user.success.tolist(), "itae": user.angle_itae.tolist()},
-        "loss": float(loss), "grad": leaves(grad),
-        "tuned": leaves(res.params), "history": [[h["loss"], h["grad_norm"]] for h in res.history],
+        "loss": float(loss),
+        "grad": leaves(grad),
+        "tuned": leaves(res.params),
+        "history": [[h["loss"], h["grad_norm"]] for h in res.history],
         "test": res.test["objective_hard"],
     }
     with open(out, "w") as f:

@@ -15,9 +15,7 @@ def cartpole_rhs(p, x, u, d=0.0):
     Jp = p["J"] + p["m"] * p["l"] ** 2
     ml = p["m"] * p["l"]
     Mq = np.array([[p["M"] + p["m"], ml * np.cos(th)], [ml * np.cos(th), Jp]])
-    rhs = np.array(
-        [F + ml * np.sin(th) * thd**2 - p["f_c"] * xd, ml * p["g"] * np.sin(th) - p["f_p"] * thd]
-    )
+    rhs = np.array([F + ml * np.sin(th) * thd**2 - p["f_c"] * xd, ml * p["g"] * np.sin(th) - p["f_p"] * thd])
     xdd, thdd = np.linalg.solve(Mq, rhs)
     return np.array([xd, thd, xdd, thdd])
 
@@ -36,10 +34,28 @@ def params_of(plant):
     from pendjax.plants import CartPole
 
     if isinstance(plant, CartPole):
-        return dict(M=plant.M, m=plant.m, l=plant.l, J=plant.J, f_c=plant.f_c, f_p=plant.f_p, g=plant.g,
-                    p1=plant.force_per_input, p2=plant.force_per_velocity), cartpole_rhs
-    return dict(J_p=plant.J_p, J_r=plant.J_r, m=plant.m, l=plant.l, g=plant.g, k=plant.motor_gain,
-                bv=plant.viscous, tc=plant.coulomb, sharp=plant.coulomb_sharpness), reaction_wheel_rhs
+        return dict(
+            M=plant.M,
+            m=plant.m,
+            l=plant.l,
+            J=plant.J,
+            f_c=plant.f_c,
+            f_p=plant.f_p,
+            g=plant.g,
+            p1=plant.force_per_input,
+            p2=plant.force_per_velocity,
+        ), cartpole_rhs
+    return dict(
+        J_p=plant.J_p,
+        J_r=plant.J_r,
+        m=plant.m,
+        l=plant.l,
+        g=plant.g,
+        k=plant.motor_gain,
+        bv=plant.viscous,
+        tc=plant.coulomb,
+        sharp=plant.coulomb_sharpness,
+    ), reaction_wheel_rhs
 
 
 def saturated_feedback(K, u_max):
@@ -51,8 +67,15 @@ def solve_continuous(plant, law, x0, t_final, dt):
     """DOP853 at rtol 1e-10 with the law evaluated inside the vector field."""
     p, rhs = params_of(plant)
     ts = np.arange(int(round(t_final / dt)) + 1) * dt
-    sol = solve_ivp(lambda t, x: rhs(p, x, law(x)), (0, ts[-1]), np.asarray(x0, float), method="DOP853",
-                    rtol=1e-10, atol=1e-12, t_eval=ts)
+    sol = solve_ivp(
+        lambda t, x: rhs(p, x, law(x)),
+        (0, ts[-1]),
+        np.asarray(x0, float),
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=ts,
+    )
     return sol.y.T
 
 
@@ -64,8 +87,9 @@ def solve_sampled(plant, law, x0, t_final, period):
     out = [x]
     for k in range(n):
         u = law(x)
-        sol = solve_ivp(lambda t, y: rhs(p, y, u), (k * period, (k + 1) * period), x, method="DOP853",
-                        rtol=1e-10, atol=1e-12)
+        sol = solve_ivp(
+            lambda t, y: rhs(p, y, u), (k * period, (k + 1) * period), x, method="DOP853", rtol=1e-10, atol=1e-12
+        )
         x = sol.y[:, -1]
         out.append(x)
     return np.array(out)

@@ -22,8 +22,9 @@ V = ValueError
 
 def traj(T=3, batch=None):
     shape = () if batch is None else (batch,)
-    return Trajectory(ts=np.zeros(shape + (T,)) + np.arange(T), xs=np.zeros(shape + (T, 4)),
-                      us=np.zeros(shape + (T - 1, 1)))
+    return Trajectory(
+        ts=np.zeros(shape + (T,)) + np.arange(T), xs=np.zeros(shape + (T, 4)), us=np.zeros(shape + (T - 1, 1))
+    )
 
 
 def mode(path) -> int:
@@ -40,8 +41,17 @@ def checkpoint_mode(mask):
     from pendjax.tune.engine import read_checkpoint_meta, save_checkpoint
 
     path = scratch() / "checkpoint.npz"
-    state = {"trainable": [jnp.ones(2)], "opt_state": (), "best": None, "step": 3, "n_rejected": 0, "lr_scale": 1.0,
-             "history": [], "best_step": None, "best_score": None}
+    state = {
+        "trainable": [jnp.ones(2)],
+        "opt_state": (),
+        "best": None,
+        "step": 3,
+        "n_rejected": 0,
+        "lr_scale": 1.0,
+        "history": [],
+        "best_step": None,
+        "best_score": None,
+    }
     with_umask(mask, lambda: save_checkpoint(path, state, {"config": None}))
     assert read_checkpoint_meta(path)["step"] == 3
     return mode(path)
@@ -118,8 +128,13 @@ def saved_trajectory():
 
 def wrong_plant_type():
     path = scratch() / "t.npz"
-    np.savez(path, ts=np.arange(3.0), xs=np.zeros((3, 4)), us=np.zeros((2, 1)),
-             meta=np.array(json.dumps({"plant": {"type": "Segway", "fields": {}}, "label": ""})))
+    np.savez(
+        path,
+        ts=np.arange(3.0),
+        xs=np.zeros((3, 4)),
+        us=np.zeros((2, 1)),
+        meta=np.array(json.dumps({"plant": {"type": "Segway", "fields": {}}, "label": ""})),
+    )
     return path
 
 
@@ -136,12 +151,21 @@ PROBES = [
     accepts("files/json-mode-follows-umask-002", lambda: json_mode(0o002), lambda m: m == 0o664),
     accepts("files/checkpoint-mode-follows-umask", lambda: checkpoint_mode(0o022), lambda m: m == 0o644),
     accepts("files/trajectory-mode-follows-umask", lambda: trajectory_mode(0o027), lambda m: m == 0o640),
-    accepts("files/overwrite-leaves-no-temporaries", overwrite_leaves_no_temporaries,
-            lambda r: r == (["r.json"], {"i": 2})),
-    raises("files/json-under-a-file", lambda: storage.save_json(a_file() / "r.json", {}), RunFolderError,
-           r"r\.json: cannot write it, a part of .*a_file is a file, not a folder"),
-    raises("files/json-unserialisable", lambda: storage.save_json(scratch() / "r.json", {"f": print}), V,
-           r"r\.json: cannot be written as JSON .*builtin_function_or_method"),
+    accepts(
+        "files/overwrite-leaves-no-temporaries", overwrite_leaves_no_temporaries, lambda r: r == (["r.json"], {"i": 2})
+    ),
+    raises(
+        "files/json-under-a-file",
+        lambda: storage.save_json(a_file() / "r.json", {}),
+        RunFolderError,
+        r"r\.json: cannot write it, a part of .*a_file is a file, not a folder",
+    ),
+    raises(
+        "files/json-unserialisable",
+        lambda: storage.save_json(scratch() / "r.json", {"f": print}),
+        V,
+        r"r\.json: cannot be written as JSON .*builtin_function_or_method",
+    ),
     raises("files/json-missing", lambda: storage.load_json(scratch() / "none.json"), V, r"none\.json: no such file"),
     raises("files/json-a-folder", lambda: storage.load_json(scratch()), V, r"is a folder, not a JSON file"),
     raises("files/json-corrupt", lambda: storage.load_json(a_file("{not json")), V, r"a_file: not valid JSON"),
@@ -151,40 +175,93 @@ PROBES = [
     accepts("lock/released-when-the-run-raises", released_on_error, bool),
     accepts("lock/stale-lock-file-taken-over", stale_lock_file, bool),
     accepts("lock/taken-over-after-the-holder-is-sigkilled", taken_over_after_sigkill, bool),
-    raises("lock/refused-while-a-live-process-holds-it", refused_while_held, RunFolderError,
-           r"out: .* is in use by another run \(pid \d+ on .*, since .*\); wait for it to finish, or choose another "
-           r"folder"),
-    raises("lock/folder-is-a-file", lambda: run_lock(a_file()), RunFolderError, r"out: .*a_file is a file, not a "
-           r"folder"),
+    raises(
+        "lock/refused-while-a-live-process-holds-it",
+        refused_while_held,
+        RunFolderError,
+        r"out: .* is in use by another run \(pid \d+ on .*, since .*\); wait for it to finish, or choose another "
+        r"folder",
+    ),
+    raises(
+        "lock/folder-is-a-file",
+        lambda: run_lock(a_file()),
+        RunFolderError,
+        r"out: .*a_file is a file, not a "
+        r"folder",
+    ),
     raises("lock/folder-a-number", lambda: run_lock(7), RunFolderError, r"out must be a folder path, got int 7"),
-    raises("lock/folder-empty-string", lambda: run_lock(""), RunFolderError, r"out must be a folder path, got an "
-           r"empty string"),
+    raises(
+        "lock/folder-empty-string",
+        lambda: run_lock(""),
+        RunFolderError,
+        r"out must be a folder path, got an "
+        r"empty string",
+    ),
     # ---------------------------------------------------------------- trajectory files and animations
-    raises("trajectory/truncated", lambda: load_trajectory(truncated(saved_trajectory)), V,
-           r"t\.npz: not a pendjax trajectory file, or truncated"),
-    raises("trajectory/unknown-plant-type", lambda: load_trajectory(wrong_plant_type()), V,
-           r"t\.npz: unknown plant type 'Segway'"),
+    raises(
+        "trajectory/truncated",
+        lambda: load_trajectory(truncated(saved_trajectory)),
+        V,
+        r"t\.npz: not a pendjax trajectory file, or truncated",
+    ),
+    raises(
+        "trajectory/unknown-plant-type",
+        lambda: load_trajectory(wrong_plant_type()),
+        V,
+        r"t\.npz: unknown plant type 'Segway'",
+    ),
     raises("trajectory/missing", lambda: load_trajectory(scratch() / "none.npz"), V, r"none\.npz: no such file"),
-    raises("trajectory/save-wrong-suffix", lambda: save_trajectory(scratch() / "t.npy", traj(), plant()), V,
-           r"path must end in \.npz"),
-    raises("trajectory/save-a-batch", lambda: save_trajectory(scratch() / "t.npz", traj(batch=2), plant()), V,
-           r"traj: expected one rollout .* index a batch first"),
-    raises("trajectory/save-a-plant-that-is-not-a-dataclass", lambda: save_trajectory(
-        scratch() / "t.npz", traj(), object()), V, r"plant must be a dataclass plant"),
-    raises("trajectory/save-label-not-a-string", lambda: save_trajectory(scratch() / "t.npz", traj(), plant(), 3), V,
-           r"label must be a string, got int"),
-    accepts("trajectory/round-trip", lambda: load_trajectory(saved_trajectory()),
-            lambda r: r[2] == "x" and r[0].xs.shape == (3, 4) and r[1] == plant()),
-    raises("animate/duration-negative", lambda: animate_args(duration=-1.0), V,
-           r"duration must be a positive number of seconds or None"),
+    raises(
+        "trajectory/save-wrong-suffix",
+        lambda: save_trajectory(scratch() / "t.npy", traj(), plant()),
+        V,
+        r"path must end in \.npz",
+    ),
+    raises(
+        "trajectory/save-a-batch",
+        lambda: save_trajectory(scratch() / "t.npz", traj(batch=2), plant()),
+        V,
+        r"traj: expected one rollout .* index a batch first",
+    ),
+    raises(
+        "trajectory/save-a-plant-that-is-not-a-dataclass",
+        lambda: save_trajectory(scratch() / "t.npz", traj(), object()),
+        V,
+        r"plant must be a dataclass plant",
+    ),
+    raises(
+        "trajectory/save-label-not-a-string",
+        lambda: save_trajectory(scratch() / "t.npz", traj(), plant(), 3),
+        V,
+        r"label must be a string, got int",
+    ),
+    accepts(
+        "trajectory/round-trip",
+        lambda: load_trajectory(saved_trajectory()),
+        lambda r: r[2] == "x" and r[0].xs.shape == (3, 4) and r[1] == plant(),
+    ),
+    raises(
+        "animate/duration-negative",
+        lambda: animate_args(duration=-1.0),
+        V,
+        r"duration must be a positive number of seconds or None",
+    ),
     raises("animate/dpi-zero", lambda: animate_args(dpi=0), V, r"dpi must be a positive integer, got 0"),
     raises("animate/label-not-a-string", lambda: animate_args(labels=[3]), V, r"labels\[0\] must be a string"),
     raises("animate/fps-float", lambda: animate_args(fps=2.5), V, r"fps must be a positive integer, got 2\.5"),
     raises("animate/speed-nan", lambda: animate_args(speed=float("nan")), V, r"speed must be positive, got nan"),
-    raises("animate/path-under-a-file", lambda: animate_args(path=a_file() / "a.gif"), RunFolderError,
-           r"path: .*a_file is a file, not a folder"),
-    raises("animate/plant-cannot-be-drawn", lambda: animate_args(plants=object()), V,
-           r"plants\[0\]: object has no sketch\(x\) method"),
+    raises(
+        "animate/path-under-a-file",
+        lambda: animate_args(path=a_file() / "a.gif"),
+        RunFolderError,
+        r"path: .*a_file is a file, not a folder",
+    ),
+    raises(
+        "animate/plant-cannot-be-drawn",
+        lambda: animate_args(plants=object()),
+        V,
+        r"plants\[0\]: object has no sketch\(x\) method",
+    ),
     raises("animate/empty", lambda: animate_args(trajectories=[], labels=[]), V, r"trajectories is empty"),
 ]
 

@@ -15,12 +15,14 @@ def test_hard_saturation_is_clip():
 
 
 def test_tanh_with_sharpness_one_is_the_classical_law():
-    np.testing.assert_allclose(act.saturate_tanh(GRID, U_MAX, 1.0), U_MAX * np.tanh(np.asarray(GRID) / U_MAX),
-                               rtol=1e-12, atol=1e-15)
+    np.testing.assert_allclose(
+        act.saturate_tanh(GRID, U_MAX, 1.0), U_MAX * np.tanh(np.asarray(GRID) / U_MAX), rtol=1e-12, atol=1e-15
+    )
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic,
-                                act.saturate_polynomial])
+@pytest.mark.parametrize(
+    "fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic, act.saturate_polynomial]
+)
 def test_smooth_saturations_converge_to_the_hard_one(fn):
     hard = np.clip(np.asarray(GRID), -U_MAX, U_MAX)
     errors = [float(np.max(np.abs(fn(GRID, U_MAX, k) - hard))) for k in (2.0, 8.0, 32.0, 128.0, 512.0)]
@@ -28,8 +30,9 @@ def test_smooth_saturations_converge_to_the_hard_one(fn):
     assert errors[-1] < 1e-3 * U_MAX
     # The stated bounds at the corner.
     assert float(act.saturate_softplus(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - np.log(2) * U_MAX / 50, rel=1e-9)
-    assert float(act.saturate_tanh(U_MAX, U_MAX, 50.0)) == pytest.approx(U_MAX - U_MAX / 50 * (1 - np.tanh(1.0)),
-                                                                        rel=1e-12)
+    assert float(act.saturate_tanh(U_MAX, U_MAX, 50.0)) == pytest.approx(
+        U_MAX - U_MAX / 50 * (1 - np.tanh(1.0)), rel=1e-12
+    )
     # Exactly linear inside the core.
     core = jnp.linspace(-U_MAX * 0.97, U_MAX * 0.97, 101)
     np.testing.assert_array_equal(act.saturate_tanh(core, U_MAX, 50.0), core)
@@ -42,14 +45,18 @@ def test_smooth_saturations_have_nonzero_gradient_across_the_range(fn, sharpness
     assert np.all(np.isfinite(grad))
     assert np.all(grad > 0)
     w = 2 * np.log(2) * U_MAX / sharpness
-    slope0 = {act.saturate_tanh: 1.0, act.saturate_softplus: 1.0 - 2.0 / (1.0 + np.exp(sharpness)),
-              act.saturate_algebraic: U_MAX / np.sqrt(U_MAX**2 + w**2)}[fn]
+    slope0 = {
+        act.saturate_tanh: 1.0,
+        act.saturate_softplus: 1.0 - 2.0 / (1.0 + np.exp(sharpness)),
+        act.saturate_algebraic: U_MAX / np.sqrt(U_MAX**2 + w**2),
+    }[fn]
     assert float(jax.grad(lambda u: fn(u, U_MAX, sharpness))(0.0)) == pytest.approx(slope0, rel=1e-9)
     assert np.all(np.asarray(fn(GRID, U_MAX, sharpness)) <= U_MAX + 1e-15)
 
 
-@pytest.mark.parametrize("fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic,
-                                act.saturate_polynomial])
+@pytest.mark.parametrize(
+    "fn", [act.saturate_tanh, act.saturate_softplus, act.saturate_algebraic, act.saturate_polynomial]
+)
 def test_smooth_saturations_are_finite_far_outside(fn):
     u = jnp.array([-1e12, -1e6, 1e6, 1e12])
     out = fn(u, U_MAX, 200.0)
@@ -77,13 +84,18 @@ def test_algebraic_saturation_against_its_closed_form_and_check_grads():
         exact_gap = w64 / 2 - w64**2 / (2 * (np.sqrt(4 * U_MAX**2 + w64**2) + 2 * U_MAX))
         assert U_MAX - corner == pytest.approx(exact_gap, rel=1e-12)
         assert U_MAX - corner == pytest.approx(np.log(2) * U_MAX / sharpness, rel=0.4 / sharpness)
-    np.testing.assert_array_equal(act.saturate_algebraic(-GRID, U_MAX, 20.0),
-                                  -act.saturate_algebraic(GRID, U_MAX, 20.0))
+    np.testing.assert_array_equal(
+        act.saturate_algebraic(-GRID, U_MAX, 20.0), -act.saturate_algebraic(GRID, U_MAX, 20.0)
+    )
     tiny = act.saturate_algebraic(jnp.array([1e-300, -1e-200]), U_MAX, 20.0)  # relative accuracy down to 0
     w = 2 * np.log(2) * U_MAX / 20.0
     np.testing.assert_allclose(tiny, np.array([1e-300, -1e-200]) * U_MAX / np.sqrt(U_MAX**2 + w**2), rtol=1e-14)
-    check_grads(jax.jit(lambda v, m, k: jnp.sum(act.saturate_algebraic(v, m, k) ** 2)),
-                (jnp.linspace(-1.5, 1.5, 31), 1.3, 3.0), order=2, modes=("fwd", "rev"))
+    check_grads(
+        jax.jit(lambda v, m, k: jnp.sum(act.saturate_algebraic(v, m, k) ** 2)),
+        (jnp.linspace(-1.5, 1.5, 31), 1.3, 3.0),
+        order=2,
+        modes=("fwd", "rev"),
+    )
 
 
 def test_gradient_of_tanh_saturation_matches_finite_differences():
@@ -135,7 +147,8 @@ def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
         np.testing.assert_array_equal(got[outside], np.sign(u[outside]) * U_MAX)
         # The softplus clip's stated gap (its own is that up to e^{-2 sharpness}).
         assert U_MAX - float(act.saturate_polynomial(U_MAX, U_MAX, sharpness)) == pytest.approx(
-            np.log(2) * U_MAX / sharpness, rel=1e-12)
+            np.log(2) * U_MAX / sharpness, rel=1e-12
+        )
         slope = jax.vmap(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, sharpness)))(jnp.asarray(u))
         assert np.all((np.asarray(slope) >= 0) & (np.asarray(slope) <= 1))
         # C²: slope and curvature continuous at the knots (one-sided values 1e-9 apart agree), third derivative not.
@@ -145,14 +158,20 @@ def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
             for d in (d1, d2):
                 assert abs(float(d(knot - 1e-9)) - float(d(knot + 1e-9))) < 1e-6 / h
             assert float(jax.grad(d2)(U_MAX - h + 1e-9)) == pytest.approx(-6 / (2 * h) ** 2 * 2 * h / 2 / h, rel=1e-6)
-    np.testing.assert_array_equal(act.saturate_polynomial(-GRID, U_MAX, 20.0),
-                                  -act.saturate_polynomial(GRID, U_MAX, 20.0))
+    np.testing.assert_array_equal(
+        act.saturate_polynomial(-GRID, U_MAX, 20.0), -act.saturate_polynomial(GRID, U_MAX, 20.0)
+    )
     assert float(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, 20.0))(0.0)) == 1.0
     # Below the smallest sharpness h would exceed u_max: it is clamped, the function stays odd with slope 1 at 0.
     small = act.saturate_polynomial(jnp.array([0.0, 1e-3, -1e-3]), U_MAX, 1.0)
     assert float(small[0]) == 0.0 and float(small[1]) == -float(small[2]) == pytest.approx(1e-3, rel=1e-5)
     assert float(jax.grad(lambda v: act.saturate_polynomial(v, U_MAX, 1.0))(0.0)) == 1.0
     # A small step: the third derivative is large (~1/h²) and jumps at the knots, which the default step feels.
-    check_grads(jax.jit(lambda v, m, k: jnp.sum(act.saturate_polynomial(v, m, k) ** 2)),
-                (jnp.linspace(-1.5, 1.5, 31), 1.3, 30.0), order=2, modes=("fwd", "rev"), eps=1e-6)
+    check_grads(
+        jax.jit(lambda v, m, k: jnp.sum(act.saturate_polynomial(v, m, k) ** 2)),
+        (jnp.linspace(-1.5, 1.5, 31), 1.3, 30.0),
+        order=2,
+        modes=("fwd", "rev"),
+        eps=1e-6,
+    )
     assert Saturation(U_MAX, "polynomial", 20.0)(0.4) == act.saturate_polynomial(0.4, U_MAX, 20.0)

@@ -45,12 +45,15 @@ def test_gif_has_one_frame_per_time_step_of_the_film(tmp_path, rollouts):
         assert gif.size[0] > gif.size[1]  # side by side
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    (dict(path="x.png"), "must end in .gif"),
-    (dict(labels=["only one"]), "one plant and one label per trajectory"),
-    (dict(fps=0), "fps must be a positive integer"),
-    (dict(speed=-1.0), "speed must be positive"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        (dict(path="x.png"), "must end in .gif"),
+        (dict(labels=["only one"]), "one plant and one label per trajectory"),
+        (dict(fps=0), "fps must be a positive integer"),
+        (dict(speed=-1.0), "speed must be positive"),
+    ],
+)
 def test_bad_animation_arguments_raise(tmp_path, rollouts, kwargs, match):
     (a, cart), _ = rollouts
     args = dict(trajectories=[a, a], plants=cart, labels=["1", "2"], path=tmp_path / "x.gif")

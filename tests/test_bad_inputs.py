@@ -63,8 +63,9 @@ def _run(probe: Probe) -> str:
         with pytest.raises(exc) as info:
             probe.call()
         message = str(info.value)
-        assert re.search(pattern, message, re.S), f"{probe.id}: {type(info.value).__name__}: {message!r}\n" \
-                                                  f"does not match {pattern!r}"
+        assert re.search(pattern, message, re.S), (
+            f"{probe.id}: {type(info.value).__name__}: {message!r}\ndoes not match {pattern!r}"
+        )
         return "raises"
     elif probe.warns is not None:
         category, pattern = probe.warns
@@ -72,8 +73,9 @@ def _run(probe: Probe) -> str:
             warnings.simplefilter("always")
             probe.call()
         messages = [str(w.message) for w in caught if issubclass(w.category, category)]
-        assert any(re.search(pattern, m, re.S) for m in messages), \
+        assert any(re.search(pattern, m, re.S) for m in messages), (
             f"{probe.id}: no {category.__name__} matching {pattern!r}; got {[str(w.message) for w in caught]}"
+        )
         return "warns"
     else:
         result = probe.call()

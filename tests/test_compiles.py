@@ -27,10 +27,14 @@ def problem():
 def _other_values(problem):
     """The same structure with every value changed: bounds, seeds, the actuator limit, the start, the plant."""
     return dataclasses.replace(
-        problem, seed=11, test_seed=12, initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
+        problem,
+        seed=11,
+        test_seed=12,
+        initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
         plant=problem.plant.replace(m=problem.plant.m * 1.1),
         family=dataclasses.replace(problem.family, u_max=0.6),
-        start={k: v + 0.1 for k, v in problem.start.items()})
+        start={k: v + 0.1 for k, v in problem.start.items()},
+    )
 
 
 def test_count_compiles_sees_a_new_program():

@@ -31,8 +31,9 @@ from pendjax.plants import (
 
 
 def _upright(traj, angle=THETA, rate=THETA_DOT, tol_deg=1.0, window=500):
-    return bool(metrics.upright_at_end(traj.xs, angle, rate, angle_tol=np.deg2rad(tol_deg), rate_tol=0.1,
-                                       window=window))
+    return bool(
+        metrics.upright_at_end(traj.xs, angle, rate, angle_tol=np.deg2rad(tol_deg), rate_tol=0.1, window=window)
+    )
 
 
 # ------------------------------------------------------------------ 000
@@ -40,15 +41,18 @@ def _upright(traj, angle=THETA, rate=THETA_DOT, tol_deg=1.0, window=500):
 
 @pytest.mark.parametrize("pole", [-5.0, -10.0, -15.0])
 def test_000_stabilises_from_5_degrees(pole):
-    traj = pj.simulate(cartpole_000(), presets.pole_placement_000(pole), jnp.array([0, np.deg2rad(5), 0, 0]),
-                       duration=4.0)
+    traj = pj.simulate(
+        cartpole_000(), presets.pole_placement_000(pole), jnp.array([0, np.deg2rad(5), 0, 0]), duration=4.0
+    )
     assert _upright(traj)
 
 
 def test_000_from_30_degrees_minus_1_fails_minus_10_and_12_succeed():
     x0 = jnp.array([0, np.deg2rad(30), 0, 0])
-    ok = {p: _upright(pj.simulate(cartpole_000(), presets.pole_placement_000(p), x0, duration=5.0))
-          for p in (-1.0, -10.0, -12.0)}
+    ok = {
+        p: _upright(pj.simulate(cartpole_000(), presets.pole_placement_000(p), x0, duration=5.0))
+        for p in (-1.0, -10.0, -12.0)
+    }
     assert ok == {-1.0: False, -10.0: True, -12.0: True}
 
 
@@ -94,8 +98,9 @@ def _sampled(c):
 def test_002_boundary_layer_cuts_chattering_and_lengthens_settling():
     plant = cartpole_002()
     x0 = jnp.array([0.0, 0.2 * np.pi, 0.0, 0.0])  # 36°
-    runs = {sw: pj.simulate(plant, _sampled(presets.smc_002(switching=sw)), x0, duration=10.0)
-            for sw in ("sign", "sat")}
+    runs = {
+        sw: pj.simulate(plant, _sampled(presets.smc_002(switching=sw)), x0, duration=10.0) for sw in ("sign", "sat")
+    }
     tv = {k: float(metrics.total_variation(t.us)) for k, t in runs.items()}
     settle = {k: float(metrics.settling_time(t.ts, t.xs[:, THETA], 0.01)) for k, t in runs.items()}
     assert tv["sign"] >= 10 * tv["sat"]
@@ -113,8 +118,10 @@ def test_002_reference_tracking_table_beside_the_document(capsys):
     ref = SmoothStep(0.3, start=2.0, duration=2.0)
     # As the document: the pendulum loops alone, and no feedforward of the reference's
     # derivatives (its s = λ e + θ̇ and v = -K1 e - K2 θ̇).
-    laws = {"SMC eps=0.7": presets.smc_002(reference=ref, cart_loop=False, feedforward=False),
-            "FL": presets.fl_002(reference=ref, cart_loop=False, feedforward=False)}
+    laws = {
+        "SMC eps=0.7": presets.smc_002(reference=ref, cart_loop=False, feedforward=False),
+        "FL": presets.fl_002(reference=ref, cart_loop=False, feedforward=False),
+    }
     ours = {}
     for name, law in laws.items():
         traj = pj.simulate(plant, _sampled(law), jnp.zeros(4), duration=8.0)
@@ -129,8 +136,10 @@ def test_002_reference_tracking_table_beside_the_document(capsys):
     for got, doc in zip(ours["SMC eps=0.7"], DOC_002["SMC eps=0.7"]):
         assert doc / 10 < got < 10 * doc
     # With the reference's derivatives fed forward both laws track almost exactly.
-    for name, law in {"SMC": presets.smc_002(reference=ref, cart_loop=False),
-                      "FL": presets.fl_002(reference=ref, cart_loop=False)}.items():
+    for name, law in {
+        "SMC": presets.smc_002(reference=ref, cart_loop=False),
+        "FL": presets.fl_002(reference=ref, cart_loop=False),
+    }.items():
         traj = pj.simulate(plant, _sampled(law), jnp.zeros(4), duration=8.0)
         e = traj.xs[:, THETA] - jax.vmap(ref)(traj.ts)
         assert float(metrics.ise(traj.ts, e)) < 1e-7, name
@@ -142,8 +151,9 @@ def test_002_fl_with_its_cart_loop_stabilises_all_four_states():
 
 
 def test_002_smc_sign_law_holds_the_pendulum():
-    traj = pj.simulate(cartpole_002(), _sampled(presets.smc_002(switching="sign")), jnp.array([0, 0.2 * np.pi, 0, 0]),
-                       duration=6.0)
+    traj = pj.simulate(
+        cartpole_002(), _sampled(presets.smc_002(switching="sign")), jnp.array([0, 0.2 * np.pi, 0, 0]), duration=6.0
+    )
     assert float(jnp.max(jnp.abs(traj.xs[-1000:, THETA]))) < 0.02
 
 
@@ -166,7 +176,7 @@ def test_003_energy_swing_up_from_rest_hanging_hands_over_and_holds():
     captured = int(np.argmax(mode == 2))
     assert mode[captured] == 2, "never reached the capture zone"
     assert abs(E[captured]) < 0.05 * scale  # |E - E0| < 5 % of 2 m g l at the handover
-    assert np.all(mode[captured + 2000:] == 2)  # stays with the stabiliser
+    assert np.all(mode[captured + 2000 :] == 2)  # stays with the stabiliser
     assert _upright(traj, window=2000)
     swings = _count_sign_changes(traj.xs[:captured, THETA_DOT])
     switches = _count_sign_changes(traj.us[:captured, 0])
@@ -204,8 +214,13 @@ def test_003_predictive_control_sampling_period_honest_account():
     push = pj.Pulse(0.5, 0.5, 0.1)
 
     def holds(T0, N):
-        traj = pj.simulate(plant, presets.predictive_003(period=T0, horizon=N, lam=0.1), jnp.array([0, 0.05, 0, 0.0]),
-                           duration=3.0, disturbance=push)
+        traj = pj.simulate(
+            plant,
+            presets.predictive_003(period=T0, horizon=N, lam=0.1),
+            jnp.array([0, 0.05, 0, 0.0]),
+            duration=3.0,
+            disturbance=push,
+        )
         return bool(traj.is_finite()) and float(jnp.max(jnp.abs(traj.xs[:, THETA]))) < 0.2
 
     assert holds(0.05, 10) and not holds(0.01, 10)
@@ -269,17 +284,28 @@ def _smooth_cases():
     p0, p2, p3, w = cartpole_000(), cartpole_002(), cartpole_003(), reaction_wheel_004(coulomb_sharpness=50.0)
     x_small = jnp.array([0.0, 0.2, 0.0, 0.0])
     return {
-        "state_feedback": (p0,
-                           presets.pole_placement_000(-10.0).replace(saturation=pj.Saturation(0.45, "softplus", 20.0)),
-                           x_small, ("K",)),
+        "state_feedback": (
+            p0,
+            presets.pole_placement_000(-10.0).replace(saturation=pj.Saturation(0.45, "softplus", 20.0)),
+            x_small,
+            ("K",),
+        ),
         "smc": (p2, presets.smc_002(switching="tanh"), x_small, ("lam", "beta", "K_theta", "K_x", "eps")),
         "fl": (p2, presets.fl_002(), x_small, ("K1", "K2", "K3", "K4")),
         "bang_bang": (p0, BangBang(0.45, smooth=True), jnp.array([0.0, 3.0, 0.0, 0.5]), ("u_max",)),
-        "energy": (p3, EnergySwingUp(model=p3, smooth=True, k_x=1.0, k_v=1.0), jnp.array([0.0, 3.0, 0.0, 0.5]),
-                   ("k", "n", "k_x", "k_v")),
+        "energy": (
+            p3,
+            EnergySwingUp(model=p3, smooth=True, k_x=1.0, k_v=1.0),
+            jnp.array([0.0, 3.0, 0.0, 0.5]),
+            ("k", "n", "k_x", "k_v"),
+        ),
         "hybrid": (p0, presets.hybrid_000(-10.0, smooth=True), jnp.array([0.0, 0.6, 0.0, 0.0]), ("theta_s",)),
-        "supervisor": (p3, presets.energy_swing_up_003(smooth=True), jnp.array([0.0, 2.5, 0.0, 1.0]),
-                       ("capture_angle",)),
+        "supervisor": (
+            p3,
+            presets.energy_swing_up_003(smooth=True),
+            jnp.array([0.0, 2.5, 0.0, 1.0]),
+            ("capture_angle",),
+        ),
         "wheel_switch": (w, presets.swing_up_004().replace(smooth=True), jnp.array([2.0, 0.0, 0.5, 0.0]), ("K_up",)),
     }
 
@@ -315,11 +341,18 @@ def test_smooth_modes_converge_to_hard_modes():
     pairs = [
         (lambda k: BangBang(0.45, smooth=True, sharpness=k), BangBang(0.45), p0),
         (lambda k: EnergySwingUp(model=p3, smooth=True, sharpness=k), EnergySwingUp(model=p3), p3),
-        (lambda k: presets.hybrid_000(-10.0, smooth=True).replace(sharpness=k,
-                                                                  saturation=pj.Saturation(0.45, "softplus", k)),
-         presets.hybrid_000(-10.0), p0),
-        (lambda k: presets.smc_002(switching="smooth_sign").replace(sharpness=k), presets.smc_002(switching="sign"),
-         cartpole_002()),
+        (
+            lambda k: presets.hybrid_000(-10.0, smooth=True).replace(
+                sharpness=k, saturation=pj.Saturation(0.45, "softplus", k)
+            ),
+            presets.hybrid_000(-10.0),
+            p0,
+        ),
+        (
+            lambda k: presets.smc_002(switching="smooth_sign").replace(sharpness=k),
+            presets.smc_002(switching="sign"),
+            cartpole_002(),
+        ),
     ]
     rng = np.random.default_rng(0)
     states = jnp.asarray(rng.normal(size=(200, 4)) * [0.1, 1.0, 0.5, 2.0])
@@ -403,8 +436,11 @@ _FLOAT32_CASES = {
     "observer_feedback_004": lambda: (reaction_wheel_004(), presets.observer_feedback_004(), _WHEEL_SMALL),
     # Static fields holding numpy floats (a Python float is weak, an np.float64 is not).
     "predictive_003_np_period": lambda: (cartpole_003(), presets.predictive_003(period=np.float64(0.01)), _SMALL),
-    "wheel_np_coulomb_sharpness": lambda: (reaction_wheel_004(coulomb_sharpness=np.float64(50.0)),
-                                           presets.up_controller_004(), _WHEEL_SMALL),
+    "wheel_np_coulomb_sharpness": lambda: (
+        reaction_wheel_004(coulomb_sharpness=np.float64(50.0)),
+        presets.up_controller_004(),
+        _WHEEL_SMALL,
+    ),
     "double_pendulum_lqr": lambda: _double_pendulum_lqr() + ((0.0, 0.05, -0.03, 0.0, 0.0, 0.0),),
 }
 

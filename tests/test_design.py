@@ -1,4 +1,3 @@
-
 import control
 import jax
 import jax.extend
@@ -94,8 +93,7 @@ def test_place_on_the_004_document_poles():
         assert abs(K_doc_frame[2]) < 1e-9
         assert _rel(place(A, B, POLES_004), control.acker(np.asarray(A), np.asarray(B), POLES_004)) < 1e-8
     # The down controller: linearised about hanging (θ_p = π), same poles.
-    A, B = pj.linearize(reaction_wheel_004(a=69.938, viscous=0.0, coulomb=0.0),
-                        x_eq=jnp.array([jnp.pi, 0.0, 0.0, 0.0]))
+    A, B = pj.linearize(reaction_wheel_004(a=69.938, viscous=0.0, coulomb=0.0), x_eq=jnp.array([jnp.pi, 0.0, 0.0, 0.0]))
     K_down = FRAME_004.gain_to_doc(place(A, B, POLES_004))[0]
     np.testing.assert_allclose(K_down[[0, 1, 3]], [-58.0622, -7.6776, 0.0308], rtol=2e-4)
 
@@ -133,8 +131,13 @@ def test_place_gradients_with_respect_to_poles_pass_check_grads():
     # Repeated poles included: the gradient there is exact.
     for poles in (jnp.array([-10.0, -10.0, -10.0, -10.0]), jnp.array([-3.0, -5.0, -8.0, -9.0])):
         check_grads(lambda p: acker(A, B, p), (poles,), order=1, modes=["fwd", "rev"], rtol=1e-6)
-    check_grads(lambda A_, B_: acker(A_, B_, jnp.array([-2.0, -3.0, -4.0, -5.0])), (A, B), order=1,
-                modes=["fwd", "rev"], rtol=1e-5)
+    check_grads(
+        lambda A_, B_: acker(A_, B_, jnp.array([-2.0, -3.0, -4.0, -5.0])),
+        (A, B),
+        order=1,
+        modes=["fwd", "rev"],
+        rtol=1e-5,
+    )
 
 
 def test_place_vmaps_over_pole_sets():
@@ -195,13 +198,26 @@ TEXTBOOK = {
     # Double integrator: K = [1, √3], P = [[√3, 1], [1, √3]].
     "double_integrator": (np.array([[0.0, 1.0], [0.0, 0.0]]), np.array([[0.0], [1.0]]), np.eye(2), np.eye(1)),
     # Laub (1979) example 2 / CAREX 1.2-style: unstable, coupled.
-    "laub_2": (np.array([[4.0, 3.0], [-4.5, -3.5]]), np.array([[1.0], [-1.0]]),
-               np.array([[9.0, 6.0], [6.0, 4.0]]), np.array([[1.0]])),
+    "laub_2": (
+        np.array([[4.0, 3.0], [-4.5, -3.5]]),
+        np.array([[1.0], [-1.0]]),
+        np.array([[9.0, 6.0], [6.0, 4.0]]),
+        np.array([[1.0]]),
+    ),
     # Two inputs, first-order lags.
-    "two_inputs": (np.array([[-1.0, 1.0, 0.0], [0.0, -2.0, 1.0], [0.0, 0.0, 0.5]]), np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]),
-                   np.diag([1.0, 2.0, 3.0]), np.array([[1.0, 0.2], [0.2, 2.0]])),
+    "two_inputs": (
+        np.array([[-1.0, 1.0, 0.0], [0.0, -2.0, 1.0], [0.0, 0.0, 0.5]]),
+        np.array([[1.0, 0.0], [0.0, 0.0], [0.0, 1.0]]),
+        np.diag([1.0, 2.0, 3.0]),
+        np.array([[1.0, 0.2], [0.2, 2.0]]),
+    ),
     # Singular Q (only the position weighted), as python-control's tests use.
-    "singular_Q": (np.array([[0.0, 1.0], [-2.0, -0.1]]), np.array([[0.0], [1.0]]), np.diag([1.0, 0.0]), np.array([[0.1]])),
+    "singular_Q": (
+        np.array([[0.0, 1.0], [-2.0, -0.1]]),
+        np.array([[0.0], [1.0]]),
+        np.diag([1.0, 0.0]),
+        np.array([[0.1]]),
+    ),
 }
 
 
@@ -380,8 +396,7 @@ def test_004_full_observer_from_two_outputs():
 def test_004_decoupled_observers():
     """Pendulum (θ_p, θ̇_p) from θ_p and wheel (θ_r, θ̇_r) from θ_r: a block gain, the union of poles."""
     A, _ = (np.asarray(M) for M in pj.linearize(reaction_wheel_004(viscous=0.0, coulomb=0.0)))
-    L = block_observer_gain(A, C_004, blocks=[(0, 2), (1, 3)],
-                            poles_per_block=[OBS_POLES_004[:2], OBS_POLES_004[2:]])
+    L = block_observer_gain(A, C_004, blocks=[(0, 2), (1, 3)], poles_per_block=[OBS_POLES_004[:2], OBS_POLES_004[2:]])
     assert float(L[1, 0]) == 0.0 and float(L[0, 1]) == 0.0
     assert _charpoly_matches(A.T, C_004.T, np.asarray(L).T, OBS_POLES_004)
     with pytest.raises(ValueError, match="block diagonal"):
@@ -488,8 +503,9 @@ def test_extreme_weights_and_a_nearly_uncontrollable_mode_are_solved(name):
         # AᵀP + PA + Q - KᵀRK = 0 to rounding: only a K accurate to many digits satisfies it here.
         P, K = np.asarray(P), np.asarray(K)
         res = A.T @ P + P @ A + Q - K.T @ R @ K
-        assert np.linalg.norm(res) < 1e-6 * (np.linalg.norm(Q) + 2 * np.linalg.norm(A) * np.linalg.norm(P)
-                                              + np.linalg.norm(K.T @ R @ K))
+        assert np.linalg.norm(res) < 1e-6 * (
+            np.linalg.norm(Q) + 2 * np.linalg.norm(A) * np.linalg.norm(P) + np.linalg.norm(K.T @ R @ K)
+        )
     B3 = B.copy()
     B3[3] = 1e-6
     Q, R = np.eye(n), np.eye(m)
@@ -500,8 +516,10 @@ def test_extreme_weights_and_a_nearly_uncontrollable_mode_are_solved(name):
 
 def test_an_unstable_mode_that_Q_does_not_see_is_solvable():
     """Only modes on the stability boundary need to be seen by Q; an unseen unstable one is stabilised anyway."""
-    for A, B, Q in ((np.array([[1.0]]), np.array([[1.0]]), np.zeros((1, 1))),
-                    (np.diag([1.0, -1.0]), np.ones((2, 1)), np.diag([0.0, 1.0]))):
+    for A, B, Q in (
+        (np.array([[1.0]]), np.array([[1.0]]), np.zeros((1, 1))),
+        (np.diag([1.0, -1.0]), np.ones((2, 1)), np.diag([0.0, 1.0])),
+    ):
         K, P, E = lqr(A, B, Q, np.eye(1))
         Kc, Pc, _ = control.lqr(A, B, Q, np.eye(1))
         assert _rel(K, Kc) < 1e-8 and _rel(P, Pc) < 1e-8 and np.all(np.asarray(E).real < 0)
@@ -535,7 +553,10 @@ def test_statespace_arguments_as_python_control():
     sys = control.ss(A, B, C_004, np.zeros((2, 1)))
     Q, R = np.eye(4), np.eye(1)
     RN = np.diag([1e-6, 1e-5])
-    for ours, theirs in ((lqr(sys, Q, R), control.lqr(sys, Q, R)), (lqe(sys, np.eye(1), RN), control.lqe(sys, np.eye(1), RN))):
+    for ours, theirs in (
+        (lqr(sys, Q, R), control.lqr(sys, Q, R)),
+        (lqe(sys, np.eye(1), RN), control.lqe(sys, np.eye(1), RN)),
+    ):
         assert _rel(ours.K, theirs[0]) < 1e-8 and _rel(ours.P, theirs[1]) < 1e-8
     sysd = control.c2d(sys, 0.01)
     for ours in (dlqr(sysd, Q, R), lqr(sysd, Q, R)):  # a discrete sys given to lqr is a dlqr, as in python-control
@@ -556,8 +577,10 @@ def test_statespace_arguments_as_python_control():
         # Exactly singular ([9, 3] = 3 [3, 1]); its computed eigenvalues are 1e-16 and 10, both "positive".
         (dict(B=np.eye(2), R=np.array([[9.0, 3.0], [3.0, 1.0]])), "R must be positive definite, but it is singular"),
         # The oscillator's modes at ±1j, unseen by Q = 0: the Hamiltonian has them, no stabilising solution.
-        (dict(A=np.array([[0.0, 1.0], [-1.0, 0.0]]), Q=np.zeros((2, 2))),
-         r"\(Q, A\) is not detectable on the stability boundary: the mode of A at 0(\+|-)1j"),
+        (
+            dict(A=np.array([[0.0, 1.0], [-1.0, 0.0]]), Q=np.zeros((2, 2))),
+            r"\(Q, A\) is not detectable on the stability boundary: the mode of A at 0(\+|-)1j",
+        ),
         # A double integrator weighted on velocity only: the position mode at 0 is unseen.
         (dict(Q=np.diag([0.0, 1.0])), r"\(Q, A\) is not detectable on the stability boundary: the mode of A at 0 "),
     ],
@@ -701,8 +724,13 @@ def test_no_n_squared_by_n_squared_arrays_are_built():
         return max(sizes)
 
     limit = 8 * n * n  # the 2n×2n pencil, with room; the Kronecker form would be n⁴ = 810,000
-    for fn, args in ((pj.design.lyapunov, (F, E)), (pj.design.stein, (0.5 * F, E)), (care, (F, B, E, R)),
-                     (dare, (0.5 * F, B, E, R)), (jax.grad(lambda F_: jnp.sum(care(F_, B, E, R))), (F,))):
+    for fn, args in (
+        (pj.design.lyapunov, (F, E)),
+        (pj.design.stein, (0.5 * F, E)),
+        (care, (F, B, E, R)),
+        (dare, (0.5 * F, B, E, R)),
+        (jax.grad(lambda F_: jnp.sum(care(F_, B, E, R))), (F,)),
+    ):
         assert largest(fn, *args) <= limit
 
 
@@ -749,8 +777,13 @@ def test_eager_lqr_dlqr_lqe_equal_the_jitted_solve_to_rounding(name):
     Ad, Bd = (np.asarray(M) for M in pj.c2d(A, B, 0.01))
     Q, R, N = np.diag(np.linspace(1.0, 3.0, n)), np.eye(m), 0.1 * np.ones((n, m))
     C, G = np.eye(n)[: n // 2], np.eye(n)  # the positions
-    cases = [(lqr, (A, B, Q, R)), (lqr, (A, B, Q, R, N)), (dlqr, (Ad, Bd, Q, R)), (dlqr, (Ad, Bd, Q, R, N)),
-             (lqe, (A, G, C, np.eye(n), np.eye(n // 2)))]
+    cases = [
+        (lqr, (A, B, Q, R)),
+        (lqr, (A, B, Q, R, N)),
+        (dlqr, (Ad, Bd, Q, R)),
+        (dlqr, (Ad, Bd, Q, R, N)),
+        (lqe, (A, G, C, np.eye(n), np.eye(n // 2))),
+    ]
     for solve, args in cases:
         with _compiles() as seen:
             eager = solve(*args)

@@ -17,8 +17,9 @@ QUICK = dict(draws=3, horizons=[0.25], sharpness=[])
 
 
 def _problem(poles=(-3.0, -4.0, -5.0, -6.0)):
-    return TuneConfig.from_dict(dict(DEFAULT_TUNE, family="poles", init={"poles": list(poles)}, batch=6,
-                                     test_batch=6, horizon=0.25)).problem()
+    return TuneConfig.from_dict(
+        dict(DEFAULT_TUNE, family="poles", init={"poles": list(poles)}, batch=6, test_batch=6, horizon=0.25)
+    ).problem()
 
 
 @functools.cache
@@ -74,9 +75,26 @@ def test_diagnosis_reports_are_serialisable_and_readable():
 def test_pendjax_tune_diagnose_writes_the_report(tmp_path, capsys):
     from pendjax.cli import main
 
-    argv = ["tune", "--diagnose", "--set", "family=\"poles\"", "--set", "init={\"poles\": [-10, -10, -10, -10]}",
-            "--set", "horizon=0.25", "--set", "batch=6", "--draws", "3", "--horizons", "0.25", "--sharpness", "",
-            "--out", str(tmp_path)]
+    argv = [
+        "tune",
+        "--diagnose",
+        "--set",
+        'family="poles"',
+        "--set",
+        'init={"poles": [-10, -10, -10, -10]}',
+        "--set",
+        "horizon=0.25",
+        "--set",
+        "batch=6",
+        "--draws",
+        "3",
+        "--horizons",
+        "0.25",
+        "--sharpness",
+        "",
+        "--out",
+        str(tmp_path),
+    ]
     assert main(argv) == 0
     printed = capsys.readouterr().out
     assert "same gradient in every draw" in printed

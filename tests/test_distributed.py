@@ -23,13 +23,23 @@ def _free_port() -> int:
 
 
 def _start(out, run, *extra):
-    env = {**os.environ, "JAX_PLATFORMS": "cpu", "PENDJAX_HOST_DEVICES": "1",
-           "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")])}
+    env = {
+        **os.environ,
+        "JAX_PLATFORMS": "cpu",
+        "PENDJAX_HOST_DEVICES": "1",
+        "PYTHONPATH": os.pathsep.join([str(ROOT), os.environ.get("PYTHONPATH", "")]),
+    }
     # One CPU device per process, whatever the parent's XLA_FLAGS (the pytest process may force two).
-    env["XLA_FLAGS"] = " ".join(f for f in env.get("XLA_FLAGS", "").split()
-                                if "xla_force_host_platform_device_count" not in f)
-    return subprocess.Popen([sys.executable, str(WORKER), str(out), str(run), *map(str, extra)], env=env,
-                            stdout=subprocess.PIPE, stderr=subprocess.STDOUT, text=True)
+    env["XLA_FLAGS"] = " ".join(
+        f for f in env.get("XLA_FLAGS", "").split() if "xla_force_host_platform_device_count" not in f
+    )
+    return subprocess.Popen(
+        [sys.executable, str(WORKER), str(out), str(run), *map(str, extra)],
+        env=env,
+        stdout=subprocess.PIPE,
+        stderr=subprocess.STDOUT,
+        text=True,
+    )
 
 
 @pytest.fixture(scope="module")
@@ -37,9 +47,11 @@ def runs(tmp_path_factory):
     """The worker once alone and as two processes of one run, all three started at once (they share the cores)."""
     tmp = tmp_path_factory.mktemp("distributed")
     port = _free_port()
-    procs = {"one": _start(tmp / "one.json", tmp / "run-one"),
-             "p0": _start(tmp / "p0.json", tmp / "run-two", 0, 2, port),
-             "p1": _start(tmp / "p1.json", tmp / "run-two", 1, 2, port)}
+    procs = {
+        "one": _start(tmp / "one.json", tmp / "run-one"),
+        "p0": _start(tmp / "p0.json", tmp / "run-two", 0, 2, port),
+        "p1": _start(tmp / "p1.json", tmp / "run-two", 1, 2, port),
+    }
     logs = {}
     try:
         for name, p in procs.items():
@@ -108,17 +120,20 @@ def test_one_process_helpers_are_the_identity():
     assert distributed.constrain_batch(x, 4) is x
 
 
-@pytest.mark.parametrize("kwargs, match", [
-    ({"coordinator_address": "localhost"}, "coordinator_address must be 'HOST:PORT'"),
-    ({"coordinator_address": "host:0"}, "coordinator_address must be 'HOST:PORT'"),
-    ({"coordinator_address": 1234}, "coordinator_address must be a string"),
-    ({"num_processes": 0}, "num_processes must be an integer >= 1"),
-    ({"num_processes": 2.0}, "num_processes must be an integer >= 1"),
-    ({"process_id": -1}, "process_id must be an integer >= 0"),
-    ({"process_id": True}, "process_id must be an integer >= 0"),
-    ({"num_processes": 2, "process_id": 2}, r"process_id must be below num_processes \(2\)"),
-    ({"timeout_s": 0}, "timeout_s must be an integer >= 1"),
-])
+@pytest.mark.parametrize(
+    "kwargs, match",
+    [
+        ({"coordinator_address": "localhost"}, "coordinator_address must be 'HOST:PORT'"),
+        ({"coordinator_address": "host:0"}, "coordinator_address must be 'HOST:PORT'"),
+        ({"coordinator_address": 1234}, "coordinator_address must be a string"),
+        ({"num_processes": 0}, "num_processes must be an integer >= 1"),
+        ({"num_processes": 2.0}, "num_processes must be an integer >= 1"),
+        ({"process_id": -1}, "process_id must be an integer >= 0"),
+        ({"process_id": True}, "process_id must be an integer >= 0"),
+        ({"num_processes": 2, "process_id": 2}, r"process_id must be below num_processes \(2\)"),
+        ({"timeout_s": 0}, "timeout_s must be an integer >= 1"),
+    ],
+)
 def test_initialize_names_the_bad_argument(kwargs, match):
     with pytest.raises(ValueError, match=match):
         distributed.initialize(**kwargs)
@@ -132,28 +147,48 @@ def test_initialize_after_jax_started_is_a_clear_error():
         distributed.initialize("127.0.0.1:1234", 2, 0)
 
 
-@pytest.mark.parametrize("args, match", [
-    ((5, 2, 2), r"process_id must be below process_count \(2\)"),
-    ((-1,), "batch must be an integer >= 0"),
-    ((4, 0, 0), "process_count must be an integer >= 1"),
-])
+@pytest.mark.parametrize(
+    "args, match",
+    [
+        ((5, 2, 2), r"process_id must be below process_count \(2\)"),
+        ((-1,), "batch must be an integer >= 0"),
+        ((4, 0, 0), "process_count must be an integer >= 1"),
+    ],
+)
 def test_process_span_names_the_bad_argument(args, match):
     with pytest.raises(ValueError, match=match):
         distributed.process_span(*args)
 
 
-@pytest.mark.parametrize("argv, match", [
-    (["robust", "montecarlo", "--coordinator", "127.0.0.1:1234"], "--coordinator applies only with --distributed"),
-    (["tune", "--num-processes", "2"], "--num-processes applies only with --distributed"),
-    (["robust", "basin", "--distributed", "--coordinator", "nohost"], "--coordinator: expected HOST:PORT"),
-    (["robust", "basin", "--distributed", "--process-id", "-1"], "--process-id: must be an integer >= 0"),
-    (["tune", "--distributed", "--num-processes", "2", "--process-id", "2"],
-     r"--process-id must be below --num-processes \(2\)"),
-    (["tune", "--diagnose", "--distributed"], "--distributed applies to tuning, not to --diagnose"),
-    # The pytest process has long started JAX: a clear error, not JAX's RuntimeError.
-    (["robust", "montecarlo", "--distributed", "--coordinator", "127.0.0.1:1234", "--num-processes", "2",
-      "--process-id", "0"], "before any JAX computation"),
-])
+@pytest.mark.parametrize(
+    "argv, match",
+    [
+        (["robust", "montecarlo", "--coordinator", "127.0.0.1:1234"], "--coordinator applies only with --distributed"),
+        (["tune", "--num-processes", "2"], "--num-processes applies only with --distributed"),
+        (["robust", "basin", "--distributed", "--coordinator", "nohost"], "--coordinator: expected HOST:PORT"),
+        (["robust", "basin", "--distributed", "--process-id", "-1"], "--process-id: must be an integer >= 0"),
+        (
+            ["tune", "--distributed", "--num-processes", "2", "--process-id", "2"],
+            r"--process-id must be below --num-processes \(2\)",
+        ),
+        (["tune", "--diagnose", "--distributed"], "--distributed applies to tuning, not to --diagnose"),
+        # The pytest process has long started JAX: a clear error, not JAX's RuntimeError.
+        (
+            [
+                "robust",
+                "montecarlo",
+                "--distributed",
+                "--coordinator",
+                "127.0.0.1:1234",
+                "--num-processes",
+                "2",
+                "--process-id",
+                "0",
+            ],
+            "before any JAX computation",
+        ),
+    ],
+)
 def test_cli_distributed_flags_are_checked(argv, match, tmp_path):
     from bad_input_helpers import CLIExit, cli
 

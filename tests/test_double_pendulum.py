@@ -36,8 +36,13 @@ def _lagrangian(p):
     def L(q, qd):
         J = jax.jacfwd(centres)(q)
         v1, v2 = J[0] @ qd, J[1] @ qd
-        T = 0.5 * p.M * qd[0] ** 2 + 0.5 * p.m1 * v1 @ v1 + 0.5 * p.m2 * v2 @ v2 \
-            + 0.5 * J1 * qd[1] ** 2 + 0.5 * J2 * qd[2] ** 2
+        T = (
+            0.5 * p.M * qd[0] ** 2
+            + 0.5 * p.m1 * v1 @ v1
+            + 0.5 * p.m2 * v2 @ v2
+            + 0.5 * J1 * qd[1] ** 2
+            + 0.5 * J2 * qd[2] ** 2
+        )
         com1, com2 = centres(q)
         V = p.g * (p.m1 * com1[1] + p.m2 * com2[1])
         return T - V

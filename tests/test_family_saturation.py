@@ -26,12 +26,14 @@ U_MAX = 0.4
 def _families(kind):
     cart = cartpole_000()
     motor = user_rig.MotorPendulum()
-    return [(LQRFamily(motor, U_MAX, saturation_kind=kind), {}),
-            (PolePlacementFamily(motor, U_MAX, saturation_kind=kind), {"poles": [-4.0, -5.0]}),
-            (SlidingModeFamily(cart, 5.0, saturation_kind=kind), {}),
-            (EnergyFamily(cart, u_max=5.0, saturation_kind=kind), {}),
-            (SwingUpFamily(cart, 5.0, saturation_kind=kind), {}),
-            (WheelSwingUpFamily(reaction_wheel_004(), 0.5, saturation_kind=kind), {})]
+    return [
+        (LQRFamily(motor, U_MAX, saturation_kind=kind), {}),
+        (PolePlacementFamily(motor, U_MAX, saturation_kind=kind), {"poles": [-4.0, -5.0]}),
+        (SlidingModeFamily(cart, 5.0, saturation_kind=kind), {}),
+        (EnergyFamily(cart, u_max=5.0, saturation_kind=kind), {}),
+        (SwingUpFamily(cart, 5.0, saturation_kind=kind), {}),
+        (WheelSwingUpFamily(reaction_wheel_004(), 0.5, saturation_kind=kind), {}),
+    ]
 
 
 def _limits(controller):
@@ -49,9 +51,14 @@ def test_every_family_builds_its_smooth_limit_of_the_chosen_kind_and_the_hard_cl
         assert hard and {s.kind for s in hard} == {"hard"}, type(family).__name__
 
 
-@pytest.mark.parametrize("make", [lambda: LQRFamily(user_rig.MotorPendulum(), U_MAX, saturation_kind="hard"),
-                                  lambda: SwingUpFamily(cartpole_000(), 5.0, saturation_kind="Polynomial"),
-                                  lambda: WheelSwingUpFamily(reaction_wheel_004(), 0.5, saturation_kind=None)])
+@pytest.mark.parametrize(
+    "make",
+    [
+        lambda: LQRFamily(user_rig.MotorPendulum(), U_MAX, saturation_kind="hard"),
+        lambda: SwingUpFamily(cartpole_000(), 5.0, saturation_kind="Polynomial"),
+        lambda: WheelSwingUpFamily(reaction_wheel_004(), 0.5, saturation_kind=None),
+    ],
+)
 def test_a_saturation_kind_that_is_not_smooth_is_refused_by_name(make):
     with pytest.raises(ValueError, match=r"saturation_kind must be one of .*softplus.*polynomial"):
         make()
@@ -60,8 +67,16 @@ def test_a_saturation_kind_that_is_not_smooth_is_refused_by_name(make):
 def _problem(kind, **kw):
     plant = user_rig.MotorPendulum()
     family = LQRFamily(plant, U_MAX, saturation_kind=kind)
-    settings = dict(plant=plant, family=family, initial_states=Box((-0.6, -1.0), (0.6, 1.0)),
-                    start=family.init(), horizon=1.5, batch=32, test_batch=64, input_limit=U_MAX)
+    settings = dict(
+        plant=plant,
+        family=family,
+        initial_states=Box((-0.6, -1.0), (0.6, 1.0)),
+        start=family.init(),
+        horizon=1.5,
+        batch=32,
+        test_batch=64,
+        input_limit=U_MAX,
+    )
     settings.update(kw)
     return Problem(**settings)
 
@@ -109,6 +124,8 @@ def test_the_study_comparison_replaces_only_the_default_kind_and_restores_it():
         wheel = WheelSwingUpFamily(reaction_wheel_004(), 0.5)  # the hybrid families' limit too
         assert {s.kind for s in _limits(wheel.build(wheel.init(), True))} == {"polynomial"}
     assert default.build(params, True).saturation.kind == "softplus"
-    summary = {"tuning": {"tuned": {"objective_hard": 1.0, "success_rate": 0.5}, "classical": {"objective_hard": 2.0}},
-               "rows": [{"tuned for 0-30": {"objective_hard": 3.0, "success_rate": 1.0}}]}
+    summary = {
+        "tuning": {"tuned": {"objective_hard": 1.0, "success_rate": 0.5}, "classical": {"objective_hard": 2.0}},
+        "rows": [{"tuned for 0-30": {"objective_hard": 3.0, "success_rate": 1.0}}],
+    }
     assert tuned_results(summary) == {"tuning / tuned": (1.0, 0.5), "rows / 0 / tuned for 0-30": (3.0, 1.0)}

@@ -26,13 +26,16 @@ def _ulps(got, x, fn, dtype):
     return np.asarray(np.abs(got.astype(ref.dtype) - ref) / spacing, dtype=np.float64)
 
 
-@pytest.mark.parametrize("dtype, span, bound", [
-    (np.float64, 4.0, 2.0),       # the operating range of a pendulum angle
-    (np.float64, 1e3, 2.0),
-    (np.float64, 1e6, 3.0),       # 160,000 revolutions
-    (np.float32, 4.0, 2.0),
-    (np.float32, 100.0, 2.0),
-])
+@pytest.mark.parametrize(
+    "dtype, span, bound",
+    [
+        (np.float64, 4.0, 2.0),  # the operating range of a pendulum angle
+        (np.float64, 1e3, 2.0),
+        (np.float64, 1e6, 3.0),  # 160,000 revolutions
+        (np.float32, 4.0, 2.0),
+        (np.float32, 100.0, 2.0),
+    ],
+)
 def test_sincos_is_within_a_few_ulps(dtype, span, bound):
     rng = np.random.default_rng(7)
     x = rng.uniform(-span, span, 400_000).astype(dtype)
@@ -78,8 +81,12 @@ def test_derivatives_are_the_same_kernels_and_pass_check_grads():
     dc = jax.vmap(jax.grad(lambda t: fastmath.fast_sincos(t)[1]))(x)
     np.testing.assert_array_equal(ds, c)
     np.testing.assert_array_equal(dc, -s)
-    check_grads(lambda t: jnp.sum(fastmath.fast_sincos(t)[0] * fastmath.fast_sincos(2 * t)[1]), (x,), order=2,
-                modes=("fwd", "rev"))
+    check_grads(
+        lambda t: jnp.sum(fastmath.fast_sincos(t)[0] * fastmath.fast_sincos(2 * t)[1]),
+        (x,),
+        order=2,
+        modes=("fwd", "rev"),
+    )
 
 
 def test_rollouts_with_and_without_the_fast_path_agree_to_1e_12():
@@ -88,8 +95,10 @@ def test_rollouts_with_and_without_the_fast_path_agree_to_1e_12():
     runs = {}
     for enabled in (True, False):
         with fastmath.fast_trig(enabled):
-            runs[enabled] = (pj.simulate_batch(plant, presets.pole_placement_000(-10.0), x0, duration=2.0),
-                             pj.simulate(wheel, presets.swing_up_004(), wheel.hanging().at[0].add(-0.05), duration=2.0))
+            runs[enabled] = (
+                pj.simulate_batch(plant, presets.pole_placement_000(-10.0), x0, duration=2.0),
+                pj.simulate(wheel, presets.swing_up_004(), wheel.hanging().at[0].add(-0.05), duration=2.0),
+            )
     for fast, plain in zip(runs[True], runs[False]):
         scale = np.maximum(np.max(np.abs(np.asarray(plain.xs)), axis=-2, keepdims=True), 1e-300)
         assert np.max(np.abs(np.asarray(fast.xs) - np.asarray(plain.xs)) / scale) < 1e-12
@@ -112,22 +121,37 @@ def test_switch_is_part_of_the_compilation_key_and_checks_its_argument():
 
 # ---------------------------------------------------------------- the smooth kernels
 
+
 def _reference(name, x):
     """Extended-precision (x86 long double) values of the smooth functions, computed with numpy."""
     xl = x.astype(np.longdouble if _LONG else np.float64)
-    return {"exp": np.exp, "expm1": np.expm1, "log1p": np.log1p, "tanh": np.tanh,
-            "sigmoid": lambda v: 1.0 / (1.0 + np.exp(-v)), "softplus": lambda v: np.logaddexp(v, 0.0)}[name](xl)
+    return {
+        "exp": np.exp,
+        "expm1": np.expm1,
+        "log1p": np.log1p,
+        "tanh": np.tanh,
+        "sigmoid": lambda v: 1.0 / (1.0 + np.exp(-v)),
+        "softplus": lambda v: np.logaddexp(v, 0.0),
+    }[name](xl)
 
 
 def _smooth_args(name, dtype, rng):
     """Random arguments over the operating range and far outside it (results that are normal numbers)."""
     wide = 700.0 if dtype == np.float64 else 85.0
     if name == "log1p":
-        parts = [rng.uniform(-1.0, 1.0, 100_000), rng.uniform(0.0, 50.0, 100_000),
-                 10.0 ** rng.uniform(-30, 30, 100_000), -(10.0 ** rng.uniform(-30, -0.01, 100_000))]
+        parts = [
+            rng.uniform(-1.0, 1.0, 100_000),
+            rng.uniform(0.0, 50.0, 100_000),
+            10.0 ** rng.uniform(-30, 30, 100_000),
+            -(10.0 ** rng.uniform(-30, -0.01, 100_000)),
+        ]
     else:
-        parts = [rng.uniform(-1.0, 1.0, 100_000), rng.uniform(-50.0, 50.0, 100_000), rng.uniform(-wide, wide, 100_000),
-                 np.geomspace(1e-30, 1e-3, 1000) * rng.choice([-1.0, 1.0], 1000)]
+        parts = [
+            rng.uniform(-1.0, 1.0, 100_000),
+            rng.uniform(-50.0, 50.0, 100_000),
+            rng.uniform(-wide, wide, 100_000),
+            np.geomspace(1e-30, 1e-3, 1000) * rng.choice([-1.0, 1.0], 1000),
+        ]
     x = np.concatenate(parts).astype(dtype)
     ref = _reference(name, x)
     tiny = np.finfo(dtype).tiny
@@ -151,8 +175,10 @@ def test_smooth_kernels_special_values():
     cases = {
         "exp": ([-inf, inf, nan, -800.0, 0.0], [0.0, inf, nan, 0.0, 1.0]),
         "expm1": ([-inf, inf, nan, -800.0, 0.0, -0.0, 1e-300], [-1.0, inf, nan, -1.0, 0.0, -0.0, 1e-300]),
-        "log1p": ([-1.0, -2.0, inf, nan, 0.0, -0.0, 1e-300, 1e300],
-                  [-inf, nan, inf, nan, 0.0, -0.0, 1e-300, np.log(1e300)]),
+        "log1p": (
+            [-1.0, -2.0, inf, nan, 0.0, -0.0, 1e-300, 1e300],
+            [-inf, nan, inf, nan, 0.0, -0.0, 1e-300, np.log(1e300)],
+        ),
         "softplus": ([inf, -inf, nan, 800.0, -800.0, 0.0], [inf, 0.0, nan, 800.0, 0.0, np.log(2.0)]),
     }
     for name, (x, want) in cases.items():
@@ -166,8 +192,9 @@ def test_smooth_kernels_special_values():
 def test_tanh_and_sigmoid_accuracy(dtype, tanh_ulps, sigmoid_eps):
     """tanh is XLA's (its own accuracy, measured here); sigmoid = (1 + tanh(z/2))/2 is exact in absolute terms."""
     rng = np.random.default_rng(5)
-    x = np.concatenate([rng.uniform(-1, 1, 100_000), rng.uniform(-50, 50, 100_000),
-                        np.geomspace(1e-30, 1e-3, 1000)]).astype(dtype)
+    x = np.concatenate(
+        [rng.uniform(-1, 1, 100_000), rng.uniform(-50, 50, 100_000), np.geomspace(1e-30, 1e-3, 1000)]
+    ).astype(dtype)
     ref = _reference("tanh", x)
     got = np.asarray(jax.jit(fastmath.tanh)(jnp.asarray(x)))
     spacing = np.spacing(np.abs(ref).astype(dtype)).astype(ref.dtype)
@@ -183,8 +210,12 @@ def test_smooth_kernel_derivatives_pass_check_grads_and_stay_positive():
     x = jnp.linspace(-6.0, 6.0, 37)
     for fn in (fastmath.fast_exp, fastmath.fast_expm1, fastmath.fast_softplus, fastmath.tanh, fastmath.sigmoid):
         check_grads(jax.jit(lambda t: jnp.sum(fn(t) * jnp.cos(t))), (x,), order=2, modes=("fwd", "rev"))
-    check_grads(jax.jit(lambda q: jnp.sum(fastmath.fast_log1p(q) ** 2)), (jnp.linspace(-0.9, 5.0, 31),), order=2,
-                modes=("fwd", "rev"))
+    check_grads(
+        jax.jit(lambda q: jnp.sum(fastmath.fast_log1p(q) ** 2)),
+        (jnp.linspace(-0.9, 5.0, 31),),
+        order=2,
+        modes=("fwd", "rev"),
+    )
     # Far outside, the slopes are small positive numbers (JAX's 1 - tanh² and σ(1 - σ) round to 0 there).
     for name, z in (("tanh", 30.0), ("sigmoid", 40.0), ("sigmoid", -40.0)):
         slope = float(jax.grad(getattr(fastmath, name))(z))
@@ -201,8 +232,10 @@ def test_softplus_saturation_fast_form_equals_the_reference():
     u = jnp.concatenate([jnp.linspace(-5.0, 5.0, 20001), jnp.array([0.0, -0.0, 0.45, -0.45, 1e-12, 1e3])])
     # The sharpness is traced: one compiled program per form serves every value.
     values = {f: jax.jit(f) for f in (saturate_softplus, _saturate_softplus_reference)}
-    grads = {f: jax.jit(jax.vmap(jax.grad(f, argnums=(0, 1, 2)), in_axes=(0, None, None)))
-             for f in (saturate_softplus, _saturate_softplus_reference)}
+    grads = {
+        f: jax.jit(jax.vmap(jax.grad(f, argnums=(0, 1, 2)), in_axes=(0, None, None)))
+        for f in (saturate_softplus, _saturate_softplus_reference)
+    }
     fast32 = jax.jit(saturate_softplus)
     for sharpness in (1.0, 20.0, 200.0, 2000.0):
         fast = values[saturate_softplus](u, 0.45, sharpness)
@@ -210,8 +243,10 @@ def test_softplus_saturation_fast_form_equals_the_reference():
         assert np.all(np.isfinite(np.asarray(fast)))
         np.testing.assert_allclose(fast, ref, rtol=0, atol=4e-16)
         # derivatives with respect to u, u_max and the sharpness
-        for g_fast, g_ref in zip(grads[saturate_softplus](u[:20001:97], 0.45, sharpness),
-                                 grads[_saturate_softplus_reference](u[:20001:97], 0.45, sharpness)):
+        for g_fast, g_ref in zip(
+            grads[saturate_softplus](u[:20001:97], 0.45, sharpness),
+            grads[_saturate_softplus_reference](u[:20001:97], 0.45, sharpness),
+        ):
             np.testing.assert_allclose(g_fast, g_ref, rtol=1e-9, atol=1e-12)
         # float32, also with sharpnesses whose e^{-k} underflows there (the reference then rounds too)
         got = fast32(u.astype(jnp.float32), jnp.float32(0.45), jnp.float32(sharpness))

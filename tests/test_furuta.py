@@ -79,8 +79,14 @@ def _oracle_energy(p, s):
 
 def _random_states(n, seed):
     rng = np.random.default_rng(seed)
-    return [(jnp.asarray(rng.uniform(-1, 1, 4) * np.array([4.0, 4.0, 20.0, 30.0])),
-             float(rng.uniform(-10, 10)), float(rng.uniform(-0.01, 0.01))) for _ in range(n)]
+    return [
+        (
+            jnp.asarray(rng.uniform(-1, 1, 4) * np.array([4.0, 4.0, 20.0, 30.0])),
+            float(rng.uniform(-10, 10)),
+            float(rng.uniform(-0.01, 0.01)),
+        )
+        for _ in range(n)
+    ]
 
 
 def test_dynamics_and_energy_equal_the_lagrangian_derivation():
@@ -153,8 +159,9 @@ def test_open_loop_poles_and_lqr_against_python_control():
     assert np.all(np.linalg.eigvals(A - B @ K).real < 0)
 
 
-@pytest.mark.parametrize("field, value", [("mp", -0.024), ("mr", -1.0), ("Lp", 0.0), ("Rm", float("nan")),
-                                          ("Dr", -1e-4)])
+@pytest.mark.parametrize(
+    "field, value", [("mp", -0.024), ("mr", -1.0), ("Lp", 0.0), ("Rm", float("nan")), ("Dr", -1e-4)]
+)
 def test_check_names_the_bad_field(field, value):
     with pytest.raises(ValueError, match=rf"FurutaPendulum\.{field}\b"):
         PLANT.replace(**{field: value}).check()
@@ -199,8 +206,9 @@ def test_user_qube_equals_the_shipped_plant():
     for s, u, d in _random_states(20, 1):
         ours, theirs = PLANT.dynamics(s, jnp.array([u]), d), user.dynamics(s, jnp.array([u]), d)
         np.testing.assert_allclose(theirs, ours, rtol=1e-10, atol=1e-10 * float(jnp.max(jnp.abs(ours))))
-    np.testing.assert_allclose(np.asarray(pj.linearize(user).A), np.asarray(pj.linearize(PLANT).A), rtol=1e-10,
-                               atol=1e-10)
+    np.testing.assert_allclose(
+        np.asarray(pj.linearize(user).A), np.asarray(pj.linearize(PLANT).A), rtol=1e-10, atol=1e-10
+    )
 
 
 def test_gym_cartpole_is_a_uniform_rod_cart_pole():
@@ -211,7 +219,8 @@ def test_gym_cartpole_is_a_uniform_rod_cart_pole():
     for _ in range(10):
         s = jnp.asarray(rng.uniform(-1, 1, 4) * np.array([1.0, 3.0, 2.0, 5.0]))
         u, d = float(rng.uniform(-10, 10)), float(rng.uniform(-1, 1))
-        np.testing.assert_allclose(gym.dynamics(s, jnp.array([u]), d), ref.dynamics(s, jnp.array([u]), d),
-                                   rtol=1e-12, atol=1e-12)
+        np.testing.assert_allclose(
+            gym.dynamics(s, jnp.array([u]), d), ref.dynamics(s, jnp.array([u]), d), rtol=1e-12, atol=1e-12
+        )
     with pytest.raises(ValueError, match="masspole"):
         gym.replace(masspole=-0.1).check()

@@ -12,8 +12,11 @@ from pendjax.tune import SwingUpFamily, WheelSwingUpFamily
 
 def _states(n=400, seed=0):
     rng = np.random.default_rng(seed)
-    return jnp.asarray(np.column_stack([rng.uniform(-0.3, 0.3, n), rng.uniform(-np.pi, np.pi, n),
-                                        rng.uniform(-1, 1, n), rng.uniform(-8, 8, n)]))
+    return jnp.asarray(
+        np.column_stack(
+            [rng.uniform(-0.3, 0.3, n), rng.uniform(-np.pi, np.pi, n), rng.uniform(-1, 1, n), rng.uniform(-8, 8, n)]
+        )
+    )
 
 
 @pytest.mark.parametrize("pump", ["energy", "bangbang"])
@@ -50,12 +53,12 @@ def test_swing_up_family_parameters_round_trip_and_are_checked():
     assert phys["capture_angle_deg"] == pytest.approx(np.rad2deg(0.4), rel=1e-12)
     np.testing.assert_allclose(sorted(phys["poles"]), [-6.0, -5.0, -4.0, -3.0], rtol=1e-12)
     A, B = (np.asarray(m) for m in pj.linearize(plant))
-    np.testing.assert_allclose(phys["K"], np.asarray(control.acker(A, B, [-3.0, -4.0, -5.0, -6.0])).ravel(),
-                               rtol=1e-8)
+    np.testing.assert_allclose(phys["K"], np.asarray(control.acker(A, B, [-3.0, -4.0, -5.0, -6.0])).ravel(), rtol=1e-8)
     lqr_fam = SwingUpFamily(plant, 1.0, stabilizer="lqr")
     K = np.asarray(lqr_fam.gain(lqr_fam.init(Q_diag=(1.0, 50.0, 1.0, 1.0))))
-    np.testing.assert_allclose(K, np.asarray(control.lqr(A, B, np.diag([1.0, 50.0, 1.0, 1.0]), np.eye(1))[0]),
-                               rtol=1e-8)
+    np.testing.assert_allclose(
+        K, np.asarray(control.lqr(A, B, np.diag([1.0, 50.0, 1.0, 1.0]), np.eye(1))[0]), rtol=1e-8
+    )
     with pytest.raises(ValueError, match="capture_angle"):
         fam.init(capture_angle=2.0)
     with pytest.raises(ValueError, match="cart-pole"):
@@ -74,12 +77,16 @@ def test_wheel_swing_up_family_gains_equal_python_control_and_the_document_switc
     up = [-3.9, -0.05, -3.9 + 8.65j, -3.9 - 8.65j]
     down = [5.0, 0.0, 5.0 + 8.65j, 5.0 - 8.65j]
     np.testing.assert_allclose(K_up.ravel(), np.real(np.asarray(control.acker(A, B, up))).ravel(), rtol=1e-8)
-    np.testing.assert_allclose(K_down.ravel(), np.real(np.asarray(control.acker(Ad, Bd, down))).ravel(), rtol=1e-8,
-                               atol=1e-12)
+    np.testing.assert_allclose(
+        K_down.ravel(), np.real(np.asarray(control.acker(Ad, Bd, down))).ravel(), rtol=1e-8, atol=1e-12
+    )
     # The family's hard controller is the document's switch with those gains and the limit.
-    reference = pj.controllers.UpDownSwitch(K_up=jnp.asarray(np.real(control.acker(A, B, up)))[None],
-                                            K_down=jnp.asarray(np.real(control.acker(Ad, Bd, down)))[None],
-                                            model=wheel, saturation=pj.Saturation(50.0))
+    reference = pj.controllers.UpDownSwitch(
+        K_up=jnp.asarray(np.real(control.acker(A, B, up)))[None],
+        K_down=jnp.asarray(np.real(control.acker(Ad, Bd, down)))[None],
+        model=wheel,
+        saturation=pj.Saturation(50.0),
+    )
     x0 = jnp.array([[np.pi - 0.05, 0.0, 0.3, 0.0], [0.4, 0.0, 0.0, 0.0]])
     a = pj.simulate_batch(wheel, fam.build(p, False), x0, duration=3.0, save_every=10)
     b = pj.simulate_batch(wheel, reference, x0, duration=3.0, save_every=10)

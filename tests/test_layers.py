@@ -7,7 +7,13 @@ PACKAGE = Path(__file__).resolve().parents[1] / "pendjax"
 
 #: Rank of each top-level module or subpackage; a module may import only equal or lower ranks.
 RANKS = {
-    "_pytree": 0, "fastmath": 0, "signals": 0, "storage": 0, "compilation_cache": 0, "compiles": 0, "distributed": 0,
+    "_pytree": 0,
+    "fastmath": 0,
+    "signals": 0,
+    "storage": 0,
+    "compilation_cache": 0,
+    "compiles": 0,
+    "distributed": 0,
     "actuators": 1,
     "plants": 2,
     "plots": 3,
@@ -15,10 +21,12 @@ RANKS = {
     "design": 5,
     "controllers": 6,
     "sim": 7,
-    "metrics": 8, "animation": 8,
+    "metrics": 8,
+    "animation": 8,
     "tune": 9,
     "robust": 10,
-    "cli": 11, "studies": 11,
+    "cli": 11,
+    "studies": 11,
 }
 
 

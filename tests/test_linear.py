@@ -96,6 +96,7 @@ def test_linearize_rejects_a_wrong_operating_point():
 
 class _OpaqueRod:
     """A plant that is not a pytree (its parameters are attributes JAX does not see): linearised eagerly."""
+
     state_dim, input_dim, angle_indices = 2, 1, (0,)
 
     def __init__(self, g_over_l):
@@ -108,6 +109,7 @@ class _OpaqueRod:
 @pj.plant_dataclass
 class _BranchingRod:
     """A pytree plant whose dynamics read a parameter in Python (jit cannot trace it; eager jacfwd can)."""
+
     g_over_l: float = 10.0
     state_dim = 2
     input_dim = 1
@@ -132,8 +134,12 @@ def test_linearize_jitted_and_eager_paths_agree_and_compile_one_program_per_stru
         if event == "/jax/core/compile/backend_compile_duration":
             seen.append(duration)
 
-    plants = [pj.plants.cartpole_003(), pj.plants.reaction_wheel_004(), pj.plants.double_pendulum_cart(),
-              pj.plants.qube_servo2()]
+    plants = [
+        pj.plants.cartpole_003(),
+        pj.plants.reaction_wheel_004(),
+        pj.plants.double_pendulum_cart(),
+        pj.plants.qube_servo2(),
+    ]
     for plant in plants:
         n, m = plant.state_dim, plant.input_dim
         x = jnp.asarray(np.random.default_rng(n).normal(size=n))
@@ -184,8 +190,9 @@ D_LOAD = 0.2  # a constant input disturbance, V
 def _dc_motor(b=0.1):
     J, k, R, L = 0.01, 0.01, 1.0, 0.5
     A = [[0, 1, 0], [0, -b / J, k / J], [0, -k / L, -R / L]]
-    return control.ss(A, [[0], [0], [1 / L]], [[1, 0, 0]], 0, states=["theta", "omega", "i"], inputs=["V"],
-                      outputs=["theta"])
+    return control.ss(
+        A, [[0], [0], [1 / L]], [[1, 0, 0]], 0, states=["theta", "omega", "i"], inputs=["V"], outputs=["theta"]
+    )
 
 
 def _double_integrator():
@@ -211,10 +218,11 @@ def _state_feedback_oracle(sys, K):
 
 def _cost(plant, K, xp=jnp):
     """∫ θ² + 0.01 u² dt from θ = 0.5 rad under the load; ``xp=np`` sums outside JAX (no eager op to compile)."""
-    traj = pj.simulate(plant, pj.StateFeedback(K=K), np.array([0.5, 0.0, 0.0]), disturbance=pj.Step(D_LOAD),
-                       n_steps=N_STEPS, dt=DT)
+    traj = pj.simulate(
+        plant, pj.StateFeedback(K=K), np.array([0.5, 0.0, 0.0]), disturbance=pj.Step(D_LOAD), n_steps=N_STEPS, dt=DT
+    )
     xs, us = (xp.asarray(a) for a in (traj.xs, traj.us))
-    return DT * (xp.sum(xs[:, 0] ** 2) + 1e-2 * xp.sum(us ** 2))
+    return DT * (xp.sum(xs[:, 0] ** 2) + 1e-2 * xp.sum(us**2))
 
 
 _value_and_grad = jax.jit(jax.value_and_grad(_cost, argnums=(0, 1)))
@@ -241,8 +249,11 @@ def test_to_statespace_of_a_plant_linearises_it_and_dt_samples_it():
     back = pj.to_statespace(pj.LinearPlant.from_statespace(motor))
     for M in "ABCD":
         np.testing.assert_array_equal(getattr(back, M), getattr(motor, M))
-    assert (back.state_labels, back.input_labels, back.output_labels) == \
-        (motor.state_labels, motor.input_labels, motor.output_labels)
+    assert (back.state_labels, back.input_labels, back.output_labels) == (
+        motor.state_labels,
+        motor.input_labels,
+        motor.output_labels,
+    )
     A2, B2, C2, D2 = pj.from_statespace(motor)
     np.testing.assert_array_equal(C2, motor.C)
 
@@ -295,8 +306,12 @@ def test_linear_plant_follows_the_plant_protocol():
     with pytest.raises(ValueError, match=r"LinearPlant.A must be a square matrix"):
         pj.LinearPlant(np.zeros((2, 3)), np.zeros((2, 1))).check()
     with pytest.raises(ValueError, match=r"LinearPlant.B must have shape \(2, m\)"):
-        pj.simulate(pj.LinearPlant(np.zeros((2, 2)), np.zeros((3, 1))), pj.StateFeedback(K=jnp.zeros((1, 2))),
-                    jnp.zeros(2), n_steps=2)
+        pj.simulate(
+            pj.LinearPlant(np.zeros((2, 2)), np.zeros((3, 1))),
+            pj.StateFeedback(K=jnp.zeros((1, 2))),
+            jnp.zeros(2),
+            n_steps=2,
+        )
     with pytest.raises(ValueError, match=r"LinearPlant.D must have shape \(1, 1\)"):
         pj.LinearPlant(np.zeros((2, 2)), np.ones((2, 1)), C=[[1.0, 0.0]], D=np.zeros((2, 1))).check()
     with pytest.raises(ValueError, match="LinearPlant.A must be finite"):
@@ -316,8 +331,7 @@ def test_linear_plant_rollout_matches_solve_ivp_forced_response_and_expm():
     ts = np.asarray(traj.ts)
     A, B, Kn = sys.A, sys.B, np.asarray(K)
     A_cl, b = A - B @ Kn, (B * D_LOAD)[:, 0]
-    ref = solve_ivp(lambda t, x: A_cl @ x + b, (0.0, ts[-1]), x0, method="DOP853", rtol=1e-10, atol=1e-12,
-                    t_eval=ts)
+    ref = solve_ivp(lambda t, x: A_cl @ x + b, (0.0, ts[-1]), x0, method="DOP853", rtol=1e-10, atol=1e-12, t_eval=ts)
     np.testing.assert_allclose(traj.xs, ref.y.T, rtol=1e-8, atol=1e-9)  # DOP853 at rtol 1e-10 is the floor
     # The disturbance enters at the input: python-control's closed loop driven by its input v = d.
     resp = control.forced_response(closed_loop(sys, Kn), ts, np.full(ts.size, D_LOAD), x0, return_x=True)
@@ -326,8 +340,16 @@ def test_linear_plant_rollout_matches_solve_ivp_forced_response_and_expm():
     np.testing.assert_allclose(traj.us[:, 0], -(np.asarray(traj.xs[:-1]) @ Kn.T)[:, 0], rtol=1e-12)
     # A batch of motors (one friction per member) against the matrix exponential of each closed loop.
     members = [pj.LinearPlant.from_statespace(_dc_motor(b)) for b in (0.05, 0.1, 0.2)]
-    batch = pj.simulate_batch(pj.stack(members), pj.StateFeedback(K=K), x0, plant_axis=0, x0_axis=None,
-                              disturbance=pj.Step(D_LOAD), n_steps=N_STEPS, dt=DT)
+    batch = pj.simulate_batch(
+        pj.stack(members),
+        pj.StateFeedback(K=K),
+        x0,
+        plant_axis=0,
+        x0_axis=None,
+        disturbance=pj.Step(D_LOAD),
+        n_steps=N_STEPS,
+        dt=DT,
+    )
     for i, p in enumerate(members):
         aug = np.zeros((4, 4))
         aug[:3, :3], aug[:3, 3] = np.asarray(p.A) - B @ Kn, b
@@ -344,8 +366,9 @@ def test_gradients_through_the_linear_plant_match_central_differences():
     V_A = rng.normal(size=(3, 3)) * np.array([[0, 1, 0], [0, 1, 1], [0, 1, 1]])  # the physical entries
     V_K = rng.normal(size=(1, 3))
     h = 1e-6
-    fd_A = (_cost(plant.replace(A=plant.A + h * V_A), K, np)
-            - _cost(plant.replace(A=plant.A - h * V_A), K, np)) / (2 * h)
+    fd_A = (_cost(plant.replace(A=plant.A + h * V_A), K, np) - _cost(plant.replace(A=plant.A - h * V_A), K, np)) / (
+        2 * h
+    )
     fd_K = (_cost(plant, K + h * V_K, np) - _cost(plant, K - h * V_K, np)) / (2 * h)
     assert float(jnp.sum(g_plant.A * V_A)) == pytest.approx(float(fd_A), rel=1e-6)
     assert float(jnp.sum(g_K * V_K)) == pytest.approx(float(fd_K), rel=1e-6)
@@ -366,12 +389,17 @@ def test_round_trip_statespace_to_lqr_to_closed_loop_equals_control_feedback():
         oracle = _state_feedback_oracle(sys, K)
         for M in "ABCD":
             np.testing.assert_allclose(getattr(cl, M), getattr(oracle, M), rtol=1e-10, atol=1e-12)
-        np.testing.assert_allclose(np.sort_complex(cl.poles()), np.sort_complex(np.linalg.eigvals(sys.A - sys.B @ K)),
-                                   rtol=1e-10)
+        np.testing.assert_allclose(
+            np.sort_complex(cl.poles()), np.sort_complex(np.linalg.eigvals(sys.A - sys.B @ K)), rtol=1e-10
+        )
         assert cl.state_labels == sys.state_labels and cl.output_labels == ["theta"]
     T = np.linspace(0.0, 1.0, 101)
-    np.testing.assert_allclose(control.step_response(closed_loop(plant, K), T).outputs,
-                               control.step_response(_state_feedback_oracle(sys, K), T).outputs, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        control.step_response(closed_loop(plant, K), T).outputs,
+        control.step_response(_state_feedback_oracle(sys, K), T).outputs,
+        rtol=1e-10,
+        atol=1e-12,
+    )
     # A set point drives the loop: pendjax's StateFeedback with x_ref against the closed loop's step response.
     r = np.array([1.0, 0.0, 0.0])
     law = pj.StateFeedback(K=jnp.asarray(K), x_ref=jnp.asarray(r))
@@ -396,8 +424,14 @@ def test_closed_loop_of_a_sampled_controller_is_the_zoh_loop_and_the_rollout():
     np.testing.assert_allclose(cl.B, ref.B, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(closed_loop(pj.to_statespace(plant, dt=period), K).A, cl.A, rtol=1e-12, atol=1e-14)
     x0 = np.array([0.5, 0.0, 0.0])
-    traj = pj.simulate(plant, pj.Sampled(pj.StateFeedback(K=jnp.asarray(K)), period), x0,
-                       disturbance=pj.Step(D_LOAD), n_steps=N_STEPS, dt=DT)
+    traj = pj.simulate(
+        plant,
+        pj.Sampled(pj.StateFeedback(K=jnp.asarray(K)), period),
+        x0,
+        disturbance=pj.Step(D_LOAD),
+        n_steps=N_STEPS,
+        dt=DT,
+    )
     hold = round(period / DT)
     samples = np.arange(0, N_STEPS + 1, hold)
     resp = control.forced_response(cl, samples * DT, np.full(samples.size, D_LOAD), x0, return_x=True)
@@ -433,16 +467,19 @@ def test_round_trip_gain_tuned_by_gradient_descent_then_exported():
     np.testing.assert_allclose(closed_loop(di, K_di).A, ref.A, rtol=1e-10, atol=1e-12)
     np.testing.assert_allclose(np.sort(closed_loop(di, K_di).poles().real), [-2.0, -1.0], rtol=1e-10)
     T = np.linspace(0, 5, 51)
-    np.testing.assert_allclose(control.step_response(closed_loop(sys, K_di), T).outputs,
-                               control.step_response(ref, T).outputs[0, 0], rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(
+        control.step_response(closed_loop(sys, K_di), T).outputs,
+        control.step_response(ref, T).outputs[0, 0],
+        rtol=1e-10,
+        atol=1e-12,
+    )
 
 
 @pytest.mark.parametrize("seed", range(3))
 def test_closed_loop_of_random_mimo_systems_equals_control_feedback(seed):
     rng = np.random.default_rng(20 + seed)
     n, m, p = 3 + seed, 1 + seed % 2 + 1, 2
-    sys = control.ss(rng.normal(size=(n, n)), rng.normal(size=(n, m)), rng.normal(size=(p, n)),
-                     rng.normal(size=(p, m)))
+    sys = control.ss(rng.normal(size=(n, n)), rng.normal(size=(n, m)), rng.normal(size=(p, n)), rng.normal(size=(p, m)))
     K = rng.normal(size=(m, n))
     cl, oracle = closed_loop(sys, K), _state_feedback_oracle(sys, K)
     for M in "ABCD":
@@ -482,8 +519,9 @@ def test_readme_python_control_example_runs():
     # The exported loop is A - BK of the README's motor and gain, and it is stable.
     A, B = np.asarray(ns["motor"].A), np.asarray(ns["motor"].B)
     K = np.asarray(ns["K"])
-    np.testing.assert_allclose(np.sort_complex(ns["loop"].poles()), np.sort_complex(np.linalg.eigvals(A - B @ K)),
-                               rtol=1e-10)
+    np.testing.assert_allclose(
+        np.sort_complex(ns["loop"].poles()), np.sort_complex(np.linalg.eigvals(A - B @ K)), rtol=1e-10
+    )
     np.testing.assert_allclose(np.asarray(ns["loop"].A), A - B @ K, atol=1e-10)
     assert np.all(np.linalg.eigvals(A - B @ K).real < 0)
     assert ns["cart_rod"].nstates == 4 and "theta(3 s)" in out.getvalue()

@@ -32,8 +32,9 @@ def test_total_variation_and_settling():
 
 
 def test_wrap_angle():
-    np.testing.assert_allclose(metrics.wrap_angle(jnp.array([0.1, 2 * np.pi + 0.1, -2 * np.pi - 0.1])),
-                               [0.1, 0.1, -0.1], atol=1e-12)
+    np.testing.assert_allclose(
+        metrics.wrap_angle(jnp.array([0.1, 2 * np.pi + 0.1, -2 * np.pi - 0.1])), [0.1, 0.1, -0.1], atol=1e-12
+    )
 
 
 def test_atomic_json_round_trip_and_errors(tmp_path):
@@ -108,8 +109,10 @@ def test_compilation_cache_settings_and_reuse_across_processes(tmp_path, monkeyp
         cc.enable_compilation_cache(tmp_path, min_compile_seconds=-1)
 
     folder = tmp_path / "cache"
-    program = ("import jax, jax.numpy as jnp, pendjax; pendjax.enable_compilation_cache(min_compile_seconds=0); "
-               "f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) ** 2)); print(float(f(jnp.arange(97.0))[-1]))")
+    program = (
+        "import jax, jax.numpy as jnp, pendjax; pendjax.enable_compilation_cache(min_compile_seconds=0); "
+        "f = jax.jit(lambda x: jnp.cumsum(jnp.sin(x) ** 2)); print(float(f(jnp.arange(97.0))[-1]))"
+    )
     env = dict(os.environ, PENDJAX_COMPILATION_CACHE=str(folder), JAX_PLATFORMS="cpu")
     first = subprocess.run([sys.executable, "-c", program], env=env, capture_output=True, text=True, check=True)
     entries = sorted(p.name for p in folder.iterdir())

@@ -45,12 +45,18 @@ def test_002_linearisation_matches_the_analytic_one():
     np.testing.assert_allclose(B_doc, B_ref, rtol=1e-12, atol=1e-12)
 
 
-@pytest.mark.parametrize("make", [
-    cartpole_000, cartpole_003, lambda: cartpole_002().replace(f_c=0.3, f_p=0.01, force_per_velocity=-0.2),
-    reaction_wheel_004, lambda: reaction_wheel_004().replace(viscous=0.01, coulomb=0.002, coulomb_sharpness=50.0),
-    pj.plants.double_pendulum_cart,
-    lambda: pj.plants.double_pendulum_cart().replace(f_c=0.1, f1=0.01, f2=0.02, links="points"),
-])
+@pytest.mark.parametrize(
+    "make",
+    [
+        cartpole_000,
+        cartpole_003,
+        lambda: cartpole_002().replace(f_c=0.3, f_p=0.01, force_per_velocity=-0.2),
+        reaction_wheel_004,
+        lambda: reaction_wheel_004().replace(viscous=0.01, coulomb=0.002, coulomb_sharpness=50.0),
+        pj.plants.double_pendulum_cart,
+        lambda: pj.plants.double_pendulum_cart().replace(f_c=0.1, f1=0.01, f2=0.02, links="points"),
+    ],
+)
 def test_closed_form_linear_model_equals_the_jacobian(make):
     """linear_model() (numpy, what the simulator's step-size check reads) is linearize's jacfwd, to rounding."""
     plant = make()
@@ -100,8 +106,9 @@ def test_004_viscous_friction_enters_the_linearisation_on_the_relative_speed():
     assert float(A[3, 2]) == pytest.approx(bv / plant.J_r)
 
 
-@pytest.mark.parametrize("make", [cartpole_000, cartpole_002, cartpole_003,
-                                  lambda: reaction_wheel_004(coulomb_sharpness=50.0)])
+@pytest.mark.parametrize(
+    "make", [cartpole_000, cartpole_002, cartpole_003, lambda: reaction_wheel_004(coulomb_sharpness=50.0)]
+)
 def test_dynamics_equal_the_independent_numpy_model(make):
     plant = make()
     p, rhs = params_of(plant)
@@ -109,8 +116,9 @@ def test_dynamics_equal_the_independent_numpy_model(make):
     for _ in range(10):
         x = rng.normal(size=4) * [0.5, 2.0, 1.0, 3.0]
         u, d = rng.normal(), rng.normal()
-        np.testing.assert_allclose(plant.dynamics(jnp.asarray(x), jnp.array([u]), d), rhs(p, x, u, d),
-                                   rtol=1e-11, atol=1e-11)
+        np.testing.assert_allclose(
+            plant.dynamics(jnp.asarray(x), jnp.array([u]), d), rhs(p, x, u, d), rtol=1e-11, atol=1e-11
+        )
 
 
 def test_equilibria_are_equilibria():
@@ -190,10 +198,17 @@ def test_plants_are_pytrees_under_jit_and_vmap():
 @pytest.mark.parametrize(
     "kwargs, field",
     [
-        (dict(M=-1.0), "M"), (dict(m=0.0), "m"), (dict(l=-0.1), "l"), (dict(J=-1e-3), "J"),
-        (dict(f_c=-0.1), "f_c"), (dict(f_p=-1.0), "f_p"), (dict(M=float("nan")), "M"),
-        (dict(g=float("inf")), "g"), (dict(force_per_input=0.0), "force_per_input"),
-        (dict(force_per_velocity=0.5), "force_per_velocity"), (dict(M="heavy"), "M"),
+        (dict(M=-1.0), "M"),
+        (dict(m=0.0), "m"),
+        (dict(l=-0.1), "l"),
+        (dict(J=-1e-3), "J"),
+        (dict(f_c=-0.1), "f_c"),
+        (dict(f_p=-1.0), "f_p"),
+        (dict(M=float("nan")), "M"),
+        (dict(g=float("inf")), "g"),
+        (dict(force_per_input=0.0), "force_per_input"),
+        (dict(force_per_velocity=0.5), "force_per_velocity"),
+        (dict(M="heavy"), "M"),
     ],
 )
 def test_bad_cartpole_parameters_name_the_field(kwargs, field):
@@ -203,8 +218,9 @@ def test_bad_cartpole_parameters_name_the_field(kwargs, field):
         CartPole(**base).check()
 
 
-@pytest.mark.parametrize("field, value", [("J_p", 0.0), ("J_r", -1.0), ("viscous", -0.1), ("coulomb", -1e-3),
-                                          ("m", float("nan"))])
+@pytest.mark.parametrize(
+    "field, value", [("J_p", 0.0), ("J_r", -1.0), ("viscous", -0.1), ("coulomb", -1e-3), ("m", float("nan"))]
+)
 def test_bad_reaction_wheel_parameters_name_the_field(field, value):
     with pytest.raises(ValueError, match=rf"ReactionWheel\.{field}\b"):
         reaction_wheel_004().replace(**{field: value}).check()

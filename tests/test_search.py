@@ -9,8 +9,9 @@ from pendjax.tune import DEFAULT_TUNE, TuneConfig, perturb, search
 
 
 def _problem():
-    return TuneConfig.from_dict(dict(DEFAULT_TUNE, batch=8, horizon=1.0, x0_low=[0, -0.6, 0, 0],
-                                     x0_high=[0, 0.6, 0, 0])).problem()
+    return TuneConfig.from_dict(
+        dict(DEFAULT_TUNE, batch=8, horizon=1.0, x0_low=[0, -0.6, 0, 0], x0_high=[0, 0.6, 0, 0])
+    ).problem()
 
 
 def test_perturb_keeps_the_start_first_and_stays_in_the_box():
@@ -71,9 +72,16 @@ def test_search_takes_a_users_plant_and_a_policy_family_with_a_function_leaf():
     def pd(params, x):
         return 2.0 * jnp.tanh(-(params["k"][0] * x[0:1] + params["k"][1] * x[1:2]) / 2.0)
 
-    problem = Problem(plant=TorqueRod(), family=lambda p: pj.controllers.Policy(pd, p),
-                      start={"k": jnp.array([30.0, 5.0])}, initial_states=Box(low=(-0.5, -0.5), high=(0.5, 0.5)),
-                      horizon=1.0, dt=5e-3, batch=4, test_batch=4)
+    problem = Problem(
+        plant=TorqueRod(),
+        family=lambda p: pj.controllers.Policy(pd, p),
+        start={"k": jnp.array([30.0, 5.0])},
+        initial_states=Box(low=(-0.5, -0.5), high=(0.5, 0.5)),
+        horizon=1.0,
+        dt=5e-3,
+        batch=4,
+        test_batch=4,
+    )
     cands = {"k": jnp.array([[30.0, 5.0], [0.5, 0.1]])}  # the second is too weak to hold the rod
     found = search(problem, cands, n_states=6, key=jax.random.PRNGKey(2))
     x0 = problem.sample_x0(jax.random.PRNGKey(2), 6)

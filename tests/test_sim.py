@@ -19,8 +19,13 @@ CASES = {
     "000": (cartpole_000, [-10.0, -11.0, -12.0, -13.0], None, 0.3, [0.0, 0.3, 0.0, 0.0]),
     "002": (cartpole_002, np.diag([1.0, 10.0, 1.0, 1.0]), 0.1, 60.0, [0.2, 0.4, 0.0, 0.0]),
     "003": (cartpole_003, np.diag([10.0, 10.0, 1.0, 1.0]), 1.0, 1.5, [0.0, 0.3, 0.0, 0.0]),
-    "004": (lambda: reaction_wheel_004(coulomb_sharpness=1.0), np.diag([100.0, 1e-3, 1.0, 1e-3]), 1.0, 15.0,
-            [0.15, 0.0, 0.0, 0.0]),
+    "004": (
+        lambda: reaction_wheel_004(coulomb_sharpness=1.0),
+        np.diag([100.0, 1e-3, 1.0, 1e-3]),
+        1.0,
+        15.0,
+        [0.15, 0.0, 0.0, 0.0],
+    ),
 }
 
 
@@ -113,8 +118,9 @@ def test_batch_over_plants_and_controllers_equals_a_loop():
 def test_batch_over_disturbances():
     plant, controller, *_ = _case("000")
     pushes = pj.stack([pj.Pulse(f, 0.1, 0.05) for f in (0.0, 0.1, 0.2)])
-    batch = pj.simulate_batch(plant, controller, plant.upright(), x0_axis=None, disturbance=pushes,
-                              disturbance_axis=0, duration=0.5)
+    batch = pj.simulate_batch(
+        plant, controller, plant.upright(), x0_axis=None, disturbance=pushes, disturbance_axis=0, duration=0.5
+    )
     single = pj.simulate(plant, controller, plant.upright(), disturbance=pj.Pulse(0.2, 0.1, 0.05), duration=0.5)
     np.testing.assert_allclose(batch.xs[2], single.xs, rtol=1e-12, atol=1e-14)
     np.testing.assert_array_equal(batch.xs[0], 0.0)
@@ -176,8 +182,11 @@ def test_pulse_changes_momentum_by_its_area():
     def momentum(x):
         return plant.total_mass * x[2] + plant.m * plant.l * jnp.cos(x[1]) * x[3]
 
-    for disturbance, area in [(pj.Pulse(3.0, 0.1, 0.25), 0.75), (pj.Impulse(0.4, 0.2, 1e-3), 0.4),
-                              (pj.Step(2.0, 0.5), 2.0 * 0.5)]:
+    for disturbance, area in [
+        (pj.Pulse(3.0, 0.1, 0.25), 0.75),
+        (pj.Impulse(0.4, 0.2, 1e-3), 0.4),
+        (pj.Step(2.0, 0.5), 2.0 * 0.5),
+    ]:
         traj = pj.simulate(plant, zero, x0, duration=1.0, disturbance=disturbance)
         assert float(momentum(traj.xs[-1]) - momentum(x0)) == pytest.approx(area, rel=1e-9)
 
@@ -220,18 +229,26 @@ def test_eager_simulate_checks_values_on_the_host_with_the_same_trajectory():
     from pendjax.sim import rollout
 
     plant, x0 = cartpole_000(), jnp.array([0.0, 0.3, 0.0, 0.2])
-    for ctrl, push in ((presets.pole_placement_000(-10.0), pj.Pulse(0.5, 0.1, 0.05)),
-                       (pj.Sampled(presets.pole_placement_000(-12.0), 0.01), None)):
+    for ctrl, push in (
+        (presets.pole_placement_000(-10.0), pj.Pulse(0.5, 0.1, 0.05)),
+        (pj.Sampled(presets.pole_placement_000(-12.0), 0.01), None),
+    ):
         for dtype in (jnp.float64, jnp.float32):
             parts = [rollout.prepared(obj) for obj in (plant, as_controller(ctrl), Zero() if push is None else push)]
             assert all(p[2] for p in parts)  # valid
-            static = dict(dtype=jnp.dtype(dtype), dt=1e-3, n_steps=300, method="rk4", checkpoint=False, save_every=1,
-                          fast_math=fastmath.switches(), node_types=tuple(p[1] for p in parts))
+            static = dict(
+                dtype=jnp.dtype(dtype),
+                dt=1e-3,
+                n_steps=300,
+                method="rk4",
+                checkpoint=False,
+                save_every=1,
+                fast_math=fastmath.switches(),
+                node_types=tuple(p[1] for p in parts),
+            )
             objs = [p[0] for p in parts]
-            lean, none = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=False, flag_finite=False,
-                                                 **static)
-            full, finite = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=True, flag_finite=True,
-                                                   **static)
+            lean, none = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=False, flag_finite=False, **static)
+            full, finite = rollout._simulate_plain(*objs[:2], x0, objs[2], 0.0, poison=True, flag_finite=True, **static)
             assert none is None and bool(finite)
             for name in ("ts", "xs", "us"):
                 np.testing.assert_array_equal(getattr(lean, name), getattr(full, name))
@@ -246,8 +263,9 @@ def test_nonfinite_result_warns():
     plant = cartpole_002()
     # Finite inputs whose rollout overflows (θ̇² of 1e200): a non-finite gain is an error at the boundary instead.
     with pytest.warns(RuntimeWarning, match="NaN or Inf"):
-        traj = pj.simulate(plant, pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.array([0.0, 0.5, 0.0, 1e200]),
-                           duration=0.1)
+        traj = pj.simulate(
+            plant, pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.array([0.0, 0.5, 0.0, 1e200]), duration=0.1
+        )
     assert not bool(traj.is_finite())
     with pytest.raises(ValueError, match="StateFeedback.K must be finite"):
         pj.simulate(plant, pj.StateFeedback(K=jnp.array([[jnp.nan, 0.0, 0.0, 0.0]])), jnp.zeros(4), duration=0.1)
@@ -273,8 +291,7 @@ def test_nonfinite_result_warns():
     ],
 )
 def test_bad_inputs_raise_clear_errors(kwargs, match):
-    args = dict(plant=cartpole_000(), controller=pj.StateFeedback(K=jnp.zeros((1, 4))), x0=jnp.zeros(4),
-                duration=1.0)
+    args = dict(plant=cartpole_000(), controller=pj.StateFeedback(K=jnp.zeros((1, 4))), x0=jnp.zeros(4), duration=1.0)
     args.update(kwargs)
     plant, controller, x0 = args.pop("plant"), args.pop("controller"), args.pop("x0")
     with pytest.raises(ValueError, match=match):
@@ -318,12 +335,18 @@ def _layout_cases():
     x_wheel = jnp.array([[a, 0.0, 0.0, 1.0] for a in np.linspace(-0.3, 0.3, 12)])
     return {
         "cart, shared plant": (cart, presets.pole_placement_000(-10.0), x_cart, {}),
-        "cart, batched masses and pushes": (cart.replace(m=cart.m * jnp.linspace(0.7, 1.3, 12)),
-                                            presets.pole_placement_000(-12.0), x_cart,
-                                            dict(plant_axis=0, disturbance=pj.Pulse(jnp.linspace(0, 1, 12), 0.2, 0.05),
-                                                 disturbance_axis=0)),
-        "wheel, smooth limit": (wheel, presets.up_controller_004().replace(saturation=pj.Saturation(50.0, "tanh", 5.0)),
-                                x_wheel, dict(save_every=10)),
+        "cart, batched masses and pushes": (
+            cart.replace(m=cart.m * jnp.linspace(0.7, 1.3, 12)),
+            presets.pole_placement_000(-12.0),
+            x_cart,
+            dict(plant_axis=0, disturbance=pj.Pulse(jnp.linspace(0, 1, 12), 0.2, 0.05), disturbance_axis=0),
+        ),
+        "wheel, smooth limit": (
+            wheel,
+            presets.up_controller_004().replace(saturation=pj.Saturation(50.0, "tanh", 5.0)),
+            x_wheel,
+            dict(save_every=10),
+        ),
     }
 
 
@@ -406,12 +429,18 @@ def test_sharded_rollouts_and_gradients_equal_one_device_ones():
 
 def test_bad_shard_argument_is_named():
     with pytest.raises(ValueError, match="shard must be True, False or None"):
-        pj.simulate_batch(pj.plants.cartpole_000(), pj.StateFeedback(K=jnp.zeros((1, 4))), jnp.zeros((2, 4)),
-                          duration=0.01, shard="yes")
+        pj.simulate_batch(
+            pj.plants.cartpole_000(),
+            pj.StateFeedback(K=jnp.zeros((1, 4))),
+            jnp.zeros((2, 4)),
+            duration=0.01,
+            shard="yes",
+        )
 
 
 class _MutableLaw:
     """A user's mutable controller (a plain class, not a frozen dataclass): its gain may change between calls."""
+
     period = None
 
     def __init__(self, kp):
@@ -439,8 +468,9 @@ def test_eager_calls_remember_frozen_objects_and_see_a_mutable_controller_change
     from pendjax.controllers import presets
 
     frozen = presets.pole_placement_000(-10.0)
-    np.testing.assert_array_equal(pj.simulate(plant, frozen, x0, duration=0.2).xs,
-                                  pj.simulate(plant, frozen, x0, duration=0.2).xs)
+    np.testing.assert_array_equal(
+        pj.simulate(plant, frozen, x0, duration=0.2).xs, pj.simulate(plant, frozen, x0, duration=0.2).xs
+    )
     # Two disturbance classes with the same fields are different programs (PyTreeDef equality ignores types).
     pulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Pulse(0.1, 0.05, 0.01)).xs
     impulse = pj.simulate(plant, frozen, x0, duration=0.2, disturbance=pj.Impulse(0.1, 0.05, 0.01)).xs
@@ -455,10 +485,22 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     from pendjax.sim import rollout
 
     # (plant, controller, x0, disturbance, dtypes): few, since every one compiles two programs.
-    cases = [(cartpole_000(), presets.pole_placement_000(-10.0), [0.0, 0.3, 0.0, 0.0], None,
-              ((jnp.float64, 1e-11), (jnp.float32, 2e-4))),
-             (reaction_wheel_004(), presets.observer_feedback_004(), [0.1, 0.0, 0.0, 0.0], pj.Pulse(0.2, 0.1, 0.05),
-              ((jnp.float64, 1e-11),))]
+    cases = [
+        (
+            cartpole_000(),
+            presets.pole_placement_000(-10.0),
+            [0.0, 0.3, 0.0, 0.0],
+            None,
+            ((jnp.float64, 1e-11), (jnp.float32, 2e-4)),
+        ),
+        (
+            reaction_wheel_004(),
+            presets.observer_feedback_004(),
+            [0.1, 0.0, 0.0, 0.0],
+            pj.Pulse(0.2, 0.1, 0.05),
+            ((jnp.float64, 1e-11),),
+        ),
+    ]
     for plant, ctrl, x0, push, dtypes in cases:
         for dtype, rtol in dtypes:
             kw = dict(duration=0.5, disturbance=push, dtype=dtype)
@@ -466,10 +508,15 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
             got = pj.simulate(plant, ctrl, jnp.asarray(x0), fold_parameters=True, **kw)
             assert got.xs.dtype == ref.xs.dtype
             scale = 1.0 + np.max(np.abs(np.asarray(ref.xs, float)), axis=0)
-            np.testing.assert_allclose(np.asarray(got.xs, float) / scale, np.asarray(ref.xs, float) / scale,
-                                       rtol=0, atol=rtol)
-            np.testing.assert_allclose(np.asarray(got.us, float), np.asarray(ref.us, float), rtol=rtol,
-                                       atol=rtol * float(np.max(np.abs(np.asarray(ref.us, float)))))
+            np.testing.assert_allclose(
+                np.asarray(got.xs, float) / scale, np.asarray(ref.xs, float) / scale, rtol=0, atol=rtol
+            )
+            np.testing.assert_allclose(
+                np.asarray(got.us, float),
+                np.asarray(ref.us, float),
+                rtol=rtol,
+                atol=rtol * float(np.max(np.abs(np.asarray(ref.us, float)))),
+            )
 
     plant, x0 = cartpole_000(), jnp.array([0.0, 0.2, 0.0, 0.0])
     before = len(rollout._FOLDED)
@@ -482,7 +529,9 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     first = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
     law.kp = 0.2
     second = pj.simulate(plant, law, x0, duration=0.2, fold_parameters=True).xs
-    np.testing.assert_allclose(second, pj.simulate(plant, _MutableLaw(0.2), x0, duration=0.2).xs, rtol=1e-12, atol=1e-14)
+    np.testing.assert_allclose(
+        second, pj.simulate(plant, _MutableLaw(0.2), x0, duration=0.2).xs, rtol=1e-12, atol=1e-14
+    )
     assert not np.allclose(first, second)
 
     ctrl = presets.pole_placement_000(-10.0)
@@ -498,8 +547,7 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
     rig, pd = user_rig.MotorPendulum(), user_rig.PDLaw(kp=3.0, kd=0.5)
     s0 = jnp.array([0.3, 0.0])
     ref = pj.simulate(rig, pd, s0, duration=1.0).xs
-    np.testing.assert_allclose(pj.simulate(rig, pd, s0, duration=1.0, fold_parameters=True).xs, ref,
-                               rtol=0, atol=1e-12)
+    np.testing.assert_allclose(pj.simulate(rig, pd, s0, duration=1.0, fold_parameters=True).xs, ref, rtol=0, atol=1e-12)
     traced = jax.jit(lambda p: pj.simulate(p, pd, s0, duration=1.0, fold_parameters=True).xs)(rig)
     np.testing.assert_allclose(traced, ref, rtol=0, atol=1e-13)
 
@@ -507,6 +555,7 @@ def test_fold_parameters_agrees_with_the_default_and_follows_the_values():
 @jax.tree_util.register_pytree_node_class
 class _StaticLeafLaw:
     """A law with a static (non-array) leaf: the activation function."""
+
     period = None
 
     def __init__(self, act=jnp.tanh):

@@ -175,8 +175,17 @@ def test_swing_up_study_pipeline_and_the_documents_claims(tmp_path):
 def test_every_study_is_listed_and_loads():
     from pendjax.studies import STUDIES, load
 
-    assert {"doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "robustness", "double_pendulum",
-            "neural_policy", "swing_up"} <= set(STUDIES)
+    assert {
+        "doc_000",
+        "doc_002",
+        "doc_003",
+        "doc_004",
+        "lqr_plants",
+        "robustness",
+        "double_pendulum",
+        "neural_policy",
+        "swing_up",
+    } <= set(STUDIES)
     for name in STUDIES:
         assert callable(load(name).main)
 
@@ -189,8 +198,15 @@ def test_bench_quick_runs_and_agrees_with_the_plain_baseline(tmp_path):
     for key, diff in result["checks"].items():
         assert diff < (1e-12 if "float64" in key else 1e-4), key
     impls = {r["impl"] for r in result["rows"]}
-    assert {"pendjax", "pendjax, layout='vmap'", "pendjax, fast trig off", "pendjax inside the user's jit",
-            "plain jit+vmap", "numpy vectorised", "python-control input_output_response"} <= impls
+    assert {
+        "pendjax",
+        "pendjax, layout='vmap'",
+        "pendjax, fast trig off",
+        "pendjax inside the user's jit",
+        "plain jit+vmap",
+        "numpy vectorised",
+        "python-control input_output_response",
+    } <= impls
     assert all(np.isfinite(r["state_steps_per_s"]) and r["state_steps_per_s"] > 0 for r in result["rows"])
     mem = {(g["layout"], g["checkpoint"]): g["grad_temp_bytes"] for g in result["gradients"]}
     assert mem[("auto", True)] < mem[("auto", False)]  # checkpointing trades compute for memory

@@ -3,7 +3,6 @@
 The plants here are written as a user would (tests/user_plants.py, tests/user_rig.py), not pendjax's.
 """
 
-
 import jax
 import jax.numpy as jnp
 import numpy as np
@@ -21,8 +20,15 @@ from user_rig import MotorPendulum, PDFamily
 def _motor_problem(**kw):
     plant = MotorPendulum()
     th = np.deg2rad(20.0)
-    args = dict(plant=plant, family=PDFamily(0.4), initial_states=Box([-th, 0.0], [th, 0.0]), horizon=1.0,
-                batch=16, test_batch=32, start={"log_kp": jnp.log(2.0), "log_kd": jnp.log(0.1)})
+    args = dict(
+        plant=plant,
+        family=PDFamily(0.4),
+        initial_states=Box([-th, 0.0], [th, 0.0]),
+        horizon=1.0,
+        batch=16,
+        test_batch=32,
+        start={"log_kp": jnp.log(2.0), "log_kd": jnp.log(0.1)},
+    )
     args.update(kw)
     return Problem(**args)
 
@@ -60,8 +66,9 @@ def test_an_optimiser_that_climbs_returns_the_start_and_says_so():
     """Gradient ascent makes every step worse: the step control answers the rise, and the start comes back."""
     problem = _motor_problem()
     # Without the first-step search, which would shrink the ascent to a crawl before it starts.
-    result = tune(problem, optax.sgd(-2.0), steps=24, eval_every=6, step_control=StepControl(first_step_tries=1),
-                  progress=False)
+    result = tune(
+        problem, optax.sgd(-2.0), steps=24, eval_every=6, step_control=StepControl(first_step_tries=1), progress=False
+    )
     assert result.improved is False
     np.testing.assert_array_equal(np.asarray(result.params["log_kp"]), np.asarray(problem.start["log_kp"]))
     assert "start is returned" in result.summary or "start is returned" in " ".join(result.events)
@@ -72,9 +79,12 @@ def test_an_optimiser_that_climbs_returns_the_start_and_says_so():
 
 def test_a_family_that_cannot_improve_returns_the_start():
     """Parameters the controller ignores: no candidate differs from the start, so the start is returned."""
-    problem = _motor_problem(family=lambda params: PDFamily(0.4).build({"log_kp": jnp.log(2.0) + 0 * params["w"],
-                                                                          "log_kd": jnp.log(0.1)}, True),
-                             start={"w": jnp.zeros(())})
+    problem = _motor_problem(
+        family=lambda params: PDFamily(0.4).build(
+            {"log_kp": jnp.log(2.0) + 0 * params["w"], "log_kd": jnp.log(0.1)}, True
+        ),
+        start={"w": jnp.zeros(())},
+    )
     result = tune(problem, steps=6, eval_every=3, progress=False)
     assert result.improved is False and result.best_step == 0
     assert "No better design than the start was found" in result.summary
@@ -83,8 +93,16 @@ def test_a_family_that_cannot_improve_returns_the_start():
 def test_keep_last_returns_the_last_iterate_even_when_it_is_worse():
     problem = _motor_problem()
     seen = {}
-    result = tune(problem, optax.sgd(-2.0), steps=6, eval_every=3, keep="last", step_control=None, progress=False,
-                  callback=lambda info: seen.__setitem__(info.step, info.params))
+    result = tune(
+        problem,
+        optax.sgd(-2.0),
+        steps=6,
+        eval_every=3,
+        keep="last",
+        step_control=None,
+        progress=False,
+        callback=lambda info: seen.__setitem__(info.step, info.params),
+    )
     assert result.improved is None
     np.testing.assert_array_equal(np.asarray(result.params["log_kp"]), np.asarray(seen[6]["log_kp"]))
 
@@ -123,8 +141,13 @@ def test_a_run_stopped_for_divergences_stays_stopped_when_resumed(tmp_path):
 def test_resume_after_a_divergence_equals_the_uninterrupted_run(tmp_path):
     """The step control's state (best window, anchor, scale, events) is in the checkpoint."""
     problem = _motor_problem()
-    kw = dict(steps=16, eval_every=4, checkpoint_every=3, step_control=StepControl(first_step_tries=1, window=4),
-              progress=False)
+    kw = dict(
+        steps=16,
+        eval_every=4,
+        checkpoint_every=3,
+        step_control=StepControl(first_step_tries=1, window=4),
+        progress=False,
+    )
     full = tune(problem, optax.sgd(-2.0), out=tmp_path / "full", **kw)
     tune(problem, optax.sgd(-2.0), out=tmp_path / "part", callback=lambda info: info.step >= 7, **kw)
     resumed = tune(problem, optax.sgd(-2.0), out=tmp_path / "part", resume=True, **kw)
@@ -140,15 +163,15 @@ def test_a_fall_holds_the_error_and_bounds_the_cost():
     """x runs away and θ passes ±π/2 at t = 0.5 s: from then on the error is held at fall_weight times its value
     then, however far the cart runs or the rod spins; a trajectory that never falls is untouched."""
     ts = jnp.linspace(0.0, 2.0, 201)
-    theta = 0.2 + 3 * ts                                                     # 1.7 rad at 0.5 s, on to 6.2 rad
-    x = 5 * ts**2                                                            # a cart running off
+    theta = 0.2 + 3 * ts  # 1.7 rad at 0.5 s, on to 6.2 rad
+    x = 5 * ts**2  # a cart running off
     up = jnp.stack([0.1 * jnp.cos(ts), 0.1 * jnp.exp(-ts), 0 * ts, 0 * ts], axis=-1)
     down = jnp.stack([x, theta, 0 * ts, 0 * ts], axis=-1)
     traj = pj.Trajectory(ts=ts, xs=jnp.stack([up, down]), us=jnp.zeros((2, 200, 1)))
     obj = Objective(fall_weight=3.0).bind(pj.preset("000"))
     e = np.asarray(obj.error(traj.xs, smooth=False))
     np.testing.assert_allclose(e[0], np.hypot(up[:, 0], up[:, 1]), rtol=1e-14)
-    k = int(np.argmax(np.abs(np.asarray(theta)) > np.pi / 2))              # the first sample past π/2
+    k = int(np.argmax(np.abs(np.asarray(theta)) > np.pi / 2))  # the first sample past π/2
     np.testing.assert_allclose(e[1, :k], np.hypot(x[:k], theta[:k]), rtol=1e-14)
     np.testing.assert_allclose(e[1, k:], 3.0 * np.hypot(float(x[k]), float(theta[k])), rtol=1e-14)
     # A swing-up starts outside the cone: nothing is held.
@@ -157,8 +180,8 @@ def test_a_fall_holds_the_error_and_bounds_the_cost():
     assert np.asarray(fall_indicator(hanging[..., 1:2], np.pi / 2)).max() == 0
     # Smooth: the same, up to the onset's width (the cart moves while the sigmoid rises).
     es = np.asarray(obj.error(traj.xs, smooth=True))
-    np.testing.assert_allclose(es[1, k + 20:], e[1, k + 20:], rtol=3e-2)
-    np.testing.assert_allclose(es[0], e[0], atol=2e-3)                      # only the |e| smoothing δ
+    np.testing.assert_allclose(es[1, k + 20 :], e[1, k + 20 :], rtol=3e-2)
+    np.testing.assert_allclose(es[0], e[0], atol=2e-3)  # only the |e| smoothing δ
 
 
 def test_objective_wraps_angles_and_its_smooth_gradient_matches_finite_differences():
@@ -169,8 +192,9 @@ def test_objective_wraps_angles_and_its_smooth_gradient_matches_finite_differenc
     traj = pj.Trajectory(ts=ts, xs=xs, us=jnp.zeros((1, 100, 1)))
     turned = pj.Trajectory(ts=ts, xs=xs.at[..., 0].add(2 * np.pi), us=traj.us)
     for smooth in (False, True):
-        np.testing.assert_allclose(objective.per_trajectory(turned, smooth), objective.per_trajectory(traj, smooth),
-                                   rtol=1e-12)
+        np.testing.assert_allclose(
+            objective.per_trajectory(turned, smooth), objective.per_trajectory(traj, smooth), rtol=1e-12
+        )
 
     # Through a rollout that falls (kp too small to hold 60°): smooth cost vs central differences.
     def cost(log_kp):

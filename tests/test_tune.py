@@ -81,8 +81,15 @@ def test_non_finite_steps_are_rejected_and_counted_whatever_the_cause():
     seen = []
     # keep="last" and no step control: nothing is validated (the poisoned sampler would poison that draw too,
     # and a broken validation draw is an error before the first step) and no other rule rejects steps.
-    result = tune(problem, steps=SMALL["steps"], eval_every=6, progress=False, keep="last", step_control=None,
-                  callback=lambda info: seen.append((info.step, info.accepted, jax.tree.map(np.asarray, info.params))))
+    result = tune(
+        problem,
+        steps=SMALL["steps"],
+        eval_every=6,
+        progress=False,
+        keep="last",
+        step_control=None,
+        callback=lambda info: seen.append((info.step, info.accepted, jax.tree.map(np.asarray, info.params))),
+    )
     assert result.n_rejected == len(poisoned)
     assert {h["step"] for h in result.history if not h["accepted"]} == poisoned
     assert all(h["loss"] is None for h in result.history if not h["accepted"])
@@ -114,8 +121,9 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     # The uninterrupted reference is the same command in a process of its own, beside the one to be killed: the
     # pytest worker's state (its device count, what earlier tests switched) is not the CLI's, so an in-process
     # reference could differ in the last bits for reasons that have nothing to do with resuming.
-    reference = subprocess.Popen([*base, "--out", str(full)], env=env, stdout=subprocess.DEVNULL,
-                                 stderr=subprocess.PIPE, text=True)
+    reference = subprocess.Popen(
+        [*base, "--out", str(full)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True
+    )
 
     def step_of(ckpt):
         return json.loads(bytes(np.load(ckpt)["meta"]).decode())["step"] if ckpt.exists() else 0
@@ -126,7 +134,9 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     deadline = time.time() + 300
     while time.time() < deadline and reference.poll() is None and step_of(full / "checkpoint.npz") < 2:
         time.sleep(0.05)
-    proc = subprocess.Popen([*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL)
+    proc = subprocess.Popen(
+        [*base, "--out", str(killed)], env=env, stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL
+    )
     ckpt = killed / "checkpoint.npz"
     deadline = time.time() + 120
     while time.time() < deadline:
@@ -141,8 +151,12 @@ def test_sigkill_mid_run_then_resume_gives_the_same_final_parameters(tmp_path):
     assert step_at_kill < 40, "the run finished before it could be killed"
     assert reference.wait(timeout=600) == 0, reference.stderr.read()
     reference.stderr.close()
-    subprocess.run([sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
-                   check=True, env=env, capture_output=True)
+    subprocess.run(
+        [sys.executable, "-m", "pendjax.cli", "tune", "--no-progress", "--resume", str(killed)],
+        check=True,
+        env=env,
+        capture_output=True,
+    )
     a, b = np.load(full / "checkpoint.npz"), np.load(ckpt)
     assert json.loads(bytes(a["meta"]).decode())["step"] == 40
     for key in a.files:
@@ -161,10 +175,20 @@ def test_a_second_run_into_a_live_folder_is_refused_and_nothing_is_lost(tmp_path
 
     env = dict(os.environ, JAX_PLATFORMS="cpu", PENDJAX_HOST_DEVICES="1")
     settings = dict(batch=4, test_batch=4, horizon=0.05, steps=2, eval_every=2, checkpoint_every=2)
-    argv = ["tune", "--no-progress", *[f"--set={k}={json.dumps(v)}" for k, v in settings.items()], "--out",
-            str(tmp_path / "run")]
-    first = subprocess.Popen([sys.executable, "-m", "pendjax.cli", *argv], env=env, stdout=subprocess.DEVNULL,
-                             stderr=subprocess.PIPE, text=True)
+    argv = [
+        "tune",
+        "--no-progress",
+        *[f"--set={k}={json.dumps(v)}" for k, v in settings.items()],
+        "--out",
+        str(tmp_path / "run"),
+    ]
+    first = subprocess.Popen(
+        [sys.executable, "-m", "pendjax.cli", *argv],
+        env=env,
+        stdout=subprocess.DEVNULL,
+        stderr=subprocess.PIPE,
+        text=True,
+    )
     lock = tmp_path / "run" / ".pendjax-run.lock"
     deadline = time.time() + 120
     while time.time() < deadline and first.poll() is None:
@@ -211,10 +235,16 @@ def test_existing_corrupt_or_mismatched_checkpoints_are_clear_errors(tmp_path):
 @pytest.mark.parametrize(
     "raw, key",
     [
-        ({"plant": "001"}, "plant"), ({"horizon": -1.0}, "horizon"), ({"family": "pid"}, "family"),
-        ({"x0_low": [0, 1, 0, 0], "x0_high": [0, -1, 0, 0]}, "x0_low"), ({"batch": 0}, "batch"),
-        ({"steps": "many"}, "steps"), ({"lr": "fast"}, "lr"), ({"batchsize": 3}, "batchsize"),
-        ({"objective": {"kind": "h2"}}, "objective.kind"), ({"x0_low": [0, 0]}, "x0_low"),
+        ({"plant": "001"}, "plant"),
+        ({"horizon": -1.0}, "horizon"),
+        ({"family": "pid"}, "family"),
+        ({"x0_low": [0, 1, 0, 0], "x0_high": [0, -1, 0, 0]}, "x0_low"),
+        ({"batch": 0}, "batch"),
+        ({"steps": "many"}, "steps"),
+        ({"lr": "fast"}, "lr"),
+        ({"batchsize": 3}, "batchsize"),
+        ({"objective": {"kind": "h2"}}, "objective.kind"),
+        ({"x0_low": [0, 0]}, "x0_low"),
     ],
 )
 def test_bad_configs_are_rejected_naming_the_key(raw, key):
@@ -244,8 +274,16 @@ def test_cli_rejects_a_bad_toml_config(tmp_path, capsys):
 def test_004_pole_family_with_a_complex_pair_reproduces_the_placed_gain():
     from pendjax.design import place
 
-    cfg = TuneConfig.from_dict(dict(plant="004", family="poles", u_max=50.0, x0_low=[-0.3, 0, 0, 0],
-                                    x0_high=[0.3, 0, 0, 0], init={"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]}))
+    cfg = TuneConfig.from_dict(
+        dict(
+            plant="004",
+            family="poles",
+            u_max=50.0,
+            x0_low=[-0.3, 0, 0, 0],
+            x0_high=[0.3, 0, 0, 0],
+            init={"poles": [-3.9, -0.05], "pairs": [[-3.9, 8.65]]},
+        )
+    )
     problem = cfg.problem()
     fam = problem.family
     assert (fam.n_real, fam.n_pairs) == (2, 1)
@@ -255,11 +293,14 @@ def test_004_pole_family_with_a_complex_pair_reproduces_the_placed_gain():
     np.testing.assert_allclose(np.asarray(fam.gain(fam.init(**cfg.init))), np.asarray(K), rtol=1e-9)
 
 
-@pytest.mark.parametrize("raw, match", [
-    (dict(plant="004", family="smc"), "cart-pole law"),
-    (dict(plant="004", family="poles", init={"poles": [-1.0, -2.0, -3.0]}), "expected 4 real poles"),
-    (dict(plant="000", family="poles", init={"poles": [-1.0, -2.0, -3.0, 0.5]}), "stable"),
-])
+@pytest.mark.parametrize(
+    "raw, match",
+    [
+        (dict(plant="004", family="smc"), "cart-pole law"),
+        (dict(plant="004", family="poles", init={"poles": [-1.0, -2.0, -3.0]}), "expected 4 real poles"),
+        (dict(plant="000", family="poles", init={"poles": [-1.0, -2.0, -3.0, 0.5]}), "stable"),
+    ],
+)
 def test_bad_pole_and_plant_configs_are_named(raw, match):
     with pytest.raises(ConfigError, match=match):
         TuneConfig.from_dict(raw).problem()
@@ -271,16 +312,21 @@ def test_robust_tuning_beats_nominal_tuning_on_held_out_perturbed_plants():
     from pendjax.tune import evaluate
 
     spreads = {"m": 0.4, "l": 0.4}
-    base = dict(DEFAULT_TUNE, batch=32, test_batch=128, steps=50, eval_every=50, x0_low=[0, -0.6, 0, 0],
-                x0_high=[0, 0.6, 0, 0])
+    base = dict(
+        DEFAULT_TUNE, batch=32, test_batch=128, steps=50, eval_every=50, x0_low=[0, -0.6, 0, 0], x0_high=[0, 0.6, 0, 0]
+    )
     nominal = tune(TuneConfig.from_dict(base), progress=False)
-    robust = tune(TuneConfig.from_dict(dict(base, plant_spreads=spreads, objective={"aggregate": "cvar", "alpha": 0.8})),
-                  progress=False)
+    robust = tune(
+        TuneConfig.from_dict(dict(base, plant_spreads=spreads, objective={"aggregate": "cvar", "alpha": 0.8})),
+        progress=False,
+    )
     problem = TuneConfig.from_dict(dict(base, plant_spreads=spreads, test_seed=7)).problem()
     x, plants = problem.test_set()
     fam = problem.family
-    m = {name: evaluate(problem, fam.build(r.params, False), fam.build(r.params, True), x, plants)
-         for name, r in (("nominal", nominal), ("robust", robust))}
+    m = {
+        name: evaluate(problem, fam.build(r.params, False), fam.build(r.params, True), x, plants)
+        for name, r in (("nominal", nominal), ("robust", robust))
+    }
     assert m["robust"]["success_rate"] >= m["nominal"]["success_rate"]
     assert m["robust"]["cvar90_hard"] < m["nominal"]["cvar90_hard"]
 

@@ -32,8 +32,12 @@ sys.path.insert(0, str(TESTS))
 import user_rig  # noqa: E402
 
 #: A fresh process sees only the CPU, on one device, and finds user_rig.
-ENV = dict(os.environ, JAX_PLATFORMS="cpu", PENDJAX_HOST_DEVICES="1",
-           PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep))
+ENV = dict(
+    os.environ,
+    JAX_PLATFORMS="cpu",
+    PENDJAX_HOST_DEVICES="1",
+    PYTHONPATH=os.pathsep.join([str(TESTS), os.environ.get("PYTHONPATH", "")]).rstrip(os.pathsep),
+)
 
 
 def _rod_class():
@@ -124,8 +128,15 @@ def test_describe_warns_once_per_class_what_will_not_work_and_how_to_fix_it():
             describe(Plain())
     messages = [str(w.message) for w in caught if issubclass(w.category, NotAPytreeWarning)]
     assert len(messages) == 1, messages
-    for words in ("Plain is not a registered JAX pytree", "Problem(plants=...)", "RelativeSpread", "monte_carlo",
-                  "gradients with respect to its parameters", "simulate_batch", "@pendjax.plant_dataclass"):
+    for words in (
+        "Plain is not a registered JAX pytree",
+        "Problem(plants=...)",
+        "RelativeSpread",
+        "monte_carlo",
+        "gradients with respect to its parameters",
+        "simulate_batch",
+        "@pendjax.plant_dataclass",
+    ):
         assert words in messages[0], (words, messages[0])
     assert issubclass(NotAPytreeWarning, UserWarning)
 
@@ -153,10 +164,19 @@ def test_batching_a_plant_that_is_not_a_pytree_names_its_class_and_the_fix():
     Plain = _plain_class()
     with warnings.catch_warnings():
         warnings.simplefilter("ignore", NotAPytreeWarning)
-        with pytest.raises(ValueError, match=r"no batched leaf: .* plant \(.*Plain\) is not a registered JAX "
-                                             r"pytree.*@pendjax\.plant_dataclass"):
-            pj.simulate_batch(Plain(jnp.array([9.0, 9.8])), pj.StateFeedback(K=jnp.array([[20.0, 4.0]])),
-                              jnp.zeros(2), plant_axis=0, x0_axis=None, n_steps=5)
+        with pytest.raises(
+            ValueError,
+            match=r"no batched leaf: .* plant \(.*Plain\) is not a registered JAX "
+            r"pytree.*@pendjax\.plant_dataclass",
+        ):
+            pj.simulate_batch(
+                Plain(jnp.array([9.0, 9.8])),
+                pj.StateFeedback(K=jnp.array([[20.0, 4.0]])),
+                jnp.zeros(2),
+                plant_axis=0,
+                x0_axis=None,
+                n_steps=5,
+            )
 
 
 # ------------------------------------------------------------------ 5. batch-shape errors name the leaf
@@ -164,13 +184,16 @@ def test_batching_a_plant_that_is_not_a_pytree_names_its_class_and_the_fix():
 
 def test_batch_shape_errors_name_the_leaf_by_its_path_and_the_batch_size():
     plant = user_rig.MotorPendulum()
-    with pytest.raises(ValueError, match=r"controller is batched along axis 0 but its leaf controller\.K has shape "
-                                         r"\(\); expected an axis 0 of length 3 \(the batch size, from x0\)"):
-        pj.simulate_batch(plant, pj.StateFeedback(K=jnp.array(2.0)), jnp.zeros((3, 2)), controller_axis=0,
-                          n_steps=5)
+    with pytest.raises(
+        ValueError,
+        match=r"controller is batched along axis 0 but its leaf controller\.K has shape "
+        r"\(\); expected an axis 0 of length 3 \(the batch size, from x0\)",
+    ):
+        pj.simulate_batch(plant, pj.StateFeedback(K=jnp.array(2.0)), jnp.zeros((3, 2)), controller_axis=0, n_steps=5)
     with pytest.raises(ValueError, match=r"must share one batch size, got 2 \(controller\.K\), 3 \(x0\)"):
-        pj.simulate_batch(plant, pj.StateFeedback(K=jnp.zeros((2, 1, 2))), jnp.zeros((3, 2)), controller_axis=0,
-                          n_steps=5)
+        pj.simulate_batch(
+            plant, pj.StateFeedback(K=jnp.zeros((2, 1, 2))), jnp.zeros((3, 2)), controller_axis=0, n_steps=5
+        )
     with pytest.raises(ValueError, match=r"x0 is batched along axis 1 but its leaf x0 has shape \(2,\)"):
         pj.simulate_batch(plant, pj.StateFeedback(K=jnp.zeros((1, 2))), jnp.zeros(2), x0_axis=1, n_steps=5)
 
@@ -179,13 +202,15 @@ def test_batch_shape_errors_name_the_leaf_by_its_path_and_the_batch_size():
 
 
 def test_every_module_is_an_attribute_after_import_pendjax_and_the_heavy_ones_load_lazily():
-    code = ("import sys; import pendjax as pj\n"
-            "lazy = ['pendjax.tune', 'pendjax.robust', 'pendjax.plots', 'pendjax.cli', 'pendjax.design']\n"
-            "assert not [m for m in lazy if m in sys.modules], [m for m in lazy if m in sys.modules]\n"
-            "assert {'design', 'tune', 'robust', 'metrics', 'plots'} <= set(dir(pj))\n"
-            "pj.design.lqr; pj.tune.Problem; pj.robust.monte_carlo; pj.metrics; pj.storage.save_json; pj.plots\n"
-            "pj.distributed; pj.animation.animate; pj.cli.main; pj.plant_dataclass\n"
-            "try:\n    pj.no_such_thing\nexcept AttributeError as e:\n    print(e)\n")
+    code = (
+        "import sys; import pendjax as pj\n"
+        "lazy = ['pendjax.tune', 'pendjax.robust', 'pendjax.plots', 'pendjax.cli', 'pendjax.design']\n"
+        "assert not [m for m in lazy if m in sys.modules], [m for m in lazy if m in sys.modules]\n"
+        "assert {'design', 'tune', 'robust', 'metrics', 'plots'} <= set(dir(pj))\n"
+        "pj.design.lqr; pj.tune.Problem; pj.robust.monte_carlo; pj.metrics; pj.storage.save_json; pj.plots\n"
+        "pj.distributed; pj.animation.animate; pj.cli.main; pj.plant_dataclass\n"
+        "try:\n    pj.no_such_thing\nexcept AttributeError as e:\n    print(e)\n"
+    )
     done = subprocess.run([sys.executable, "-c", code], env=ENV, capture_output=True, text=True, timeout=120)
     assert done.returncode == 0, done.stderr
     assert "module 'pendjax' has no attribute 'no_such_thing'" in done.stdout
@@ -220,9 +245,13 @@ def test_a_user_plant_trajectory_loads_back_and_animates(motor_file, tmp_path):
 
 def test_pendjax_animate_in_a_fresh_process_imports_the_recorded_module(motor_file, tmp_path):
     path, _, _ = motor_file
-    done = subprocess.run([sys.executable, "-m", "pendjax.cli", "animate", str(path), "--out",
-                           str(tmp_path / "fresh.gif"), "--fps", "2"], env=ENV, capture_output=True, text=True,
-                          timeout=120)
+    done = subprocess.run(
+        [sys.executable, "-m", "pendjax.cli", "animate", str(path), "--out", str(tmp_path / "fresh.gif"), "--fps", "2"],
+        env=ENV,
+        capture_output=True,
+        text=True,
+        timeout=120,
+    )
     assert done.returncode == 0, done.stderr
     with Image.open(tmp_path / "fresh.gif") as image:
         assert image.n_frames == 2
@@ -244,8 +273,21 @@ def test_a_module_that_does_not_import_is_named_and_plant_type_fixes_it(motor_fi
         assert main(["animate", str(moved), "--out", str(tmp_path / "x.gif")]) == 2
     assert "lab_scripts_gone" in err.getvalue() and "--plant-type" in err.getvalue()
     with contextlib.redirect_stdout(io.StringIO()):
-        assert main(["animate", str(moved), "--out", str(tmp_path / "x.gif"), "--fps", "2",
-                     "--plant-type", "user_rig:MotorPendulum"]) == 0
+        assert (
+            main(
+                [
+                    "animate",
+                    str(moved),
+                    "--out",
+                    str(tmp_path / "x.gif"),
+                    "--fps",
+                    "2",
+                    "--plant-type",
+                    "user_rig:MotorPendulum",
+                ]
+            )
+            == 0
+        )
     with contextlib.redirect_stderr(err):
         assert main(["animate", str(moved), "--plant-type", "nope_module:Thing"]) == 2
     assert "--plant-type 'nope_module:Thing': cannot import module 'nope_module'" in err.getvalue()
@@ -277,7 +319,8 @@ def test_pendjax_tune_names_every_file_it_wrote(tmp_path, capsys, monkeypatch):
     (tmp_path / "rig.toml").write_text(
         'plant = "user_rig:make_plant"\nfamily = "user_rig:make_family"\ninit = { kp = 1.0, kd = 0.05 }\n'
         "x0_low = [-0.3, -0.3]\nx0_high = [0.3, 0.3]\nhorizon = 0.05\nu_max = 0.4\nbatch = 2\ntest_batch = 2\n"
-        "steps = 1\neval_every = 1\ncheckpoint_every = 1\n")
+        "steps = 1\neval_every = 1\ncheckpoint_every = 1\n"
+    )
     out = tmp_path / "run"
     assert main(["tune", "--config", str(tmp_path / "rig.toml"), "--out", str(out), "--no-progress"]) == 0
     line = [ln for ln in capsys.readouterr().out.splitlines() if ln.startswith("wrote ")][-1]

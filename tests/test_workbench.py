@@ -29,9 +29,17 @@ BOX = Box((-0.6, -1.0), (0.6, 1.0))
 def _user_problem(**kw):
     family = user_rig.PDFamily(U_MAX)
     plant = user_rig.MotorPendulum()
-    settings = dict(plant=plant, family=family, initial_states=BOX, start=family.init(kp=1.0, kd=0.05),
-                    horizon=1.5, batch=32, test_batch=64, input_limit=U_MAX,
-                    baselines={"hand-tuned PD": family.build(family.init(kp=1.0, kd=0.05), False)})
+    settings = dict(
+        plant=plant,
+        family=family,
+        initial_states=BOX,
+        start=family.init(kp=1.0, kd=0.05),
+        horizon=1.5,
+        batch=32,
+        test_batch=64,
+        input_limit=U_MAX,
+        baselines={"hand-tuned PD": family.build(family.init(kp=1.0, kd=0.05), False)},
+    )
     settings.update(kw)
     return Problem(**settings)
 
@@ -59,7 +67,8 @@ def test_a_user_plant_and_family_through_pendjax_tune_config_factories(tmp_path,
         'plant = "user_rig:make_plant"\nplant_args = { m = 0.2, l = 0.3 }\n'
         'family = "user_rig:make_family"\nfamily_args = { u_max = 0.4 }\ninit = { kp = 1.0, kd = 0.05 }\n'
         "x0_low = [-0.6, -1.0]\nx0_high = [0.6, 1.0]\nhorizon = 1.5\nu_max = 0.4\nbatch = 16\ntest_batch = 32\n"
-        "steps = 20\neval_every = 10\n")
+        "steps = 20\neval_every = 10\n"
+    )
     assert main(["tune", "--config", str(tmp_path / "rig.toml"), "--out", str(tmp_path / "run"), "--no-progress"]) == 0
     assert "Tuning user_rig:make_family on plant user_rig:make_plant" in capsys.readouterr().out
     summary = load_json(tmp_path / "run" / "summary.json")
@@ -104,8 +113,15 @@ def test_an_equinox_policy_passes_every_boundary_and_matches_scipy():
     x0 = jnp.array([0.0, 0.2, 0.0, 0.0])
     traj = pj.simulate(plant, policy, x0, duration=2.0)
     f = jax.jit(lambda y: plant.dynamics(y, policy.output(0.0, y, ())))
-    ref = solve_ivp(lambda t, y: np.asarray(f(jnp.asarray(y))), (0.0, 2.0), np.asarray(x0), method="DOP853",
-                    rtol=1e-10, atol=1e-12, t_eval=[2.0])
+    ref = solve_ivp(
+        lambda t, y: np.asarray(f(jnp.asarray(y))),
+        (0.0, 2.0),
+        np.asarray(x0),
+        method="DOP853",
+        rtol=1e-10,
+        atol=1e-12,
+        t_eval=[2.0],
+    )
     np.testing.assert_allclose(np.asarray(traj.xs[-1]), ref.y[:, -1], rtol=1e-7, atol=1e-9)
     x0s = jnp.zeros((6, 4)).at[:, 1].set(jnp.linspace(-0.2, 0.2, 6))
     batch = pj.simulate_batch(plant, net, x0s, duration=0.5)
@@ -124,9 +140,10 @@ def _residual_pd(m, x):
 def test_an_equinox_mlp_is_a_family_parameter_and_trains_through_tune():
     """The MLP module itself is the parameter pytree: its arrays are trained, its activation kept."""
     eqx = pytest.importorskip("equinox")
-    mlp = jax.tree.map(lambda a: a.astype(jnp.float64) if isinstance(a, jax.Array) else a,
-                       eqx.nn.MLP(in_size=2, out_size=1, width_size=8, depth=1, activation=jnp.tanh,
-                                  key=jax.random.PRNGKey(1)))
+    mlp = jax.tree.map(
+        lambda a: a.astype(jnp.float64) if isinstance(a, jax.Array) else a,
+        eqx.nn.MLP(in_size=2, out_size=1, width_size=8, depth=1, activation=jnp.tanh, key=jax.random.PRNGKey(1)),
+    )
 
     def family(m, smooth):
         sat = pj.Saturation(U_MAX, "softplus") if smooth else pj.Saturation(U_MAX)
@@ -152,13 +169,23 @@ def test_any_optax_transformation_runs_through_tune(make):
 def test_keep_best_returns_the_parameters_best_on_the_validation_draw():
     problem = _user_problem(batch=16, test_batch=32)
     seen = {}
-    result = tune(problem, optax.adam(0.8), steps=12, eval_every=3, keep="best", validation_batch=32,
-                  progress=False, callback=lambda info: seen.__setitem__(info.step, info.params))
+    result = tune(
+        problem,
+        optax.adam(0.8),
+        steps=12,
+        eval_every=3,
+        keep="best",
+        validation_batch=32,
+        progress=False,
+        callback=lambda info: seen.__setitem__(info.step, info.params),
+    )
     evals = [h for h in result.history if "validation" in h]
     assert [h["step"] for h in evals] == [3, 6, 9, 12]
     scores = [(-h["validation"]["success_rate"], h["validation"]["objective_hard"]) for h in evals]
-    assert result.best_step == evals[int(np.argmin([s[1] if s[0] == min(x[0] for x in scores) else np.inf
-                                                     for s in scores]))]["step"]
+    assert (
+        result.best_step
+        == evals[int(np.argmin([s[1] if s[0] == min(x[0] for x in scores) else np.inf for s in scores]))]["step"]
+    )
     for k in result.params:
         np.testing.assert_array_equal(np.asarray(result.params[k]), np.asarray(seen[result.best_step][k]))
     x_val, _ = problem.validation_set(32)

@@ -73,7 +73,7 @@ def test_pole_start_is_real_stable_distinct_and_accepted():
 
 
 def test_bryson_is_derived_from_the_box():
-    e, = zoo.shipped_entries(["000 cart-rod"])  # x, θ ±30°
+    (e,) = zoo.shipped_entries(["000 cart-rod"])  # x, θ ±30°
     w = zoo.bryson(e)
     th = math.radians(30.0)
     assert np.allclose(w["Q_diag"], [1 / 0.5**2, 1 / (2 * th) ** 2, 1 / 5.0**2, 1 / (20 * th) ** 2])
@@ -85,7 +85,11 @@ def test_with_loads_entries_from_a_file_or_a_module(monkeypatch):
     assert [e.name for e in by_file] == [e.name for e in zoo_entries()]
     monkeypatch.syspath_prepend(str(TESTS))
     assert len(zoo.load_entries("zoo_user_plants:zoo_entries")) == 3
-    for bad, words in (("zoo_user_plants", "MODULE:FUNCTION"), ("no_such_module_zz:f", "cannot import"),
-                       ("zoo_user_plants:nothing", "no function"), ("missing/file.py:f", "no such file")):
+    for bad, words in (
+        ("zoo_user_plants", "MODULE:FUNCTION"),
+        ("no_such_module_zz:f", "cannot import"),
+        ("zoo_user_plants:nothing", "no function"),
+        ("missing/file.py:f", "no such file"),
+    ):
         with pytest.raises(ValueError, match=words):
             zoo.load_entries(bad)

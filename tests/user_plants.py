@@ -28,8 +28,11 @@ def _first(u):
     return jnp.reshape(jnp.asarray(u), (-1,))[0]
 
 
-@functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["Rm", "kt", "km", "mr", "Lr", "mp", "Lp", "Dr", "Dp", "g"], meta_fields=[])
+@functools.partial(
+    jax.tree_util.register_dataclass,
+    data_fields=["Rm", "kt", "km", "mr", "Lr", "mp", "Lp", "Dr", "Dp", "g"],
+    meta_fields=[],
+)
 @dataclasses.dataclass(frozen=True)
 class UserQube:
     """QUBE-Servo 2: arm angle θ, pendulum angle α (0 upright), input the motor voltage V.
@@ -52,16 +55,16 @@ class UserQube:
     ``u_max = ±10 V``.
     """
 
-    Rm: float = 8.4      # ohm
-    kt: float = 0.042    # N m/A
-    km: float = 0.042    # V s/rad
-    mr: float = 0.095    # kg
-    Lr: float = 0.085    # m
-    mp: float = 0.024    # kg
-    Lp: float = 0.129    # m
-    Dr: float = 0.0005   # N m s/rad
-    Dp: float = 0.0005   # N m s/rad
-    g: float = 9.81      # m/s^2
+    Rm: float = 8.4  # ohm
+    kt: float = 0.042  # N m/A
+    km: float = 0.042  # V s/rad
+    mr: float = 0.095  # kg
+    Lr: float = 0.085  # m
+    mp: float = 0.024  # kg
+    Lp: float = 0.129  # m
+    Dr: float = 0.0005  # N m s/rad
+    Dp: float = 0.0005  # N m s/rad
+    g: float = 9.81  # m/s^2
 
     state_dim = 4
     input_dim = 1
@@ -77,12 +80,13 @@ class UserQube:
         Jpp = Jp + 0.25 * self.mp * self.Lp**2  # about the pendulum's pivot
         h = 0.5 * self.mp * self.Lp * self.Lr
         tau = self.kt * (_first(u) - self.km * th_d) / self.Rm
-        M = jnp.array([[self.mp * self.Lr**2 + Jr + Jpp * sa**2, -h * ca],
-                       [-h * ca, Jpp]])
-        rhs = jnp.array([
-            tau - self.Dr * th_d - 2.0 * Jpp * sa * ca * th_d * a_d - h * sa * a_d**2,
-            Jpp * sa * ca * th_d**2 + 0.5 * self.mp * self.g * self.Lp * sa - self.Dp * a_d - disturbance,
-        ])
+        M = jnp.array([[self.mp * self.Lr**2 + Jr + Jpp * sa**2, -h * ca], [-h * ca, Jpp]])
+        rhs = jnp.array(
+            [
+                tau - self.Dr * th_d - 2.0 * Jpp * sa * ca * th_d * a_d - h * sa * a_d**2,
+                Jpp * sa * ca * th_d**2 + 0.5 * self.mp * self.g * self.Lp * sa - self.Dp * a_d - disturbance,
+            ]
+        )
         th_dd, a_dd = jnp.linalg.solve(M, rhs)
         return jnp.stack([x[2], x[3], th_dd, -a_dd])
 
@@ -99,8 +103,9 @@ class UserQube:
         return dataclasses.replace(self, **changes)
 
 
-@functools.partial(jax.tree_util.register_dataclass,
-                   data_fields=["masscart", "masspole", "length", "gravity"], meta_fields=[])
+@functools.partial(
+    jax.tree_util.register_dataclass, data_fields=["masscart", "masspole", "length", "gravity"], meta_fields=[]
+)
 @dataclasses.dataclass(frozen=True)
 class GymCartPole:
     """OpenAI gym's ``CartPole-v1`` physics in continuous time, state ``(x, θ, ẋ, θ̇)``, input the force in N.
@@ -120,10 +125,10 @@ class GymCartPole:
     ``d`` is an extra force on the cart in N.
     """
 
-    masscart: float = 1.0   # kg
-    masspole: float = 0.1   # kg
-    length: float = 0.5     # m, half the pole's length
-    gravity: float = 9.8    # m/s^2
+    masscart: float = 1.0  # kg
+    masspole: float = 0.1  # kg
+    length: float = 0.5  # m, half the pole's length
+    gravity: float = 9.8  # m/s^2
 
     state_dim = 4
     input_dim = 1
@@ -138,7 +143,8 @@ class GymCartPole:
         costheta, sintheta = jnp.cos(theta), jnp.sin(theta)
         temp = (force + polemass_length * theta_dot**2 * sintheta) / total_mass
         thetaacc = (self.gravity * sintheta - costheta * temp) / (
-            self.length * (4.0 / 3.0 - self.masspole * costheta**2 / total_mass))
+            self.length * (4.0 / 3.0 - self.masspole * costheta**2 / total_mass)
+        )
         xacc = temp - polemass_length * thetaacc * costheta / total_mass
         return jnp.stack([x[2], theta_dot, xacc, thetaacc])
 

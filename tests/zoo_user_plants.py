@@ -19,10 +19,28 @@ def zoo_entries() -> list:
 
     deg = float(np.deg2rad(20.0))
     return [
-        ZooEntry("user QUBE (tests)", UserQube(), 5.0, (0.0, deg, 0.0, 0.0), {},
-                 "tests/user_plants.py: the QUBE-Servo 2 written from Quanser's workbook, 5 V, α ±20°"),
-        ZooEntry("gym CartPole (tests)", GymCartPole(), 10.0, (0.0, 0.2, 0.0, 0.0), {},
-                 "tests/user_plants.py: gym's CartPole-v1 physics in continuous time, ±10 N, θ ±0.2 rad"),
-        ZooEntry("motor pendulum (tests)", MotorPendulum(), 0.4, (deg, 0.0), {},
-                 "tests/user_rig.py: a pendulum on a motor shaft, 0.4 N m, θ ±20°"),
+        ZooEntry(
+            "user QUBE (tests)",
+            UserQube(),
+            5.0,
+            (0.0, deg, 0.0, 0.0),
+            {},
+            "tests/user_plants.py: the QUBE-Servo 2 written from Quanser's workbook, 5 V, α ±20°",
+        ),
+        ZooEntry(
+            "gym CartPole (tests)",
+            GymCartPole(),
+            10.0,
+            (0.0, 0.2, 0.0, 0.0),
+            {},
+            "tests/user_plants.py: gym's CartPole-v1 physics in continuous time, ±10 N, θ ±0.2 rad",
+        ),
+        ZooEntry(
+            "motor pendulum (tests)",
+            MotorPendulum(),
+            0.4,
+            (deg, 0.0),
+            {},
+            "tests/user_rig.py: a pendulum on a motor shaft, 0.4 N m, θ ±20°",
+        ),
     ]

@@ -26,8 +26,14 @@ from typing import Any
 import griffe
 
 #: Decorators that make a class a dataclass (canonical paths, and the names they are imported under).
-DECORATORS = frozenset({"pendjax._pytree.pytree_dataclass", "pendjax.plants.base.plant_dataclass",
-                        "pendjax.plants.plant_dataclass", "pendjax.plant_dataclass"})
+DECORATORS = frozenset(
+    {
+        "pendjax._pytree.pytree_dataclass",
+        "pendjax.plants.base.plant_dataclass",
+        "pendjax.plants.plant_dataclass",
+        "pendjax.plant_dataclass",
+    }
+)
 #: Field specifiers: their ``default`` (keyword or first positional argument) is the field's default.
 FIELDS = frozenset({"pendjax._pytree.param", "pendjax._pytree.static_field", "dataclasses.field"})
 
@@ -63,15 +69,22 @@ def _fields(cls: griffe.Class) -> list[griffe.Parameter]:
     for member in cls.members.values():
         if member.is_alias or not member.is_attribute or member.annotation is None:
             continue
-        if "property" in member.labels or ("class-attribute" in member.labels
-                                           and "instance-attribute" not in member.labels):
+        if "property" in member.labels or (
+            "class-attribute" in member.labels and "instance-attribute" not in member.labels
+        ):
             continue
         if _path(member.annotation) == "typing.ClassVar" or str(member.annotation).startswith("ClassVar"):
             continue
         has_default, default = _default(member)
-        out.append(griffe.Parameter(member.name, annotation=member.annotation,
-                                    kind=griffe.ParameterKind.positional_or_keyword,
-                                    default=default if has_default else None, docstring=member.docstring))
+        out.append(
+            griffe.Parameter(
+                member.name,
+                annotation=member.annotation,
+                kind=griffe.ParameterKind.positional_or_keyword,
+                default=default if has_default else None,
+                docstring=member.docstring,
+            )
+        )
     return out
 
 
@@ -89,9 +102,17 @@ def _set_init(cls: griffe.Class) -> None:
                 params[p.name] = p
     cls.labels.add("dataclass")
     self_ = griffe.Parameter("self", kind=griffe.ParameterKind.positional_or_keyword)
-    cls.set_member("__init__", griffe.Function("__init__", lineno=0, endlineno=0, parent=cls,
-                                               parameters=griffe.Parameters(self_, *params.values()),
-                                               returns="None"))
+    cls.set_member(
+        "__init__",
+        griffe.Function(
+            "__init__",
+            lineno=0,
+            endlineno=0,
+            parent=cls,
+            parameters=griffe.Parameters(self_, *params.values()),
+            returns="None",
+        ),
+    )
 
 
 def _walk(obj: griffe.Module | griffe.Class, seen: set[str]) -> None:

@@ -165,12 +165,16 @@ def as_controller(obj: Any, name: str = "controller") -> Controller:
     has_output, has_update = callable(getattr(obj, "output", None)), callable(getattr(obj, "update", None))
     if not (has_output or has_update):
         hint = " (a function of the state? wrap it: pendjax.controllers.Policy(fn))" if callable(obj) else ""
-        raise ValueError(f"{name} must be a controller: an object with output(t, x, z) -> u, or update(t, x, z) "
-                         f"-> (u, z) and a period; got {type(obj).__name__}{hint}")
+        raise ValueError(
+            f"{name} must be a controller: an object with output(t, x, z) -> u, or update(t, x, z) "
+            f"-> (u, z) and a period; got {type(obj).__name__}{hint}"
+        )
     period = getattr(obj, "period", None)
     if has_update and not has_output and period is None:
-        raise ValueError(f"{name} ({type(obj).__name__}) defines update() but no period: a sampled law needs "
-                         "its sampling period in s")
+        raise ValueError(
+            f"{name} ({type(obj).__name__}) defines update() but no period: a sampled law needs "
+            "its sampling period in s"
+        )
     # The same wrapper for the same (immutable) object, so that checks and conversions remembered by
     # identity downstream (pendjax.sim) apply to users' controllers as to ours.
     key = id(obj)

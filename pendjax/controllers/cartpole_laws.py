@@ -118,7 +118,6 @@ class SlidingMode(Controller):
         if self.switching not in _SWITCHINGS:
             raise ValueError(f"SlidingMode.switching must be one of {_SWITCHINGS}, got {self.switching!r}")
 
-
     def _ref(self, t):
         r, r_dot, r_ddot = _reference(self.reference, t)
         return (r, r_dot, r_ddot) if self.feedforward else (r, 0.0, 0.0)
@@ -133,12 +132,17 @@ class SlidingMode(Controller):
         f0, gu, g = _pendulum_terms(self.model, x, self.guard_angle)
         s, s_x = self.surfaces(t, x)
         e_dot = x[THETA_DOT] - r_dot
-        u_theta = (r_ddot - self.lam * e_dot - f0[THETA_DOT]
-                   - self.K_theta * switch(s, self.eps, self.switching, self.sharpness)) / g
+        u_theta = (
+            r_ddot
+            - self.lam * e_dot
+            - f0[THETA_DOT]
+            - self.K_theta * switch(s, self.eps, self.switching, self.sharpness)
+        ) / g
         u = u_theta
         if self.cart_loop:
-            u_x = (-self.beta * x[X_DOT] - f0[X_DOT]
-                   - self.K_x * switch(s_x, self.eps, self.switching, self.sharpness)) / gu[X_DOT]
+            u_x = (
+                -self.beta * x[X_DOT] - f0[X_DOT] - self.K_x * switch(s_x, self.eps, self.switching, self.sharpness)
+            ) / gu[X_DOT]
             u = u_theta - u_x
         u = jnp.reshape(u, (1,))
         return u if self.saturation is None else self.saturation(u)
@@ -189,7 +193,6 @@ class FeedbackLinearization(Controller):
     feedforward: bool = static_field(default=True)
     saturation: Saturation | None = None
     guard_angle: float = param(default=1.3962634015954636, unit="rad", constraint="positive")
-
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         r, r_dot, r_ddot = _reference(self.reference, t)

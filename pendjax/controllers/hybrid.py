@@ -44,7 +44,6 @@ class AngleSwitch(Controller):
     sharpness: float = param(default=50.0, constraint="positive")
     saturation: Saturation | None = None
 
-
     def weight(self, x: jax.Array) -> jax.Array:
         """1 where the stabiliser acts, 0 where the swing-up does (in between when smooth)."""
         margin = jnp.cos(x[self.angle_index]) - jnp.cos(self.theta_s)
@@ -91,7 +90,6 @@ class EnergySupervisor(Controller):
     smooth: bool = static_field(default=False)
     sharpness: float = param(default=50.0, constraint="positive")
     saturation: Saturation | None = None
-
 
     def weights(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(w_stabilise, w_coast)`` in [0, 1]."""

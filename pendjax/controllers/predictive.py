@@ -64,7 +64,6 @@ class PredictiveControl(Controller):
         if not (isinstance(self.horizon, int) and self.horizon >= 1):
             raise ValueError(f"PredictiveControl.horizon must be a positive integer, got {self.horizon!r}")
 
-
     def linear_model(self) -> tuple[jax.Array, jax.Array]:
         """Continuous ``(A, B)`` of (30), state (θ, θ̇), input cart acceleration."""
         J_p = self.model.pivot_inertia

@@ -25,11 +25,24 @@ from .state_feedback import StateFeedback
 from .swing_up import BangBang, EnergySwingUp
 
 __all__ = [
-    "POLES_000", "U_MAX_000", "pole_placement_000", "hybrid_000",
-    "smc_002", "fl_002",
-    "lqr_003", "energy_swing_up_003", "predictive_003",
-    "K_UP_004", "K_DOWN_004", "K_SWING_004", "POLES_004", "OBSERVER_POLES_004",
-    "up_controller_004", "switching_004", "swing_up_004", "observer_feedback_004",
+    "POLES_000",
+    "U_MAX_000",
+    "pole_placement_000",
+    "hybrid_000",
+    "smc_002",
+    "fl_002",
+    "lqr_003",
+    "energy_swing_up_003",
+    "predictive_003",
+    "K_UP_004",
+    "K_DOWN_004",
+    "K_SWING_004",
+    "POLES_004",
+    "OBSERVER_POLES_004",
+    "up_controller_004",
+    "switching_004",
+    "swing_up_004",
+    "observer_feedback_004",
 ]
 
 #: 000's pole sweep; each design puts all four poles at one of these.
@@ -65,23 +78,46 @@ def hybrid_000(pole: float = -10.0, theta_s_deg: float = 30.0, smooth: bool = Fa
     )
 
 
-def smc_002(switching: str = "sat", eps: float = 0.7, reference: Callable[[Any], Any] | None = None,
-            cart_loop: bool = True, feedforward: bool = True) -> SlidingMode:
+def smc_002(
+    switching: str = "sat",
+    eps: float = 0.7,
+    reference: Callable[[Any], Any] | None = None,
+    cart_loop: bool = True,
+    feedforward: bool = True,
+) -> SlidingMode:
     """002's sliding mode: λ = 3, β = 5, ε = 0.7 (switching gains K_θ = 20, K_x = 0.5, see :class:`SlidingMode`).
 
     ``cart_loop=False`` drops the cart law, as in the document's
     reference-tracking experiment, where holding a tilted pendulum needs a
     steadily accelerating cart.
     """
-    return SlidingMode(model=cartpole_002(), lam=3.0, beta=5.0, K_theta=20.0, K_x=0.5, eps=eps,
-                       switching=switching, reference=reference, cart_loop=cart_loop, feedforward=feedforward)
+    return SlidingMode(
+        model=cartpole_002(),
+        lam=3.0,
+        beta=5.0,
+        K_theta=20.0,
+        K_x=0.5,
+        eps=eps,
+        switching=switching,
+        reference=reference,
+        cart_loop=cart_loop,
+        feedforward=feedforward,
+    )
 
 
-def fl_002(reference: Callable[[Any], Any] | None = None, cart_loop: bool = True,
-           feedforward: bool = True) -> FeedbackLinearization:
+def fl_002(
+    reference: Callable[[Any], Any] | None = None, cart_loop: bool = True, feedforward: bool = True
+) -> FeedbackLinearization:
     """002's feedback linearisation, K1 = K2 = 20 (cart loop K3 = 0.6, K4 = 1.9, see :class:`FeedbackLinearization`)."""
-    return FeedbackLinearization(model=cartpole_002(), K1=20.0, K2=20.0, K3=0.6 if cart_loop else 0.0,
-                                 K4=1.9 if cart_loop else 0.0, reference=reference, feedforward=feedforward)
+    return FeedbackLinearization(
+        model=cartpole_002(),
+        K1=20.0,
+        K2=20.0,
+        K3=0.6 if cart_loop else 0.0,
+        K4=1.9 if cart_loop else 0.0,
+        reference=reference,
+        feedforward=feedforward,
+    )
 
 
 def lqr_003(u_max: float = 1.0) -> StateFeedback:
@@ -97,8 +133,9 @@ def lqr_003(u_max: float = 1.0) -> StateFeedback:
     return StateFeedback(K=K, saturation=Saturation(u_max))
 
 
-def energy_swing_up_003(k: float = 50.0, n: float = 0.5, capture_deg: float = 20.0, u_max: float = 1.0,
-                        smooth: bool = False) -> EnergySupervisor:
+def energy_swing_up_003(
+    k: float = 50.0, n: float = 0.5, capture_deg: float = 20.0, u_max: float = 1.0, smooth: bool = False
+) -> EnergySupervisor:
     """003's supervisor: Åström–Furuta pumping (eq. 9), coasting once E ≥ 0, LQR capture within ±20°.
 
     The motor command is limited to ``|u| ≤ u_max`` (1 by default: 11.8 N at
@@ -142,14 +179,22 @@ def up_controller_004() -> StateFeedback:
 
 def switching_004(compensate_friction: bool = False) -> UpDownSwitch:
     """004's up/down switching on cos θ_p with the printed up and down gains."""
-    return UpDownSwitch(K_up=_ours(K_UP_004), K_down=_ours(K_DOWN_004), model=reaction_wheel_004(),
-                        compensate_friction=compensate_friction)
+    return UpDownSwitch(
+        K_up=_ours(K_UP_004),
+        K_down=_ours(K_DOWN_004),
+        model=reaction_wheel_004(),
+        compensate_friction=compensate_friction,
+    )
 
 
 def swing_up_004(compensate_friction: bool = False) -> UpDownSwitch:
     """004's swing-up: the unstable down controller below the horizontal, the up controller above."""
-    return UpDownSwitch(K_up=_ours(K_UP_004), K_down=_ours(K_SWING_004), model=reaction_wheel_004(),
-                        compensate_friction=compensate_friction)
+    return UpDownSwitch(
+        K_up=_ours(K_UP_004),
+        K_down=_ours(K_SWING_004),
+        model=reaction_wheel_004(),
+        compensate_friction=compensate_friction,
+    )
 
 
 def observer_feedback_004(decoupled: bool = False, x_hat0: ArrayLike | None = None) -> ObserverFeedback:

@@ -19,8 +19,9 @@ def _wrap(a):
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-def friction_compensation(model: ReactionWheel, x: jax.Array, smooth: bool = False,
-                          sharpness: float = 100.0) -> jax.Array:
+def friction_compensation(
+    model: ReactionWheel, x: jax.Array, smooth: bool = False, sharpness: float = 100.0
+) -> jax.Array:
     """The command that cancels the model's bearing friction: ``(b_v ω + τ_c sign ω) / k_m``, ``ω = θ̇_r - θ̇_p``.
 
     004 identifies the friction with the pendulum locked and adds it to the

@@ -59,8 +59,9 @@ class StateFeedback(Controller):
             try:
                 ref = np.asarray(self.x_ref, dtype=float)
             except (TypeError, ValueError):
-                raise ValueError(f"StateFeedback.x_ref must be a state (array) or a signal, got "
-                                 f"{type(self.x_ref).__name__}") from None
+                raise ValueError(
+                    f"StateFeedback.x_ref must be a state (array) or a signal, got {type(self.x_ref).__name__}"
+                ) from None
             if not np.all(np.isfinite(ref)):
                 raise ValueError(f"StateFeedback.x_ref must be finite, got {ref}")
         return super().check()

@@ -41,7 +41,6 @@ class BangBang(Controller):
     smooth: bool = static_field(default=False)
     sharpness: float = param(default=20.0, unit="s/rad", constraint="positive")
 
-
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         w = x[THETA_DOT]
         s = smooth_sign(w, self.sharpness) if self.smooth else sign_nonzero(w)
@@ -92,8 +91,9 @@ class EnergySwingUp(Controller):
         a_max = self.n * self.model.g
         centring = -self.k_x * x[0] - self.k_v * x[X_DOT]
         if self.smooth:
-            return saturate_softplus(self.k * (E - self.E0) * smooth_sign(z, self.sharpness) + centring, a_max,
-                                     self.sharpness)
+            return saturate_softplus(
+                self.k * (E - self.E0) * smooth_sign(z, self.sharpness) + centring, a_max, self.sharpness
+            )
         return saturate(self.k * (E - self.E0) * sign_nonzero(z) + centring, a_max)
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:

@@ -43,7 +43,9 @@ def as_matrix(name: str, M: Any, shape: Sequence[int | None] | None = None) -> n
         try:
             M = np.asarray(M)
         except (TypeError, ValueError) as err:
-            raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__}: {err}") from None
+            raise ValueError(
+                f"{name} must be a real matrix (array-like of numbers), got {type(M).__name__}: {err}"
+            ) from None
         if M.dtype.kind not in "biuf":
             what = "complex" if M.dtype.kind == "c" else f"dtype {M.dtype}"
             raise ValueError(f"{name} must be a real matrix (array-like of numbers), got {what}")
@@ -112,8 +114,12 @@ def check_symmetric_definite(name: str, M: np.ndarray | jax.Array, positive: boo
         raise ValueError(f"{name} must be positive semidefinite (smallest eigenvalue {eig.min():.3g})")
 
 
-def check_joint_weight(Q: np.ndarray | jax.Array, R: np.ndarray | jax.Array, N: np.ndarray | jax.Array | None,
-                       names: tuple[str, str, str] = ("Q", "R", "N")) -> None:
+def check_joint_weight(
+    Q: np.ndarray | jax.Array,
+    R: np.ndarray | jax.Array,
+    N: np.ndarray | jax.Array | None,
+    names: tuple[str, str, str] = ("Q", "R", "N"),
+) -> None:
     """The cost ``xᵀQx + uᵀRu + 2xᵀNu`` is bounded below only if ``[[Q, N], [Nᵀ, R]] ⪰ 0``."""
     if N is None or is_traced(Q, R, N):
         return
@@ -171,8 +177,10 @@ def as_statespace(obj: Any, fn: str) -> control.StateSpace | None:
     if isinstance(obj, control.StateSpace):
         return obj
     if isinstance(obj, control.LTI):
-        raise ValueError(f"{fn}: sys must be a state-space system (control.StateSpace), got {type(obj).__name__}; "
-                         "convert it with control.ss")
+        raise ValueError(
+            f"{fn}: sys must be a state-space system (control.StateSpace), got {type(obj).__name__}; "
+            "convert it with control.ss"
+        )
     return None
 
 

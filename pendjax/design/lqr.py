@@ -83,16 +83,16 @@ def residual_tolerance(dtype) -> float:
 _LQR_WORDS = dict(
     unstabilizable="(A, B) is not stabilizable: the mode of A at {lam:.4g} {where} can't be moved by the input B",
     boundary="(Q, A) is not detectable on the stability boundary: the mode of A at {lam:.4g} {where} is not "
-             "seen by {weight}, so the Hamiltonian has eigenvalues there and no stabilising solution exists "
-             "(weight that mode in Q)",
+    "seen by {weight}, so the Hamiltonian has eigenvalues there and no stabilising solution exists "
+    "(weight that mode in Q)",
     weight="Q",
     weight_with_N="Q - N R⁻¹ Nᵀ",
 )
 _LQE_WORDS = dict(
     unstabilizable="(A, C) is not detectable: the mode of A at {lam:.4g} {where} is not seen by the output C",
     boundary="the process noise G QN Gᵀ does not excite the mode of A at {lam:.4g} {where} ((A, G) is not "
-             "stabilizable there), so the filter Riccati equation has eigenvalues on the stability boundary and "
-             "no stabilising solution exists",
+    "stabilizable there), so the filter Riccati equation has eigenvalues on the stability boundary and "
+    "no stabilising solution exists",
     weight="G QN Gᵀ",
     weight_with_N="G QN Gᵀ",
 )
@@ -203,10 +203,12 @@ def _explain_failure(fn, A, B, Q, R, N, discrete, diag, words):
         weight = words["weight"] if N is None else words["weight_with_N"]
         return f"{fn}: " + words["boundary"].format(lam=found[0], where=edge, weight=weight)
     worst = "spectral radius" if discrete else "largest real part"
-    return (f"{fn}: no stabilising solution found (relative residual {float(diag.residual):.2g}, closed-loop "
-            f"{worst} {float(diag.max_real_eig):.3g}); the pair is stabilizable and the weight sees the modes on "
-            f"the stability boundary, so the problem is too ill-conditioned for {np.asarray(A).dtype} arithmetic "
-            "here (rescale the model's units)")
+    return (
+        f"{fn}: no stabilising solution found (relative residual {float(diag.residual):.2g}, closed-loop "
+        f"{worst} {float(diag.max_real_eig):.3g}); the pair is stabilizable and the weight sees the modes on "
+        f"the stability boundary, so the problem is too ill-conditioned for {np.asarray(A).dtype} arithmetic "
+        "here (rescale the model's units)"
+    )
 
 
 def _verify(fn, args, discrete, diag, words):
@@ -290,8 +292,10 @@ def dlqr(A, B, Q=None, R=None, N=None) -> LQRResult:
     """
     A, B, Q, R, N, sys_discrete = _from_system("dlqr", A, B, Q, R, N)
     if sys_discrete is False:
-        raise ValueError("dlqr: sys must be a discrete-time system (sys.dt is 0, continuous time): use lqr, "
-                         "or discretise it (control.c2d / pendjax.c2d)")
+        raise ValueError(
+            "dlqr: sys must be a discrete-time system (sys.dt is 0, continuous time): use lqr, "
+            "or discretise it (control.c2d / pendjax.c2d)"
+        )
     A, B, Q, R, N = _checked(A, B, Q, R, N)
     return _solve("dlqr", A, B, Q, R, N, discrete=True, words=_LQR_WORDS)
 
@@ -360,8 +364,10 @@ def lqe(A, G, C=None, QN=None, RN=None) -> LQRResult:
         if QN is not None or RN is not None:
             raise TypeError("lqe(sys, QN, RN) takes three arguments (a cross covariance NN is not supported)")
         if is_discrete(sys):
-            raise ValueError("lqe: sys must be a continuous-time system (sys.dt is not 0): lqe is the "
-                             "Kalman–Bucy filter; for a discrete one use dlqr on the dual (Aᵀ, Cᵀ)")
+            raise ValueError(
+                "lqe: sys must be a continuous-time system (sys.dt is not 0): lqe is the "
+                "Kalman–Bucy filter; for a discrete one use dlqr on the dual (Aᵀ, Cᵀ)"
+            )
         A, G, C, QN, RN = sys.A, sys.B, sys.C, G, C
     elif C is None or QN is None or RN is None:
         raise TypeError("lqe needs A, G, C, QN and RN: lqe(A, G, C, QN, RN) or lqe(sys, QN, RN)")
@@ -375,8 +381,9 @@ def lqe(A, G, C=None, QN=None, RN=None) -> LQRResult:
     check_symmetric_definite("QN", QN, positive=False)
     A, G, C, QN, RN = common_dtype(A, G, C, QN, RN)
     W = G @ QN @ G.T
-    At, Ct, W, RN, _ = _checked(A.T, C.T, 0.5 * (W + W.T), RN, None, names=("A", "C", "G QN Gᵀ", "RN", "NN"),
-                                check_Q=False)
+    At, Ct, W, RN, _ = _checked(
+        A.T, C.T, 0.5 * (W + W.T), RN, None, names=("A", "C", "G QN Gᵀ", "RN", "NN"), check_Q=False
+    )
     dual = _solve("lqe", At, Ct, W, RN, None, discrete=False, words=_LQE_WORDS, as_numpy=True)
     result = LQRResult(dual.K.T, dual.P, dual.E)
     return result if is_traced(result) else LQRResult(*jax.device_put(tuple(result)))

@@ -20,12 +20,12 @@ _DUAL_WORDS = dict(
 )
 _DYADIC_WORDS = dict(
     uncontrollable="(A, B @ direction) is not controllable: the controllability matrix has rank {rank} < {n} "
-                   "(where (A, B) is controllable, another direction will do)",
+    "(where (A, B) is controllable, another direction will do)",
     ill="the controllability matrix of (A, B @ direction) is ill-conditioned (cond = {cond:.3g})",
 )
 _DUAL_DYADIC_WORDS = dict(
     uncontrollable="(A, directionᵀ C) is not observable: the observability matrix has rank {rank} < {n} "
-                   "(where (A, C) is observable, another direction will do)",
+    "(where (A, C) is observable, another direction will do)",
     ill="the observability matrix of (A, directionᵀ C) is ill-conditioned (cond = {cond:.3g})",
 )
 

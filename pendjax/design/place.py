@@ -113,7 +113,9 @@ def _check_poles(poles, n, name="poles"):
     if np.iscomplexobj(p):
         complex_ones = p[np.abs(p.imag) > 0]
         for q in complex_ones:
-            if np.sum(np.isclose(p, np.conj(q), rtol=1e-10, atol=1e-12)) != np.sum(np.isclose(p, q, rtol=1e-10, atol=1e-12)):
+            if np.sum(np.isclose(p, np.conj(q), rtol=1e-10, atol=1e-12)) != np.sum(
+                np.isclose(p, q, rtol=1e-10, atol=1e-12)
+            ):
                 raise ValueError(f"{name}: complex pole {q} has no conjugate partner")
 
 

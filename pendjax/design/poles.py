@@ -77,7 +77,7 @@ class PoleParametrization:
                 real = jnp.concatenate([real, real[0] - jnp.cumsum(jax.nn.softplus(t_real[1:]))])
         else:
             real = self._decay(t_real)
-        pair = theta[self.n_real:].reshape(self.n_pairs, 2)
+        pair = theta[self.n_real :].reshape(self.n_pairs, 2)
         sigma = self._decay(pair[:, 0])
         omega = pair[:, 1]
         cplx = jnp.stack([sigma + 1j * omega, sigma - 1j * omega], axis=1).reshape(-1)
@@ -94,9 +94,7 @@ class PoleParametrization:
         cplx = p[np.abs(p.imag) > 0] if np.iscomplexobj(p) else np.zeros(0, complex)
         upper = cplx[cplx.imag > 0]
         if len(real) != self.n_real or len(upper) != self.n_pairs or len(cplx) != 2 * self.n_pairs:
-            raise ValueError(
-                f"poles: need {self.n_real} real poles and {self.n_pairs} conjugate pairs, got {p}"
-            )
+            raise ValueError(f"poles: need {self.n_real} real poles and {self.n_pairs} conjugate pairs, got {p}")
         if self.kind != "free" and (np.any(real >= -self.margin) or np.any(upper.real >= -self.margin)):
             raise ValueError(f"poles must have real part < -{self.margin}, got {p}")
         if self.kind == "free":
@@ -108,8 +106,9 @@ class PoleParametrization:
                 gaps = -np.diff(real)  # real is sorted from the slowest (largest) down
                 if np.any(gaps <= 0):
                     raise ValueError(f"poles: the ordered parametrisation needs distinct real poles, got {real}")
-                theta_real = jnp.concatenate([_softplus_inverse(jnp.asarray(-real[:1] - self.margin)),
-                                              _softplus_inverse(jnp.asarray(gaps))])
+                theta_real = jnp.concatenate(
+                    [_softplus_inverse(jnp.asarray(-real[:1] - self.margin)), _softplus_inverse(jnp.asarray(gaps))]
+                )
             else:
                 theta_real = _softplus_inverse(jnp.asarray(-real - self.margin))
         theta_pairs = jnp.stack([pairs_re, jnp.asarray(upper.imag)], axis=1).reshape(-1)

@@ -81,7 +81,15 @@ from jax.scipy.linalg import lu_factor, lu_solve
 from jax.typing import ArrayLike
 
 __all__ = [
-    "care", "care_gain", "dare", "dare_gain", "lyapunov", "stein", "care_residual", "dare_residual", "care_newton",
+    "care",
+    "care_gain",
+    "dare",
+    "dare_gain",
+    "lyapunov",
+    "stein",
+    "care_residual",
+    "dare_residual",
+    "care_newton",
 ]
 
 
@@ -121,8 +129,17 @@ def _jax_logdet(M):
     return jnp.sum(jnp.log(jnp.abs(jnp.diagonal(lu))))
 
 
-JAX = _Ops(jnp, jax.lax.while_loop, jax.lax.fori_loop, _jax_inv_logdet, _jax_logdet, jnp.linalg.solve,
-           lambda R, Y: jax.scipy.linalg.solve_triangular(R, Y, lower=False), jnp.linalg.inv, jnp.linalg.eigvals)
+JAX = _Ops(
+    jnp,
+    jax.lax.while_loop,
+    jax.lax.fori_loop,
+    _jax_inv_logdet,
+    _jax_logdet,
+    jnp.linalg.solve,
+    lambda R, Y: jax.scipy.linalg.solve_triangular(R, Y, lower=False),
+    jnp.linalg.inv,
+    jnp.linalg.eigvals,
+)
 
 
 def _np_while_loop(cond, body, state):
@@ -143,6 +160,7 @@ def _np_nan(shape, dtype):
 
 # numpy raises LinAlgError for a singular (or non-finite) matrix where JAX returns non-finite numbers; these
 # return those numbers too, so a failed solve is flagged by the same checks (residual, stability) either way.
+
 
 def _np_inv(M):
     try:
@@ -174,8 +192,17 @@ def _np_eigvals(M):
 
 # A general LU solve of an upper triangular matrix pivots nowhere (its columns have nothing below the
 # diagonal) and is back substitution, as solve_triangular is.
-NUMPY = _Ops(np, _np_while_loop, _np_fori_loop, lambda M: (_np_inv(M), _np_logdet(M)), _np_logdet, _np_solve,
-             _np_solve, _np_inv, _np_eigvals)
+NUMPY = _Ops(
+    np,
+    _np_while_loop,
+    _np_fori_loop,
+    lambda M: (_np_inv(M), _np_logdet(M)),
+    _np_logdet,
+    _np_solve,
+    _np_solve,
+    _np_inv,
+    _np_eigvals,
+)
 
 
 def _sym(M):
@@ -285,7 +312,8 @@ def lyapunov(F: ArrayLike, E: ArrayLike) -> jax.Array:
     dt = _dtype_of(F, E)
     F, E = jnp.asarray(F, dt), jnp.asarray(E, dt)
     return jax.lax.custom_linear_solve(
-        lambda X: F.T @ X + X @ F, -E,
+        lambda X: F.T @ X + X @ F,
+        -E,
         solve=lambda _, b: _lyap_sign(F, -b),
         # ⟨Y, FᵀX + XF⟩ = ⟨FY + YFᵀ, X⟩: the transpose is the same equation in Fᵀ.
         transpose_solve=lambda _, b: _lyap_sign(F.T, -b),
@@ -303,7 +331,8 @@ def stein(F: ArrayLike, E: ArrayLike) -> jax.Array:
     dt = _dtype_of(F, E)
     F, E = jnp.asarray(F, dt), jnp.asarray(E, dt)
     return jax.lax.custom_linear_solve(
-        lambda X: X - F.T @ X @ F, E,
+        lambda X: X - F.T @ X @ F,
+        E,
         solve=lambda _, b: _stein_doubling(F, b),
         transpose_solve=lambda _, b: _stein_doubling(F.T, b),
     )
@@ -577,8 +606,9 @@ def _prepare(A, B, Q, R, N, ops=JAX) -> tuple[Any, Any, Any, Any, Any]:  # array
     return A, B, Q, R, N
 
 
-def care_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike,
-              N: ArrayLike | None = None) -> tuple[jax.Array, jax.Array]:
+def care_gain(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None = None
+) -> tuple[jax.Array, jax.Array]:
     """``(P, K)``: the stabilising CARE solution of :func:`care` and the LQR gain ``K = R⁻¹(BᵀP + Nᵀ)``.
 
     K is computed from the Riccati pencil's deflating subspace rather than
@@ -590,8 +620,9 @@ def care_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike,
     return P, (K if N is None else K + jnp.linalg.solve(R, N.T))
 
 
-def gain_numpy(A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray | None = None, *,
-               discrete: bool) -> tuple[np.ndarray, np.ndarray]:
+def gain_numpy(
+    A: np.ndarray, B: np.ndarray, Q: np.ndarray, R: np.ndarray, N: np.ndarray | None = None, *, discrete: bool
+) -> tuple[np.ndarray, np.ndarray]:
     """``(P, K)`` of :func:`care_gain` (or :func:`dare_gain` when ``discrete``), computed eagerly in numpy.
 
     The same algorithm step for step (:class:`_Ops`), for concrete numpy
@@ -639,8 +670,9 @@ def care(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | 
     return care_gain(A, B, Q, R, N)[0]
 
 
-def care_residual(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike,
-                  N: ArrayLike | None = None) -> jax.Array:
+def care_residual(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike, N: ArrayLike | None = None
+) -> jax.Array:
     """Backward error of a CARE solution, ``‖Res‖ / (‖Q‖ + 2‖A‖‖P‖ + (‖P‖‖B‖ + ‖N‖)²‖R⁻¹‖)``.
 
     ``Res = AᵀP + PA - (PB + N)R⁻¹(BᵀP + Nᵀ) + Q`` (Frobenius norms, ``N = 0``
@@ -667,8 +699,14 @@ def _care_residual(A, B, Q, R, P, N, ops):
     return (xp.linalg.norm(res) / xp.maximum(scale, jnp.finfo(dt).tiny)).astype(dt)
 
 
-def care_newton(A: jax.Array | np.ndarray, B: jax.Array | np.ndarray, Q: jax.Array | np.ndarray,
-                R: jax.Array | np.ndarray, K0: ArrayLike, iterations: int = 30) -> jax.Array:
+def care_newton(
+    A: jax.Array | np.ndarray,
+    B: jax.Array | np.ndarray,
+    Q: jax.Array | np.ndarray,
+    R: jax.Array | np.ndarray,
+    K0: ArrayLike,
+    iterations: int = 30,
+) -> jax.Array:
     """Newton–Kleinman iteration from a stabilising gain ``K0`` (differentiable by autodiff through the steps).
 
     Slower than :func:`care` and needs a stabilising start, but every step is
@@ -717,8 +755,9 @@ def _dare_jvp(primals, tangents):
     return (P, K), (dP, dK)
 
 
-def dare_gain(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike,
-              N: ArrayLike | None = None) -> tuple[jax.Array, jax.Array]:
+def dare_gain(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | None = None
+) -> tuple[jax.Array, jax.Array]:
     """``(P, K)``: the stabilising DARE solution of :func:`dare` and the gain ``(R + BᵀPB)⁻¹(BᵀPA + Nᵀ)``.
 
     K is computed from the Riccati pencil's deflating subspace, as in
@@ -740,8 +779,9 @@ def dare(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, N: ArrayLike | 
     return dare_gain(A, B, Q, R, N)[0]
 
 
-def dare_residual(A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike,
-                  N: ArrayLike | None = None) -> jax.Array:
+def dare_residual(
+    A: ArrayLike, B: ArrayLike, Q: ArrayLike, R: ArrayLike, P: ArrayLike, N: ArrayLike | None = None
+) -> jax.Array:
     """Backward error of a DARE solution, as :func:`care_residual`.
 
     ``Res = AᵀPA - P - (AᵀPB + N)S⁻¹(BᵀPA + Nᵀ) + Q`` with ``S = R + BᵀPB``,

@@ -37,8 +37,17 @@ __all__ = ["Plant", "PlantInfo", "describe", "plant_dataclass", "NotAPytreeWarni
 
 #: Protocol attributes that are structure, never parameters: static in :func:`plant_dataclass` whatever the
 #: annotation (an ``int`` state_dim traced by ``jit`` would no longer be an ``int``).
-PROTOCOL_STATIC = ("state_dim", "input_dim", "angle_indices", "rate_indices", "state_names", "input_names",
-                   "output_names", "elementwise", "input_label")
+PROTOCOL_STATIC = (
+    "state_dim",
+    "input_dim",
+    "angle_indices",
+    "rate_indices",
+    "state_names",
+    "input_names",
+    "output_names",
+    "elementwise",
+    "input_label",
+)
 
 
 class NotAPytreeWarning(UserWarning):
@@ -51,7 +60,9 @@ _C = TypeVar("_C", bound=type)
 @overload
 def plant_dataclass(cls: _C, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> _C: ...
 @overload
-def plant_dataclass(cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> Callable[[_C], _C]: ...
+def plant_dataclass(
+    cls: None = None, *, static: Sequence[str] = (), data: Sequence[str] = ()
+) -> Callable[[_C], _C]: ...
 @dataclass_transform(frozen_default=True, field_specifiers=(dataclasses.field, static_field, param))
 def plant_dataclass(cls: type | None = None, *, static: Sequence[str] = (), data: Sequence[str] = ()) -> Any:
     """Make a plain plant class a frozen dataclass registered as a JAX pytree, in one line.
@@ -111,6 +122,7 @@ def plant_dataclass(cls: type | None = None, *, static: Sequence[str] = (), data
     protocol = tuple(n for n in PROTOCOL_STATIC if n in fields and n not in data and n not in static)
     cls = pytree_dataclass(cls, static=tuple(static) + protocol, data=data, infer_static=True)
     if not callable(getattr(cls, "replace", None)):
+
         def replace(self, **changes):
             """A copy with some fields changed (``dataclasses.replace``)."""
             return dataclasses.replace(self, **changes)
@@ -151,7 +163,9 @@ def _warn_if_not_a_pytree(plant, name: str) -> None:
         "Make its parameters leaves with the class decorator @pendjax.plant_dataclass (annotated numeric "
         "fields become leaves), or register it yourself (jax.tree_util.register_dataclass). "
         "(Warned once per class.)",
-        NotAPytreeWarning, stacklevel=3)
+        NotAPytreeWarning,
+        stacklevel=3,
+    )
 
 
 class PlantInfo(NamedTuple):
@@ -179,8 +193,10 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
     """
     kind = type(plant).__name__
     if not callable(getattr(plant, "dynamics", None)):
-        raise ValueError(f"{name} must be a plant: an object with dynamics(x, u, disturbance) -> x_dot "
-                         f"(and state_dim, input_dim); got {kind}")
+        raise ValueError(
+            f"{name} must be a plant: an object with dynamics(x, u, disturbance) -> x_dot "
+            f"(and state_dim, input_dim); got {kind}"
+        )
     n = getattr(plant, "state_dim", None)
     if n is None and getattr(plant, "state_names", None) is not None:
         n = len(plant.state_names)
@@ -193,14 +209,17 @@ def describe(plant: Any, name: str = "plant") -> PlantInfo:
     rates = getattr(plant, "rate_indices", None)
     rates = tuple(int(i) + n // 2 for i in angles) if rates is None else tuple(int(i) for i in rates)
     if len(rates) != len(angles) or any(not 0 <= i < n for i in angles + rates):
-        raise ValueError(f"{name} ({kind}): angle_indices {angles} and rate_indices {rates} must be "
-                         f"as many and within the {n} states")
+        raise ValueError(
+            f"{name} ({kind}): angle_indices {angles} and rate_indices {rates} must be "
+            f"as many and within the {n} states"
+        )
     _warn_if_not_a_pytree(plant, name)
     return PlantInfo(n, m, angles, rates, bool(getattr(type(plant), "elementwise", False)), kind)
 
 
-def mechanical_linearization(D: npt.ArrayLike, K: npt.ArrayLike, C: npt.ArrayLike,
-                             e: npt.ArrayLike) -> tuple[np.ndarray, np.ndarray]:
+def mechanical_linearization(
+    D: npt.ArrayLike, K: npt.ArrayLike, C: npt.ArrayLike, e: npt.ArrayLike
+) -> tuple[np.ndarray, np.ndarray]:
     """``(A, B)`` of ``D q̈ = K q + C q̇ + e u`` with ``x = (q, q̇)``: ``A = [[0, I], [D⁻¹K, D⁻¹C]]``, ``B = [0; D⁻¹e]``.
 
     The linearisation of a mechanical system at an equilibrium, from its mass

@@ -44,7 +44,9 @@ class CartPole(Plant):
     M: float = param(unit="kg", constraint="positive", doc="cart mass")
     m: float = param(unit="kg", constraint="positive", doc="pendulum mass")
     l: float = param(unit="m", constraint="positive", doc="pivot to pendulum centre of mass")
-    J: float = param(default=0.0, unit="kg m^2", constraint="nonnegative", doc="pendulum inertia about its centre of mass")
+    J: float = param(
+        default=0.0, unit="kg m^2", constraint="nonnegative", doc="pendulum inertia about its centre of mass"
+    )
     f_c: float = param(default=0.0, unit="N s/m", constraint="nonnegative", doc="cart viscous friction")
     f_p: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="pivot viscous friction")
     g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
@@ -100,12 +102,14 @@ class CartPole(Plant):
         ``K = diag(0, m g l)``, ``C = diag(p2 - f_c, -f_p)``, ``e = (p1, 0)``;
         equal to :func:`pendjax.linearize` without tracing.
         """
-        M, m, l, J, f_c, f_p, g, p1, p2 = (float(getattr(self, k)) for k in
-                                           ("M", "m", "l", "J", "f_c", "f_p", "g", "force_per_input",
-                                            "force_per_velocity"))
+        M, m, l, J, f_c, f_p, g, p1, p2 = (
+            float(getattr(self, k))
+            for k in ("M", "m", "l", "J", "f_c", "f_p", "g", "force_per_input", "force_per_velocity")
+        )
         ml = m * l
-        return mechanical_linearization([[M + m, ml], [ml, J + m * l * l]], [[0.0, 0.0], [0.0, ml * g]],
-                                        [[p2 - f_c, 0.0], [0.0, -f_p]], [p1, 0.0])
+        return mechanical_linearization(
+            [[M + m, ml], [ml, J + m * l * l]], [[0.0, 0.0], [0.0, ml * g]], [[p2 - f_c, 0.0], [0.0, -f_p]], [p1, 0.0]
+        )
 
     def energy(self, x: jax.Array) -> jax.Array:
         """Total mechanical energy in J, zero at rest upright.
@@ -143,5 +147,10 @@ class CartPole(Plant):
         x = np.asarray(x, dtype=float)
         rod = 2.0 * float(self.l)
         c, th = x[X], x[THETA]
-        return {"points": np.array([[c, 0.0], [c + rod * np.sin(th), rod * np.cos(th)]]), "cart": c,
-                "wheel": None, "length": rod, "to_scale": True}
+        return {
+            "points": np.array([[c, 0.0], [c + rod * np.sin(th), rod * np.cos(th)]]),
+            "cart": c,
+            "wheel": None,
+            "length": rod,
+            "to_scale": True,
+        }

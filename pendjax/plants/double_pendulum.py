@@ -118,9 +118,13 @@ class DoublePendulumCart(Plant):
         a1, a2, b1, b2, b12 = self._coefficients()
         c12 = c1 * c2 + s1 * s2
         one = jnp.ones_like(c1)
-        return jnp.stack([jnp.stack([self.total_mass * one, a1 * c1, a2 * c2]),
-                          jnp.stack([a1 * c1, b1 * one, b12 * c12]),
-                          jnp.stack([a2 * c2, b12 * c12, b2 * one])])
+        return jnp.stack(
+            [
+                jnp.stack([self.total_mass * one, a1 * c1, a2 * c2]),
+                jnp.stack([a1 * c1, b1 * one, b12 * c12]),
+                jnp.stack([a2 * c2, b12 * c12, b2 * one]),
+            ]
+        )
 
     def dynamics(self, x: jax.Array, u: jax.Array, disturbance: float | jax.Array = 0.0) -> jax.Array:
         """``ẋ`` for state ``x`` (6,), input ``u`` (1,) or () (cart force, N), cart force disturbance ``d`` (N)."""
@@ -161,8 +165,14 @@ class DoublePendulumCart(Plant):
         s2, c2 = sincos(x[THETA2])
         a1, a2, b1, b2, b12 = self._coefficients()
         xd, w1, w2 = x[X_DOT], x[THETA1_DOT], x[THETA2_DOT]
-        kinetic = (0.5 * self.total_mass * xd**2 + 0.5 * b1 * w1**2 + 0.5 * b2 * w2**2
-                   + a1 * c1 * xd * w1 + a2 * c2 * xd * w2 + b12 * (c1 * c2 + s1 * s2) * w1 * w2)
+        kinetic = (
+            0.5 * self.total_mass * xd**2
+            + 0.5 * b1 * w1**2
+            + 0.5 * b2 * w2**2
+            + a1 * c1 * xd * w1
+            + a2 * c2 * xd * w2
+            + b12 * (c1 * c2 + s1 * s2) * w1 * w2
+        )
         return kinetic + a1 * self.g * (c1 - 1.0) + a2 * self.g * (c2 - 1.0)
 
     def sketch(self, x: npt.ArrayLike) -> dict:
@@ -173,5 +183,10 @@ class DoublePendulumCart(Plant):
         l1, l2 = float(self.l1), float(self.l2)
         joint = (x[X] + l1 * np.sin(x[THETA1]), l1 * np.cos(x[THETA1]))
         tip = (joint[0] + l2 * np.sin(x[THETA2]), joint[1] + l2 * np.cos(x[THETA2]))
-        return {"points": np.array([[x[X], 0.0], joint, tip]), "cart": x[X], "wheel": None,
-                "length": l1 + l2, "to_scale": True}
+        return {
+            "points": np.array([[x[X], 0.0], joint, tip]),
+            "cart": x[X],
+            "wheel": None,
+            "length": l1 + l2,
+            "to_scale": True,
+        }

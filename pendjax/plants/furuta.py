@@ -120,8 +120,7 @@ class FurutaPendulum(Plant):
         mLl = self.mp * self.Lr * lp
         d11 = self.arm_inertia + self.mp * self.Lr**2 + Jp * s * s
         d12 = mLl * c
-        r1 = (self.motor_torque(x, u) - self.Dr * th_dot - 2.0 * Jp * s * c * th_dot * al_dot
-              + mLl * s * al_dot**2)
+        r1 = self.motor_torque(x, u) - self.Dr * th_dot - 2.0 * Jp * s * c * th_dot * al_dot + mLl * s * al_dot**2
         r2 = Jp * s * c * th_dot**2 + self.mp * self.g * lp * s - self.Dp * al_dot + disturbance
         det = d11 * Jp - d12 * d12
         th_ddot = (Jp * r1 - d12 * r2) / det
@@ -135,12 +134,17 @@ class FurutaPendulum(Plant):
         ``K = diag(0, mp g lp)``, ``C = diag(-Dr - kt km/Rm, -Dp)``, ``e = (kt/Rm, 0)``;
         equal to :func:`pendjax.linearize` without tracing.
         """
-        Rm, kt, km, mr, Lr, mp, Lp, Dr, Dp, g = (float(getattr(self, k)) for k in
-                                                 ("Rm", "kt", "km", "mr", "Lr", "mp", "Lp", "Dr", "Dp", "g"))
+        Rm, kt, km, mr, Lr, mp, Lp, Dr, Dp, g = (
+            float(getattr(self, k)) for k in ("Rm", "kt", "km", "mr", "Lr", "mp", "Lp", "Dr", "Dp", "g")
+        )
         lp, Jp, Jr = Lp / 2.0, mp * Lp**2 / 3.0, mr * Lr**2 / 3.0
         mLl = mp * Lr * lp
-        return mechanical_linearization([[Jr + mp * Lr**2, mLl], [mLl, Jp]], [[0.0, 0.0], [0.0, mp * g * lp]],
-                                        [[-Dr - kt * km / Rm, 0.0], [0.0, -Dp]], [kt / Rm, 0.0])
+        return mechanical_linearization(
+            [[Jr + mp * Lr**2, mLl], [mLl, Jp]],
+            [[0.0, 0.0], [0.0, mp * g * lp]],
+            [[-Dr - kt * km / Rm, 0.0], [0.0, -Dp]],
+            [kt / Rm, 0.0],
+        )
 
     def energy(self, x: jax.Array) -> jax.Array:
         """Total mechanical energy in J, zero at rest upright.
@@ -152,8 +156,11 @@ class FurutaPendulum(Plant):
         th_dot, al_dot = x[ARM_DOT], x[ALPHA_DOT]
         s, c = sincos(x[ALPHA])
         lp, Jp = self.pendulum_com, self.pendulum_inertia
-        kinetic = (0.5 * (self.arm_inertia + self.mp * self.Lr**2 + Jp * s * s) * th_dot**2
-                   + self.mp * self.Lr * lp * c * th_dot * al_dot + 0.5 * Jp * al_dot**2)
+        kinetic = (
+            0.5 * (self.arm_inertia + self.mp * self.Lr**2 + Jp * s * s) * th_dot**2
+            + self.mp * self.Lr * lp * c * th_dot * al_dot
+            + 0.5 * Jp * al_dot**2
+        )
         return kinetic + self.mp * self.g * lp * (c - 1.0)
 
     def sketch(self, x: npt.ArrayLike) -> dict:
@@ -167,5 +174,10 @@ class FurutaPendulum(Plant):
         x = np.asarray(x, dtype=float)
         Lr, Lp = float(self.Lr), float(self.Lp)
         tip, al = Lr * x[ARM], x[ALPHA]
-        return {"points": np.array([[tip, 0.0], [tip + Lp * np.sin(al), Lp * np.cos(al)]]), "cart": tip,
-                "wheel": None, "length": Lp, "to_scale": True}
+        return {
+            "points": np.array([[tip, 0.0], [tip + Lp * np.sin(al), Lp * np.cos(al)]]),
+            "cart": tip,
+            "wheel": None,
+            "length": Lp,
+            "to_scale": True,
+        }

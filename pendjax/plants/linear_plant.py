@@ -86,8 +86,12 @@ class LinearPlant(Plant):
             if isinstance(value, (list, tuple)) or (isinstance(value, np.ndarray) and value.dtype.kind in "biu"):
                 value = np.asarray(value, dtype=float)
                 object.__setattr__(self, name, value)
-            if name == "B" and isinstance(value, (np.ndarray, jax.Array)) and not is_traced(value) \
-                    and np.ndim(value) == 1:
+            if (
+                name == "B"
+                and isinstance(value, (np.ndarray, jax.Array))
+                and not is_traced(value)
+                and np.ndim(value) == 1
+            ):
                 object.__setattr__(self, name, value[:, None])
         for name in ("state_names", "input_names", "output_names"):
             value = getattr(self, name)
@@ -101,9 +105,14 @@ class LinearPlant(Plant):
         object.__setattr__(self, "rate_indices", None if rates is None else tuple(int(i) for i in rates))
 
     @classmethod
-    def from_statespace(cls, sys: control.StateSpace, *, angle_indices: Sequence[int] = (),
-                        rate_indices: Sequence[int] | None = None,
-                        disturbance_matrix: npt.ArrayLike | None = None) -> LinearPlant:
+    def from_statespace(
+        cls,
+        sys: control.StateSpace,
+        *,
+        angle_indices: Sequence[int] = (),
+        rate_indices: Sequence[int] | None = None,
+        disturbance_matrix: npt.ArrayLike | None = None,
+    ) -> LinearPlant:
         """The plant of a continuous-time ``control.StateSpace``, its labels as names.
 
         Parameters
@@ -129,14 +138,25 @@ class LinearPlant(Plant):
             hint = " (realise a transfer function with control.ss(sys))" if isinstance(sys, control.LTI) else ""
             raise TypeError(f"sys must be a control.StateSpace{hint}, got {type(sys).__name__}")
         if sys.isdtime(strict=True):
-            raise ValueError(f"sys is discrete time (dt = {sys.dt}); LinearPlant is continuous time, as pendjax "
-                             "integrates ẋ = A x + B u. Give the continuous model (a sampled loop is a "
-                             "pendjax.Sampled controller on it)")
+            raise ValueError(
+                f"sys is discrete time (dt = {sys.dt}); LinearPlant is continuous time, as pendjax "
+                "integrates ẋ = A x + B u. Give the continuous model (a sampled loop is a "
+                "pendjax.Sampled controller on it)"
+            )
         A, B, C, D = (np.array(M, dtype=float) for M in (sys.A, sys.B, sys.C, sys.D))
         E = None if disturbance_matrix is None else np.asarray(disturbance_matrix, dtype=float)
-        return cls(A, B, C, D, E, state_names=tuple(sys.state_labels), input_names=tuple(sys.input_labels),
-                   output_names=tuple(sys.output_labels), angle_indices=tuple(angle_indices),
-                   rate_indices=None if rate_indices is None else tuple(rate_indices)).check()
+        return cls(
+            A,
+            B,
+            C,
+            D,
+            E,
+            state_names=tuple(sys.state_labels),
+            input_names=tuple(sys.input_labels),
+            output_names=tuple(sys.output_labels),
+            angle_indices=tuple(angle_indices),
+            rate_indices=None if rate_indices is None else tuple(rate_indices),
+        ).check()
 
     @property
     def state_dim(self) -> int:
@@ -198,8 +218,10 @@ class LinearPlant(Plant):
 
     def hanging(self) -> NoReturn:
         """Not defined: a linear model knows only the operating point it was linearised about."""
-        raise ValueError("LinearPlant has no hanging equilibrium: it is a model about one operating point "
-                         "(the origin); linearise the nonlinear plant about its hanging state for that")
+        raise ValueError(
+            "LinearPlant has no hanging equilibrium: it is a model about one operating point "
+            "(the origin); linearise the nonlinear plant about its hanging state for that"
+        )
 
     def equilibria(self) -> dict:
         """``{"origin": 0}``: the operating point (every state with ``A x = 0`` is one too)."""
@@ -256,6 +278,7 @@ class LinearPlant(Plant):
                 raise ValueError(f"{name}.{field} must be {size} strings, got {names!r}")
         angles, rates = self.angle_indices, self.rate_indices or ()
         if len(angles) != len(rates) or any(not 0 <= i < n for i in angles + rates):
-            raise ValueError(f"{name}: angle_indices {angles} and rate_indices {rates} must be as many and "
-                             f"within the {n} states")
+            raise ValueError(
+                f"{name}: angle_indices {angles} and rate_indices {rates} must be as many and within the {n} states"
+            )
         return self

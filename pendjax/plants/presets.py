@@ -140,8 +140,15 @@ def cartpole_003() -> CartPole:
     not given; it is 0 here and the back-EMF term ``p2`` damps the cart.
     """
     return CartPole(
-        M=0.768, m=0.104, l=0.1735, J=2.839e-3, f_c=0.0, f_p=0.1035e-3,
-        g=9.81, force_per_input=11.81, force_per_velocity=-0.865,
+        M=0.768,
+        m=0.104,
+        l=0.1735,
+        J=2.839e-3,
+        f_c=0.0,
+        f_p=0.1035e-3,
+        g=9.81,
+        force_per_input=11.81,
+        force_per_velocity=-0.865,
     ).check()
 
 
@@ -171,8 +178,15 @@ def reaction_wheel_004(
     J_p = -1.0 / b_p
     g = 9.81
     return ReactionWheel(
-        J_p=J_p, J_r=1.0 / b_r, m=1.0, l=a * J_p / g, motor_gain=1.0,
-        viscous=viscous, coulomb=coulomb, g=g, coulomb_sharpness=coulomb_sharpness,
+        J_p=J_p,
+        J_r=1.0 / b_r,
+        m=1.0,
+        l=a * J_p / g,
+        motor_gain=1.0,
+        viscous=viscous,
+        coulomb=coulomb,
+        g=g,
+        coulomb_sharpness=coulomb_sharpness,
     ).check()
 
 
@@ -199,8 +213,9 @@ def qube_servo2() -> FurutaPendulum:
     voltage; the rig's amplifier limits it to ±10 V (a controller's
     saturation, not stored in the plant).
     """
-    return FurutaPendulum(Rm=8.4, kt=0.042, km=0.042, mr=0.095, Lr=0.085, mp=0.024, Lp=0.129,
-                          Dr=0.0005, Dp=0.0005, g=9.81).check()
+    return FurutaPendulum(
+        Rm=8.4, kt=0.042, km=0.042, mr=0.095, Lr=0.085, mp=0.024, Lp=0.129, Dr=0.0005, Dp=0.0005, g=9.81
+    ).check()
 
 
 PRESETS: dict[str, Callable[[], Plant]] = {

@@ -52,7 +52,9 @@ class ReactionWheel(Plant):
     J_r: float = param(unit="kg m^2", constraint="positive", doc="wheel inertia about its axle")
     m: float = param(unit="kg", constraint="positive", doc="total mass")
     l: float = param(unit="m", constraint="positive", doc="pivot to centre of mass")
-    motor_gain: float = param(default=1.0, unit="N m per unit input", constraint="nonzero", doc="motor torque per unit command")
+    motor_gain: float = param(
+        default=1.0, unit="N m per unit input", constraint="nonzero", doc="motor torque per unit command"
+    )
     viscous: float = param(default=0.0, unit="N m s/rad", constraint="nonnegative", doc="bearing viscous friction")
     coulomb: float = param(default=0.0, unit="N m", constraint="nonnegative", doc="bearing Coulomb friction")
     g: float = param(default=9.81, unit="m/s^2", constraint="positive", doc="gravity")
@@ -108,8 +110,9 @@ class ReactionWheel(Plant):
         """
         import numpy as np
 
-        J_p, J_r, m, l, k, b, c, g = (float(getattr(self, f)) for f in
-                                      ("J_p", "J_r", "m", "l", "motor_gain", "viscous", "coulomb", "g"))
+        J_p, J_r, m, l, k, b, c, g = (
+            float(getattr(self, f)) for f in ("J_p", "J_r", "m", "l", "motor_gain", "viscous", "coulomb", "g")
+        )
         if self.coulomb_sharpness is not None:
             b += c * float(self.coulomb_sharpness)
         A = np.zeros((4, 4))
@@ -139,5 +142,10 @@ class ReactionWheel(Plant):
 
         x = np.asarray(x, dtype=float)
         th = x[THETA_P]
-        return {"points": np.array([[0.0, 0.0], [np.sin(th), np.cos(th)]]), "cart": None, "wheel": x[THETA_R],
-                "length": 1.0, "to_scale": False}
+        return {
+            "points": np.array([[0.0, 0.0], [np.sin(th), np.cos(th)]]),
+            "cart": None,
+            "wheel": x[THETA_R],
+            "length": 1.0,
+            "to_scale": False,
+        }

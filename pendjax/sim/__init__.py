@@ -16,6 +16,18 @@ from .rollout import simulate
 from .trajectory import Trajectory, n_steps_for
 
 __all__ = [
-    "Trajectory", "simulate", "simulate_batch", "n_steps_for", "rk4_step", "euler_step",
-    "Signal", "Zero", "Step", "Pulse", "Impulse", "Sum", "StepSizeWarning", "TrajectoryTooLarge",
+    "Trajectory",
+    "simulate",
+    "simulate_batch",
+    "n_steps_for",
+    "rk4_step",
+    "euler_step",
+    "Signal",
+    "Zero",
+    "Step",
+    "Pulse",
+    "Impulse",
+    "Sum",
+    "StepSizeWarning",
+    "TrajectoryTooLarge",
 ]

@@ -51,8 +51,9 @@ def batch_parts(args: Sequence[Any], axes: Sequence[int | None]) -> list[tuple[l
     parts = []
     for tree, axis, scalars_shared in zip(args, axes, _SCALARS_SHARED):
         leaves, treedef = jax.tree.flatten(tree)
-        flags = [axis is not None and is_dynamic(leaf) and not (scalars_shared and np.ndim(leaf) == 0)
-                 for leaf in leaves]
+        flags = [
+            axis is not None and is_dynamic(leaf) and not (scalars_shared and np.ndim(leaf) == 0) for leaf in leaves
+        ]
         parts.append((leaves, treedef, flags))
     return parts
 
@@ -71,17 +72,27 @@ def batch_size(parts: Sequence[tuple[list[Any], PyTreeDef, list[bool]]], axes: S
                     sizes.setdefault(int(shape[axis]), _leaf_name(name, treedef, leaves, i))
     if short:
         name, axis, treedef, leaves, i, shape = short[0]
-        expected = (f"; expected an axis {axis} of length {next(iter(sizes))} (the batch size, from "
-                    f"{next(iter(sizes.values()))})" if len(sizes) == 1 else "")
-        raise ValueError(f"{name} is batched along axis {axis} but its leaf {_leaf_name(name, treedef, leaves, i)} "
-                         f"has shape {shape}{expected}; give every array leaf of a batched {name} the batch axis, "
-                         f"or pass {name}_axis=None to share it")
+        expected = (
+            f"; expected an axis {axis} of length {next(iter(sizes))} (the batch size, from "
+            f"{next(iter(sizes.values()))})"
+            if len(sizes) == 1
+            else ""
+        )
+        raise ValueError(
+            f"{name} is batched along axis {axis} but its leaf {_leaf_name(name, treedef, leaves, i)} "
+            f"has shape {shape}{expected}; give every array leaf of a batched {name} the batch axis, "
+            f"or pass {name}_axis=None to share it"
+        )
     if not sizes:
-        raise ValueError("simulate_batch: no batched leaf: the batched arguments hold no arrays to batch over"
-                         + _opaque_hint(parts, axes))
+        raise ValueError(
+            "simulate_batch: no batched leaf: the batched arguments hold no arrays to batch over"
+            + _opaque_hint(parts, axes)
+        )
     if len(sizes) > 1:
-        raise ValueError("the batched arguments must share one batch size, got "
-                         + ", ".join(f"{b} ({leaf})" for b, leaf in sorted(sizes.items())))
+        raise ValueError(
+            "the batched arguments must share one batch size, got "
+            + ", ".join(f"{b} ({leaf})" for b, leaf in sorted(sizes.items()))
+        )
     return next(iter(sizes))
 
 
@@ -100,14 +111,18 @@ def _opaque_hint(parts, axes) -> str:
     for name, axis, (leaves, treedef, _) in zip(_NAMES, axes, parts):
         if axis is not None and treedef.num_leaves == 1 and treedef.num_nodes == 1 and not is_dynamic(leaves[0]):
             cls = type(leaves[0])
-            return (f": {name} ({cls.__module__}.{cls.__qualname__}) is not a registered JAX pytree, so JAX sees "
-                    f"one opaque object, not its parameters. Make the class a pytree (the class decorator "
-                    f"@pendjax.plant_dataclass, or jax.tree_util.register_dataclass) to batch over {name}s, "
-                    f"or pass {name}_axis=None")
+            return (
+                f": {name} ({cls.__module__}.{cls.__qualname__}) is not a registered JAX pytree, so JAX sees "
+                f"one opaque object, not its parameters. Make the class a pytree (the class decorator "
+                f"@pendjax.plant_dataclass, or jax.tree_util.register_dataclass) to batch over {name}s, "
+                f"or pass {name}_axis=None"
+            )
     for name, axis, (leaves, _, _) in zip(_NAMES, axes, parts):
         if axis is not None and _SCALARS_SHARED[_NAMES.index(name)] and any(is_dynamic(leaf) for leaf in leaves):
-            return (f": every numeric leaf of {name} is a scalar, shared by the batch (batch a parameter by giving "
-                    f"it an array, e.g. {name}.replace(m=masses))")
+            return (
+                f": every numeric leaf of {name} is a scalar, shared by the batch (batch a parameter by giving "
+                f"it an array, e.g. {name}.replace(m=masses))"
+            )
     return ""
 
 
@@ -124,13 +139,16 @@ def check_axes(axes: Sequence[int | None], allowed: Collection[int | None] | Non
             raise ValueError(f"{name}_axis must be one of {sorted(allowed, key=str)}, got {a!r}")
         out.append(a)
     if all(a is None for a in out):
-        raise ValueError("at least one of plant_axis, controller_axis, x0_axis, disturbance_axis must be set "
-                         "(which arguments carry the batch)")
+        raise ValueError(
+            "at least one of plant_axis, controller_axis, x0_axis, disturbance_axis must be set "
+            "(which arguments carry the batch)"
+        )
     return tuple(out)
 
 
-def check_batch(plant: Any, controller: Any, x0: jax.Array, disturbance: Any,
-                axes: Sequence[int | None]) -> tuple[list[tuple[list[Any], PyTreeDef, list[bool]]], int]:
+def check_batch(
+    plant: Any, controller: Any, x0: jax.Array, disturbance: Any, axes: Sequence[int | None]
+) -> tuple[list[tuple[list[Any], PyTreeDef, list[bool]]], int]:
     """Batch size and every member's values, before any rollout: ``(parts, B)`` (see :func:`batch_parts`).
 
     Every member of a batched plant, controller and disturbance has its
@@ -142,8 +160,11 @@ def check_batch(plant: Any, controller: Any, x0: jax.Array, disturbance: Any,
     parts = batch_parts((plant, controller, x0, disturbance), axes)
     B = batch_size(parts, axes)
     if not tracing():
-        for name, tree, axis in (("plant", plant, axes[0]), ("controller", controller, axes[1]),
-                                 ("disturbance", disturbance, axes[3])):
+        for name, tree, axis in (
+            ("plant", plant, axes[0]),
+            ("controller", controller, axes[1]),
+            ("disturbance", disturbance, axes[3]),
+        ):
             check_members(tree, axis, name)
         check_batched_finite(controller, axes[1], "controller")
         check_batched_states(x0, axes[2])
@@ -170,19 +191,34 @@ def _in_axes(args, axes):
         if axis is None:
             out.append(None)
         else:
-            out.append(jax.tree.map(
-                lambda leaf: axis if is_dynamic(leaf) and not (scalars_shared and np.ndim(leaf) == 0) else None, tree))
+            out.append(
+                jax.tree.map(
+                    lambda leaf: axis if is_dynamic(leaf) and not (scalars_shared and np.ndim(leaf) == 0) else None,
+                    tree,
+                )
+            )
     return tuple(out)
 
 
 def _vmapped(plant, controller, x0, disturbance, t0, *, axes, layout, dt, n_steps, method, checkpoint, save_every):
     if layout == "components":
-        return components_rollout(plant, controller, x0, disturbance, t0, dt=dt, n_steps=n_steps, method=method,
-                                  checkpoint=checkpoint, save_every=save_every)
+        return components_rollout(
+            plant,
+            controller,
+            x0,
+            disturbance,
+            t0,
+            dt=dt,
+            n_steps=n_steps,
+            method=method,
+            checkpoint=checkpoint,
+            save_every=save_every,
+        )
 
     def one(p, c, x, d):
-        return rollout(p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
-                       save_every=save_every)
+        return rollout(
+            p, c, x, d, t0, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint, save_every=save_every
+        )
 
     args = (plant, controller, x0, disturbance)
     return jax.vmap(one, in_axes=_in_axes(args, axes))(*args)
@@ -194,13 +230,15 @@ def _batch(plant, controller, x0, disturbance, t0, *, axes, shards, **kw):
         return _vmapped(plant, controller, x0, disturbance, t0, axes=axes, **kw)
     args = (plant, controller, x0, disturbance)
     parts = batch_parts(args, axes)
-    return sharded(lambda p, c, x, d, t: _vmapped(p, c, x, d, t, axes=axes, **kw), parts,
-                   batch_size(parts, axes), shards, t0)
+    return sharded(
+        lambda p, c, x, d, t: _vmapped(p, c, x, d, t, axes=axes, **kw), parts, batch_size(parts, axes), shards, t0
+    )
 
 
 _batch_jit = filter_jit(
     lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: cast_and_run(
-        _batch, dtype, (plant, controller, x0, disturbance, t0), **kw),
+        _batch, dtype, (plant, controller, x0, disturbance, t0), **kw
+    ),
     static_argnames=("axes", "shards", "layout") + STATIC,
 )
 
@@ -282,17 +320,37 @@ def simulate_batch(
     parts, B = check_batch(plant, controller, x0, disturbance, axes)
     if plant_axis is not None and callable(getattr(plant, "check", None)) and not tracing():
         plant.check()  # a user's own checks, on the parameters as arrays: every member of the batch
-    info = check_single(_first_member(plant, plant_axis, True), _first_member(controller, controller_axis, False),
-                        x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis), dt, n_steps, method,
-                        _first_member(disturbance, disturbance_axis, True), plant_check=plant_axis is None)
+    info = check_single(
+        _first_member(plant, plant_axis, True),
+        _first_member(controller, controller_axis, False),
+        x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis),
+        dt,
+        n_steps,
+        method,
+        _first_member(disturbance, disturbance_axis, True),
+        plant_check=plant_axis is None,
+    )
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
     check_memory("simulate_batch", n_steps, save_every, info.state_dim, info.input_dim, dtype, batch=B)
     shards = choose_shards(shard, axes, B)
     layout = choose_layout(layout, axes, plant, controller, x0, disturbance, describe(plant).elementwise)
     return run_guarded(
-        "simulate_batch", _batch_jit,
-        plant, controller, x0, disturbance, t0, axes=axes, shards=shards, layout=layout, dtype=dtype, dt=dt,
-        n_steps=n_steps, method=method, checkpoint=checkpoint, save_every=save_every,
+        "simulate_batch",
+        _batch_jit,
+        plant,
+        controller,
+        x0,
+        disturbance,
+        t0,
+        axes=axes,
+        shards=shards,
+        layout=layout,
+        dtype=dtype,
+        dt=dt,
+        n_steps=n_steps,
+        method=method,
+        checkpoint=checkpoint,
+        save_every=save_every,
         fast_math=fastmath.switches(),
     )

@@ -59,9 +59,23 @@ from ..plants.base import PlantInfo, describe
 from ..signals import Zero
 from .integrators import INTEGRATORS
 
-__all__ = ["resolve", "check_single", "check_save_every", "check_members", "member_violations", "positive_seconds",
-           "positive_int", "as_state", "check_memory", "available_memory", "fastest_mode", "valid_flags",
-           "StepSizeWarning", "TrajectoryTooLarge", "STABILITY_LIMIT"]
+__all__ = [
+    "resolve",
+    "check_single",
+    "check_save_every",
+    "check_members",
+    "member_violations",
+    "positive_seconds",
+    "positive_int",
+    "as_state",
+    "check_memory",
+    "available_memory",
+    "fastest_mode",
+    "valid_flags",
+    "StepSizeWarning",
+    "TrajectoryTooLarge",
+    "STABILITY_LIMIT",
+]
 
 
 _T = TypeVar("_T")
@@ -79,8 +93,9 @@ class TrajectoryTooLarge(MemoryError, ValueError):
 
 
 def _is_bool(value) -> bool:
-    return isinstance(value, (bool, np.bool_)) or (hasattr(value, "dtype") and np.shape(value) == ()
-                                                   and getattr(value, "dtype", None) == np.bool_)
+    return isinstance(value, (bool, np.bool_)) or (
+        hasattr(value, "dtype") and np.shape(value) == () and getattr(value, "dtype", None) == np.bool_
+    )
 
 
 def _real_scalar(value, name: str, what: str) -> float:
@@ -88,8 +103,9 @@ def _real_scalar(value, name: str, what: str) -> float:
     if type(value) is float or type(value) is int:  # the common case, first: this runs on every eager call
         return float(value)
     if isinstance(value, jax.core.Tracer):
-        raise ValueError(f"{name} is static (it fixes the compiled program): give a concrete number, "
-                         "not a traced value")
+        raise ValueError(
+            f"{name} is static (it fixes the compiled program): give a concrete number, not a traced value"
+        )
     if _is_bool(value) or isinstance(value, (str, bytes)):
         raise ValueError(f"{name} must be {what}, got {value!r}")
     if isinstance(value, numbers.Real):
@@ -113,8 +129,9 @@ def positive_int(value: Any, name: str) -> int:
     if type(value) is int and value >= 1:
         return value
     if isinstance(value, jax.core.Tracer):
-        raise ValueError(f"{name} is static (it fixes the compiled program): give a concrete integer, "
-                         "not a traced value")
+        raise ValueError(
+            f"{name} is static (it fixes the compiled program): give a concrete integer, not a traced value"
+        )
     if _is_bool(value):
         raise ValueError(f"{name} must be a positive integer, got {value!r}")
     try:
@@ -135,12 +152,16 @@ def steps_for(duration: Any, dt: float) -> int:
     duration = positive_seconds(duration, "duration")
     ratio = duration / dt
     if not ratio < MAX_STEPS:
-        raise ValueError(f"duration / dt = {duration:g} s / {dt:g} s is {ratio:.3g} steps, more than can be "
-                         "simulated: check the units of duration and dt")
+        raise ValueError(
+            f"duration / dt = {duration:g} s / {dt:g} s is {ratio:.3g} steps, more than can be "
+            "simulated: check the units of duration and dt"
+        )
     n = int(round(ratio))
     if n < 1:
-        raise ValueError(f"duration ({duration:g} s) is shorter than half a step (dt = {dt:g} s): there is no step "
-                         "to take; give a longer duration or a smaller dt")
+        raise ValueError(
+            f"duration ({duration:g} s) is shorter than half a step (dt = {dt:g} s): there is no step "
+            "to take; give a longer duration or a smaller dt"
+        )
     return n
 
 
@@ -157,8 +178,9 @@ def as_state(x0: Any, name: str = "x0") -> np.ndarray | jax.Array:
     try:
         arr = np.asarray(x0)
     except (ValueError, TypeError) as e:
-        raise ValueError(f"{name} must be an array of real numbers (one per state), got {type(x0).__name__} "
-                         f"({e})") from None
+        raise ValueError(
+            f"{name} must be an array of real numbers (one per state), got {type(x0).__name__} ({e})"
+        ) from None
     kind = arr.dtype.kind
     if kind not in "iuf":
         what = {"b": "booleans", "c": "complex numbers"}.get(kind, f"{arr.dtype} values")
@@ -180,11 +202,14 @@ def check_dtype(dtype: Any, x0: Any) -> np.dtype:
     try:
         dt = jnp.dtype(dtype)
     except TypeError:
-        raise ValueError(f"dtype must be a floating dtype (jnp.float32 or jnp.float64) or None, got {dtype!r}") \
-            from None
+        raise ValueError(
+            f"dtype must be a floating dtype (jnp.float32 or jnp.float64) or None, got {dtype!r}"
+        ) from None
     if not jnp.issubdtype(dt, jnp.floating):
-        raise ValueError(f"dtype must be a floating dtype (jnp.float32 or jnp.float64) or None, got {dt}: a rollout "
-                         "in it would round every state")
+        raise ValueError(
+            f"dtype must be a floating dtype (jnp.float32 or jnp.float64) or None, got {dt}: a rollout "
+            "in it would round every state"
+        )
     return dt
 
 
@@ -203,22 +228,32 @@ def check_t0(t0: _T) -> _T:
 _ZERO = Zero()
 
 
-def resolve(controller: Any, x0: Any, duration: float | None, n_steps: int | None, dt: float,
-            disturbance: Callable[[Any], Any] | None,
-            dtype: Any) -> tuple[Controller, int, float, Callable[[Any], Any], np.dtype]:
+def resolve(
+    controller: Any,
+    x0: Any,
+    duration: float | None,
+    n_steps: int | None,
+    dt: float,
+    disturbance: Callable[[Any], Any] | None,
+    dtype: Any,
+) -> tuple[Controller, int, float, Callable[[Any], Any], np.dtype]:
     """Normalise the horizon, disturbance and dtype of a call; returns ``(controller, n_steps, dt, disturbance, dtype)``."""
     controller = as_controller(controller)
     dt = positive_seconds(dt, "dt")
     if (duration is None) == (n_steps is None):
-        raise ValueError("give exactly one of duration (s) and n_steps"
-                         + (f", not both (duration={duration!r}, n_steps={n_steps!r})" if duration is not None else ""))
+        raise ValueError(
+            "give exactly one of duration (s) and n_steps"
+            + (f", not both (duration={duration!r}, n_steps={n_steps!r})" if duration is not None else "")
+        )
     n_steps = steps_for(duration, dt) if duration is not None else positive_int(n_steps, "n_steps")
     if n_steps > MAX_STEPS:
         raise ValueError(f"n_steps = {n_steps} is more steps than can be simulated")
     disturbance = _ZERO if disturbance is None else disturbance
     if not callable(disturbance):
-        raise ValueError(f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; "
-                         f"got {type(disturbance).__name__}")
+        raise ValueError(
+            f"disturbance must be a signal, a callable d(t) (e.g. pendjax.Pulse), or None; "
+            f"got {type(disturbance).__name__}"
+        )
     return controller, n_steps, dt, disturbance, check_dtype(dtype, as_state(x0))
 
 
@@ -247,8 +282,17 @@ def check_save_every(save_every: Any, n_steps: int) -> int:
 # ------------------------------------------------------------------ one closed loop
 
 
-def check_single(plant: Any, controller: Any, x0: np.ndarray | jax.Array, dt: float, n_steps: int, method: str,
-                 disturbance: Any, *, plant_check: bool = True) -> PlantInfo:
+def check_single(
+    plant: Any,
+    controller: Any,
+    x0: np.ndarray | jax.Array,
+    dt: float,
+    n_steps: int,
+    method: str,
+    disturbance: Any,
+    *,
+    plant_check: bool = True,
+) -> PlantInfo:
     """Validate one closed loop (or one member of a batch); returns the plant's :class:`~pendjax.plants.PlantInfo`.
 
     A plant and controller that passed together are remembered by identity
@@ -265,8 +309,10 @@ def check_single(plant: Any, controller: Any, x0: np.ndarray | jax.Array, dt: fl
     if np.shape(x0) != (info.state_dim,):
         names = getattr(plant, "state_names", None)
         raise ValueError(
-            f"x0 must have shape ({info.state_dim},) for {info.name}" + (f" {tuple(names)}" if names else "")
-            + f", got shape {np.shape(x0)}")
+            f"x0 must have shape ({info.state_dim},) for {info.name}"
+            + (f" {tuple(names)}" if names else "")
+            + f", got shape {np.shape(x0)}"
+        )
     if not is_traced(x0) and not np.all(np.isfinite(np.asarray(x0, dtype=float))):
         raise ValueError(f"x0 must be finite, got {np.asarray(x0)}")
     if not hit:
@@ -304,8 +350,10 @@ def _remember(plant, controller, plant_check, info, mode, disturbance):
         return
     key = (id(plant), id(controller), plant_check)
     try:
-        refs = [weakref.ref(plant, lambda _: _PASSED.pop(key, None)),
-                weakref.ref(controller, lambda _: _PASSED.pop(key, None))]
+        refs = [
+            weakref.ref(plant, lambda _: _PASSED.pop(key, None)),
+            weakref.ref(controller, lambda _: _PASSED.pop(key, None)),
+        ]
     except TypeError:  # an object without weak references (__slots__): checked every time
         return
     if len(_PASSED) > 4096:
@@ -367,10 +415,17 @@ def _check_nodes(tree):
 
 def _structure_key(*trees):
     """What the fit check depends on: the types, tree structures and leaf shapes, not the values."""
+
     def avals(tree):
         leaves, treedef = jax.tree.flatten(tree)
-        return type(tree), treedef, tuple((np.shape(leaf), str(getattr(leaf, "dtype", type(leaf))))
-                                          if is_dynamic(leaf) else leaf for leaf in leaves)
+        return (
+            type(tree),
+            treedef,
+            tuple(
+                (np.shape(leaf), str(getattr(leaf, "dtype", type(leaf)))) if is_dynamic(leaf) else leaf
+                for leaf in leaves
+            ),
+        )
 
     return tuple(avals(t) for t in trees)
 
@@ -400,33 +455,50 @@ def _check_loop_fits(plant, info, controller, disturbance):
     try:
         u = jax.eval_shape(first_input, x)
     except (TypeError, ValueError, IndexError) as e:
-        raise ValueError(f"controller {_name(controller)} does not fit {info.name} "
-                         f"(state of shape ({info.state_dim},)): {e}") from None
+        raise ValueError(
+            f"controller {_name(controller)} does not fit {info.name} (state of shape ({info.state_dim},)): {e}"
+        ) from None
     if not hasattr(u, "shape") or u.shape not in ((info.input_dim,), ()):
-        raise ValueError(f"controller {_name(controller)} returns an input of shape {getattr(u, 'shape', u)}; "
-                         f"{info.name} takes ({info.input_dim},)")
+        raise ValueError(
+            f"controller {_name(controller)} returns an input of shape {getattr(u, 'shape', u)}; "
+            f"{info.name} takes ({info.input_dim},)"
+        )
     try:
         d = jax.eval_shape(lambda t: disturbance(t), jax.ShapeDtypeStruct((), jnp.result_type(float)))
     except Exception as e:  # a user's callable: whatever it raises, it cannot be called as d(t)
-        raise ValueError(f"disturbance {type(disturbance).__name__} cannot be called as d(t) with a scalar time: "
-                         f"{type(e).__name__}: {e}") from None
+        raise ValueError(
+            f"disturbance {type(disturbance).__name__} cannot be called as d(t) with a scalar time: "
+            f"{type(e).__name__}: {e}"
+        ) from None
     try:
         dx = jax.eval_shape(lambda x, u, d: plant.dynamics(x, u, d), x, u, d)
     except (TypeError, ValueError, IndexError) as e:
         batched = _array_fields(plant)
-        hint = (f" (its field(s) {batched} are arrays: batch plants with simulate_batch(..., plant_axis=0))"
-                if batched else "")
-        raise ValueError(f"plant {info.name}: dynamics(x, u, d) fails for x of shape ({info.state_dim},), u of "
-                         f"shape {u.shape} and a disturbance of shape {getattr(d, 'shape', d)}{hint}: "
-                         f"{str(e)[:300]}") from None
+        hint = (
+            f" (its field(s) {batched} are arrays: batch plants with simulate_batch(..., plant_axis=0))"
+            if batched
+            else ""
+        )
+        raise ValueError(
+            f"plant {info.name}: dynamics(x, u, d) fails for x of shape ({info.state_dim},), u of "
+            f"shape {u.shape} and a disturbance of shape {getattr(d, 'shape', d)}{hint}: "
+            f"{str(e)[:300]}"
+        ) from None
     if getattr(dx, "shape", None) != (info.state_dim,):
         batched = _array_fields(plant)
-        hint = (f"; its field(s) {batched} are arrays: batch plants with simulate_batch(..., plant_axis=0)"
-                if batched else "")
-        hint += (f"; the disturbance returns shape {d.shape}, the plant expects a scalar"
-                 if getattr(d, "shape", ()) != () and not batched else "")
-        raise ValueError(f"plant {info.name}: dynamics returns shape {getattr(dx, 'shape', dx)}, expected "
-                         f"({info.state_dim},){hint}")
+        hint = (
+            f"; its field(s) {batched} are arrays: batch plants with simulate_batch(..., plant_axis=0)"
+            if batched
+            else ""
+        )
+        hint += (
+            f"; the disturbance returns shape {d.shape}, the plant expects a scalar"
+            if getattr(d, "shape", ()) != () and not batched
+            else ""
+        )
+        raise ValueError(
+            f"plant {info.name}: dynamics returns shape {getattr(dx, 'shape', dx)}, expected ({info.state_dim},){hint}"
+        )
     if key is not None:
         if len(_FITS_CHECKED) > 4096:
             _FITS_CHECKED.clear()
@@ -437,8 +509,11 @@ def _array_fields(plant) -> list:
     """Fields of a pendjax plant (scalar parameters) that hold arrays: a batch given where one plant is expected."""
     if not dataclasses.is_dataclass(plant):
         return []
-    return [f.name for f in dataclasses.fields(plant) if f.metadata.get("constraint") is not None
-            and np.ndim(getattr(plant, f.name)) > 0]
+    return [
+        f.name
+        for f in dataclasses.fields(plant)
+        if f.metadata.get("constraint") is not None and np.ndim(getattr(plant, f.name)) > 0
+    ]
 
 
 def _name(controller):
@@ -509,8 +584,10 @@ def check_members(tree: Any, axis: int | None, name: str) -> None:
             raise ValueError(f"{name}: {field} must be {expected}, got {arr!r}"[:500])
         i = int(np.argmax(bad))
         value = np.take(arr, i, axis=axis) if arr.ndim > axis else arr
-        raise ValueError(f"{name}: {field} must be {expected}; member {i} of the batch ({name}_axis={axis}) has "
-                         f"{np.asarray(value).tolist()!r} ({int(bad.sum())} of {bad.size} members are out of range)")
+        raise ValueError(
+            f"{name}: {field} must be {expected}; member {i} of the batch ({name}_axis={axis}) has "
+            f"{np.asarray(value).tolist()!r} ({int(bad.sum())} of {bad.size} members are out of range)"
+        )
 
 
 def check_batched_finite(tree: Any, axis: int | None, name: str) -> None:
@@ -527,8 +604,10 @@ def check_batched_finite(tree: Any, axis: int | None, name: str) -> None:
         found = _first_bad(arr, axis)
         if found is not None:
             i, n_bad, n = found
-            raise ValueError(f"{name}: {jax.tree_util.keystr(path) or 'a leaf'} must be finite; member {i} of the "
-                             f"batch ({name}_axis={axis}) is not ({n_bad} of {n} members)")
+            raise ValueError(
+                f"{name}: {jax.tree_util.keystr(path) or 'a leaf'} must be finite; member {i} of the "
+                f"batch ({name}_axis={axis}) is not ({n_bad} of {n} members)"
+            )
 
 
 def check_batched_states(x0: ArrayLike, axis: int | None, name: str = "x0") -> None:
@@ -539,8 +618,10 @@ def check_batched_states(x0: ArrayLike, axis: int | None, name: str = "x0") -> N
     found = _first_bad(arr, axis)
     if found is not None:
         i, n_bad, n = found
-        raise ValueError(f"{name} must be finite: member {i} of the batch ({name}_axis={axis}) is "
-                         f"{np.take(arr, i, axis=axis).tolist()} ({n_bad} of {n} members are not finite)")
+        raise ValueError(
+            f"{name} must be finite: member {i} of the batch ({name}_axis={axis}) is "
+            f"{np.take(arr, i, axis=axis).tolist()} ({n_bad} of {n} members are not finite)"
+        )
 
 
 # ------------------------------------------------------------------ inside a trace: values become flags
@@ -634,8 +715,9 @@ def _bytes(n: float) -> str:
     return f"{n:.3g} PiB"  # pragma: no cover
 
 
-def check_memory(where: str, n_steps: int, save_every: int, state_dim: int, input_dim: int, dtype: Any,
-                 batch: int = 1) -> None:
+def check_memory(
+    where: str, n_steps: int, save_every: int, state_dim: int, input_dim: int, dtype: Any, batch: int = 1
+) -> None:
     """A :class:`TrajectoryTooLarge` before anything compiles when the recorded trajectory cannot fit.
 
     The estimate is what the rollout holds at its peak: the recorded states
@@ -657,7 +739,8 @@ def check_memory(where: str, n_steps: int, save_every: int, state_dim: int, inpu
         f"{state_dim} (and {input_dim} input) in {jnp.dtype(dtype).name}: about {_bytes(need)}, more than the "
         f"{_bytes(max(avail, 0))} of memory available. Record fewer states with save_every (save_every = n_steps "
         "keeps only the first and the last), or split the batch into chunks (pendjax.robust.evaluate_batch(..., "
-        "chunk_size=...) does it for you)")
+        "chunk_size=...) does it for you)"
+    )
 
 
 # ------------------------------------------------------------------ step size against the fastest mode
@@ -676,7 +759,9 @@ def warn_if_step_unstable(mode: tuple[float, str], dt: float, method: str) -> No
         f"dt = {dt:g} s is beyond {method}'s stability limit for {what}: its fastest linear mode at the upright "
         f"equilibrium is {rate:.4g} 1/s, so |λ| dt = {rate * dt:.3g} > {limit} and the integration diverges "
         f"whatever the physics (results are numerical noise); use dt < {limit / rate:.3g} s",
-        StepSizeWarning, stacklevel=4)
+        StepSizeWarning,
+        stacklevel=4,
+    )
 
 
 def fastest_mode(plant: Any, controller: Any, info: PlantInfo) -> tuple[float, str] | None:
@@ -724,8 +809,9 @@ def _linear_model(plant, info):
     try:
         x = plant.upright() if callable(getattr(plant, "upright", None)) else jnp.zeros(info.state_dim)
         A, B = _jacobians(plant, jnp.asarray(x, float), jnp.zeros(info.input_dim))
-        return np.asarray(A, float).reshape(info.state_dim, info.state_dim), \
-            np.asarray(B, float).reshape(info.state_dim, info.input_dim)
+        return np.asarray(A, float).reshape(info.state_dim, info.state_dim), np.asarray(B, float).reshape(
+            info.state_dim, info.input_dim
+        )
     except Exception:  # not differentiable by jacfwd (a custom_vjp, a while loop): no linear model to warn from
         if key is not None:
             _NO_JACOBIAN.add(key)

@@ -31,9 +31,7 @@ def rk4_step(f: Callable, t: float | jax.Array, y: Any, dt: float | jax.Array) -
     k2, _ = f(t + 0.5 * dt, _axpy(0.5 * dt, k1, y))
     k3, _ = f(t + 0.5 * dt, _axpy(0.5 * dt, k2, y))
     k4, _ = f(t + dt, _axpy(dt, k3, y))
-    y_next = jax.tree.map(
-        lambda yi, a, b, c, d: yi + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4
-    )
+    y_next = jax.tree.map(lambda yi, a, b, c, d: yi + (dt / 6.0) * (a + 2.0 * b + 2.0 * c + d), y, k1, k2, k3, k4)
     return y_next, aux
 
 

@@ -39,8 +39,15 @@ def _ndim(leaf):
     return np.ndim(leaf) if is_dynamic(leaf) else 0
 
 
-def choose_layout(layout: str, axes: Sequence[int | None], plant: Any, controller: Any, x0: jax.Array, disturbance: Any,
-                  plant_elementwise: bool) -> str:
+def choose_layout(
+    layout: str,
+    axes: Sequence[int | None],
+    plant: Any,
+    controller: Any,
+    x0: jax.Array,
+    disturbance: Any,
+    plant_elementwise: bool,
+) -> str:
     """``"components"`` where the batch can be laid out as state components, else ``"vmap"``."""
     if layout not in LAYOUTS:
         raise ValueError(f"layout must be one of {LAYOUTS}, got {layout!r}")
@@ -89,8 +96,19 @@ def choose_shards(shard: bool | None, axes: Sequence[int | None], batch_size: in
     return n
 
 
-def components_rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: float | jax.Array, *, dt: float,
-                       n_steps: int, method: str, checkpoint: bool, save_every: int) -> Trajectory:
+def components_rollout(
+    plant: Any,
+    controller: Any,
+    x0: jax.Array,
+    disturbance: Any,
+    t0: float | jax.Array,
+    *,
+    dt: float,
+    n_steps: int,
+    method: str,
+    checkpoint: bool,
+    save_every: int,
+) -> Trajectory:
     """The batched scan in the component layout: the state is a tuple of ``n`` arrays of shape (B,).
 
     For an elementwise plant and a stateless, continuous, elementwise
@@ -131,8 +149,13 @@ def components_rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: 
     return Trajectory(ts=jnp.broadcast_to(ts, xs.shape[:2]), xs=xs, us=us)
 
 
-def sharded(run: Callable[..., Any], parts: Sequence[tuple[list[Any], PyTreeDef, list[bool]]], batch_size: int,
-            shards: int, t0: float | jax.Array) -> Any:
+def sharded(
+    run: Callable[..., Any],
+    parts: Sequence[tuple[list[Any], PyTreeDef, list[bool]]],
+    batch_size: int,
+    shards: int,
+    t0: float | jax.Array,
+) -> Any:
     """``run(*args, t0)`` with the batch split over ``shards`` local devices by ``shard_map``.
 
     ``parts`` is, per argument, ``(leaves, treedef, batched_flags)``; the
@@ -171,6 +194,7 @@ def sharded(run: Callable[..., Any], parts: Sequence[tuple[list[Any], PyTreeDef,
         return run(*args, t)
 
     mesh = Mesh(np.array(jax.local_devices()[:shards]), ("batch",))
-    traj = jax.shard_map(body, mesh=mesh, in_specs=(specs, PartitionSpec()), out_specs=PartitionSpec("batch"),
-                         check_vma=False)(dynamic, t0)
+    traj = jax.shard_map(
+        body, mesh=mesh, in_specs=(specs, PartitionSpec()), out_specs=PartitionSpec("batch"), check_vma=False
+    )(dynamic, t0)
     return jax.tree.map(lambda a: a[:B], traj) if padded != B else traj

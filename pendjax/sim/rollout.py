@@ -35,6 +35,7 @@ __all__ = ["simulate"]
 
 def cast(tree: Any, dtype: Any) -> Any:
     """Floating leaves of ``tree`` as ``dtype``; integer, bool and non-array leaves as they are."""
+
     def one(leaf):
         if not is_dynamic(leaf):
             return leaf
@@ -44,8 +45,20 @@ def cast(tree: Any, dtype: Any) -> Any:
     return jax.tree.map(one, tree)
 
 
-def rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: float | jax.Array, *, dt: float,
-            n_steps: int, method: str, checkpoint: bool, save_every: int = 1, poison: bool = True) -> Trajectory:
+def rollout(
+    plant: Any,
+    controller: Any,
+    x0: jax.Array,
+    disturbance: Any,
+    t0: float | jax.Array,
+    *,
+    dt: float,
+    n_steps: int,
+    method: str,
+    checkpoint: bool,
+    save_every: int = 1,
+    poison: bool = True,
+) -> Trajectory:
     """The scan itself: no checks, traceable and vmappable.
 
     ``controller`` follows :class:`~pendjax.controllers.Controller`. ``poison``: make the states NaN where a
@@ -83,8 +96,9 @@ def rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: fl
         """``save_every`` steps; records the state at the end and the input of the first step."""
         carry, u_first = advance(carry, j * save_every)
         if save_every > 1:
-            carry, _ = jax.lax.scan(lambda c, k: (advance(c, k)[0], None), carry,
-                                    j * save_every + jnp.arange(1, save_every))
+            carry, _ = jax.lax.scan(
+                lambda c, k: (advance(c, k)[0], None), carry, j * save_every + jnp.arange(1, save_every)
+            )
         return carry, (carry[0], u_first)
 
     if checkpoint:
@@ -99,8 +113,9 @@ def rollout(plant: Any, controller: Any, x0: jax.Array, disturbance: Any, t0: fl
     return Trajectory(ts=ts, xs=xs, us=us)
 
 
-def poison_if_invalid(x0: jax.Array, plant: Any, controller: Any, disturbance: Any,
-                      batch: int | None = None) -> jax.Array:
+def poison_if_invalid(
+    x0: jax.Array, plant: Any, controller: Any, disturbance: Any, batch: int | None = None
+) -> jax.Array:
     """``x0`` made NaN where a traced parameter is outside its constraint (:func:`~pendjax.sim.checks.valid_flags`).
 
     At the Python boundary such a value is an error; inside a trace there is
@@ -117,8 +132,9 @@ def poison_if_invalid(x0: jax.Array, plant: Any, controller: Any, disturbance: A
     return jnp.where(ok[..., None] if jnp.ndim(ok) else ok, x0, jnp.nan)
 
 
-def cast_and_run(run: Callable[..., Trajectory], dtype: Any, args: tuple, fast_math: tuple, flag_finite: bool = True,
-                 **kw: Any) -> tuple[Trajectory, jax.Array | None]:
+def cast_and_run(
+    run: Callable[..., Trajectory], dtype: Any, args: tuple, fast_math: tuple, flag_finite: bool = True, **kw: Any
+) -> tuple[Trajectory, jax.Array | None]:
     """Cast to the rollout dtype inside the trace (free there, a dispatch per leaf outside) and flag non-finite results.
 
     ``fast_math`` (:func:`pendjax.fastmath.switches`) is part of the compilation key, so switching
@@ -138,7 +154,8 @@ STATIC = ("dtype", "dt", "n_steps", "method", "checkpoint", "save_every", "fast_
 # disturbance are traced, all other leaves (functions, strings) are static.
 _simulate_jit = filter_jit(
     lambda plant, controller, x0, disturbance, t0, *, dtype, **kw: cast_and_run(
-        rollout, dtype, (plant, controller, x0, disturbance, t0), **kw),
+        rollout, dtype, (plant, controller, x0, disturbance, t0), **kw
+    ),
     static_argnames=STATIC,
 )
 
@@ -157,7 +174,8 @@ _simulate_jit = filter_jit(
 # process (issue 26).
 _simulate_plain = jax.jit(
     lambda plant, controller, x0, disturbance, t0, *, dtype, node_types, poison, flag_finite, **kw: cast_and_run(
-        rollout, dtype, (plant, controller, x0, disturbance, t0), flag_finite=flag_finite, poison=poison, **kw),
+        rollout, dtype, (plant, controller, x0, disturbance, t0), flag_finite=flag_finite, poison=poison, **kw
+    ),
     static_argnames=STATIC + ("node_types", "poison", "flag_finite"),
 )
 
@@ -203,6 +221,7 @@ def _valid(obj) -> bool:
     The program tests the values cast to the rollout's dtype, so they are tested here as given and cast to
     float32 as well (a tiny positive mass is 0 in float32): valid for a float32 or float64 rollout.
     """
+
     def as_float32(leaf):
         arr = np.asarray(leaf) if is_dynamic(leaf) else None
         return arr.astype(np.float32) if arr is not None and arr.dtype.kind == "f" else leaf
@@ -231,15 +250,18 @@ def _value_key(obj, original):
         return entry[4]
     leaves, treedef = jax.tree.flatten(obj)
     arrays = [np.asarray(leaf) for leaf in leaves]
-    result = ((treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)),
-              treedef.unflatten(arrays))
+    result = (
+        (treedef, _node_types(treedef), tuple((a.dtype.str, a.shape, a.tobytes()) for a in arrays)),
+        treedef.unflatten(arrays),
+    )
     if entry is not None and entry[0]() is original:
         entry[4] = result
     return result
 
 
-def folded(objects: Sequence[Any], originals: Sequence[Any], x0: jax.Array,
-           static: dict[str, Any]) -> Callable[[jax.Array, float | jax.Array], tuple[Trajectory, jax.Array | None]]:
+def folded(
+    objects: Sequence[Any], originals: Sequence[Any], x0: jax.Array, static: dict[str, Any]
+) -> Callable[[jax.Array, float | jax.Array], tuple[Trajectory, jax.Array | None]]:
     """The rollout compiled with these objects' values as constants: ``(x0, t0) -> (Trajectory, finite)``.
 
     With the parameters as arguments, XLA on the CPU threads them through the loop and, at batch 1, runs the
@@ -258,8 +280,9 @@ def folded(objects: Sequence[Any], originals: Sequence[Any], x0: jax.Array,
     plant_c, controller_c, disturbance_c = consts  # numpy leaves: constants of the traced program
     kw = dict(static)
     dtype = kw.pop("dtype")
-    program = jax.jit(lambda x0_, t0_: cast_and_run(rollout, dtype, (plant_c, controller_c, x0_, disturbance_c, t0_),
-                                                    **kw))
+    program = jax.jit(
+        lambda x0_, t0_: cast_and_run(rollout, dtype, (plant_c, controller_c, x0_, disturbance_c, t0_), **kw)
+    )
     _FOLDED[key] = program
     while len(_FOLDED) > FOLDED_PROGRAMS:
         _FOLDED.popitem(last=False)
@@ -280,7 +303,8 @@ def run_guarded(where: str, program: Callable[..., tuple[Trajectory, Any]], *arg
         raise TrajectoryTooLarge(
             f"{where}: the device ran out of memory (n_steps = {kw.get('n_steps')}, save_every = "
             f"{kw.get('save_every')}); record fewer states with save_every, or split the batch into chunks "
-            f"(pendjax.robust.evaluate_batch(..., chunk_size=...)). XLA said: {str(e)[:300]}") from None
+            f"(pendjax.robust.evaluate_batch(..., chunk_size=...)). XLA said: {str(e)[:300]}"
+        ) from None
     return traj
 
 
@@ -419,8 +443,15 @@ def simulate(
     checkpoint = check_flag(checkpoint, "checkpoint")
     fold_parameters = check_flag(fold_parameters, "fold_parameters")
     check_memory("simulate", n_steps, save_every, info.state_dim, info.input_dim, dtype)
-    static = dict(dtype=dtype, dt=dt, n_steps=n_steps, method=method, checkpoint=checkpoint,
-                  save_every=save_every, fast_math=fastmath.switches())
+    static = dict(
+        dtype=dtype,
+        dt=dt,
+        n_steps=n_steps,
+        method=method,
+        checkpoint=checkpoint,
+        save_every=save_every,
+        fast_math=fastmath.switches(),
+    )
     if not isinstance(x0, jax.Array):
         # as_state gave a numpy array; integer states are cast here (the scan's carry must be floating), and
         # device_put does not compile anything, unlike jnp.asarray and astype on a device array.
@@ -429,18 +460,37 @@ def simulate(
     if not jnp.issubdtype(x0.dtype, jnp.floating):  # type: ignore[union-attr]  # integer states: the scan's carry must be floating
         x0 = x0.astype(dtype)  # type: ignore[union-attr]
     parts = [prepared(obj) for obj in (plant, controller, disturbance)]
-    if fold_parameters and not any(is_traced(leaf) for leaf in jax.tree.leaves((x0, t0, plant, controller, disturbance))):
+    if fold_parameters and not any(
+        is_traced(leaf) for leaf in jax.tree.leaves((x0, t0, plant, controller, disturbance))
+    ):
         if not all(p is not None for p in parts):
-            raise ValueError("fold_parameters=True needs a plant, controller and disturbance whose leaves are all "
-                             "numbers or arrays (a static leaf such as a function cannot be folded)")
+            raise ValueError(
+                "fold_parameters=True needs a plant, controller and disturbance whose leaves are all "
+                "numbers or arrays (a static leaf such as a function cannot be folded)"
+            )
         program = folded([p[0] for p in parts], (plant, controller, disturbance), x0, static)  # type: ignore[index,arg-type]  # every part is given (checked just above)
-        return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps,
-                           save_every=save_every)
+        return run_guarded("simulate", lambda x, t, **_: program(x, t), x0, t0, n_steps=n_steps, save_every=save_every)
     if all(p is not None for p in parts):
         (plant, types_p, ok_p), (controller, types_c, ok_c), (disturbance, types_d, ok_d) = parts  # type: ignore[misc]  # every part is given
-        checked = (ok_p and ok_c and ok_d and np.dtype(dtype) in _HOST_CHECKED_DTYPES and not is_traced(x0, t0)
-                   and not tracing())
-        return run_guarded("simulate", _simulate_plain, plant, controller, x0, disturbance, t0,
-                           node_types=(types_p, types_c, types_d), poison=not checked,
-                           flag_finite=not (checked and jax.default_backend() == "cpu"), **static)
+        checked = (
+            ok_p
+            and ok_c
+            and ok_d
+            and np.dtype(dtype) in _HOST_CHECKED_DTYPES
+            and not is_traced(x0, t0)
+            and not tracing()
+        )
+        return run_guarded(
+            "simulate",
+            _simulate_plain,
+            plant,
+            controller,
+            x0,
+            disturbance,
+            t0,
+            node_types=(types_p, types_c, types_d),
+            poison=not checked,
+            flag_finite=not (checked and jax.default_backend() == "cpu"),
+            **static,
+        )
     return run_guarded("simulate", _simulate_jit, plant, controller, x0, disturbance, t0, **static)

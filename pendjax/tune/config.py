@@ -30,9 +30,14 @@ __all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory", "DEFAU
 #: The main job, ``pendjax tune`` without a config: the 000 cart-rod, θ0 uniform in ±30°, 0.45 N hard limit;
 #: LQR weights tuned from Q = I, R = 1, compared with the document's best fixed poles (-10).
 DEFAULT_TUNE = {
-    "plant": "000", "family": "lqr", "init": {"Q_diag": [1.0, 1.0, 1.0, 1.0], "R_diag": [1.0]},
-    "reference": {"family": "poles", "init": {"poles": [-10.0, -10.002, -10.004, -10.006]},
-                  "label": "document poles at -10"},
+    "plant": "000",
+    "family": "lqr",
+    "init": {"Q_diag": [1.0, 1.0, 1.0, 1.0], "R_diag": [1.0]},
+    "reference": {
+        "family": "poles",
+        "init": {"poles": [-10.0, -10.002, -10.004, -10.006]},
+        "label": "document poles at -10",
+    },
 }
 
 
@@ -217,18 +222,31 @@ class TuneConfig:
             ref_init = self.reference.get("init", {})
             ref = self.make_family(plant, self.reference["family"], ref_init)
             baselines[self.reference.get("label", "reference")] = Design.from_family(
-                ref, _init(ref, ref_init, "reference.init"))
+                ref, _init(ref, ref_init, "reference.init")
+            )
         try:
-            objective_kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
-                                            for k, v in self.objective.items()}
+            objective_kw: dict[str, Any] = {
+                k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()
+            }
             objective = Objective(**objective_kw)
-            return Problem(plant=plant, family=family, initial_states=Box(self.x0_low, self.x0_high),
-                           objective=objective, plants=dict(self.plant_spreads) or None, start=start,
-                           horizon=self.horizon, dt=self.dt, batch=self.batch, test_batch=self.test_batch,
-                           seed=self.seed, test_seed=self.test_seed,
-                           success=Upright(float(np.deg2rad(self.success_angle_deg)), 0.5, 0.5),
-                           baselines=baselines, input_limit=self.u_max,
-                           name=f"{self.family} on plant {self.plant}")
+            return Problem(
+                plant=plant,
+                family=family,
+                initial_states=Box(self.x0_low, self.x0_high),
+                objective=objective,
+                plants=dict(self.plant_spreads) or None,
+                start=start,
+                horizon=self.horizon,
+                dt=self.dt,
+                batch=self.batch,
+                test_batch=self.test_batch,
+                seed=self.seed,
+                test_seed=self.test_seed,
+                success=Upright(float(np.deg2rad(self.success_angle_deg)), 0.5, 0.5),
+                baselines=baselines,
+                input_limit=self.u_max,
+                name=f"{self.family} on plant {self.plant}",
+            )
         except TypeError as e:
             raise ConfigError(f"objective: {e}") from None
         except ValueError as e:
@@ -252,22 +270,41 @@ class TuneConfig:
 
         for key, value in (("plant", self.plant), ("family", self.family)):
             known = PRESETS if key == "plant" else FAMILIES
-            need(value in known or ":" in value, key,
-                 f"unknown {key} {value!r}; known: {sorted(known)}, or a factory 'package.module:function'")
+            need(
+                value in known or ":" in value,
+                key,
+                f"unknown {key} {value!r}; known: {sorted(known)}, or a factory 'package.module:function'",
+            )
         plant = self.make_plant()
         from ..plants import describe
 
         info = describe(plant)
         if self.family in ("smc", "energy"):
-            need(info.state_dim == 4 and info.angle_indices == (1,) and hasattr(plant, "pendulum_energy"), "family",
-                 f"{self.family!r} is a cart-pole law; plant {self.plant} ({info.name}) takes 'poles' or 'lqr'")
+            need(
+                info.state_dim == 4 and info.angle_indices == (1,) and hasattr(plant, "pendulum_energy"),
+                "family",
+                f"{self.family!r} is a cart-pole law; plant {self.plant} ({info.name}) takes 'poles' or 'lqr'",
+            )
         n = info.state_dim
-        need(len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_low)}")
-        need(len(self.x0_high) == n, "x0_high", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_high)}")
+        need(
+            len(self.x0_low) == n, "x0_low", f"needs {n} entries (one per state of {info.name}), got {len(self.x0_low)}"
+        )
+        need(
+            len(self.x0_high) == n,
+            "x0_high",
+            f"needs {n} entries (one per state of {info.name}), got {len(self.x0_high)}",
+        )
         for key in ("x0_low", "x0_high"):
-            need(all(math.isfinite(v) for v in getattr(self, key)), key, f"must be finite, got {list(getattr(self, key))}")
-        need(all(lo <= hi for lo, hi in zip(self.x0_low, self.x0_high)), "x0_low",
-             "empty initial-state distribution: every x0_low must be <= x0_high")
+            need(
+                all(math.isfinite(v) for v in getattr(self, key)),
+                key,
+                f"must be finite, got {list(getattr(self, key))}",
+            )
+        need(
+            all(lo <= hi for lo, hi in zip(self.x0_low, self.x0_high)),
+            "x0_low",
+            "empty initial-state distribution: every x0_low must be <= x0_high",
+        )
         for key in ("horizon", "dt", "u_max", "lr", "clip_norm", "sharpness", "success_angle_deg"):
             v = getattr(self, key)
             need(math.isfinite(v) and v > 0, key, f"must be a positive number, got {v}")
@@ -276,16 +313,23 @@ class TuneConfig:
             need(getattr(self, key) >= 1, key, f"must be a positive integer, got {getattr(self, key)}")
         for k, v in self.plant_spreads.items():
             need(hasattr(plant, k), "plant_spreads", f"plant {self.plant} has no field {k!r}")
-            need(isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1, "plant_spreads",
-                 f"spread of {k!r} must be in [0, 1)")
+            need(
+                isinstance(v, (int, float)) and not isinstance(v, bool) and 0 <= v < 1,
+                "plant_spreads",
+                f"spread of {k!r} must be in [0, 1)",
+            )
         if self.reference is not None:
-            need(isinstance(self.reference, dict) and self.reference.get("family") in FAMILIES, "reference",
-                 f"needs a 'family' in {sorted(FAMILIES)}")
+            need(
+                isinstance(self.reference, dict) and self.reference.get("family") in FAMILIES,
+                "reference",
+                f"needs a 'family' in {sorted(FAMILIES)}",
+            )
         from .objectives import Objective
 
         try:
-            objective_kw: dict[str, Any] = {k: (tuple(v) if isinstance(v, list) else v)
-                                            for k, v in self.objective.items()}
+            objective_kw: dict[str, Any] = {
+                k: (tuple(v) if isinstance(v, list) else v) for k, v in self.objective.items()
+            }
             Objective(**objective_kw).bind(plant)
         except TypeError as e:
             raise ConfigError(f"objective: {e}") from None
@@ -316,16 +360,19 @@ def _coerce(name, value, default):
     elif isinstance(default, str):
         ok = isinstance(value, str)
     elif isinstance(default, tuple):
-        ok = isinstance(value, (list, tuple)) and all(isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_))
-                                                      for v in value)
+        ok = isinstance(value, (list, tuple)) and all(
+            isinstance(v, numbers.Real) and not isinstance(v, (bool, np.bool_)) for v in value
+        )
         value = tuple(float(v) for v in value) if ok else value
     elif isinstance(default, dict) or default is None:
         ok = isinstance(value, dict) or value is None
     else:
         ok = True
     if not ok:
-        raise ConfigError(f"{name}: expected {type(default).__name__ if default is not None else 'a table'}, "
-                          f"got {value!r} ({type(value).__name__})")
+        raise ConfigError(
+            f"{name}: expected {type(default).__name__ if default is not None else 'a table'}, "
+            f"got {value!r} ({type(value).__name__})"
+        )
     return value
 
 

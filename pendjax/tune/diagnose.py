@@ -77,12 +77,20 @@ class Diagnosis:
         lines = ["# Gradient health", ""]
         lines += [f"- {v}" for v in self.verdicts]
         lines += ["", "| horizon [s] | gradient norm | SNR | finite-difference error |", "|---|---|---|---|"]
-        lines += [f"| {h['horizon']:g} | {h['grad_norm']:.3g} | {h['snr']:.2f} | {h['fd_error']:.2g} |"
-                  for h in self.horizons]
+        lines += [
+            f"| {h['horizon']:g} | {h['grad_norm']:.3g} | {h['snr']:.2f} | {h['fd_error']:.2g} |" for h in self.horizons
+        ]
         if self.descent:
-            lines += ["", "| step scale | steps | smooth loss: start → end | hard loss: start → end |", "|---|---|---|---|"]
-            lines += [f"| ×{r['scale']:g} | {r['steps']} | {r['smooth'][0]:.4g} → {r['smooth'][-1]:.4g} | "
-                      f"{r['hard'][0]:.4g} → {r['hard'][-1]:.4g} |" for r in self.descent]
+            lines += [
+                "",
+                "| step scale | steps | smooth loss: start → end | hard loss: start → end |",
+                "|---|---|---|---|",
+            ]
+            lines += [
+                f"| ×{r['scale']:g} | {r['steps']} | {r['smooth'][0]:.4g} → {r['smooth'][-1]:.4g} | "
+                f"{r['hard'][0]:.4g} → {r['hard'][-1]:.4g} |"
+                for r in self.descent
+            ]
         if self.sharpness:
             lines += ["", "| sharpness | smooth loss | smooth − hard gap |", "|---|---|---|"]
             lines += [f"| {s['sharpness']:g} | {s['loss']:.4g} | {s['gap']:.3g} |" for s in self.sharpness]
@@ -181,11 +189,15 @@ def diagnose(
     if isinstance(draws, (bool, np.bool_)) or not isinstance(draws, (int, np.integer)) or draws < 2:
         raise ValueError(f"draws must be an integer >= 2 (a noise estimate needs two), got {draws!r}")
     draws = int(draws)
-    if isinstance(descent_steps, (bool, np.bool_)) or not isinstance(descent_steps, (int, np.integer)) or \
-            descent_steps < 0:
+    if (
+        isinstance(descent_steps, (bool, np.bool_))
+        or not isinstance(descent_steps, (int, np.integer))
+        or descent_steps < 0
+    ):
         raise ValueError(f"descent_steps must be a non-negative integer, got {descent_steps!r}")
-    if optimizer is not None and not (callable(getattr(optimizer, "init", None))
-                                      and callable(getattr(optimizer, "update", None))):
+    if optimizer is not None and not (
+        callable(getattr(optimizer, "init", None)) and callable(getattr(optimizer, "update", None))
+    ):
         raise ValueError(f"optimizer must be an optax GradientTransformation, got {type(optimizer).__name__}")
     params = problem.start if params is None else params
     trainable, static = partition(params, is_trainable)
@@ -197,6 +209,7 @@ def diagnose(
         @jax.jit
         def f(v, x0, plants):
             return prob.loss(combine(unravel(v), static), x0, plants)
+
         return f, jax.jit(jax.grad(f))
 
     batches = [problem.train_batch(i) for i in range(draws)]
@@ -245,8 +258,12 @@ def diagnose(
     top_share = float(np.sum(np.sort(norms)[-top_count:]) / total) if np.isfinite(total) and total > 0 else 1.0
 
     # Horizons.
-    hs = sorted(set(float(h) for h in (horizons if horizons is not None else
-                                       [problem.horizon * f for f in (0.1, 0.25, 0.5, 0.75, 1.0)])))
+    hs = sorted(
+        set(
+            float(h)
+            for h in (horizons if horizons is not None else [problem.horizon * f for f in (0.1, 0.25, 0.5, 0.75, 1.0)])
+        )
+    )
     hs = [h for h in hs if h > problem.dt]
     horizon_rows = []
     for h in hs:
@@ -257,10 +274,18 @@ def diagnose(
         mean = Gh.mean(axis=0)
         d = mean / (np.linalg.norm(mean) + 1e-300)
         an_h = float(Gh[0] @ d)
-        err_h = min(abs(fd - an_h) / max(abs(fd), abs(an_h), 1e-300)
-                    for fd in (fd_along(f_h, flat, batches[0], jnp.asarray(d), factor) for factor in (1.0, 0.1)))
-        horizon_rows.append({"horizon": h, "grad_norm": float(np.mean(np.linalg.norm(Gh, axis=1))), "snr": snr_h,
-                             "fd_error": float(err_h)})
+        err_h = min(
+            abs(fd - an_h) / max(abs(fd), abs(an_h), 1e-300)
+            for fd in (fd_along(f_h, flat, batches[0], jnp.asarray(d), factor) for factor in (1.0, 0.1))
+        )
+        horizon_rows.append(
+            {
+                "horizon": h,
+                "grad_norm": float(np.mean(np.linalg.norm(Gh, axis=1))),
+                "snr": snr_h,
+                "fd_error": float(err_h),
+            }
+        )
     # The longest horizon up to which every shorter one is also useful.
     useful_horizon = None
     for r in horizon_rows:
@@ -280,8 +305,14 @@ def diagnose(
             break
         prob_s = dataclasses.replace(problem, family=fam)
         m = prob_s.evaluate(fam.build(params, False), fam.build(params, True), *batches[0])
-        sharp_rows.append({"sharpness": float(s), "loss": m["objective_smooth"], "gap": m["smooth_hard_gap"],
-                           "hard": m["objective_hard"]})
+        sharp_rows.append(
+            {
+                "sharpness": float(s),
+                "loss": m["objective_smooth"],
+                "gap": m["smooth_hard_gap"],
+                "hard": m["objective_hard"],
+            }
+        )
 
     # Degenerate and dead directions, over the draws.
     equal_pairs, dead = [], []
@@ -297,14 +328,33 @@ def diagnose(
             if np.max(np.abs(G[:, i] - G[:, j])) <= 1e-6 * max(colnorm[i], colnorm[j]) / np.sqrt(draws):
                 equal_pairs.append((i, j))
 
-    descent = _descent(problem, flat, unravel, static, f_full, g_full, batches[0],
-                       optimizer, int(descent_steps)) if descent_steps else []
+    descent = (
+        _descent(problem, flat, unravel, static, f_full, g_full, batches[0], optimizer, int(descent_steps))
+        if descent_steps
+        else []
+    )
 
-    diag = Diagnosis(names=names, gradient=grad0, finite_difference=fd, fd_mode=fd_mode, fd_error=fd_error,
-                     fd_settled=fd_settled, draws=G,
-                     snr=snr, snr_per_parameter=snr_per, horizons=horizon_rows, useful_horizon=useful_horizon,
-                     sharpness=sharp_rows, top_share=top_share, top_count=top_count, batch_size=int(len(norms)),
-                     equal_pairs=equal_pairs, dead=dead, verdicts=[], descent=descent)
+    diag = Diagnosis(
+        names=names,
+        gradient=grad0,
+        finite_difference=fd,
+        fd_mode=fd_mode,
+        fd_error=fd_error,
+        fd_settled=fd_settled,
+        draws=G,
+        snr=snr,
+        snr_per_parameter=snr_per,
+        horizons=horizon_rows,
+        useful_horizon=useful_horizon,
+        sharpness=sharp_rows,
+        top_share=top_share,
+        top_count=top_count,
+        batch_size=int(len(norms)),
+        equal_pairs=equal_pairs,
+        dead=dead,
+        verdicts=[],
+        descent=descent,
+    )
     diag.verdicts = _verdicts(diag, problem)
     return diag
 
@@ -333,13 +383,15 @@ def _descent(problem, flat, unravel, static, f, g, first, optimizer, n_steps) ->
             batch = problem.train_batch(step)
             grad = g(v, *batch)
             # As tune passes them: the step's loss, its gradient and its loss function (optax.lbfgs uses them).
-            updates, state = opt.update(grad, state, v, value=f(v, *batch), grad=grad,
-                                        value_fn=lambda w, batch=batch: f(w, *batch))
+            updates, state = opt.update(
+                grad, state, v, value=f(v, *batch), grad=grad, value_fn=lambda w, batch=batch: f(w, *batch)
+            )
             v = optax.apply_updates(v, scale * updates)
             smooth.append(float(f(v, *first)))
             hards.append(hard(v))
-        rows.append({"scale": scale, "steps": n_steps, "smooth": smooth, "hard": hards,
-                     "default_optimizer": optimizer is None})
+        rows.append(
+            {"scale": scale, "steps": n_steps, "smooth": smooth, "hard": hards, "default_optimizer": optimizer is None}
+        )
         if not _climbs(rows[-1]):
             break
     return rows
@@ -371,86 +423,136 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
     out = []
     short = d.horizons[0] if d.horizons else None
     if not np.isfinite(d.gradient).all():
-        out.append("the gradient is not finite at these parameters: the smooth loss is NaN/Inf for some draw "
-                   "(a diverging rollout); start from a design that holds, or shorten the horizon")
+        out.append(
+            "the gradient is not finite at these parameters: the smooth loss is NaN/Inf for some draw "
+            "(a diverging rollout); start from a design that holds, or shorten the horizon"
+        )
     if d.fd_error > 0.1:
         if d.fd_settled:
-            out.append(f"the analytic gradient does NOT match finite differences of the same loss (error "
-                       f"{d.fd_error:.2g}, {d.fd_mode}), which settle as the step shrinks: a stop_gradient or a "
-                       "non-differentiable element in the smooth controller, or a bug — fix before tuning")
+            out.append(
+                f"the analytic gradient does NOT match finite differences of the same loss (error "
+                f"{d.fd_error:.2g}, {d.fd_mode}), which settle as the step shrinks: a stop_gradient or a "
+                "non-differentiable element in the smooth controller, or a bug — fix before tuning"
+            )
         elif short is not None and short["fd_error"] <= 0.1:
-            out.append(f"analytic and finite-difference gradients agree at short horizons but not at "
-                       f"{problem.horizon:g} s (error {d.fd_error:.2g}; the differences move as the step "
-                       "shrinks): the smooth loss is rough there (chaotic sensitivity), a local gradient says "
-                       "little about a step")
+            out.append(
+                f"analytic and finite-difference gradients agree at short horizons but not at "
+                f"{problem.horizon:g} s (error {d.fd_error:.2g}; the differences move as the step "
+                "shrinks): the smooth loss is rough there (chaotic sensitivity), a local gradient says "
+                "little about a step"
+            )
         else:
-            out.append(f"finite differences of the smooth loss do not settle as the step shrinks, even at "
-                       f"{d.horizons[0]['horizon']:g} s (error {d.fd_error:.2g}): the loss is too rough at that "
-                       "scale to check the gradient (steep surrogates or chaotic rollouts); a local gradient "
-                       "says little about a step")
+            out.append(
+                f"finite differences of the smooth loss do not settle as the step shrinks, even at "
+                f"{d.horizons[0]['horizon']:g} s (error {d.fd_error:.2g}): the loss is too rough at that "
+                "scale to check the gradient (steep surrogates or chaotic rollouts); a local gradient "
+                "says little about a step"
+            )
     else:
         out.append(f"the analytic gradient matches central finite differences (error {d.fd_error:.1g}, {d.fd_mode})")
     if d.useful_horizon is not None and d.useful_horizon < problem.horizon - 1e-9:
-        out.append(f"gradients stop being useful beyond {d.useful_horizon:g} s (SNR < 1 or finite differences "
-                   f"disagree at longer horizons): use a horizon curriculum, Schedule(horizon=((0, "
-                   f"{d.useful_horizon:g}), ...))")
+        out.append(
+            f"gradients stop being useful beyond {d.useful_horizon:g} s (SNR < 1 or finite differences "
+            f"disagree at longer horizons): use a horizon curriculum, Schedule(horizon=((0, "
+            f"{d.useful_horizon:g}), ...))"
+        )
     elif d.useful_horizon is None and d.horizons:
-        out.append(f"the gradient is not useful even at {d.horizons[0]['horizon']:g} s (SNR "
-                   f"{d.horizons[0]['snr']:.2f}, finite-difference error {d.horizons[0]['fd_error']:.2g})")
+        out.append(
+            f"the gradient is not useful even at {d.horizons[0]['horizon']:g} s (SNR "
+            f"{d.horizons[0]['snr']:.2f}, finite-difference error {d.horizons[0]['fd_error']:.2g})"
+        )
     if len(d.horizons) >= 2:
         growth = d.horizons[-1]["grad_norm"] / max(d.horizons[0]["grad_norm"], 1e-300)
         if growth > 1e3:
-            out.append(f"the gradient norm grows {growth:.2g}× from {d.horizons[0]['horizon']:g} s to "
-                       f"{d.horizons[-1]['horizon']:g} s: exploding sensitivities")
+            out.append(
+                f"the gradient norm grows {growth:.2g}× from {d.horizons[0]['horizon']:g} s to "
+                f"{d.horizons[-1]['horizon']:g} s: exploding sensitivities"
+            )
     if d.snr < 1.0:
-        out.append(f"the gradient is mostly noise of the batch draw (SNR {d.snr:.2f} across draws): a larger "
-                   "batch, robust aggregation (RobustAggregate) or a zeroth-order estimate over the hard loop")
+        out.append(
+            f"the gradient is mostly noise of the batch draw (SNR {d.snr:.2f} across draws): a larger "
+            "batch, robust aggregation (RobustAggregate) or a zeroth-order estimate over the hard loop"
+        )
     else:
         out.append(f"the gradient is consistent across batch draws (SNR {d.snr:.2f})")
     if d.top_share > 0.5:
-        out.append(f"the gradient is dominated by a few trajectories: {d.top_count} of {d.batch_size} carry "
-                   f"{100 * d.top_share:.0f} % of the per-trajectory gradient norm (robust aggregation, "
-                   "RobustAggregate('trimmed' or 'clip'), keeps them from steering the step)")
+        out.append(
+            f"the gradient is dominated by a few trajectories: {d.top_count} of {d.batch_size} carry "
+            f"{100 * d.top_share:.0f} % of the per-trajectory gradient norm (robust aggregation, "
+            "RobustAggregate('trimmed' or 'clip'), keeps them from steering the step)"
+        )
     for group in _groups(d.equal_pairs):
-        out.append("parameters " + ", ".join(d.names[i] for i in group) + " get the same gradient in every draw: "
-                   "the family is tuning their common value only (a symmetric start); start them apart or use an "
-                   "ordered parametrisation (PolePlacementFamily(pole_kind='ordered'))")
+        out.append(
+            "parameters " + ", ".join(d.names[i] for i in group) + " get the same gradient in every draw: "
+            "the family is tuning their common value only (a symmetric start); start them apart or use an "
+            "ordered parametrisation (PolePlacementFamily(pole_kind='ordered'))"
+        )
     if d.dead:
-        out.append("no gradient reaches " + ", ".join(d.names[i] for i in d.dead)
-                   + ": dead parameters (outside the active region of their switch, or unused)")
+        out.append(
+            "no gradient reaches "
+            + ", ".join(d.names[i] for i in d.dead)
+            + ": dead parameters (outside the active region of their switch, or unused)"
+        )
     if len(d.sharpness) >= 2:
         gaps = [abs(r["gap"]) / max(abs(r["hard"]), 1e-300) for r in d.sharpness]
-        here = next((r for r in d.sharpness if abs(r["sharpness"] - getattr(problem.family, "sharpness", np.nan)) < 1e-12),
-                    d.sharpness[len(d.sharpness) // 2])
+        here = next(
+            (r for r in d.sharpness if abs(r["sharpness"] - getattr(problem.family, "sharpness", np.nan)) < 1e-12),
+            d.sharpness[len(d.sharpness) // 2],
+        )
         rel = abs(here["gap"]) / max(abs(here["hard"]), 1e-300)
         if rel > 0.2:
-            out.append(f"the smooth objective is {100 * rel:.0f} % off the hard one at sharpness {here['sharpness']:g} "
-                       f"(min {100 * min(gaps):.0f} % over the sharpness tried): the surrogate misleads; a sharpness "
-                       "homotopy, Schedule(sharpness=...), ends on the sharp one")
+            out.append(
+                f"the smooth objective is {100 * rel:.0f} % off the hard one at sharpness {here['sharpness']:g} "
+                f"(min {100 * min(gaps):.0f} % over the sharpness tried): the surrogate misleads; a sharpness "
+                "homotopy, Schedule(sharpness=...), ends on the sharp one"
+            )
     if d.descent:
         first = d.descent[0]
         k = first["steps"]
 
         def moved(row):
-            return (f"the smooth loss {row['smooth'][0]:.4g} → {row['smooth'][-1]:.4g}, the hard loss "
-                    f"{row['hard'][0]:.4g} → {row['hard'][-1]:.4g}")
+            return (
+                f"the smooth loss {row['smooth'][0]:.4g} → {row['smooth'][-1]:.4g}, the hard loss "
+                f"{row['hard'][0]:.4g} → {row['hard'][-1]:.4g}"
+            )
 
         if not _climbs(first):
             out.append(f"the optimiser's first {k} steps descend ({moved(first)})")
         else:
             good = next((r for r in d.descent[1:] if not _climbs(r)), None)
-            lr = f" (lr = {0.2 * good['scale']:g} for the default optimiser)" if good is not None and \
-                good.get("default_optimizer") else ""
-            advice = (f"at ×{good['scale']:g} of it they descend ({moved(good)}): use a step size {1 / good['scale']:g}× "
-                      f"smaller{lr}" if good is not None else
-                      f"and still at ×{d.descent[-1]['scale']:g} of it ({moved(d.descent[-1])}): look at the "
-                      "objective and the start before the step size")
-            out.append(f"the loss CLIMBS at the optimiser's step size: its first {k} steps raise it ({moved(first)}); "
-                       + advice + " (tune's StepControl halves the step when the first step climbs or the loss runs "
-                       "away, but a step size that works from the start saves those steps)")
-    if not any(("NOT" in v or "noise" in v or "dominated" in v or "stop being" in v or "same gradient" in v
-                or "dead" in v or "misleads" in v or "rough" in v or "not useful" in v or "not finite" in v
-                or "CLIMBS" in v)
-               for v in out):
+            lr = (
+                f" (lr = {0.2 * good['scale']:g} for the default optimiser)"
+                if good is not None and good.get("default_optimizer")
+                else ""
+            )
+            advice = (
+                f"at ×{good['scale']:g} of it they descend ({moved(good)}): use a step size {1 / good['scale']:g}× "
+                f"smaller{lr}"
+                if good is not None
+                else f"and still at ×{d.descent[-1]['scale']:g} of it ({moved(d.descent[-1])}): look at the "
+                "objective and the start before the step size"
+            )
+            out.append(
+                f"the loss CLIMBS at the optimiser's step size: its first {k} steps raise it ({moved(first)}); "
+                + advice
+                + " (tune's StepControl halves the step when the first step climbs or the loss runs "
+                "away, but a step size that works from the start saves those steps)"
+            )
+    if not any(
+        (
+            "NOT" in v
+            or "noise" in v
+            or "dominated" in v
+            or "stop being" in v
+            or "same gradient" in v
+            or "dead" in v
+            or "misleads" in v
+            or "rough" in v
+            or "not useful" in v
+            or "not finite" in v
+            or "CLIMBS" in v
+        )
+        for v in out
+    ):
         out.append("healthy: plain gradient descent should work here")
     return out

@@ -27,8 +27,17 @@ from .step_control import StepControl
 if TYPE_CHECKING:
     from .config import TuneConfig
 
-__all__ = ["TuneResult", "StepInfo", "Schedule", "StepControl", "with_sharpness", "tune", "step_gradient",
-           "default_optimizer", "CheckpointError"]
+__all__ = [
+    "TuneResult",
+    "StepInfo",
+    "Schedule",
+    "StepControl",
+    "with_sharpness",
+    "tune",
+    "step_gradient",
+    "default_optimizer",
+    "CheckpointError",
+]
 
 
 class CheckpointError(ValueError):
@@ -59,8 +68,10 @@ def with_sharpness(family: Any, sharpness: float) -> Any:
     if dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family)):
         # is_dataclass admits a dataclass type too; a family is an instance (replace raises TypeError otherwise).
         return dataclasses.replace(family, sharpness=float(sharpness))  # type: ignore[type-var]
-    raise ValueError(f"{type(family).__name__} has no sharpness to schedule: give it a with_sharpness(s) method "
-                     "or a 'sharpness' dataclass field")
+    raise ValueError(
+        f"{type(family).__name__} has no sharpness to schedule: give it a with_sharpness(s) method "
+        "or a 'sharpness' dataclass field"
+    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,14 +93,16 @@ class Schedule:
         for name in ("horizon", "sharpness"):
             stages = tuple((int(k), float(v)) for k, v in getattr(self, name))
             if stages and (stages[0][0] != 0 or any(b[0] <= a[0] for a, b in zip(stages, stages[1:]))):
-                raise ValueError(f"Schedule.{name}: stages must start at step 0 and have increasing steps, "
-                                 f"got {stages}")
+                raise ValueError(
+                    f"Schedule.{name}: stages must start at step 0 and have increasing steps, got {stages}"
+                )
             if any(not v > 0 for _, v in stages):
                 raise ValueError(f"Schedule.{name}: values must be positive, got {stages}")
             object.__setattr__(self, name, stages)
 
     def at(self, step: int) -> tuple:
         """``(horizon, sharpness)`` in force at ``step`` (``None``: the problem's own)."""
+
         def value(stages):
             current = None
             for start, v in stages:
@@ -176,18 +189,29 @@ def _leaves(tree):
 
 def save_checkpoint(path: Path, state: dict, identity: dict) -> None:
     """Atomically write the trainable parameters, optimiser state and loop state with the run's identity."""
-    groups = {"p": _leaves(state["trainable"]), "o": _leaves(state["opt_state"]),
-              "b": _leaves(state["best"]) if state["best"] is not None else [],
-              "bo": _leaves(state["best_opt"]) if state.get("best_opt") is not None else [],
-              "a": _leaves(state["anchor"]) if state.get("anchor") is not None else [],
-              "ao": _leaves(state["anchor_opt"]) if state.get("anchor_opt") is not None else []}
+    groups = {
+        "p": _leaves(state["trainable"]),
+        "o": _leaves(state["opt_state"]),
+        "b": _leaves(state["best"]) if state["best"] is not None else [],
+        "bo": _leaves(state["best_opt"]) if state.get("best_opt") is not None else [],
+        "a": _leaves(state["anchor"]) if state.get("anchor") is not None else [],
+        "ao": _leaves(state["anchor_opt"]) if state.get("anchor_opt") is not None else [],
+    }
     loop = {k: state.get(k) for k in _LOOP_SCALARS}
     # Which optional trees exist (one with no leaves, an sgd state say, is still a tree to restore).
     loop["present"] = [g for g, key in _OPTIONAL.items() if state.get(key) is not None]
-    meta = {"identity": identity, "step": state["step"], "n_rejected": state["n_rejected"],
-            "lr_scale": state["lr_scale"], "history": state["history"], "best_step": state["best_step"],
-            "best_score": state["best_score"], "loop": loop, "counts": {k: len(v) for k, v in groups.items()},
-            "metadata": run_metadata()}
+    meta = {
+        "identity": identity,
+        "step": state["step"],
+        "n_rejected": state["n_rejected"],
+        "lr_scale": state["lr_scale"],
+        "history": state["history"],
+        "best_step": state["best_step"],
+        "best_score": state["best_score"],
+        "loop": loop,
+        "counts": {k: len(v) for k, v in groups.items()},
+        "metadata": run_metadata(),
+    }
     buf = _io.BytesIO()
     arrays = {f"{g}{i}": a for g, leaves in groups.items() for i, a in enumerate(leaves)}
     np.savez(buf, meta=np.frombuffer(json.dumps(meta, default=float).encode(), dtype=np.uint8), **arrays)
@@ -198,8 +222,17 @@ def save_checkpoint(path: Path, state: dict, identity: dict) -> None:
 _OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
 
 #: Step-control scalars a checkpoint carries, so that a resumed run decides as the uninterrupted one.
-_LOOP_SCALARS = ("anchor_loss", "anchor_step", "best_median", "since", "n_diverged", "events", "start_score",
-                 "stage", "stopped_early")
+_LOOP_SCALARS = (
+    "anchor_loss",
+    "anchor_step",
+    "best_median",
+    "since",
+    "n_diverged",
+    "events",
+    "start_score",
+    "stage",
+    "stopped_early",
+)
 
 
 def read_checkpoint_meta(path: Path) -> dict:
@@ -234,8 +267,10 @@ def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
         raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e}); it was left untouched") from None
     diff = _identity_diff(json.loads(json.dumps(meta["identity"])), json.loads(json.dumps(identity, default=float)))
     if diff:
-        raise CheckpointError(f"{path}: written by a different configuration (differs in {diff}); "
-                              "resume with the same problem and settings, or start a new run in another folder")
+        raise CheckpointError(
+            f"{path}: written by a different configuration (differs in {diff}); "
+            "resume with the same problem and settings, or start a new run in another folder"
+        )
 
     def restore(tree, leaves):
         treedef = jax.tree.structure(tree)
@@ -251,13 +286,21 @@ def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
 
     loop = {k: template.get(k) for k in _LOOP_SCALARS}
     loop.update(stored_loop)
-    return {"trainable": restore(template["trainable"], groups["p"]),
-            "opt_state": restore(template["opt_state"], groups["o"]),
-            "best": optional(template["trainable"], "b"), "best_opt": optional(template["opt_state"], "bo"),
-            "anchor": optional(template["trainable"], "a"), "anchor_opt": optional(template["opt_state"], "ao"),
-            "step": meta["step"], "n_rejected": meta["n_rejected"], "lr_scale": meta["lr_scale"],
-            "history": meta["history"], "best_step": meta.get("best_step"), "best_score": meta.get("best_score"),
-            **loop}
+    return {
+        "trainable": restore(template["trainable"], groups["p"]),
+        "opt_state": restore(template["opt_state"], groups["o"]),
+        "best": optional(template["trainable"], "b"),
+        "best_opt": optional(template["opt_state"], "bo"),
+        "anchor": optional(template["trainable"], "a"),
+        "anchor_opt": optional(template["opt_state"], "ao"),
+        "step": meta["step"],
+        "n_rejected": meta["n_rejected"],
+        "lr_scale": meta["lr_scale"],
+        "history": meta["history"],
+        "best_step": meta.get("best_step"),
+        "best_score": meta.get("best_score"),
+        **loop,
+    }
 
 
 # ------------------------------------------------------------------ the loop
@@ -301,8 +344,9 @@ def _train_step(problem, static, estimator, update, trainable, opt_state, lr_sca
     return kept(new, trainable), kept(new_opt, opt_state), loss, gnorm, ok
 
 
-def step_gradient(problem: Problem, step: int = 0, params: Any = None,
-                  gradient: Callable[..., Any] | None = None) -> tuple[jax.Array, Any]:
+def step_gradient(
+    problem: Problem, step: int = 0, params: Any = None, gradient: Callable[..., Any] | None = None
+) -> tuple[jax.Array, Any]:
     """The loss and gradient a tuning step sees: the training draw of ``step`` at ``params``.
 
     What :func:`tune` computes at that step before the optimiser update
@@ -331,8 +375,10 @@ def step_gradient(problem: Problem, step: int = 0, params: Any = None,
         raise ValueError(f"step must be a non-negative integer, got {step!r}")
     estimator = Analytic() if gradient is None else gradient
     if not callable(estimator):
-        raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
-                         f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
+        raise ValueError(
+            f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
+            f"AntitheticSmoothing or a callable), got {type(estimator).__name__}"
+        )
     trainable, static = partition(problem.start if params is None else params, is_trainable)
     return _value_and_grad(problem, static, estimator, trainable, step)
 
@@ -367,14 +413,18 @@ def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
     if chosen is None:
         scale = tried[-1][0]
         chosen = (scale, train_step(state["trainable"], state["opt_state"], scale, 0))
-        text = (f"first step: no step scale down to ×{scale:.3g} of the optimiser's lowered the first draw's loss "
-                f"({loss0:.4g} → " + ", ".join(_fmt(p) for _, p in tried) + f"); the run goes on at ×{scale:.3g}")
+        text = (
+            f"first step: no step scale down to ×{scale:.3g} of the optimiser's lowered the first draw's loss "
+            f"({loss0:.4g} → " + ", ".join(_fmt(p) for _, p in tried) + f"); the run goes on at ×{scale:.3g}"
+        )
     elif len(tried) == 1:
         text = f"first step: the optimiser's step lowered the first draw's loss ({loss0:.4g} → {tried[0][1]:.4g})"
     else:
         raised = ", ".join(f"×{s:.3g} to {_fmt(p)}" for s, p in tried[:-1])
-        text = (f"first step: the optimiser's step raised the first draw's loss from {loss0:.4g} ({raised}); "
-                f"×{chosen[0]:.3g} lowered it to {tried[-1][1]:.4g}, and the run uses ×{chosen[0]:.3g}")
+        text = (
+            f"first step: the optimiser's step raised the first draw's loss from {loss0:.4g} ({raised}); "
+            f"×{chosen[0]:.3g} lowered it to {tried[-1][1]:.4g}, and the run uses ×{chosen[0]:.3g}"
+        )
     return chosen[0], chosen[1], text
 
 
@@ -496,12 +546,15 @@ def tune(
         steps, eval_every, checkpoint_every = config.steps, config.eval_every, config.checkpoint_every
     elif not isinstance(problem, Problem):
         raise ValueError(f"problem must be a pendjax.tune.Problem or TuneConfig, got {type(problem).__name__}")
-    steps, eval_every, checkpoint_every = (positive_int(v, name) for name, v in (
-        ("steps", steps), ("eval_every", eval_every), ("checkpoint_every", checkpoint_every)))
+    steps, eval_every, checkpoint_every = (
+        positive_int(v, name)
+        for name, v in (("steps", steps), ("eval_every", eval_every), ("checkpoint_every", checkpoint_every))
+    )
     if keep not in ("last", "best"):
         raise ValueError(f"keep must be 'last' or 'best', got {keep!r}")
-    if optimizer is not None and not (callable(getattr(optimizer, "init", None))
-                                      and callable(getattr(optimizer, "update", None))):
+    if optimizer is not None and not (
+        callable(getattr(optimizer, "init", None)) and callable(getattr(optimizer, "update", None))
+    ):
         raise ValueError(f"optimizer must be an optax GradientTransformation, got {type(optimizer).__name__}")
     if schedule is not None and not isinstance(schedule, Schedule):
         raise ValueError(f"schedule must be a pendjax.tune.Schedule, got {type(schedule).__name__}")
@@ -509,8 +562,10 @@ def tune(
         raise ValueError(f"step_control must be a pendjax.tune.StepControl or None, got {type(step_control).__name__}")
     estimator: Any = Analytic() if gradient is None else gradient  # Any: its rollouts() is optional
     if not callable(estimator):
-        raise ValueError(f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
-                         f"AntitheticSmoothing or a callable), got {type(estimator).__name__}")
+        raise ValueError(
+            f"gradient must be an estimator (pendjax.tune.Analytic, RobustAggregate, "
+            f"AntitheticSmoothing or a callable), got {type(estimator).__name__}"
+        )
     if callback is not None and not callable(callback):
         raise ValueError(f"callback must be a function of a StepInfo (or None), got {type(callback).__name__}")
     if validation_batch is not None:
@@ -530,8 +585,9 @@ def tune(
     try:
         ckpt = out / "checkpoint.npz" if out is not None else None
         if ckpt is not None and ckpt.exists() and not resume:
-            raise CheckpointError(f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another "
-                                  "folder")
+            raise CheckpointError(
+                f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another folder"
+            )
         # resume without a run folder was refused above: with resume, ckpt is a Path.
         if resume and not cast(Path, ckpt).exists():
             raise CheckpointError(f"{ckpt}: no checkpoint to resume from")
@@ -541,16 +597,41 @@ def tune(
 
         opt = _with_extra_args(optimizer if optimizer is not None else default_optimizer(steps))
         trainable0, static = partition(problem.start, is_trainable)
-        identity = {"problem": problem.fingerprint(), "steps": steps, "eval_every": eval_every, "keep": keep,
-                    "validation_batch": validation_batch, "gradient": repr(estimator),
-                    "schedule": repr(schedule), "step_control": repr(step_control),
-                    "config": config.to_dict() if config is not None else None}
+        identity = {
+            "problem": problem.fingerprint(),
+            "steps": steps,
+            "eval_every": eval_every,
+            "keep": keep,
+            "validation_batch": validation_batch,
+            "gradient": repr(estimator),
+            "schedule": repr(schedule),
+            "step_control": repr(step_control),
+            "config": config.to_dict() if config is not None else None,
+        }
         opt_state0 = opt.init(trainable0)
-        state = {"trainable": trainable0, "opt_state": opt_state0, "step": 0, "n_rejected": 0, "lr_scale": 1.0,
-                 "history": [], "best": None, "best_opt": None, "best_step": None, "best_score": None,
-                 "anchor": trainable0, "anchor_opt": opt_state0, "anchor_loss": None, "anchor_step": 0,
-                 "best_median": None, "since": 0, "n_diverged": 0, "events": [], "start_score": None, "stage": None,
-                 "stopped_early": False}
+        state = {
+            "trainable": trainable0,
+            "opt_state": opt_state0,
+            "step": 0,
+            "n_rejected": 0,
+            "lr_scale": 1.0,
+            "history": [],
+            "best": None,
+            "best_opt": None,
+            "best_step": None,
+            "best_score": None,
+            "anchor": trainable0,
+            "anchor_opt": opt_state0,
+            "anchor_loss": None,
+            "anchor_step": 0,
+            "best_median": None,
+            "since": 0,
+            "n_diverged": 0,
+            "events": [],
+            "start_score": None,
+            "stage": None,
+            "stopped_early": False,
+        }
         if resume:
             state = load_checkpoint(cast(Path, ckpt), identity, state)
         if several:
@@ -558,8 +639,10 @@ def tune(
 
             seen = np.asarray(multihost_utils.process_allgather(np.asarray(state["step"])))
             if np.any(seen != seen[0]):
-                raise CheckpointError(f"{ckpt}: the processes resume from different steps {seen.tolist()}; the run "
-                                      "folder must be on a filesystem every process sees")
+                raise CheckpointError(
+                    f"{ckpt}: the processes resume from different steps {seen.tolist()}; the run "
+                    "folder must be on a filesystem every process sees"
+                )
 
         def stage_problem(step):
             """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
@@ -577,15 +660,19 @@ def tune(
             return functools.partial(_train_step, stage, static, estimator, opt.update)
 
         steps_by_stage: dict = {}
-        per_step_rollouts = estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
+        per_step_rollouts = (
+            estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
+        )
 
         x_test, plants_test = problem.test_set()
         validate = keep == "best" or step_control is not None
         x_val, plants_val = problem.validation_set(validation_batch) if validate else (None, None)
         if validate and not np.all(np.isfinite(np.asarray(x_val))):
-            raise ValueError("initial_states: the validation draw (Problem.validation_set) holds non-finite states; "
-                             "the sampler must return finite initial states (or run with keep='last' and "
-                             "step_control=None, which validate nothing)")
+            raise ValueError(
+                "initial_states: the validation draw (Problem.validation_set) holds non-finite states; "
+                "the sampler must return finite initial states (or run with keep='last' and "
+                "step_control=None, which validate nothing)"
+            )
 
         def hard_eval(trainable, x0, plants, family=None):
             return problem.evaluate_params(combine(trainable, static), x0, plants, family)
@@ -600,24 +687,39 @@ def tune(
 
         def diverged(reason, to_best=False):
             """Back to the best parameters with a smaller step scale; the event in words."""
-            back, back_opt, back_step = (state["best"], state["best_opt"], state["best_step"]) if to_best else \
-                (state["anchor"], state["anchor_opt"], state["anchor_step"])
+            back, back_opt, back_step = (
+                (state["best"], state["best_opt"], state["best_step"])
+                if to_best
+                else (state["anchor"], state["anchor_opt"], state["anchor_step"])
+            )
             state["n_diverged"] += 1
             state["lr_scale"] *= step_control.shrink
             state.update(trainable=back, opt_state=back_opt, since=state["step"], best_median=None)
-            text = (f"step {state['step']}: {reason}; back to the parameters of step {back_step} with the step "
-                    f"scale ×{state['lr_scale']:.3g}")
+            text = (
+                f"step {state['step']}: {reason}; back to the parameters of step {back_step} with the step "
+                f"scale ×{state['lr_scale']:.3g}"
+            )
             state["events"].append(text)
             return text
 
         if validate and state["start_score"] is None:
             # The start is a candidate: evaluated before any step, on the same validation draw as every step.
             start_val = val_score(trainable0)
-            state.update(start_score=_score(start_val), best=trainable0, best_opt=opt_state0, best_step=0,
-                         best_score=_score(start_val))
+            state.update(
+                start_score=_score(start_val),
+                best=trainable0,
+                best_opt=opt_state0,
+                best_step=0,
+                best_score=_score(start_val),
+            )
 
-        bar = tqdm(total=steps, initial=state["step"], disable=not progress or not primary, desc=f"tune {problem.describe()}",
-                   dynamic_ncols=True)
+        bar = tqdm(
+            total=steps,
+            initial=state["step"],
+            disable=not progress or not primary,
+            desc=f"tune {problem.describe()}",
+            dynamic_ncols=True,
+        )
         last_test, last_test_step = None, None
         try:
             while state["step"] < steps and not state["stopped_early"]:
@@ -642,8 +744,12 @@ def tune(
                 trainable, opt_state, loss, gnorm, ok = outcome
                 ok = bool(ok)
                 loss, gnorm = float(loss), float(gnorm)
-                record = {"step": step + 1, "loss": loss if np.isfinite(loss) else None,
-                          "grad_norm": gnorm if np.isfinite(gnorm) else None, "accepted": ok}
+                record = {
+                    "step": step + 1,
+                    "loss": loss if np.isfinite(loss) else None,
+                    "grad_norm": gnorm if np.isfinite(gnorm) else None,
+                    "accepted": ok,
+                }
                 event = None
                 if not ok:
                     state["n_rejected"] += 1
@@ -652,8 +758,10 @@ def tune(
                 elif step_control is not None and step_control.gradient_jumped(gnorm, state["history"], state["since"]):
                     record["accepted"] = False
                     state.update(step=step + 1)
-                    event = diverged(f"the gradient norm jumped to {gnorm:.3g}, over {step_control.grad_jump:g}× its "
-                                     "recent median (the step was not applied)")
+                    event = diverged(
+                        f"the gradient norm jumped to {gnorm:.3g}, over {step_control.grad_jump:g}× its "
+                        "recent median (the step was not applied)"
+                    )
                 else:
                     if state["anchor_loss"] is None or loss < state["anchor_loss"]:
                         # The parameters at which the lowest loss was seen, with the optimiser state they had then.
@@ -668,9 +776,11 @@ def tune(
                 if step_control is not None and event is None and record["accepted"]:
                     median = step_control.window_median(state["history"], state["since"])
                     if step_control.loss_rose(median, state["best_median"]):
-                        event = diverged(f"the loss rose to a median of {median:.4g} over the last "
-                                         f"{step_control.window} steps, over {1 + step_control.rise:g}× its best "
-                                         f"{state['best_median']:.4g}")
+                        event = diverged(
+                            f"the loss rose to a median of {median:.4g} over the last "
+                            f"{step_control.window} steps, over {1 + step_control.rise:g}× its best "
+                            f"{state['best_median']:.4g}"
+                        )
                     elif median is not None and (state["best_median"] is None or median < state["best_median"]):
                         state["best_median"] = median
                 if (step + 1) % eval_every == 0 or step + 1 == steps:
@@ -682,33 +792,66 @@ def tune(
                         record["validation"] = val
                         score = _score(val)
                         if state["best_score"] is None or score < state["best_score"]:
-                            state.update(best=state["trainable"], best_opt=state["opt_state"], best_step=step + 1,
-                                         best_score=score)
-                        elif step_control is not None and event is None and final_stage(step) and \
-                                step_control.validation_fell(score, state["best_score"]):
-                            event = diverged(f"the hard validation fell to success {100 * val['success_rate']:.0f} % "
-                                             f"and objective {_fmt(val['objective_hard'])} (best: step "
-                                             f"{state['best_step']}, {100 * -state['best_score'][0]:.0f} % and "
-                                             f"{state['best_score'][1]:.4g})", to_best=True)
+                            state.update(
+                                best=state["trainable"],
+                                best_opt=state["opt_state"],
+                                best_step=step + 1,
+                                best_score=score,
+                            )
+                        elif (
+                            step_control is not None
+                            and event is None
+                            and final_stage(step)
+                            and step_control.validation_fell(score, state["best_score"])
+                        ):
+                            event = diverged(
+                                f"the hard validation fell to success {100 * val['success_rate']:.0f} % "
+                                f"and objective {_fmt(val['objective_hard'])} (best: step "
+                                f"{state['best_step']}, {100 * -state['best_score'][0]:.0f} % and "
+                                f"{state['best_score'][1]:.4g})",
+                                to_best=True,
+                            )
                 if event is not None:
                     record["event"] = event
                     if last_test_step == step + 1:
                         last_test_step = None  # taken before the revert: not the parameters the run goes on with
                 bar.update(1)
-                bar.set_postfix(loss=f"{loss:.4g}", gnorm=f"{gnorm:.2g}",
-                                test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
-                                scale=f"{state['lr_scale']:.3g}", diverged=state["n_diverged"],
-                                rejected=state["n_rejected"])
-                stop = bool(callback(StepInfo(step + 1, combine(state["trainable"], static), record["loss"],
-                                              record["grad_norm"], record["accepted"], record))) \
-                    if callback is not None else False
+                bar.set_postfix(
+                    loss=f"{loss:.4g}",
+                    gnorm=f"{gnorm:.2g}",
+                    test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
+                    scale=f"{state['lr_scale']:.3g}",
+                    diverged=state["n_diverged"],
+                    rejected=state["n_rejected"],
+                )
+                stop = (
+                    bool(
+                        callback(
+                            StepInfo(
+                                step + 1,
+                                combine(state["trainable"], static),
+                                record["loss"],
+                                record["grad_norm"],
+                                record["accepted"],
+                                record,
+                            )
+                        )
+                    )
+                    if callback is not None
+                    else False
+                )
                 if callback is not None and several:
                     stop = distributed.any_process(stop)  # all processes stop together, or the others would hang
-                if step_control is not None and state["n_diverged"] > step_control.max_divergences and \
-                        state["step"] < steps:
-                    state["events"].append(f"step {state['step']}: stopped after {state['n_diverged']} divergences "
-                                           f"(step scale ×{state['lr_scale']:.3g}): smaller steps do not help here; "
-                                           "look at pendjax.tune.diagnose")
+                if (
+                    step_control is not None
+                    and state["n_diverged"] > step_control.max_divergences
+                    and state["step"] < steps
+                ):
+                    state["events"].append(
+                        f"step {state['step']}: stopped after {state['n_diverged']} divergences "
+                        f"(step scale ×{state['lr_scale']:.3g}): smaller steps do not help here; "
+                        "look at pendjax.tune.diagnose"
+                    )
                     stop = state["stopped_early"] = True
                 if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
                     save_checkpoint(ckpt, state, identity)
@@ -732,18 +875,29 @@ def tune(
                         f"step {final_step}, the best on the validation draw, is worse than the start on the held-out "
                         f"test set (success {100 * test['success_rate']:.0f} % vs {100 * start_test['success_rate']:.0f} %, "
                         f"objective {_fmt(test['objective_hard'])} vs {_fmt(start_test['objective_hard'])}): the start "
-                        "is returned")
+                        "is returned"
+                    )
                     final, final_step, test, improved = trainable0, 0, start_test, False
         params = combine(final, static)
         if test is None:
             fresh = last_test is not None and last_test_step == state["step"] and final_step == state["step"]
             test = cast(dict, last_test) if fresh else hard_eval(final, x_test, plants_test)  # fresh: not None
         physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
-        return TuneResult(params=params, physical=physical, history=state["history"], test=test,
-                          n_rejected=state["n_rejected"], problem=problem, config=config,
-                          best_step=final_step if keep == "best" else None, improved=improved,
-                          n_diverged=state["n_diverged"], events=list(state["events"]), step_scale=state["lr_scale"],
-                          stopped_early=bool(state["stopped_early"]))
+        return TuneResult(
+            params=params,
+            physical=physical,
+            history=state["history"],
+            test=test,
+            n_rejected=state["n_rejected"],
+            problem=problem,
+            config=config,
+            best_step=final_step if keep == "best" else None,
+            improved=improved,
+            n_diverged=state["n_diverged"],
+            events=list(state["events"]),
+            step_scale=state["lr_scale"],
+            stopped_early=bool(state["stopped_early"]),
+        )
     finally:
         if lock is not None:
             lock.release()

@@ -34,6 +34,7 @@ def _real(v: Any) -> bool:
 
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
+
 __all__ = ["BatchLoss", "Analytic", "RobustAggregate", "AntitheticSmoothing"]
 
 
@@ -88,7 +89,7 @@ def _trimmed_mean(g, fraction):
     B = g.shape[0]
     k = int(fraction * B)
     s = jnp.sort(g, axis=0)
-    return jnp.mean(s[k:B - k], axis=0)
+    return jnp.mean(s[k : B - k], axis=0)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -166,6 +167,7 @@ class AntitheticSmoothing:
         def shifted(sign):
             def f(*e):
                 return loss_fn(treedef.unflatten([l + sign * self.sigma * ei for l, ei in zip(leaves, e)]))
+
             return jax.lax.map(lambda e: f(*e), eps)
 
         up, down = shifted(1.0), shifted(-1.0)

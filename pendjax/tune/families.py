@@ -46,8 +46,17 @@ from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
 from ..plants.base import describe
 
-__all__ = ["Family", "FunctionFamily", "as_family", "PolePlacementFamily", "LQRFamily", "SlidingModeFamily",
-           "EnergyFamily", "FAMILIES", "SMOOTH_SATURATIONS"]
+__all__ = [
+    "Family",
+    "FunctionFamily",
+    "as_family",
+    "PolePlacementFamily",
+    "LQRFamily",
+    "SlidingModeFamily",
+    "EnergyFamily",
+    "FAMILIES",
+    "SMOOTH_SATURATIONS",
+]
 
 
 #: The :class:`~pendjax.actuators.Saturation` kinds a family may use for its smooth limit.
@@ -75,8 +84,10 @@ def check_saturation_kind(family: Any) -> None:
     """Raise a ``ValueError`` naming ``family``'s ``saturation_kind`` unless it is one of :data:`SMOOTH_SATURATIONS`."""
     kind = getattr(family, "saturation_kind", "softplus")
     if kind not in SMOOTH_SATURATIONS:
-        raise ValueError(f"{type(family).__name__}.saturation_kind must be one of {SMOOTH_SATURATIONS} (the smooth "
-                         f"actuator limit used for gradients; validation always uses the hard clip), got {kind!r}")
+        raise ValueError(
+            f"{type(family).__name__}.saturation_kind must be one of {SMOOTH_SATURATIONS} (the smooth "
+            f"actuator limit used for gradients; validation always uses the hard clip), got {kind!r}"
+        )
 
 
 def _scalar(value):
@@ -138,8 +149,10 @@ class FunctionFamily(Family):
             params = inspect.signature(self.fn).parameters
         except (TypeError, ValueError):
             return False
-        return "smooth" in params or len([p for p in params.values() if p.kind in
-                                          (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+        return (
+            "smooth" in params
+            or len([p for p in params.values() if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+        )
 
     def build(self, params: Any, smooth: bool) -> Any:
         return self.fn(params, smooth) if self.takes_smooth else self.fn(params)
@@ -151,15 +164,19 @@ def as_family(obj: Any, name: str = "family") -> Any:
         return obj
     if callable(obj):
         return FunctionFamily(obj, name=getattr(obj, "__name__", "function"))
-    raise ValueError(f"{name} must be a controller family (an object with build(params, smooth) -> controller) "
-                     f"or a function params -> controller; got {type(obj).__name__}")
+    raise ValueError(
+        f"{name} must be a controller family (an object with build(params, smooth) -> controller) "
+        f"or a function params -> controller; got {type(obj).__name__}"
+    )
 
 
 def _single_input(model, family):
     info = describe(model, "model")
     if info.input_dim != 1:
-        raise ValueError(f"{family}: pole placement needs a single-input plant; {info.name} has "
-                         f"{info.input_dim} inputs (use LQRFamily)")
+        raise ValueError(
+            f"{family}: pole placement needs a single-input plant; {info.name} has "
+            f"{info.input_dim} inputs (use LQRFamily)"
+        )
     return info
 
 
@@ -191,8 +208,10 @@ class PolePlacementFamily(Family):
         info = _single_input(self.model, "PolePlacementFamily")
         n_real = info.state_dim - 2 * self.n_pairs if self.n_real is None else self.n_real
         if n_real < 0 or n_real + 2 * self.n_pairs != info.state_dim:
-            raise ValueError(f"PolePlacementFamily: {n_real} real poles and {self.n_pairs} pairs do not make the "
-                             f"{info.state_dim} poles of {info.name}")
+            raise ValueError(
+                f"PolePlacementFamily: {n_real} real poles and {self.n_pairs} pairs do not make the "
+                f"{info.state_dim} poles of {info.name}"
+            )
         object.__setattr__(self, "n_real", n_real)
 
     @property
@@ -209,8 +228,9 @@ class PolePlacementFamily(Family):
         upper = [complex(re, im) for re, im in pairs]
         allp = np.concatenate([np.asarray(poles, dtype=complex), upper, np.conj(upper)])
         if len(poles) != self.n_real or len(upper) != self.n_pairs:
-            raise ValueError(f"poles: expected {self.n_real} real poles and {self.n_pairs} pairs, "
-                             f"got {len(poles)} and {len(upper)}")
+            raise ValueError(
+                f"poles: expected {self.n_real} real poles and {self.n_pairs} pairs, got {len(poles)} and {len(upper)}"
+            )
         if np.any(allp.real >= 0):
             raise ValueError(f"poles: every pole must be stable (real part < 0), got {allp.tolist()}")
         return {"theta": self.parametrization.from_poles(allp)}
@@ -224,8 +244,10 @@ class PolePlacementFamily(Family):
 
     def physical(self, params: Any) -> dict:
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
-        return {"poles": [complex(p) if abs(p.imag) > 0 else float(p.real) for p in poles],
-                "K": _gain_rows(self.gain(params))}
+        return {
+            "poles": [complex(p) if abs(p.imag) > 0 else float(p.real) for p in poles],
+            "K": _gain_rows(self.gain(params)),
+        }
 
 
 @register_fields(meta=("saturation_kind",))
@@ -252,11 +274,15 @@ class LQRFamily(Family):
         Q_diag = np.ones(info.state_dim) if Q_diag is None else np.asarray(Q_diag, dtype=float)
         R_diag = np.ones(info.input_dim) if R_diag is None else np.asarray(R_diag, dtype=float)
         if Q_diag.shape != (info.state_dim,) or R_diag.shape != (info.input_dim,):
-            raise ValueError(f"Q_diag needs {info.state_dim} entries and R_diag {info.input_dim} for {info.name}, "
-                             f"got {Q_diag.shape[0] if Q_diag.ndim else 1} and {R_diag.shape[0] if R_diag.ndim else 1}")
+            raise ValueError(
+                f"Q_diag needs {info.state_dim} entries and R_diag {info.input_dim} for {info.name}, "
+                f"got {Q_diag.shape[0] if Q_diag.ndim else 1} and {R_diag.shape[0] if R_diag.ndim else 1}"
+            )
         if np.any(Q_diag <= 0) or np.any(R_diag <= 0):
-            raise ValueError(f"Q_diag and R_diag must be positive (they are tuned as logarithms), got "
-                             f"{Q_diag.tolist()} and {R_diag.tolist()}")
+            raise ValueError(
+                f"Q_diag and R_diag must be positive (they are tuned as logarithms), got "
+                f"{Q_diag.tolist()} and {R_diag.tolist()}"
+            )
         return {"log_q": jnp.log(jnp.asarray(Q_diag)), "log_r": jnp.log(jnp.asarray(R_diag))}
 
     def gain(self, params: Any) -> jax.Array:
@@ -267,18 +293,26 @@ class LQRFamily(Family):
         return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
 
     def physical(self, params: Any) -> dict:
-        return {"Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
-                "R_diag": np.exp(np.asarray(params["log_r"])).tolist(),
-                "K": _gain_rows(self.gain(params))}
+        return {
+            "Q_diag": np.exp(np.asarray(params["log_q"])).tolist(),
+            "R_diag": np.exp(np.asarray(params["log_r"])).tolist(),
+            "K": _gain_rows(self.gain(params)),
+        }
 
 
 def _cartpole(model, family, energy=False):
     info = describe(model, "model")
-    if info.state_dim != 4 or info.input_dim != 1 or info.angle_indices != (1,) or \
-            (energy and not callable(getattr(model, "pendulum_energy", None))):
+    if (
+        info.state_dim != 4
+        or info.input_dim != 1
+        or info.angle_indices != (1,)
+        or (energy and not callable(getattr(model, "pendulum_energy", None)))
+    ):
         need = ", pendulum_energy(x)" if energy else ""
-        raise ValueError(f"{family} needs a cart-pole model (state (x, θ, ẋ, θ̇), one input{need}); "
-                         f"got {info.name} with {info.state_dim} states and {info.input_dim} inputs")
+        raise ValueError(
+            f"{family} needs a cart-pole model (state (x, θ, ẋ, θ̇), one input{need}); "
+            f"got {info.name} with {info.state_dim} states and {info.input_dim} inputs"
+        )
     return info
 
 
@@ -317,9 +351,12 @@ class SlidingModeFamily(Family):
 
     def build(self, params: Any, smooth: bool) -> Sampled:
         # The dict holds the five gains only; mypy checks a ** dict against every other field too (bools, str).
-        law = SlidingMode(model=self.model, switching="tanh" if smooth else "sat",
-                          saturation=self.limit(smooth),
-                          **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS})  # type: ignore[arg-type]
+        law = SlidingMode(
+            model=self.model,
+            switching="tanh" if smooth else "sat",
+            saturation=self.limit(smooth),
+            **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS},  # type: ignore[arg-type]
+        )
         return Sampled(law, self.sampled_period)
 
     def physical(self, params: Any) -> dict:
@@ -360,22 +397,42 @@ class EnergyFamily(Family):
 
     def init(self, k: float = 50.0, n: float = 0.5, capture_angle: float = 0.35) -> dict:  # type: ignore[override]
         if not (float(k) > 0 and float(n) > 0 and 0 < float(capture_angle) < np.pi / 2):
-            raise ValueError(f"need k > 0, n > 0 and 0 < capture_angle < π/2, got k={k}, n={n}, "
-                             f"capture_angle={capture_angle}")
-        return {"log_k": jnp.log(_scalar(k)), "log_n": jnp.log(_scalar(n)),
-                "capture": _logit(_scalar(capture_angle) / (jnp.pi / 2))}
+            raise ValueError(
+                f"need k > 0, n > 0 and 0 < capture_angle < π/2, got k={k}, n={n}, capture_angle={capture_angle}"
+            )
+        return {
+            "log_k": jnp.log(_scalar(k)),
+            "log_n": jnp.log(_scalar(n)),
+            "capture": _logit(_scalar(capture_angle) / (jnp.pi / 2)),
+        }
 
     def build(self, params: Any, smooth: bool) -> EnergySupervisor:
-        pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
-                             k_x=self.k_x, k_v=self.k_v, smooth=smooth, sharpness=self.sharpness)
+        pump = EnergySwingUp(
+            model=self.model,
+            k=jnp.exp(params["log_k"]),
+            n=jnp.exp(params["log_n"]),
+            k_x=self.k_x,
+            k_v=self.k_v,
+            smooth=smooth,
+            sharpness=self.sharpness,
+        )
         stabilizer = self.stabilizer.replace(saturation=self.limit(smooth))
-        return EnergySupervisor(model=self.model, stabilizer=stabilizer, pump=pump,
-                                capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
+        return EnergySupervisor(
+            model=self.model,
+            stabilizer=stabilizer,
+            pump=pump,
+            capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2,
+            smooth=smooth,
+            sharpness=self.sharpness * 2.5,
+            saturation=self.limit(smooth),
+        )
 
     def physical(self, params: Any) -> dict:
-        return {"k": float(np.exp(params["log_k"])), "n": float(np.exp(params["log_n"])),
-                "capture_angle_deg": float(np.rad2deg(jax.nn.sigmoid(params["capture"]) * np.pi / 2))}
+        return {
+            "k": float(np.exp(params["log_k"])),
+            "n": float(np.exp(params["log_n"])),
+            "capture_angle_deg": float(np.rad2deg(jax.nn.sigmoid(params["capture"]) * np.pi / 2)),
+        }
 
 
 #: The families a TuneConfig names; objects are the API, this table only serves the config adapter.

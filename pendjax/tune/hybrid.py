@@ -99,22 +99,32 @@ class SwingUpFamily(Family):
         return PoleParametrization(4, 0, kind="ordered")
 
     def init(  # type: ignore[override]
-        self, k: float = 300.0, n: float = 1.0, k_x: float = 2.0, k_v: float = 2.0, amplitude: float = 0.99,
-        capture_angle: float = float(np.deg2rad(30.0)), E_coast: float = 0.0,
+        self,
+        k: float = 300.0,
+        n: float = 1.0,
+        k_x: float = 2.0,
+        k_v: float = 2.0,
+        amplitude: float = 0.99,
+        capture_angle: float = float(np.deg2rad(30.0)),
+        E_coast: float = 0.0,
         poles: Sequence[float] | ArrayLike = (-9.0, -9.5, -10.0, -10.5),
-        Q_diag: Sequence[float] | ArrayLike = (1.0, 1.0, 1.0, 1.0), R_diag: Sequence[float] | ArrayLike = (1.0,),
+        Q_diag: Sequence[float] | ArrayLike = (1.0, 1.0, 1.0, 1.0),
+        R_diag: Sequence[float] | ArrayLike = (1.0,),
     ) -> dict:
         """From physical values (``E_coast`` in units of m g l; ``amplitude`` a fraction of u_max)."""
         if not 0 < capture_angle < np.pi / 2:
             raise ValueError(f"capture_angle must be in (0, π/2) rad, got {capture_angle}")
-        params = {"capture": _logit(_scalar(capture_angle) / (jnp.pi / 2)),
-                  "coast": _scalar(E_coast)}
+        params = {"capture": _logit(_scalar(capture_angle) / (jnp.pi / 2)), "coast": _scalar(E_coast)}
         if self.pump == "energy":
             bad = [name for name, v in (("k", k), ("n", n), ("k_x", k_x), ("k_v", k_v)) if not float(v) > 0]
             if bad:
                 raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
-            params.update(log_k=jnp.log(_scalar(k)), log_n=jnp.log(_scalar(n)),
-                          log_kx=jnp.log(_scalar(k_x)), log_kv=jnp.log(_scalar(k_v)))
+            params.update(
+                log_k=jnp.log(_scalar(k)),
+                log_n=jnp.log(_scalar(n)),
+                log_kx=jnp.log(_scalar(k_x)),
+                log_kv=jnp.log(_scalar(k_v)),
+            )
         else:
             if not 0 < amplitude < 1:
                 raise ValueError(f"amplitude must be in (0, 1) (a fraction of u_max), got {amplitude}")
@@ -122,7 +132,9 @@ class SwingUpFamily(Family):
         if self.stabilizer == "poles":
             params["poles"] = self._poles.from_poles(np.asarray(poles, dtype=float))
         else:
-            params.update(log_q=jnp.log(jnp.asarray(Q_diag, dtype=float)), log_r=jnp.log(jnp.asarray(R_diag, dtype=float)))
+            params.update(
+                log_q=jnp.log(jnp.asarray(Q_diag, dtype=float)), log_r=jnp.log(jnp.asarray(R_diag, dtype=float))
+            )
         return params
 
     def gain(self, params: Any) -> jax.Array:
@@ -134,23 +146,43 @@ class SwingUpFamily(Family):
     def build(self, params: Any, smooth: bool) -> EnergySupervisor:
         pump: EnergySwingUp | BangBang
         if self.pump == "energy":
-            pump = EnergySwingUp(model=self.model, k=jnp.exp(params["log_k"]), n=jnp.exp(params["log_n"]),
-                                 k_x=jnp.exp(params["log_kx"]), k_v=jnp.exp(params["log_kv"]), smooth=smooth,
-                                 sharpness=self.sharpness)
+            pump = EnergySwingUp(
+                model=self.model,
+                k=jnp.exp(params["log_k"]),
+                n=jnp.exp(params["log_n"]),
+                k_x=jnp.exp(params["log_kx"]),
+                k_v=jnp.exp(params["log_kv"]),
+                smooth=smooth,
+                sharpness=self.sharpness,
+            )
         else:
-            pump = BangBang(u_max=self.u_max * jax.nn.sigmoid(params["amplitude"]), smooth=smooth,
-                            sharpness=self.sharpness)
-        return EnergySupervisor(model=self.model, stabilizer=StateFeedback(K=self.gain(params)), pump=pump,
-                                capture_angle=_angle(params["capture"], jnp.pi / 2),
-                                E_coast=params["coast"] * self.mgl, energy_scale=0.05 * self.mgl, smooth=smooth,
-                                sharpness=self.sharpness * 2.5, saturation=self.limit(smooth))
+            pump = BangBang(
+                u_max=self.u_max * jax.nn.sigmoid(params["amplitude"]), smooth=smooth, sharpness=self.sharpness
+            )
+        return EnergySupervisor(
+            model=self.model,
+            stabilizer=StateFeedback(K=self.gain(params)),
+            pump=pump,
+            capture_angle=_angle(params["capture"], jnp.pi / 2),
+            E_coast=params["coast"] * self.mgl,
+            energy_scale=0.05 * self.mgl,
+            smooth=smooth,
+            sharpness=self.sharpness * 2.5,
+            saturation=self.limit(smooth),
+        )
 
     def physical(self, params: Any) -> dict:
-        out: dict[str, Any] = {"capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
-               "E_coast_mgl": float(params["coast"])}
+        out: dict[str, Any] = {
+            "capture_angle_deg": float(np.rad2deg(_angle(params["capture"], np.pi / 2))),
+            "E_coast_mgl": float(params["coast"]),
+        }
         if self.pump == "energy":
-            out.update({name: float(np.exp(params[f"log_{key}"])) for name, key in
-                        (("k", "k"), ("n", "n"), ("k_x", "kx"), ("k_v", "kv"))})
+            out.update(
+                {
+                    name: float(np.exp(params[f"log_{key}"]))
+                    for name, key in (("k", "k"), ("n", "n"), ("k_x", "kx"), ("k_v", "kv"))
+                }
+            )
         else:
             out["amplitude"] = float(jax.nn.sigmoid(params["amplitude"]))
         if self.stabilizer == "poles":
@@ -193,8 +225,10 @@ class WheelSwingUpFamily(Family):
         return PoleParametrization(2, 1, kind="free")
 
     def init(  # type: ignore[override]
-        self, up: tuple[float, float, tuple[float, float]] = (-3.9, -0.05, (-3.9, 8.65)),
-        down: tuple[float, float, tuple[float, float]] = (5.0, 0.0, (5.0, 8.65)), switch_angle: float = np.pi / 2,
+        self,
+        up: tuple[float, float, tuple[float, float]] = (-3.9, -0.05, (-3.9, 8.65)),
+        down: tuple[float, float, tuple[float, float]] = (5.0, 0.0, (5.0, 8.65)),
+        switch_angle: float = np.pi / 2,
     ) -> dict:
         """Poles as ``(real, real, (re, im))``; the document's up (its 0 as -0.05, stable) and down poles."""
         if not 0 < switch_angle < np.pi:
@@ -204,23 +238,38 @@ class WheelSwingUpFamily(Family):
             r1, r2, (re, im) = spec
             return np.array([r1, r2, re + 1j * im, re - 1j * im])
 
-        return {"up": self._up.from_poles(poles(up)), "down": self._down.from_poles(poles(down)),
-                "switch": _logit(_scalar(switch_angle) / jnp.pi)}
+        return {
+            "up": self._up.from_poles(poles(up)),
+            "down": self._down.from_poles(poles(down)),
+            "switch": _logit(_scalar(switch_angle) / jnp.pi),
+        }
 
     def gains(self, params: Any) -> tuple[jax.Array, jax.Array]:
         A_up, B_up = linearize(self.model)
         A_dn, B_dn = linearize(self.model, self.model.hanging())
-        return acker(A_up, B_up, self._up.to_poles(params["up"])), acker(A_dn, B_dn, self._down.to_poles(params["down"]))
+        return acker(A_up, B_up, self._up.to_poles(params["up"])), acker(
+            A_dn, B_dn, self._down.to_poles(params["down"])
+        )
 
     def build(self, params: Any, smooth: bool) -> UpDownSwitch:
         K_up, K_down = self.gains(params)
-        return UpDownSwitch(K_up=K_up, K_down=K_down, model=self.model, smooth=smooth, sharpness=self.sharpness,
-                            switch_angle=_angle(params["switch"], jnp.pi), saturation=self.limit(smooth))
+        return UpDownSwitch(
+            K_up=K_up,
+            K_down=K_down,
+            model=self.model,
+            smooth=smooth,
+            sharpness=self.sharpness,
+            switch_angle=_angle(params["switch"], jnp.pi),
+            saturation=self.limit(smooth),
+        )
 
     def physical(self, params: Any) -> dict:
         K_up, K_down = self.gains(params)
         as_list = lambda p: [complex(v) if abs(complex(v).imag) > 0 else float(complex(v).real) for v in np.asarray(p)]  # noqa: E731
-        return {"up_poles": as_list(self._up.to_poles(params["up"])),
-                "down_poles": as_list(self._down.to_poles(params["down"])),
-                "switch_angle_deg": float(np.rad2deg(_angle(params["switch"], np.pi))),
-                "K_up": np.asarray(K_up)[0].tolist(), "K_down": np.asarray(K_down)[0].tolist()}
+        return {
+            "up_poles": as_list(self._up.to_poles(params["up"])),
+            "down_poles": as_list(self._down.to_poles(params["down"])),
+            "switch_angle_deg": float(np.rad2deg(_angle(params["switch"], np.pi))),
+            "K_up": np.asarray(K_up)[0].tolist(),
+            "K_down": np.asarray(K_down)[0].tolist(),
+        }

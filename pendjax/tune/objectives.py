@@ -107,16 +107,27 @@ class Objective:
         if self.state_weights is not None:
             object.__setattr__(self, "state_weights", tuple(float(w) for w in self.state_weights))
         if self.fall_angle is not None:
-            if isinstance(self.fall_angle, bool) or not isinstance(self.fall_angle, numbers.Real) or \
-                    not 0 < float(self.fall_angle) < np.pi:
-                raise ValueError(f"objective.fall_angle must be an angle in (0, π) rad (or None: falls not held), "
-                                 f"got {self.fall_angle!r}")
+            if (
+                isinstance(self.fall_angle, bool)
+                or not isinstance(self.fall_angle, numbers.Real)
+                or not 0 < float(self.fall_angle) < np.pi
+            ):
+                raise ValueError(
+                    f"objective.fall_angle must be an angle in (0, π) rad (or None: falls not held), "
+                    f"got {self.fall_angle!r}"
+                )
             object.__setattr__(self, "fall_angle", float(self.fall_angle))
-        if isinstance(self.fall_sharpness, bool) or not isinstance(self.fall_sharpness, numbers.Real) or \
-                not self.fall_sharpness > 0:
+        if (
+            isinstance(self.fall_sharpness, bool)
+            or not isinstance(self.fall_sharpness, numbers.Real)
+            or not self.fall_sharpness > 0
+        ):
             raise ValueError(f"objective.fall_sharpness must be a positive number (1/rad), got {self.fall_sharpness!r}")
-        if isinstance(self.fall_weight, bool) or not isinstance(self.fall_weight, numbers.Real) or \
-                not self.fall_weight > 0:
+        if (
+            isinstance(self.fall_weight, bool)
+            or not isinstance(self.fall_weight, numbers.Real)
+            or not self.fall_weight > 0
+        ):
             raise ValueError(f"objective.fall_weight must be a positive number, got {self.fall_weight!r}")
         if self.angles is not None:
             object.__setattr__(self, "angles", tuple(int(i) for i in self.angles))
@@ -130,18 +141,20 @@ class Objective:
         if weights is None:
             weights = tuple(1.0 if i < info.state_dim // 2 else 0.0 for i in range(info.state_dim))
         elif len(weights) != info.state_dim:
-            raise ValueError(f"objective.state_weights: need {info.state_dim} weights (one per state of "
-                             f"{info.name}), got {len(weights)}")
+            raise ValueError(
+                f"objective.state_weights: need {info.state_dim} weights (one per state of "
+                f"{info.name}), got {len(weights)}"
+            )
         angle = self.angle_index
         if angle is None and self.kind == "swing_up_time":
             if not info.angle_indices:
-                raise ValueError(f"objective: swing_up_time needs an angle; {info.name} declares none, "
-                                 "give angle_index")
+                raise ValueError(
+                    f"objective: swing_up_time needs an angle; {info.name} declares none, give angle_index"
+                )
             angle = info.angle_indices[0]
         angles = info.angle_indices if self.angles is None else self.angles
         if any(not 0 <= i < info.state_dim for i in angles):
-            raise ValueError(f"objective.angles: {angles} are not all states of {info.name} "
-                             f"({info.state_dim} states)")
+            raise ValueError(f"objective.angles: {angles} are not all states of {info.name} ({info.state_dim} states)")
         return dataclasses.replace(self, state_weights=weights, angle_index=angle, angles=tuple(angles))
 
     def error(self, xs: jax.Array, smooth: bool) -> jax.Array:
@@ -156,8 +169,9 @@ class Objective:
         e2 = jnp.sum(w * xs**2, axis=-1)
         e = jnp.sqrt(e2 + self.delta**2) - self.delta if smooth else jnp.sqrt(e2)
         if angles and self.fall_angle is not None:
-            fallen = fall_indicator(xs[..., jnp.asarray(angles)], self.fall_angle,
-                                    self.fall_sharpness if smooth else None)
+            fallen = fall_indicator(
+                xs[..., jnp.asarray(angles)], self.fall_angle, self.fall_sharpness if smooth else None
+            )
             rise = jnp.diff(fallen, axis=-1, prepend=jnp.zeros_like(fallen[..., :1]))
             # Before the fall e itself; from the fall on fall_weight times e(t_f) (with a smooth F, e averaged over
             # the fall's onset).
@@ -175,15 +189,21 @@ class Objective:
             cost = metrics._trapezoid(away, ts)
         else:
             e = self.error(xs, smooth)
-            cost = {"ise": lambda: metrics.ise(ts, e), "iae": lambda: metrics.iae(ts, e),
-                    "itae": lambda: metrics.itae(ts, e)}[self.kind]()
+            cost = {
+                "ise": lambda: metrics.ise(ts, e),
+                "iae": lambda: metrics.iae(ts, e),
+                "itae": lambda: metrics.itae(ts, e),
+            }[self.kind]()
         if self.effort_weight:
             dt = ts[..., 1] - ts[..., 0]
             cost = cost + self.effort_weight * jnp.sum(us**2, axis=(-2, -1)) * dt
         if self.tv_weight:
             du = jnp.diff(us, axis=-2)
-            tv = jnp.sum(jnp.sqrt(du**2 + self.delta**2) - self.delta, axis=(-2, -1)) if smooth else \
-                metrics.total_variation(us)
+            tv = (
+                jnp.sum(jnp.sqrt(du**2 + self.delta**2) - self.delta, axis=(-2, -1))
+                if smooth
+                else metrics.total_variation(us)
+            )
             cost = cost + self.tv_weight * tv
         return cost
 
@@ -251,8 +271,10 @@ def as_objective(obj: Any, plant: Any = None) -> Any:
         return obj
     if callable(obj):
         return FunctionObjective(obj)
-    raise ValueError(f"objective must be an Objective, a function (traj, smooth) -> per-trajectory costs, or an "
-                     f"object with per_trajectory and reduce; got {type(obj).__name__}")
+    raise ValueError(
+        f"objective must be an Objective, a function (traj, smooth) -> per-trajectory costs, or an "
+        f"object with per_trajectory and reduce; got {type(obj).__name__}"
+    )
 
 
 def aggregate(costs: jax.Array, how: str = "mean", alpha: float = 0.9, temperature: float = 1.0) -> jax.Array:

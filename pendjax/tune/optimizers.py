@@ -46,7 +46,8 @@ def default_optimizer(steps: int, lr: float = 0.2, clip_norm: float = 1.0) -> op
 
     def init(params):
         state = _DEFAULT.init(params)
-        return state._replace(hyperparams={k: jnp.asarray(hyper[k], dtype=jnp.asarray(v).dtype)
-                                           for k, v in state.hyperparams.items()})
+        return state._replace(
+            hyperparams={k: jnp.asarray(hyper[k], dtype=jnp.asarray(v).dtype) for k, v in state.hyperparams.items()}
+        )
 
     return optax.GradientTransformationExtraArgs(init, _DEFAULT.update)

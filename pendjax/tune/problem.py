@@ -55,8 +55,9 @@ class Box:
         if not all(math.isfinite(v) for v in low + high):
             raise ValueError(f"Box: bounds must be finite, got low={low}, high={high}")
         if not all(lo <= hi for lo, hi in zip(low, high)):
-            raise ValueError(f"Box: empty initial-state distribution, every low must be <= high (low={low}, "
-                             f"high={high})")
+            raise ValueError(
+                f"Box: empty initial-state distribution, every low must be <= high (low={low}, high={high})"
+            )
         object.__setattr__(self, "low", low)
         object.__setattr__(self, "high", high)
 
@@ -83,15 +84,20 @@ class RelativeSpread:
             if not hasattr(self.nominal, name):
                 raise ValueError(f"plant spreads: {type(self.nominal).__name__} has no field {name!r}")
             if isinstance(s, bool) or not isinstance(s, numbers.Real) or not 0 <= s < 1:
-                raise ValueError(f"plant spreads: the spread of {name!r} must be a number in [0, 1) (a relative "
-                                 f"spread of 1 or more draws non-positive parameters), got {s!r}")
+                raise ValueError(
+                    f"plant spreads: the spread of {name!r} must be a number in [0, 1) (a relative "
+                    f"spread of 1 or more draws non-positive parameters), got {s!r}"
+                )
         object.__setattr__(self, "spreads", dict(sorted(self.spreads.items())))
 
     def __call__(self, key: jax.Array, n: int) -> Any:
         keys = jax.random.split(key, len(self.spreads))
-        return self.nominal.replace(**{
-            name: getattr(self.nominal, name) * (1.0 + s * jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0))
-            for (name, s), k in zip(self.spreads.items(), keys)})
+        return self.nominal.replace(
+            **{
+                name: getattr(self.nominal, name) * (1.0 + s * jax.random.uniform(k, (n,), minval=-1.0, maxval=1.0))
+                for (name, s), k in zip(self.spreads.items(), keys)
+            }
+        )
 
 
 @register_fields
@@ -118,8 +124,9 @@ def _as_design(value, label) -> Design:
     if isinstance(value, Design):
         return value
     if isinstance(value, tuple) and len(value) == 2:
-        return Design(as_controller(value[0], f"baselines[{label!r}][0]"),
-                      as_controller(value[1], f"baselines[{label!r}][1]"))
+        return Design(
+            as_controller(value[0], f"baselines[{label!r}][0]"), as_controller(value[1], f"baselines[{label!r}][1]")
+        )
     return Design(as_controller(value, f"baselines[{label!r}]"))
 
 
@@ -217,18 +224,24 @@ class Problem:
                 try:
                     low, high = init
                 except (TypeError, ValueError):
-                    raise ValueError("initial_states must be a Box, a (low, high) pair or a function (key, n) -> "
-                                     f"x0; got {type(init).__name__}") from None
+                    raise ValueError(
+                        "initial_states must be a Box, a (low, high) pair or a function (key, n) -> "
+                        f"x0; got {type(init).__name__}"
+                    ) from None
                 init = Box(low, high)
             if len(init.low) != info.state_dim:
-                raise ValueError(f"initial_states: the box needs {info.state_dim} bounds (one per state of "
-                                 f"{info.name}), got {len(init.low)}")
+                raise ValueError(
+                    f"initial_states: the box needs {info.state_dim} bounds (one per state of "
+                    f"{info.name}), got {len(init.low)}"
+                )
             set_("initial_states", init)
         if isinstance(self.plants, Mapping):
             set_("plants", RelativeSpread(self.plant, self.plants) if self.plants else None)
         elif self.plants is not None and not callable(self.plants):
-            raise ValueError(f"plants must be relative spreads (a dict), a function (key, n) -> plants, or None; "
-                             f"got {type(self.plants).__name__}")
+            raise ValueError(
+                f"plants must be relative spreads (a dict), a function (key, n) -> plants, or None; "
+                f"got {type(self.plants).__name__}"
+            )
         set_("horizon", positive_seconds(self.horizon, "horizon"))
         set_("dt", positive_seconds(self.dt, "dt"))
         if not self.dt < self.horizon:
@@ -240,8 +253,10 @@ class Problem:
             if isinstance(v, bool) or not isinstance(v, numbers.Integral):
                 raise ValueError(f"{key} must be an integer, got {v!r}")
         if not isinstance(self.success, metrics.Upright) and not callable(self.success):
-            raise ValueError(f"success must be a criterion (traj, plant) -> bool per trajectory, e.g. "
-                             f"pendjax.metrics.Upright; got {type(self.success).__name__}")
+            raise ValueError(
+                f"success must be a criterion (traj, plant) -> bool per trajectory, e.g. "
+                f"pendjax.metrics.Upright; got {type(self.success).__name__}"
+            )
         if isinstance(self.success, metrics.Upright):
             self.success.indices(self.plant)
         if self.input_limit is not None:
@@ -252,8 +267,9 @@ class Problem:
             try:
                 set_("start", self.family.init())
             except NotImplementedError:
-                raise ValueError("start: give the initial parameters (the family has no classical starting "
-                                 "point of its own)") from None
+                raise ValueError(
+                    "start: give the initial parameters (the family has no classical starting point of its own)"
+                ) from None
             except (TypeError, ValueError) as e:
                 raise ValueError(f"start: the family has no default starting point ({e}); give start=") from None
         if not jax.tree.leaves(partition(self.start, is_trainable)[0]):
@@ -269,8 +285,10 @@ class Problem:
         except Exception as e:
             raise ValueError(f"initial_states: the sampler failed for (key, 3): {type(e).__name__}: {e}") from None
         if getattr(x, "shape", None) != (3, info.state_dim):
-            raise ValueError(f"initial_states: the sampler must return shape (n, {info.state_dim}), got "
-                             f"{getattr(x, 'shape', x)} for n = 3")
+            raise ValueError(
+                f"initial_states: the sampler must return shape (n, {info.state_dim}), got "
+                f"{getattr(x, 'shape', x)} for n = 3"
+            )
         if self.plants is not None:
             try:
                 jax.eval_shape(lambda k: self.sample_plants(k, 3), key)
@@ -281,12 +299,18 @@ class Problem:
             check_members(self.sample_plants(key, 8), 0, "plants")
         for smooth in (True, False):
             controller = as_controller(self.family.build(self.start, smooth), f"family.build(start, smooth={smooth})")
-            check_single(self.plant, controller, jnp.zeros(info.state_dim), self.dt, self.n_steps, self.method,
-                         Zero())
+            check_single(self.plant, controller, jnp.zeros(info.state_dim), self.dt, self.n_steps, self.method, Zero())
         # Rollouts of the larger of the two batches (training is about 2x the forward pass per step, and
         # reverse mode more: this catches only what cannot fit at all).
-        check_memory("Problem (horizon / dt steps, batch)", self.n_steps, 1, info.state_dim, info.input_dim,
-                     jnp.result_type(float), batch=max(self.batch, self.test_batch))
+        check_memory(
+            "Problem (horizon / dt steps, batch)",
+            self.n_steps,
+            1,
+            info.state_dim,
+            info.input_dim,
+            jnp.result_type(float),
+            batch=max(self.batch, self.test_batch),
+        )
 
     # ------------------------------------------------------------ sampling
 
@@ -324,17 +348,42 @@ class Problem:
         # shard_map over this process's devices alone would fight that layout; XLA splits the batch instead.
         shard = False if jax.process_count() > 1 else None
         if plants is None:
-            return simulate_batch(self.plant, controller, x0, n_steps=self.n_steps, dt=self.dt, method=self.method,
-                                  checkpoint=checkpoint, shard=shard)
-        return simulate_batch(plants, controller, x0, plant_axis=0, x0_axis=0, n_steps=self.n_steps, dt=self.dt,
-                              method=self.method, checkpoint=checkpoint, shard=shard)
+            return simulate_batch(
+                self.plant,
+                controller,
+                x0,
+                n_steps=self.n_steps,
+                dt=self.dt,
+                method=self.method,
+                checkpoint=checkpoint,
+                shard=shard,
+            )
+        return simulate_batch(
+            plants,
+            controller,
+            x0,
+            plant_axis=0,
+            x0_axis=0,
+            n_steps=self.n_steps,
+            dt=self.dt,
+            method=self.method,
+            checkpoint=checkpoint,
+            shard=shard,
+        )
 
     def rollout_one(self, controller: Any, x0: ArrayLike, plant: Any = None, checkpoint: bool = False) -> Trajectory:
         """One rollout from ``x0`` (n,) on ``plant`` (default: the nominal plant); traceable, vmappable."""
         from ..sim import simulate
 
-        return simulate(self.plant if plant is None else plant, controller, x0, n_steps=self.n_steps, dt=self.dt,
-                        method=self.method, checkpoint=checkpoint)
+        return simulate(
+            self.plant if plant is None else plant,
+            controller,
+            x0,
+            n_steps=self.n_steps,
+            dt=self.dt,
+            method=self.method,
+            checkpoint=checkpoint,
+        )
 
     def loss(self, params: Any, x0: ArrayLike, plants: Any = None) -> jax.Array:
         """Smooth objective of the smooth controller on the batch ``x0`` (and ``plants``)."""
@@ -388,11 +437,22 @@ class Problem:
 
     def fingerprint(self) -> dict:
         """What must match for a run to resume: settings and digests of every object that shapes training."""
-        return {"horizon": self.horizon, "dt": self.dt, "batch": self.batch, "test_batch": self.test_batch,
-                "seed": self.seed, "test_seed": self.test_seed, "method": self.method,
-                "plant": _digest(self.plant), "family": _digest(self.family), "objective": _digest(self.objective),
-                "initial_states": _digest(self.initial_states), "plants": _digest(self.plants),
-                "success": _digest(self.success), "start": _digest_params(self.start)}
+        return {
+            "horizon": self.horizon,
+            "dt": self.dt,
+            "batch": self.batch,
+            "test_batch": self.test_batch,
+            "seed": self.seed,
+            "test_seed": self.test_seed,
+            "method": self.method,
+            "plant": _digest(self.plant),
+            "family": _digest(self.family),
+            "objective": _digest(self.objective),
+            "initial_states": _digest(self.initial_states),
+            "plants": _digest(self.plants),
+            "success": _digest(self.success),
+            "start": _digest_params(self.start),
+        }
 
     def describe(self) -> str:
         """One line for reports: family on plant."""
@@ -408,8 +468,9 @@ def evaluate(problem: Problem, controller_hard: Any, controller_smooth: Any, x0:
     One compiled program per structure (plant, controllers, batch shape):
     the values of the problem and of the controllers are its arguments.
     """
-    return _metric_floats(_controller_metrics(problem, controller_hard, controller_smooth, x0, plants),
-                          problem.input_limit)
+    return _metric_floats(
+        _controller_metrics(problem, controller_hard, controller_smooth, x0, plants), problem.input_limit
+    )
 
 
 # ------------------------------------------------------------------ compiled parts
@@ -442,8 +503,9 @@ def _metric_arrays(problem, controller_hard, controller_smooth, x0, plants):
         "chattering_tv": jnp.mean(metrics.total_variation(hard.us)),
         "time_saturated": None if limit is None else jnp.mean(jnp.abs(hard.us) >= limit * (1 - 1e-9)),
         "finite": jnp.all(finite),
-        "cvar90_hard": jnp.mean(jax.lax.top_k(jnp.where(finite, cost_hard, jnp.inf),
-                                              max(1, cost_hard.shape[0] // 10))[0]),
+        "cvar90_hard": jnp.mean(
+            jax.lax.top_k(jnp.where(finite, cost_hard, jnp.inf), max(1, cost_hard.shape[0] // 10))[0]
+        ),
     }
 
 
@@ -455,13 +517,19 @@ def _score_arrays(problem, controller_hard, x0, plants):
     traj = problem.rollouts(controller_hard, x0, plants=plants)
     cost = problem.objective.per_trajectory(traj, False)
     finite = jnp.isfinite(cost)
-    return {"success_rate": jnp.mean(problem.success(traj, problem.plant)),
-            "objective_hard": jnp.mean(jnp.where(finite, cost, jnp.nan)), "finite": jnp.all(finite)}
+    return {
+        "success_rate": jnp.mean(problem.success(traj, problem.plant)),
+        "objective_hard": jnp.mean(jnp.where(finite, cost, jnp.nan)),
+        "finite": jnp.all(finite),
+    }
 
 
 def _score_floats(arrays) -> dict:
-    return {"success_rate": float(arrays["success_rate"]), "objective_hard": float(arrays["objective_hard"]),
-            "finite": bool(arrays["finite"])}
+    return {
+        "success_rate": float(arrays["success_rate"]),
+        "objective_hard": float(arrays["objective_hard"]),
+        "finite": bool(arrays["finite"]),
+    }
 
 
 _controller_metrics = filter_jit(_metric_arrays)

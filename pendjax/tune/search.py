@@ -67,8 +67,9 @@ def perturb(params: Any, n: int, scale: float | dict[str, float] = 0.5, key: jax
     key = jax.random.PRNGKey(0) if key is None else key
     trainable, static = partition(params, is_trainable)
     # Scales per leaf: by the leaf's top-level key when params is a dict.
-    paths = [jax.tree_util.keystr(p[:1]) for p, leaf in jax.tree_util.tree_flatten_with_path(params)[0]
-             if is_trainable(leaf)]
+    paths = [
+        jax.tree_util.keystr(p[:1]) for p, leaf in jax.tree_util.tree_flatten_with_path(params)[0] if is_trainable(leaf)
+    ]
     leaves = jax.tree.leaves(trainable)
     keys = jax.random.split(key, len(leaves))
     out = []
@@ -81,8 +82,15 @@ def perturb(params: Any, n: int, scale: float | dict[str, float] = 0.5, key: jax
     return combine(batched, static)
 
 
-def search(problem: Problem, candidates: Any, *, n_states: int | None = None, chunk: int = 64,
-           key: jax.Array | None = None, progress: bool = False) -> SearchResult:
+def search(
+    problem: Problem,
+    candidates: Any,
+    *,
+    n_states: int | None = None,
+    chunk: int = 64,
+    key: jax.Array | None = None,
+    progress: bool = False,
+) -> SearchResult:
     """Judge every candidate (a batched params pytree, leading axis C) on the hard closed loop.
 
     Each candidate runs on the same ``n_states`` initial states (and
@@ -100,8 +108,10 @@ def search(problem: Problem, candidates: Any, *, n_states: int | None = None, ch
         raise ValueError("candidates: no floating-point arrays (a batched params pytree, e.g. from perturb)")
     sizes = {int(a.shape[0]) if a.ndim else None for a in leaves}
     if None in sizes or len(sizes) != 1:
-        raise ValueError(f"candidates: every floating-point array needs the same leading (candidate) axis, got "
-                         f"shapes {[tuple(a.shape) for a in leaves]}")
+        raise ValueError(
+            f"candidates: every floating-point array needs the same leading (candidate) axis, got "
+            f"shapes {[tuple(a.shape) for a in leaves]}"
+        )
     C = cast(int, sizes.pop())  # None ruled out above
     n_states = problem.batch if n_states is None else positive_int(n_states, "n_states")
     chunk = positive_int(chunk, "chunk")
@@ -129,12 +139,29 @@ def search(problem: Problem, candidates: Any, *, n_states: int | None = None, ch
         ctrl = jax.tree.map(lambda a: jnp.repeat(a, n_states, axis=0) if hasattr(a, "ndim") and a.ndim else a, ctrl)
         xs = jnp.tile(x0, (c, 1))
         if plants is None:
-            traj = simulate_batch(problem.plant, ctrl, xs, controller_axis=0, x0_axis=0, n_steps=problem.n_steps,
-                                  dt=problem.dt, method=problem.method)
+            traj = simulate_batch(
+                problem.plant,
+                ctrl,
+                xs,
+                controller_axis=0,
+                x0_axis=0,
+                n_steps=problem.n_steps,
+                dt=problem.dt,
+                method=problem.method,
+            )
         else:
             ps = jax.tree.map(lambda a: jnp.tile(a, c) if hasattr(a, "ndim") and a.ndim else a, plants)
-            traj = simulate_batch(ps, ctrl, xs, plant_axis=0, controller_axis=0, x0_axis=0, n_steps=problem.n_steps,
-                                  dt=problem.dt, method=problem.method)
+            traj = simulate_batch(
+                ps,
+                ctrl,
+                xs,
+                plant_axis=0,
+                controller_axis=0,
+                x0_axis=0,
+                n_steps=problem.n_steps,
+                dt=problem.dt,
+                method=problem.method,
+            )
         ok = np.asarray(problem.success(traj, problem.plant)).reshape(c, n_states)
         cost = np.asarray(problem.objective.per_trajectory(traj, False)).reshape(c, n_states)
         success_parts.append(ok.mean(axis=1))

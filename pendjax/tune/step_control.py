@@ -106,7 +106,7 @@ class StepControl:
         losses = [h["loss"] for h in history if h["step"] > since and h["accepted"] and h["loss"] is not None]
         if len(losses) < self.window:
             return None
-        return float(np.median(losses[-self.window:]))
+        return float(np.median(losses[-self.window :]))
 
     def loss_rose(self, median: float | None, best_median: float | None) -> bool:
         """The window's median is more than ``1 + rise`` times the best (both finite; negative losses compared by
@@ -120,7 +120,7 @@ class StepControl:
         norms = [h["grad_norm"] for h in history if h["step"] > since and h["accepted"] and h["grad_norm"] is not None]
         if len(norms) < self.window or not math.isfinite(grad_norm):
             return False
-        return grad_norm > self.grad_jump * max(float(np.median(norms[-self.window:])), 1e-300)
+        return grad_norm > self.grad_jump * max(float(np.median(norms[-self.window :])), 1e-300)
 
     def validation_fell(self, score: list, best: list | None) -> bool:
         """``score`` (``[-success, objective]``) is far worse than ``best``: success fell by ``validation_drop``,
