@@ -2,7 +2,9 @@
 
 One concept per module: :mod:`~pendjax.sim.trajectory` (the result),
 :mod:`~pendjax.sim.checks` (the Python boundary), :mod:`~pendjax.sim.rollout`
-(the core scan and :func:`simulate`), :mod:`~pendjax.sim.batch` (batch
+(the core scan and :func:`simulate`), :mod:`~pendjax.sim.integrators` (the
+integrator objects :class:`RK4`, :class:`Euler`, and the protocol a user's
+own follows), :mod:`~pendjax.sim.batch` (batch
 semantics and :func:`simulate_batch`), :mod:`~pendjax.sim.layout` (the CPU
 component layout and sharding over devices). Disturbances are signals
 (:mod:`pendjax.signals`), re-exported here.
@@ -11,7 +13,7 @@ component layout and sharding over devices). Disturbances are signals
 from ..signals import Impulse, Pulse, Signal, Step, Sum, Zero
 from .batch import simulate_batch
 from .checks import StepSizeWarning, TrajectoryTooLarge
-from .integrators import euler_step, rk4_step
+from .integrators import RK4, Euler, Integrator, as_integrator, euler_step, rk4_step
 from .rollout import simulate
 from .trajectory import Trajectory, n_steps_for
 
@@ -20,6 +22,10 @@ __all__ = [
     "simulate",
     "simulate_batch",
     "n_steps_for",
+    "RK4",
+    "Euler",
+    "Integrator",
+    "as_integrator",
     "rk4_step",
     "euler_step",
     "Signal",

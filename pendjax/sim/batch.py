@@ -35,8 +35,9 @@ from .checks import (
     check_t0,
     resolve,
 )
+from .integrators import Integrator, as_integrator
 from .layout import choose_layout, choose_shards, components_rollout, sharded
-from .rollout import STATIC, cast_and_run, rollout, run_guarded
+from .rollout import STATIC, cast_and_run, checks_name, rollout, run_guarded, unknown_limits
 from .trajectory import Trajectory
 
 __all__ = ["simulate_batch", "batch_parts", "batch_size", "check_axes", "check_batch"]
@@ -257,7 +258,7 @@ def simulate_batch(
     n_steps: int | None = None,
     dt: float = 1e-3,
     t0: float = 0.0,
-    method: str = "rk4",
+    method: Integrator | str = "rk4",
     checkpoint: bool = False,
     save_every: int = 1,
     dtype: Any = None,
@@ -320,16 +321,18 @@ def simulate_batch(
     parts, B = check_batch(plant, controller, x0, disturbance, axes)
     if plant_axis is not None and callable(getattr(plant, "check", None)) and not tracing():
         plant.check()  # a user's own checks, on the parameters as arrays: every member of the batch
-    info = check_single(
-        _first_member(plant, plant_axis, True),
-        _first_member(controller, controller_axis, False),
-        x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis),
-        dt,
-        n_steps,
-        method,
-        _first_member(disturbance, disturbance_axis, True),
-        plant_check=plant_axis is None,
-    )
+    integrator = as_integrator(method)
+    with unknown_limits(integrator):
+        info = check_single(
+            _first_member(plant, plant_axis, True),
+            _first_member(controller, controller_axis, False),
+            x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis),
+            dt,
+            n_steps,
+            checks_name(integrator),
+            _first_member(disturbance, disturbance_axis, True),
+            plant_check=plant_axis is None,
+        )
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
     check_memory("simulate_batch", n_steps, save_every, info.state_dim, info.input_dim, dtype, batch=B)
@@ -349,7 +352,7 @@ def simulate_batch(
         dtype=dtype,
         dt=dt,
         n_steps=n_steps,
-        method=method,
+        method=integrator,
         checkpoint=checkpoint,
         save_every=save_every,
         fast_math=fastmath.switches(),

@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import collections
+import contextlib
 import warnings
 import weakref
 from collections.abc import Callable, Sequence
@@ -16,6 +17,7 @@ import numpy.typing as npt
 from .. import fastmath
 from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced, tracing
 from .checks import (
+    StepSizeWarning,
     TrajectoryTooLarge,
     as_state,
     check_flag,
@@ -27,7 +29,7 @@ from .checks import (
     resolve,
     valid_flags,
 )
-from .integrators import INTEGRATORS
+from .integrators import Integrator, as_integrator, check_name
 from .trajectory import Trajectory
 
 __all__ = ["simulate"]
@@ -54,18 +56,19 @@ def rollout(
     *,
     dt: float,
     n_steps: int,
-    method: str,
+    method: Integrator | str,
     checkpoint: bool,
     save_every: int = 1,
     poison: bool = True,
 ) -> Trajectory:
     """The scan itself: no checks, traceable and vmappable.
 
-    ``controller`` follows :class:`~pendjax.controllers.Controller`. ``poison``: make the states NaN where a
-    traced parameter is outside its constraint (:func:`poison_if_invalid`); False where the caller has checked
-    the values already.
+    ``controller`` follows :class:`~pendjax.controllers.Controller`. ``method``: an integrator object
+    (:mod:`~pendjax.sim.integrators`; a name is parsed). ``poison``: make the states NaN where a traced
+    parameter is outside its constraint (:func:`poison_if_invalid`); False where the caller has checked the
+    values already.
     """
-    step = INTEGRATORS[method]
+    step = as_integrator(method).step
     if poison:
         x0 = poison_if_invalid(x0, plant, controller, disturbance)
     z0 = controller.init(x0)
@@ -289,6 +292,24 @@ def folded(
     return program
 
 
+@contextlib.contextmanager
+def unknown_limits(integrator: Any):
+    """Around the boundary checks of a user's integrator, which they know under no name: they are run under
+    ``"rk4"`` (its name only selects the step-size warning) with that warning silenced, since the user's
+    method has its own stability region. For a shipped integrator, nothing."""
+    if check_name(integrator) is not None:
+        yield
+        return
+    with warnings.catch_warnings():
+        warnings.simplefilter("ignore", StepSizeWarning)
+        yield
+
+
+def checks_name(integrator: Any) -> str:
+    """The name :func:`~pendjax.sim.checks.check_single` is given for ``integrator`` (see :func:`unknown_limits`)."""
+    return check_name(integrator) or "rk4"
+
+
 def run_guarded(where: str, program: Callable[..., tuple[Trajectory, Any]], *args: Any, **kw: Any) -> Trajectory:
     """Run a compiled rollout and read its finiteness flag; XLA running out of memory becomes a clear
     :class:`~pendjax.sim.checks.TrajectoryTooLarge` with a hint, never a hang or a raw runtime error."""
@@ -328,7 +349,7 @@ def simulate(
     dt: float = 1e-3,
     disturbance: Callable[[Any], Any] | None = None,
     t0: float = 0.0,
-    method: str = "rk4",
+    method: Integrator | str = "rk4",
     checkpoint: bool = False,
     save_every: int = 1,
     dtype: Any = None,
@@ -361,8 +382,12 @@ def simulate(
         held over each step at its midpoint value.
     t0 : float
         Initial time in s.
-    method : {"rk4", "euler"}
-        Integrator.
+    method : integrator or {"rk4", "euler"}
+        The integrator: :class:`~pendjax.sim.RK4` (``"rk4"``),
+        :class:`~pendjax.sim.Euler` (``"euler"``), or any hashable object with
+        a ``step(f, t, y, dt) -> (y_next, aux)`` method
+        (:mod:`pendjax.sim.integrators`). A name is parsed once into the
+        object; ``"rk4"`` and ``RK4()`` give the same program.
     checkpoint : bool
         Rematerialise each recorded interval in reverse mode
         (``jax.checkpoint``): less memory for gradients of long rollouts,
@@ -438,7 +463,9 @@ def simulate(
     controller, n_steps, dt, disturbance, dtype = resolve(controller, x0, duration, n_steps, dt, disturbance, dtype)
     x0 = as_state(x0)
     check_t0(t0)
-    info = check_single(plant, controller, x0, dt, n_steps, method, disturbance)
+    integrator = as_integrator(method)
+    with unknown_limits(integrator):
+        info = check_single(plant, controller, x0, dt, n_steps, checks_name(integrator), disturbance)
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
     fold_parameters = check_flag(fold_parameters, "fold_parameters")
@@ -447,7 +474,7 @@ def simulate(
         dtype=dtype,
         dt=dt,
         n_steps=n_steps,
-        method=method,
+        method=integrator,
         checkpoint=checkpoint,
         save_every=save_every,
         fast_math=fastmath.switches(),
