@@ -6,8 +6,10 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
+import scipy.stats
 from jax.flatten_util import ravel_pytree
 
+import pendjax as pj
 from pendjax._pytree import is_trainable, partition
 from pendjax.tune import (
     DEFAULT_TUNE,
@@ -18,8 +20,10 @@ from pendjax.tune import (
     Schedule,
     TuneConfig,
     default_optimizer,
+    step_gradient,
     tune,
 )
+from pendjax.tune.estimators import ClippedMean, Median, TrimmedMean
 
 # One worker for the file and one problem per horizon: the compiled loss and gradient are shared.
 pytestmark = pytest.mark.xdist_group("estimators")
@@ -65,6 +69,110 @@ def test_clipping_bounds_the_pull_of_an_outlier_trajectory():
     np.testing.assert_allclose(_flat(g_clip), expected, rtol=1e-9)
     assert np.linalg.norm(_flat(g_clip)) <= limit + 1e-12
     assert np.linalg.norm(_flat(g_clip)) < np.linalg.norm(_flat(g_mean))
+
+
+@functools.cache
+def _separate_gradients():
+    """The oracle's input: each trajectory's gradient from its own batch of one, ``(B, n_params)``.
+
+    Computed without :meth:`BatchLoss.per_trajectory` (no vmap over the
+    draw): the smooth loss of a one-trajectory batch is that trajectory's cost.
+    """
+    problem, batch, trainable = _batch()
+
+    @jax.jit
+    def one(t, x0, plants):
+        return jax.grad(BatchLoss(problem, batch.static, x0, plants).smooth)(t)
+
+    def plants_of(i):
+        if batch.plants is None:
+            return None
+        return jax.tree.map(lambda a: a[i : i + 1] if jnp.ndim(a) else a, batch.plants)
+
+    n = batch.x0.shape[0]
+    return np.stack([_flat(one(trainable, batch.x0[i : i + 1], plants_of(i))) for i in range(n)])
+
+
+def test_aggregations_match_numpy_over_separately_computed_gradients():
+    problem, batch, trainable = _batch()
+    G = _separate_gradients()
+    _, per = batch.per_trajectory(trainable)
+    np.testing.assert_allclose(
+        np.stack([_flat(jax.tree.map(lambda a, i=i: a[i], per)) for i in range(8)]), G, rtol=1e-9
+    )
+    # B = 8: fraction 0.2 cuts one value from each end, 0.3 two (scipy's int(fraction * B), as ours).
+    for fraction in (0.2, 0.3):
+        expected = scipy.stats.trim_mean(G, fraction, axis=0)
+        np.testing.assert_allclose(_flat(TrimmedMean(fraction)(per)), expected, rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(_flat(Median()(per)), np.median(G, axis=0), rtol=1e-9, atol=1e-15)
+    norms = np.linalg.norm(G, axis=1)
+    limit = 1.1 * np.median(norms)
+    expected = np.mean(G * np.minimum(1.0, limit / norms)[:, None], axis=0)
+    np.testing.assert_allclose(_flat(ClippedMean(1.1)(per)), expected, rtol=1e-9, atol=1e-15)
+    # The estimator applies its aggregation to the per-trajectory gradients; the loss is their mean cost.
+    loss, g = RobustAggregate(TrimmedMean(0.3))(batch, trainable, None)
+    np.testing.assert_allclose(_flat(g), scipy.stats.trim_mean(G, 0.3, axis=0), rtol=1e-9, atol=1e-15)
+    assert float(loss) == pytest.approx(float(Analytic()(batch, trainable, None)[0]), rel=1e-12)
+    # The older string spelling is parsed once into the same objects.
+    assert RobustAggregate("trimmed", fraction=0.3).aggregation == TrimmedMean(0.3)
+    assert RobustAggregate(method="median").aggregation == Median()
+    assert RobustAggregate("clip", clip_factor=1.1).aggregation == ClippedMean(1.1)
+    assert RobustAggregate().aggregation == TrimmedMean(0.1)
+    with pytest.raises(ValueError, match=r"RobustAggregate: fraction cannot be given with an aggregation object"):
+        RobustAggregate(TrimmedMean(0.2), fraction=0.1)
+    with pytest.raises(ValueError, match=r"RobustAggregate\.aggregation must be an aggregation .* got 'mean'"):
+        RobustAggregate("mean")
+    with pytest.raises(ValueError, match=r"TrimmedMean\.fraction must be a number in \[0, 0\.5\)"):
+        TrimmedMean(0.5)
+    with pytest.raises(ValueError, match=r"ClippedMean\.factor must be a number > 0"):
+        ClippedMean(0.0)
+
+
+def _huber_mean(gradients, c=1.345):
+    """A user's aggregation: one Huber reweighting from the coordinate-wise median, scale c × MAD."""
+
+    def leaf(g):
+        r = jnp.abs(g - jnp.median(g, axis=0))
+        delta = c * jnp.median(r, axis=0)
+        w = jnp.where(r <= delta, 1.0, delta / r)
+        return jnp.sum(w * g, axis=0) / jnp.sum(w, axis=0)
+
+    return jax.tree.map(leaf, gradients)
+
+
+def test_a_users_aggregation_goes_through_the_same_door():
+    problem, _, _ = _batch()
+    G = _separate_gradients()
+    # step_gradient runs the estimator under jit on the draw of step 0, the draw _batch holds.
+    _, g = step_gradient(problem, 0, gradient=RobustAggregate(aggregation=_huber_mean))
+    r = np.abs(G - np.median(G, axis=0))
+    delta = 1.345 * np.median(r, axis=0)
+    with np.errstate(divide="ignore", invalid="ignore"):
+        w = np.where(r <= delta, 1.0, delta / r)
+    np.testing.assert_allclose(_flat(g), np.sum(w * G, axis=0) / np.sum(w, axis=0), rtol=1e-9, atol=1e-15)
+
+
+def test_another_fraction_or_factor_compiles_nothing():
+    problem, _, _ = _batch()
+    G = _separate_gradients()
+    step_gradient(problem, 0, gradient=RobustAggregate(TrimmedMean(0.1)))
+    step_gradient(problem, 0, gradient=RobustAggregate(ClippedMean(3.0)))
+    with pj.count_compiles() as log:
+        _, g_trim = step_gradient(problem, 0, gradient=RobustAggregate(TrimmedMean(0.3)))
+        _, g_old = step_gradient(problem, 0, gradient=RobustAggregate("trimmed", fraction=0.2))
+        _, g_clip = step_gradient(problem, 0, gradient=RobustAggregate(ClippedMean(1.1)))
+    assert log.n == 0, log.names
+    # The numbers were traced, not baked into the first program.
+    np.testing.assert_allclose(_flat(g_trim), scipy.stats.trim_mean(G, 0.3, axis=0), rtol=1e-9, atol=1e-15)
+    np.testing.assert_allclose(_flat(g_old), scipy.stats.trim_mean(G, 0.2, axis=0), rtol=1e-9, atol=1e-15)
+    norms = np.linalg.norm(G, axis=1)
+    limit = 1.1 * np.median(norms)
+    expected = np.mean(G * np.minimum(1.0, limit / norms)[:, None], axis=0)
+    np.testing.assert_allclose(_flat(g_clip), expected, rtol=1e-9, atol=1e-15)
+    # Another kind of aggregation is another program.
+    with pj.count_compiles() as log:
+        step_gradient(problem, 0, gradient=RobustAggregate(Median()))
+    assert any("_value_and_grad" in name for name in log.names), log.names
 
 
 def test_zeroth_order_estimate_points_along_the_analytic_gradient():

@@ -471,7 +471,8 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
     if d.snr < 1.0:
         out.append(
             f"the gradient is mostly noise of the batch draw (SNR {d.snr:.2f} across draws): a larger "
-            "batch, robust aggregation (RobustAggregate) or a zeroth-order estimate over the hard loop"
+            "batch, robust aggregation (RobustAggregate(TrimmedMean(0.1)) or RobustAggregate(Median())) or a "
+            "zeroth-order estimate over the hard loop"
         )
     else:
         out.append(f"the gradient is consistent across batch draws (SNR {d.snr:.2f})")
@@ -479,7 +480,8 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
         out.append(
             f"the gradient is dominated by a few trajectories: {d.top_count} of {d.batch_size} carry "
             f"{100 * d.top_share:.0f} % of the per-trajectory gradient norm (robust aggregation, "
-            "RobustAggregate('trimmed' or 'clip'), keeps them from steering the step)"
+            "RobustAggregate(TrimmedMean(0.1)) or RobustAggregate(ClippedMean(3.0)), keeps them from "
+            "steering the step)"
         )
     for group in _groups(d.equal_pairs):
         out.append(

@@ -7,9 +7,13 @@ costs, for comparisons on a rollout budget). ``batch`` is a
 and gradients, and the hard batch loss, all for the step's draw.
 
 * :class:`Analytic`: reverse mode through the smooth rollouts (the default).
-* :class:`RobustAggregate`: per-trajectory gradients combined by a trimmed
-  mean, a coordinate-wise median or norm clipping, so that a few chaotic
-  rollouts (a swing-up that just fails to catch) cannot dominate the step.
+* :class:`RobustAggregate`: per-trajectory gradients combined by an
+  aggregation object, so that a few chaotic rollouts (a swing-up that just
+  fails to catch) cannot dominate the step: :class:`TrimmedMean`,
+  :class:`Median`, :class:`ClippedMean` (norm clipping), or any callable
+  :class:`Aggregation` of the per-trajectory gradients. Their numbers are
+  pytree leaves, as an optax transformation's hyperparameters can be: a
+  second run with another fraction compiles nothing.
 * :class:`AntitheticSmoothing`: a zeroth-order estimate of the gradient of
   the Gaussian-smoothed loss from ``2 N`` perturbed evaluations, on the
   smooth or on the hard closed loop; no derivative of the rollout at all.
@@ -19,12 +23,12 @@ from __future__ import annotations
 
 import dataclasses
 from collections.abc import Callable
-from typing import Any
+from typing import Any, Protocol, cast
 
 import jax
 import jax.numpy as jnp
 
-from .._pytree import combine
+from .._pytree import combine, is_traced, register_fields
 
 
 def _real(v: Any) -> bool:
@@ -35,7 +39,16 @@ def _real(v: Any) -> bool:
     return isinstance(v, numbers.Real) and not isinstance(v, bool) and math.isfinite(v)
 
 
-__all__ = ["BatchLoss", "Analytic", "RobustAggregate", "AntitheticSmoothing"]
+__all__ = [
+    "BatchLoss",
+    "Analytic",
+    "RobustAggregate",
+    "Aggregation",
+    "TrimmedMean",
+    "Median",
+    "ClippedMean",
+    "AntitheticSmoothing",
+]
 
 
 @dataclasses.dataclass(frozen=True)
@@ -85,52 +98,220 @@ class Analytic:
         return batch_size
 
 
-def _trimmed_mean(g, fraction):
-    B = g.shape[0]
-    k = int(fraction * B)
-    s = jnp.sort(g, axis=0)
-    return jnp.mean(s[k : B - k], axis=0)
+def _trimmed_mean_check(owner: str, fraction: Any) -> Any:
+    """``fraction`` checked (a real number in [0, 0.5)) and made a Python float, so every value shares one program."""
+    if is_traced(fraction):  # inside a transform: cannot be inspected
+        return fraction
+    if not _real(fraction) or not 0 <= fraction < 0.5:
+        raise ValueError(f"{owner}.fraction must be a number in [0, 0.5), got {fraction!r}")
+    return float(fraction)
 
 
+def _clip_factor_check(owner: str, field: str, factor: Any) -> Any:
+    """``factor`` checked (a real number > 0) and made a Python float."""
+    if is_traced(factor):
+        return factor
+    if not _real(factor) or not factor > 0:
+        raise ValueError(f"{owner}.{field} must be a number > 0, got {factor!r}")
+    return float(factor)
+
+
+class Aggregation(Protocol):
+    """What :class:`RobustAggregate` combines per-trajectory gradients with.
+
+    Any callable ``aggregation(gradients) -> gradient`` where ``gradients``
+    is a pytree whose every leaf has a leading batch axis ``B`` (shape
+    ``(B, *shape)``: trajectory ``i``'s gradient is ``leaf[i]``) and the
+    result has the same structure with that axis removed (shape
+    ``(*shape)``). It runs inside ``jit``: it must be written in ``jax.numpy``.
+    A pytree aggregation (a frozen dataclass registered with
+    :func:`pendjax._pytree.register_fields`) has its numbers traced, so
+    changing them compiles nothing new; a plain function is part of the
+    program's key.
+    """
+
+    def __call__(self, gradients: Any) -> Any: ...
+
+
+@register_fields
+@dataclasses.dataclass(frozen=True)
+class TrimmedMean:
+    """Coordinate-wise mean without the ``k = ⌊fraction · B⌋`` largest and ``k`` smallest values.
+
+    As ``scipy.stats.trim_mean(gradients, fraction, axis=0)`` per leaf.
+    ``fraction = 0`` is the plain mean.
+
+    Parameters
+    ----------
+    fraction : float
+        Share cut from each end, in ``[0, 0.5)``; a pytree leaf (traced), so
+        runs that differ only in it share one compiled program. ``k`` is
+        computed in the dtype of ``fraction`` inside the program (float64
+        with x64 enabled, where it equals Python's ``int(fraction * B)``).
+    """
+
+    fraction: float = 0.1
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "fraction", _trimmed_mean_check(type(self).__name__, self.fraction))
+
+    def __call__(self, gradients: Any) -> Any:
+        """Aggregate ``gradients`` (leaves ``(B, *shape)``) to one gradient (leaves ``(*shape)``)."""
+        return jax.tree.map(self._leaf, gradients)
+
+    def _leaf(self, g: jax.Array) -> jax.Array:
+        b = g.shape[0]
+        # The fraction is traced, so k is too: mask the sorted values instead of slicing them.
+        k = jnp.floor(self.fraction * b).astype(jnp.int32)
+        s = jnp.sort(g, axis=0)
+        i = jnp.reshape(jnp.arange(b), (b,) + (1,) * (g.ndim - 1))
+        kept = (i >= k) & (i < b - k)
+        return jnp.sum(jnp.where(kept, s, 0), axis=0) / (b - 2 * k).astype(s.dtype)
+
+
+@register_fields
+@dataclasses.dataclass(frozen=True)
+class Median:
+    """Coordinate-wise median over the batch axis (``jnp.median(leaf, axis=0)`` per leaf)."""
+
+    def __call__(self, gradients: Any) -> Any:
+        """Aggregate ``gradients`` (leaves ``(B, *shape)``) to one gradient (leaves ``(*shape)``)."""
+        return jax.tree.map(lambda g: jnp.median(g, axis=0), gradients)
+
+
+@register_fields
+@dataclasses.dataclass(frozen=True)
+class ClippedMean:
+    """Each trajectory's gradient scaled down to at most ``factor`` times the median norm, then the mean.
+
+    The norm is trajectory ``i``'s global norm over all leaves; the median is
+    over the finite norms (a non-finite gradient is left for the tuning
+    loop to reject). Gradients within the limit are kept as they are.
+
+    Parameters
+    ----------
+    factor : float
+        The limit as a multiple of the median norm, ``> 0``; a pytree leaf
+        (traced), so runs that differ only in it share one compiled program.
+    """
+
+    factor: float = 3.0
+
+    def __post_init__(self) -> None:
+        object.__setattr__(self, "factor", _clip_factor_check(type(self).__name__, "factor", self.factor))
+
+    def __call__(self, gradients: Any) -> Any:
+        """Aggregate ``gradients`` (leaves ``(B, *shape)``) to one gradient (leaves ``(*shape)``)."""
+        leaves, treedef = jax.tree.flatten(gradients)
+        if not leaves:
+            return gradients
+        norms = jnp.sqrt(sum(jnp.sum(jnp.reshape(g, (g.shape[0], -1)) ** 2, axis=1) for g in leaves))
+        finite = jnp.isfinite(norms)
+        limit = self.factor * jnp.median(jnp.where(finite, norms, jnp.inf))
+        scale = jnp.where(norms > limit, limit / norms, 1.0)
+        out = [jnp.mean(g * jnp.reshape(scale, (-1,) + (1,) * (g.ndim - 1)), axis=0) for g in leaves]
+        return jax.tree.unflatten(treedef, out)
+
+
+_METHODS = ("trimmed", "median", "clip")
+
+
+@register_fields(meta=("name",))
 @dataclasses.dataclass(frozen=True)
 class RobustAggregate:
     """Per-trajectory gradients, combined robustly (the loss reported is the mean per-trajectory cost).
 
-    ``method``: ``"trimmed"`` (coordinate-wise mean without the ``fraction``
-    largest and smallest values), ``"median"`` (coordinate-wise median) or
-    ``"clip"`` (each trajectory's gradient scaled down to at most
-    ``clip_factor`` times the median norm, then the mean). For objectives
-    that aggregate by the mean; CVaR and soft-max weight trajectories by
-    design and are left to :class:`Analytic`.
+    Each trajectory of the step's draw gets its own gradient (leading axis
+    ``B`` on every leaf), and ``aggregation`` combines them into the step's
+    gradient, so that a few chaotic rollouts (a swing-up that just fails to
+    catch) cannot dominate it. For objectives that aggregate by the mean;
+    CVaR and soft-max weight trajectories by design and are left to
+    :class:`Analytic`.
+
+    Parameters
+    ----------
+    aggregation : Aggregation, optional
+        :class:`TrimmedMean` (the default, ``TrimmedMean(0.1)``),
+        :class:`Median`, :class:`ClippedMean`, or any callable
+        ``(gradients with leaves (B, *shape)) -> gradient with leaves
+        (*shape)``. Its numbers are pytree leaves: two estimators that
+        differ only in them share one compiled training program.
+    method, fraction, clip_factor : optional
+        The older spelling, kept for compatibility:
+        ``RobustAggregate("trimmed", fraction=0.1)`` is
+        ``RobustAggregate(TrimmedMean(0.1))``, ``"median"`` is
+        :class:`Median` and ``"clip"`` with ``clip_factor`` is
+        :class:`ClippedMean`. The name may be given as ``method=`` or in
+        place of ``aggregation``; it is turned into the object once, here.
+    name : str
+        Label in reports.
+
+    Raises
+    ------
+    ValueError
+        For an unknown method name, a ``fraction`` outside ``[0, 0.5)``, a
+        ``clip_factor`` that is not positive, an ``aggregation`` that is not
+        callable, or an aggregation object given together with the older
+        arguments.
     """
 
-    method: str = "trimmed"
-    fraction: float = 0.1
-    clip_factor: float = 3.0
+    aggregation: Aggregation | str | None = None
+    method: dataclasses.InitVar[str | None] = None
+    fraction: dataclasses.InitVar[float | None] = None
+    clip_factor: dataclasses.InitVar[float | None] = None
     name: str = "robust"
 
-    def __post_init__(self) -> None:
-        if self.method not in ("trimmed", "median", "clip"):
-            raise ValueError(f"RobustAggregate.method must be 'trimmed', 'median' or 'clip', got {self.method!r}")
-        if not _real(self.fraction) or not 0 <= self.fraction < 0.5:
-            raise ValueError(f"RobustAggregate.fraction must be a number in [0, 0.5), got {self.fraction!r}")
-        if not _real(self.clip_factor) or not self.clip_factor > 0:
-            raise ValueError(f"RobustAggregate.clip_factor must be a number > 0, got {self.clip_factor!r}")
+    def __post_init__(self, method: str | None, fraction: float | None, clip_factor: float | None) -> None:
+        aggregation = self.aggregation
+        if isinstance(aggregation, str):
+            if method is not None:
+                raise ValueError(
+                    f"RobustAggregate: aggregation={aggregation!r} and method={method!r} both name the "
+                    "method; give one (preferably an aggregation object: TrimmedMean, Median, ClippedMean)"
+                )
+            if aggregation not in _METHODS:
+                raise ValueError(
+                    "RobustAggregate.aggregation must be an aggregation (TrimmedMean(...), Median(), "
+                    f"ClippedMean(...) or a callable) or one of the names 'trimmed', 'median', 'clip', "
+                    f"got {aggregation!r}"
+                )
+            method, aggregation = aggregation, None
+        if aggregation is not None:
+            if not callable(aggregation):
+                raise ValueError(
+                    "RobustAggregate.aggregation must be a callable (TrimmedMean(...), Median(), "
+                    f"ClippedMean(...) or a function of the per-trajectory gradients), got {aggregation!r}"
+                )
+            given = [
+                n
+                for n, v in (("method", method), ("fraction", fraction), ("clip_factor", clip_factor))
+                if v is not None
+            ]
+            if given:
+                raise ValueError(
+                    f"RobustAggregate: {', '.join(given)} cannot be given with an aggregation object "
+                    f"({aggregation!r}); set its numbers on the object"
+                )
+        else:
+            method = "trimmed" if method is None else method
+            if method not in _METHODS:
+                raise ValueError(f"RobustAggregate.method must be 'trimmed', 'median' or 'clip', got {method!r}")
+            # Both numbers are checked whatever the method, as before the aggregation objects.
+            fraction = _trimmed_mean_check("RobustAggregate", 0.1 if fraction is None else fraction)
+            clip_factor = _clip_factor_check(
+                "RobustAggregate", "clip_factor", 3.0 if clip_factor is None else clip_factor
+            )
+            if method == "trimmed":
+                aggregation = TrimmedMean(fraction)
+            elif method == "median":
+                aggregation = Median()
+            else:
+                aggregation = ClippedMean(clip_factor)
+        object.__setattr__(self, "aggregation", aggregation)
 
     def __call__(self, batch: BatchLoss, trainable: Any, key: jax.Array) -> tuple[jax.Array, Any]:
         costs, grads = batch.per_trajectory(trainable)
-        leaves, treedef = jax.tree.flatten(grads)
-        if self.method == "clip":
-            norms = jnp.sqrt(sum(jnp.sum(jnp.reshape(l, (l.shape[0], -1)) ** 2, axis=1) for l in leaves))
-            finite = jnp.isfinite(norms)
-            limit = self.clip_factor * jnp.median(jnp.where(finite, norms, jnp.inf))
-            scale = jnp.where(norms > limit, limit / norms, 1.0)
-            out = [jnp.mean(l * jnp.reshape(scale, (-1,) + (1,) * (l.ndim - 1)), axis=0) for l in leaves]
-        elif self.method == "median":
-            out = [jnp.median(l, axis=0) for l in leaves]
-        else:
-            out = [_trimmed_mean(l, self.fraction) for l in leaves]
-        return jnp.mean(costs), jax.tree.unflatten(treedef, out)
+        return jnp.mean(costs), cast(Callable[[Any], Any], self.aggregation)(grads)
 
     def rollouts(self, batch_size: int) -> int:
         return batch_size
