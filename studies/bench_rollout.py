@@ -18,8 +18,17 @@ drawn in ±0.3 rad. Measured in one process, side by side:
   memory; forward mode (one jvp, and the 4-column Jacobian) beside them;
   sharded against one-device gradients where there are several devices.
 
-Times are medians over repeats, compilation timed separately. Writes JSON
-(default ``results/bench_rollout.json``) and prints a table.
+Times are medians over repeats, compilation timed separately: for the
+forward rows the first call (boundary checks, tracing, compiling, one run),
+for the gradients ``lower(...).compile()``. A second table (and the JSON's
+``"compile"``) puts the compile and run seconds of pendjax's forward rollout
+and of its gradient beside the plain scan's and its plain ``jax.grad``, with
+the ratios (issue 26 asks for a compile within 1.5× the plain scan's);
+``--compile`` runs only that comparison, at the issue's configuration
+(batch 1024, 2000 steps, float64, the checkpointed gradient). Set
+``PENDJAX_COMPILATION_CACHE=0`` for compile figures (the ``pendjax`` command
+keeps programs in JAX's persistent cache otherwise). Writes JSON (default
+``results/bench_rollout.json``) and prints the tables.
 """
 
 from __future__ import annotations
@@ -90,6 +99,23 @@ def _plain_rollout(plant, K, n_steps):
     """The hand-written baseline: the cart-pole equations inline, jit(vmap(scan)), the values as constants."""
     step = _plain_step(plant.M, plant.m, plant.l, plant.J, plant.g, jnp.asarray(K)[0])
     return jax.jit(jax.vmap(lambda x0: jax.lax.scan(step, x0, None, length=n_steps)[0]))
+
+
+def _plain_cost(plant, n_steps):
+    """The gradient baseline: the batch-mean quadratic cost of pendjax's gradient rows over the hand-written
+    loop (every state recorded, ``x0`` included), ``K -> cost`` for a fixed batch of initial states."""
+
+    def cost(K, x0):
+        step = _plain_step(plant.M, plant.m, plant.l, plant.J, plant.g, K[0])
+
+        def one(x):
+            _, xs = jax.lax.scan(lambda x, _: (step(x, None)[0],) * 2, x, None, length=n_steps)
+            xs = jnp.concatenate([x[None], xs])
+            return jnp.sum(xs[..., 1] ** 2 + 0.1 * xs[..., 0] ** 2) * DT
+
+        return jnp.mean(jax.vmap(one)(x0))
+
+    return cost
 
 
 def _numpy_rhs(plant, K):
@@ -179,11 +205,18 @@ def run(
     grad_batches: Sequence[int],
     grad_configs: Sequence[tuple[str, bool]] = (("auto", True), ("auto", False), ("vmap", True)),
     forward_mode: bool = True,
+    dtypes: Sequence[Any] = (jnp.float64, jnp.float32),
+    oracles: bool = True,
+    variants: bool = True,
 ) -> tuple[list[dict[str, Any]], list[dict[str, Any]], dict[str, float]]:
+    """Forward rows (per dtype, batch and implementation), gradient rows and the agreement checks.
+
+    ``oracles``: also numpy, scipy and python-control; ``variants``: also pendjax with each speed-up off.
+    """
     import pendjax as pj
 
     rows, checks = [], {}
-    for dtype in (jnp.float64, jnp.float32):
+    for dtype in dtypes:
         name = jnp.dtype(dtype).name
         for batch in batches:
             plant, controller, x0 = _setup(dtype, batch)
@@ -193,7 +226,10 @@ def run(
             compile_plain = time.perf_counter() - t0
             t_plain, _ = _median_time(lambda: plain(x0), repeats)
             work = batch * n_steps
-            for impl, fn in _variants(plant, controller, x0, batch, n_steps, dtype).items():
+            impls = _variants(plant, controller, x0, batch, n_steps, dtype)
+            if not variants:
+                impls = {"pendjax": impls["pendjax"]}
+            for impl, fn in impls.items():
                 t0 = time.perf_counter()
                 out = jax.block_until_ready(fn())
                 compile_s = time.perf_counter() - t0
@@ -224,7 +260,72 @@ def run(
                 }
             )
 
-    # numpy, scipy and python-control in float64, as a user would run them.
+    if oracles:
+        rows += _oracle_rows(batches, n_steps, repeats)
+
+    grads: list[dict[str, Any]] = []
+    plain_gradients: dict[int, dict[str, float]] = {}
+    for batch in grad_batches:
+        for layout, ckpt in grad_configs:
+            plant, controller, x0 = _setup(jnp.float64, batch)
+
+            def cost(K):
+                traj = pj.simulate_batch(
+                    plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt, layout=layout
+                )
+                return jnp.mean(jnp.sum(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2, axis=-1) * DT)
+
+            grad_fn = jax.jit(jax.grad(cost))
+            fwd_fn = jax.jit(cost)
+            # Forward mode: one directional derivative (a jvp) and the full Jacobian (one jvp per gain).
+            direction = jnp.ones_like(controller.K)
+            jvp_fn = jax.jit(lambda K: jax.jvp(cost, (K,), (direction,))[1])
+            jacfwd_fn = jax.jit(jax.jacfwd(cost))
+            t0 = time.perf_counter()
+            compiled = grad_fn.lower(controller.K).compile()
+            compile_s = time.perf_counter() - t0
+            mem = compiled.memory_analysis()
+            t0 = time.perf_counter()
+            fwd_compiled = fwd_fn.lower(controller.K).compile()
+            fwd_compile_s = time.perf_counter() - t0
+            fwd_mem = fwd_compiled.memory_analysis()
+            for fn in (grad_fn, fwd_fn) + ((jvp_fn, jacfwd_fn) if forward_mode else ()):
+                jax.block_until_ready(fn(controller.K))
+            t_grad, _ = _median_time(lambda: grad_fn(controller.K), repeats)
+            t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
+            t_jvp = _median_time(lambda: jvp_fn(controller.K), repeats)[0] if forward_mode else float("nan")
+            t_jacfwd = _median_time(lambda: jacfwd_fn(controller.K), repeats)[0] if forward_mode else float("nan")
+            plain = plain_gradients.get(batch)
+            if plain is None:
+                plain = plain_gradients[batch] = _plain_gradient(plant, controller.K, x0, n_steps, repeats)
+            grads.append(
+                {
+                    "batch": batch,
+                    "layout": layout,
+                    "checkpoint": ckpt,
+                    "grad_s": t_grad,
+                    "forward_s": t_fwd,
+                    "forward_compile_s": fwd_compile_s,
+                    **plain,
+                    "compile_over_plain": compile_s / plain["plain_grad_compile_s"],
+                    "grad_over_plain": t_grad / plain["plain_grad_s"],
+                    "grad_over_forward": t_grad / t_fwd,
+                    "jvp_over_forward": t_jvp / t_fwd,
+                    "jacfwd_over_forward": t_jacfwd / t_fwd,
+                    "compile_s": compile_s,
+                    "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
+                    "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None,
+                }
+            )
+    sharded = _sharded_gradient_check(n_steps) if len(jax.local_devices()) > 1 else None
+    if sharded is not None:
+        checks["gradient_sharded_vs_one_device_max_rel_diff"] = sharded
+    return rows, grads, checks
+
+
+def _oracle_rows(batches, n_steps, repeats):
+    """numpy, scipy and python-control in float64, as a user would run them."""
+    rows = []
     plant, controller, x0 = _setup(jnp.float64, max(b for b in batches if b <= 1024))
     b_np = x0.shape[0]
     t_np, _ = _median_time(lambda: _numpy_rollout(plant, controller.K, x0, n_steps), max(1, repeats // 2), warmup=True)
@@ -255,54 +356,20 @@ def run(
             "state_steps_per_s": n_steps / t,
         }
     )
+    return rows
 
-    grads = []
-    for batch in grad_batches:
-        for layout, ckpt in grad_configs:
-            plant, controller, x0 = _setup(jnp.float64, batch)
 
-            def cost(K):
-                traj = pj.simulate_batch(
-                    plant, controller.replace(K=K), x0, n_steps=n_steps, checkpoint=ckpt, layout=layout
-                )
-                return jnp.mean(jnp.sum(traj.xs[..., 1] ** 2 + 0.1 * traj.xs[..., 0] ** 2, axis=-1) * DT)
-
-            grad_fn = jax.jit(jax.grad(cost))
-            fwd_fn = jax.jit(cost)
-            # Forward mode: one directional derivative (a jvp) and the full Jacobian (one jvp per gain).
-            direction = jnp.ones_like(controller.K)
-            jvp_fn = jax.jit(lambda K: jax.jvp(cost, (K,), (direction,))[1])
-            jacfwd_fn = jax.jit(jax.jacfwd(cost))
-            t0 = time.perf_counter()
-            compiled = grad_fn.lower(controller.K).compile()
-            compile_s = time.perf_counter() - t0
-            mem = compiled.memory_analysis()
-            fwd_mem = fwd_fn.lower(controller.K).compile().memory_analysis()
-            for fn in (grad_fn, fwd_fn) + ((jvp_fn, jacfwd_fn) if forward_mode else ()):
-                jax.block_until_ready(fn(controller.K))
-            t_grad, _ = _median_time(lambda: grad_fn(controller.K), repeats)
-            t_fwd, _ = _median_time(lambda: fwd_fn(controller.K), repeats)
-            t_jvp = _median_time(lambda: jvp_fn(controller.K), repeats)[0] if forward_mode else float("nan")
-            t_jacfwd = _median_time(lambda: jacfwd_fn(controller.K), repeats)[0] if forward_mode else float("nan")
-            grads.append(
-                {
-                    "batch": batch,
-                    "layout": layout,
-                    "checkpoint": ckpt,
-                    "grad_s": t_grad,
-                    "forward_s": t_fwd,
-                    "grad_over_forward": t_grad / t_fwd,
-                    "jvp_over_forward": t_jvp / t_fwd,
-                    "jacfwd_over_forward": t_jacfwd / t_fwd,
-                    "compile_s": compile_s,
-                    "grad_temp_bytes": int(mem.temp_size_in_bytes) if mem else None,
-                    "forward_temp_bytes": int(fwd_mem.temp_size_in_bytes) if fwd_mem else None,
-                }
-            )
-    sharded = _sharded_gradient_check(n_steps) if len(jax.local_devices()) > 1 else None
-    if sharded is not None:
-        checks["gradient_sharded_vs_one_device_max_rel_diff"] = sharded
-    return rows, grads, checks
+def _plain_gradient(plant, K, x0, n_steps, repeats):
+    """Compile seconds (trace, lower, compile) and median run seconds of the plain loop's cost and gradient."""
+    cost = _plain_cost(plant, n_steps)
+    out = {}
+    for name, fn in (("plain_cost", jax.jit(cost)), ("plain_grad", jax.jit(jax.grad(cost)))):
+        t0 = time.perf_counter()
+        compiled = fn.lower(K, x0).compile()
+        out[f"{name}_compile_s"] = time.perf_counter() - t0
+        jax.block_until_ready(compiled(K, x0))
+        out[f"{name}_s"] = _median_time(lambda: compiled(K, x0), repeats)[0]
+    return out
 
 
 def _sharded_gradient_check(n_steps):
@@ -318,6 +385,46 @@ def _sharded_gradient_check(n_steps):
     g1 = jax.grad(cost)(controller.K, True)
     g0 = jax.grad(cost)(controller.K, False)
     return float(jnp.max(jnp.abs(g1 - g0)) / jnp.max(jnp.abs(g0)))
+
+
+def compile_rows(rows: Sequence[dict[str, Any]], grads: Sequence[dict[str, Any]]) -> list[dict[str, Any]]:
+    """Compile and run seconds of pendjax's forward rollout and of its gradient beside the plain loop's, with
+    the ratios (pendjax / plain; issue 26 asks for a compile ratio within 1.5)."""
+    by_key = {(r["impl"], r["dtype"], r["batch"]): r for r in rows}
+    out = []
+    for r in rows:
+        plain = by_key.get(("plain jit+vmap", r["dtype"], r["batch"]))
+        if r["impl"] == "plain jit+vmap" or plain is None or "compile_s" not in r:
+            continue
+        out.append(
+            {
+                "what": f"forward: {r['impl']}",
+                "dtype": r["dtype"],
+                "batch": r["batch"],
+                "compile_s": r["compile_s"],
+                "plain_compile_s": plain["compile_s"],
+                "compile_ratio": r["compile_s"] / plain["compile_s"],
+                "run_s": r["seconds"],
+                "plain_run_s": plain["seconds"],
+                "run_ratio": r["seconds"] / plain["seconds"],
+            }
+        )
+    for g in grads:
+        what = f"gradient: layout {g['layout']}, checkpoint {g['checkpoint']}"
+        out.append(
+            {
+                "what": what,
+                "dtype": "float64",
+                "batch": g["batch"],
+                "compile_s": g["compile_s"],
+                "plain_compile_s": g["plain_grad_compile_s"],
+                "compile_ratio": g["compile_over_plain"],
+                "run_s": g["grad_s"],
+                "plain_run_s": g["plain_grad_s"],
+                "run_ratio": g["grad_over_plain"],
+            }
+        )
+    return out
 
 
 def _print(rows, grads, checks):
@@ -341,6 +448,19 @@ def _print(rows, grads, checks):
             f"{'':<9} {g['batch']:>6} {g['layout']:>7} {str(g['checkpoint']):>5} {g['grad_s']:>9.4f} "
             f"{g['grad_over_forward']:>9.2f} {g['jvp_over_forward']:>8.2f} {g['jacfwd_over_forward']:>10.2f} {mb:>8.1f}"
         )
+    print(
+        "\ncompile [s] (first call: trace, compile and one run; gradients: trace and compile) and run [s] "
+        "(median), pendjax beside the plain jit(vmap(scan)) of the same loop:"
+    )
+    print(
+        f"{'what':<44} {'dtype':<8} {'batch':>6} {'compile':>8} {'plain':>7} {'ratio':>6} {'run':>8} {'plain':>8} "
+        f"{'ratio':>6}"
+    )
+    for r in compile_rows(rows, grads):
+        print(
+            f"{r['what']:<44} {r['dtype']:<8} {r['batch']:>6} {r['compile_s']:>8.2f} {r['plain_compile_s']:>7.2f} "
+            f"{r['compile_ratio']:>6.2f} {r['run_s']:>8.4f} {r['plain_run_s']:>8.4f} {r['run_ratio']:>6.2f}"
+        )
     print("\nchecks (final states against plain, max relative difference; sharded gradient):")
     for k, v in checks.items():
         print(f"  {k}: {v:.2e}")
@@ -353,17 +473,42 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--out", type=Path, default=Path("results") / "bench_rollout.json")
     p.add_argument("--quick", action="store_true", help="small batches and few steps (a smoke run)")
     p.add_argument("--repeats", type=int, default=None)
+    p.add_argument(
+        "--compile",
+        action="store_true",
+        help="only the compile comparison of issue 26: batch 1024, 2000 steps, float64, the forward rollout and "
+        "its checkpointed gradient beside the plain scan (no other implementations, no other batches)",
+    )
     args = p.parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     batches: tuple[int, ...]
-    if args.quick:
+    dtypes = (jnp.float64, jnp.float32)
+    oracles = True
+    if args.compile:
+        batches, n_steps, repeats, grad_batches = (1024,), 2000, args.repeats or 5, (1024,)
+        dtypes, oracles = (jnp.float64,), False
+    elif args.quick:
         batches, n_steps, repeats, grad_batches = (1, 256), 200, args.repeats or 2, (64,)
     else:
         batches, n_steps, repeats, grad_batches = (1, 1024, 16384, 65536), 2000, args.repeats or 5, (1024,)
     devices = jax.local_devices()
     print(f"devices: {len(devices)} × {devices[0].device_kind} ({devices[0].platform})\n")
-    configs = (("auto", True), ("auto", False)) if args.quick else (("auto", True), ("auto", False), ("vmap", True))
-    rows, grads, checks = run(batches, n_steps, repeats, grad_batches, configs, forward_mode=not args.quick)
+    configs: tuple[tuple[str, bool], ...] = (("auto", True), ("auto", False), ("vmap", True))
+    if args.quick:
+        configs = (("auto", True), ("auto", False))
+    elif args.compile:
+        configs = (("auto", True),)
+    rows, grads, checks = run(
+        batches,
+        n_steps,
+        repeats,
+        grad_batches,
+        configs,
+        forward_mode=not (args.quick or args.compile),
+        dtypes=dtypes,
+        oracles=oracles,
+        variants=not args.compile,
+    )
     _print(rows, grads, checks)
     io.save_json(
         args.out,
@@ -375,12 +520,14 @@ def main(argv: Sequence[str] | None = None) -> dict:
             "device_kind": devices[0].device_kind,
             "rows": rows,
             "gradients": grads,
+            "compile": compile_rows(rows, grads),
+            "compilation_cache": jax.config.jax_compilation_cache_dir or None,
             "checks": checks,
             "metadata": io.run_metadata(),
         },
     )
     print(f"\nwrote {args.out}")
-    return {"rows": rows, "gradients": grads, "checks": checks}
+    return {"rows": rows, "gradients": grads, "compile": compile_rows(rows, grads), "checks": checks}
 
 
 if __name__ == "__main__":

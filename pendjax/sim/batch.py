@@ -21,7 +21,7 @@ import numpy.typing as npt
 from jax.tree_util import PyTreeDef
 
 from .. import fastmath
-from .._pytree import filter_jit, is_dynamic, tracing
+from .._pytree import filter_jit, is_dynamic, is_traced, tracing
 from ..plants.base import describe
 from .checks import (
     as_state,
@@ -185,6 +185,16 @@ def _first_member(tree, axis, scalars_shared):
     return jax.tree.map(first, tree)
 
 
+def _first_state(x0, axis):
+    """The first member's initial state, for the boundary checks: taken in numpy where ``x0`` is concrete
+    (``jnp.take`` compiled a program of its own on a first call, 0.1 s)."""
+    if axis is None:
+        return x0
+    if is_traced(x0):
+        return jnp.take(x0, 0, axis=axis)
+    return np.take(np.asarray(x0), 0, axis=axis)
+
+
 def _in_axes(args, axes):
     """vmap ``in_axes`` of the four arguments, leaf by leaf."""
     out = []
@@ -326,7 +336,7 @@ def simulate_batch(
         info = check_single(
             _first_member(plant, plant_axis, True),
             _first_member(controller, controller_axis, False),
-            x0 if x0_axis is None else jnp.take(x0, 0, axis=x0_axis),
+            _first_state(x0, x0_axis),
             dt,
             n_steps,
             checks_name(integrator),

@@ -95,25 +95,57 @@ def rollout(
         (x, z), u = step(f, t, (x, z), dt)
         return (x, z, u), u
 
-    def chunk(carry, j):
-        """``save_every`` steps; records the state at the end and the input of the first step."""
-        carry, u_first = advance(carry, j * save_every)
-        if save_every > 1:
-            carry, _ = jax.lax.scan(
-                lambda c, k: (advance(c, k)[0], None), carry, j * save_every + jnp.arange(1, save_every)
-            )
-        return carry, (carry[0], u_first)
-
-    if checkpoint:
-        chunk = jax.checkpoint(chunk)
     u_shape = jax.eval_shape(lambda: controller.update(t0, x0, z0)[0] if sampled else controller.output(t0, x0, z0))
     u0 = jnp.zeros(u_shape.shape, u_shape.dtype)
+    xs, us = recorded_scan(advance, (x0, z0, u0), n_steps, save_every, checkpoint, lambda carry: carry[0], u0)
     n_records = n_steps // save_every
-    _, (xs, us) = jax.lax.scan(chunk, (x0, z0, u0), jnp.arange(n_records))
     xs = jnp.concatenate([x0[None], xs], axis=0)
     us = jnp.reshape(us, (n_records, -1))
     ts = t0 + jnp.arange(n_records + 1, dtype=xs.dtype) * (dt * save_every)
     return Trajectory(ts=ts, xs=xs, us=us)
+
+
+def recorded_scan(
+    advance: Callable[[Any, jax.Array], tuple[Any, Any]],
+    carry: Any,
+    n_steps: int,
+    save_every: int,
+    checkpoint: bool,
+    record: Callable[[Any], Any],
+    u0: Any = None,
+) -> tuple[Any, Any]:
+    """``n_steps`` of ``advance(carry, k) -> (carry, u)`` in one ``lax.scan``, recording every ``save_every``-th.
+
+    Returns ``(records, us)``, stacked over the ``n_steps / save_every`` intervals: ``record(carry)`` at the end
+    of each interval and the ``u`` of its first step. Each interval (``jax.checkpoint``-ed when ``checkpoint``)
+    is one inner scan over all its steps, the first step's ``u`` kept in the carry, so the step appears once in
+    the program (peeling the first step out of the inner scan doubled the program, and its compile time, for
+    ``save_every > 1``). ``u0``: an array shaped as ``u`` (the carry's initial value there; default from
+    ``jax.eval_shape``).
+    """
+
+    def interval(carry, j):
+        if save_every == 1:
+            carry, u = advance(carry, j)
+            return carry, (record(carry), u)
+        start = j * save_every
+
+        def one(c, k):
+            c, u_first = c
+            c, u = advance(c, k)
+            return (c, jax.tree.map(lambda new, old: jnp.where(k == start, new, old), u, u_first)), None
+
+        first = u0
+        if first is None:
+            shapes = jax.eval_shape(lambda c: advance(c, jnp.asarray(0))[1], carry)
+            first = jax.tree.map(lambda s: jnp.zeros(s.shape, s.dtype), shapes)
+        (carry, u_first), _ = jax.lax.scan(one, (carry, first), start + jnp.arange(save_every))
+        return carry, (record(carry), u_first)
+
+    if checkpoint:
+        interval = jax.checkpoint(interval)
+    _, (records, us) = jax.lax.scan(interval, carry, jnp.arange(n_steps // save_every))
+    return records, us
 
 
 def poison_if_invalid(
