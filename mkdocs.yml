@@ -73,3 +73,4 @@ nav:
       - animation: api/animation.md
       - compilation_cache: api/compilation_cache.md
       - compiles: api/compiles.md
+      - validation: api/validation.md

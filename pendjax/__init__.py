@@ -12,14 +12,14 @@ the ones the core does not need are imported on first use (PEP 562), so
 
 from . import actuators, controllers, fastmath, linear, plants, signals, sim
 from ._pytree import combine, filter_jit, partition, stack, unstack
-from .actuators import Saturation
+from .actuators import Clip, Hard, PolynomialClip, Saturation, Smooth, SoftplusClip, harden
 from .compilation_cache import enable_compilation_cache
 from .compiles import CompileLog, count_compiles
 from .controllers import Controller, Policy, Sampled, StateFeedback
 from .linear import c2d, controllability, ctrb, from_statespace, linearize, observability, obsv, to_statespace
 from .plants import CartPole, DoublePendulumCart, FurutaPendulum, LinearPlant, ReactionWheel, plant_dataclass, preset
 from .signals import Impulse, Pulse, SmoothStep, Step
-from .sim import Trajectory, simulate, simulate_batch
+from .sim import RK4, Euler, Trajectory, simulate, simulate_batch
 
 __version__ = "0.1.0"
 
@@ -41,6 +41,12 @@ __all__ = [
     "count_compiles",
     "CompileLog",
     "Saturation",
+    "Clip",
+    "SoftplusClip",
+    "PolynomialClip",
+    "Hard",
+    "Smooth",
+    "harden",
     "Controller",
     "Policy",
     "Sampled",
@@ -63,6 +69,8 @@ __all__ = [
     "Trajectory",
     "simulate",
     "simulate_batch",
+    "RK4",
+    "Euler",
     "Step",
     "SmoothStep",
     "Pulse",

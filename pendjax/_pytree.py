@@ -26,6 +26,8 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from . import fastmath
+
 __all__ = [
     "pytree_dataclass",
     "register_fields",
@@ -491,20 +493,23 @@ def filter_jit(fun: Callable[..., Any] | None = None, *, static_argnames: Sequen
 
     Keyword arguments named in ``static_argnames`` are static (hashable);
     other keyword arguments are traced like positional ones. The result
-    must be a pytree of arrays.
+    must be a pytree of arrays. The switches of :mod:`pendjax.fastmath`
+    (read at trace time) are part of the key too, so switching them never
+    leaves a program traced with the other numerics in use.
     """
     if fun is None:
         return functools.partial(filter_jit, static_argnames=static_argnames)
     static_argnames = tuple(static_argnames)
 
-    def _inner(dynamic, *, _static, **static_kw):
+    def _inner(dynamic, *, _static, _numerics, **static_kw):
         args, kw = combine(dynamic, _static)
-        return fun(*args, **kw, **static_kw)
+        with fastmath.switched(_numerics):
+            return fun(*args, **kw, **static_kw)
 
     # The program is named after the function (compilation logs, profiles, pendjax.count_compiles).
     _inner.__name__ = getattr(fun, "__name__", "filter_jit")
     _inner.__qualname__ = getattr(fun, "__qualname__", _inner.__name__)
-    _inner = jax.jit(_inner, static_argnames=("_static",) + static_argnames)
+    _inner = jax.jit(_inner, static_argnames=("_static", "_numerics") + static_argnames)
 
     def split(args, kwargs):
         kwargs = dict(kwargs)
@@ -515,12 +520,12 @@ def filter_jit(fun: Callable[..., Any] | None = None, *, static_argnames: Sequen
     @functools.wraps(fun)
     def wrapper(*args, **kwargs):
         dynamic, static, static_kw = split(args, kwargs)
-        return _inner(dynamic, _static=static, **static_kw)
+        return _inner(dynamic, _static=static, _numerics=fastmath.switches(), **static_kw)
 
     def lower(*args, **kwargs):
         """``jax.jit(...).lower`` for the same arguments (``jax.ShapeDtypeStruct`` leaves allowed)."""
         dynamic, static, static_kw = split(args, kwargs)
-        return _inner.lower(dynamic, _static=static, **static_kw)
+        return _inner.lower(dynamic, _static=static, _numerics=fastmath.switches(), **static_kw)
 
     wrapper.lower = lower  # type: ignore[attr-defined]
     return cast(_Jitted, wrapper)

@@ -5,12 +5,31 @@ version with a ``sharpness`` that converges to the hard one as the sharpness
 grows, and whose derivative is non-zero over the whole operating range (so
 gradient descent is never stuck on a flat piece); the polynomial clip, the
 cheapest, is flat from just past its limit, as the hard clip is.
+
+The functions are the elements; the objects are how a controller or a family
+is told which to use (as diffrax is given ``solver=Tsit5()``):
+
+* an actuator limit is a :class:`Saturation`: the hard :class:`Clip`, or one
+  of its smooth surrogates (:class:`SoftplusClip`, :class:`PolynomialClip`,
+  :class:`AlgebraicClip`, :class:`TanhClip`), each a pytree whose ``u_max``
+  and ``sharpness`` are leaves;
+* the signs, switches and inner clips of a control law are :class:`Hard` or
+  :class:`Smooth` (one object with the sharpness as its leaf, in place of a
+  ``smooth`` flag beside a ``sharpness`` on every law).
+
+Every smooth object is a :class:`Surrogate` that knows its hard counterpart:
+:func:`harden` turns a whole controller (any pytree) into the real one, so
+the hard controller that validation runs is derived from the smooth one, not
+built by a second code path; :func:`with_sharpness` rescales the smooth ones.
+Strings (``"softplus"``) are for a CLI or a TOML file: :func:`saturation`
+parses one, once.
 """
 
 from __future__ import annotations
 
+import dataclasses
 import math
-from typing import Any
+from typing import Any, ClassVar, TypeVar
 
 import jax
 import jax.numpy as jnp
@@ -18,6 +37,8 @@ from jax.typing import ArrayLike
 
 from . import fastmath
 from ._pytree import check_fields, param, pytree_dataclass, static_field
+
+_T = TypeVar("_T")
 
 __all__ = [
     "saturate",
@@ -29,7 +50,20 @@ __all__ = [
     "step",
     "smooth_step",
     "blend",
+    "Surrogate",
+    "harden",
+    "with_sharpness",
+    "sharpness_of",
     "Saturation",
+    "Clip",
+    "TanhClip",
+    "SoftplusClip",
+    "AlgebraicClip",
+    "PolynomialClip",
+    "SATURATIONS",
+    "saturation",
+    "Hard",
+    "Smooth",
 ]
 
 
@@ -255,59 +289,241 @@ def blend(weight: ArrayLike, a: Any, b: Any) -> Any:
     return jax.tree.map(lambda x, y: weight * x + (1.0 - weight) * y, a, b)
 
 
-_SATURATIONS = ("hard", "tanh", "softplus", "algebraic", "polynomial", "none")
+class Surrogate:
+    """An element that has a hard counterpart: a smooth surrogate, or the hard element itself.
+
+    Subclasses define :meth:`hard`; smooth ones set ``is_smooth = True`` and
+    have a ``sharpness`` leaf. :func:`harden`, :func:`with_sharpness` and
+    :func:`sharpness_of` find them anywhere in a pytree (a controller, a
+    family), so a user's own law made of these objects gets the same
+    treatment as pendjax's.
+    """
+
+    is_smooth: ClassVar[bool] = False
+
+    def hard(self) -> Any:
+        """The hard element this one stands for (``self`` for a hard one)."""
+        return self
+
+
+def _is_surrogate(node: Any) -> bool:
+    return isinstance(node, Surrogate)
+
+
+def _sharpened(node: Any) -> bool:
+    """A smooth surrogate with a sharpness of its own (a boundary layer's width is a law's parameter, not one)."""
+    return _is_surrogate(node) and node.is_smooth and hasattr(node, "sharpness")
+
+
+def harden(tree: _T) -> _T:
+    """``tree`` with every :class:`Surrogate` in it replaced by its hard counterpart.
+
+    Hard for truth: a controller built with smooth limits, signs and switches
+    for gradients becomes the real one (hard clip, sign, switch). Objects
+    that are not pytrees of surrogates are returned as they are.
+
+    Examples
+    --------
+    >>> from pendjax.actuators import SoftplusClip, Clip, harden
+    >>> harden({"limit": SoftplusClip(0.45)})["limit"] == Clip(0.45)
+    True
+    """
+    return jax.tree.map(lambda o: o.hard() if _is_surrogate(o) else o, tree, is_leaf=_is_surrogate)
+
+
+def with_sharpness(tree: _T, sharpness: float | jax.Array) -> _T:
+    """``tree`` with the ``sharpness`` of every smooth :class:`Surrogate` in it set to ``sharpness``.
+
+    A controller's or family's elements that scale their sharpness
+    internally (a supervisor's sigmoids at 2.5 times a family's) keep their
+    ratios: only the objects are changed.
+    """
+
+    def sharpen(o):
+        return dataclasses.replace(o, sharpness=sharpness) if _sharpened(o) else o
+
+    return jax.tree.map(sharpen, tree, is_leaf=_is_surrogate)
+
+
+def sharpness_of(tree: Any) -> float | None:
+    """The ``sharpness`` of the first smooth :class:`Surrogate` in ``tree`` (``None`` if it has none)."""
+    found = [o.sharpness for o in jax.tree.leaves(tree, is_leaf=_is_surrogate) if _sharpened(o)]
+    return float(found[0]) if found else None
 
 
 @pytree_dataclass
-class Saturation:
-    """An actuator limit ``|u| ≤ u_max`` in one of several forms.
+class Saturation(Surrogate):
+    """An actuator limit ``|u| ≤ u_max``: the base of :class:`Clip` and its smooth surrogates.
+
+    Call it on an input: ``limit(u)``. ``u_max`` is a pytree leaf, so two
+    limits that differ in value share one compiled program; the class (hard
+    or which smooth form) is structure.
 
     Parameters
     ----------
     u_max : float
         The limit, in the units of the input (N for a cart force).
-    kind : {"hard", "tanh", "softplus", "algebraic", "polynomial", "none"}
-        Static. ``"hard"`` is the real actuator; ``"tanh"``
-        (:func:`saturate_tanh`), ``"softplus"`` (:func:`saturate_softplus`),
-        ``"algebraic"`` (:func:`saturate_algebraic`, the softplus clip's
-        shape from square roots, cheaper) and ``"polynomial"``
-        (:func:`saturate_polynomial`, a C² piecewise polynomial with the same
-        corner gap, the cheapest, flat beyond its corner) are smooth
-        surrogates; ``"none"`` disables the limit.
-    sharpness : float
-        Sharpness of the smooth forms (ignored by ``"hard"`` and ``"none"``).
     """
 
-    u_max: float = param(unit="input units", constraint="positive", doc="actuator limit")
-    kind: str = static_field(default="hard")
-    sharpness: float = param(default=20.0, constraint="positive", doc="sharpness of the smooth forms")
+    u_max: float | jax.Array = param(unit="input units", constraint="positive", doc="actuator limit")
 
-    def __post_init__(self):
-        if self.kind not in _SATURATIONS:
-            raise ValueError(f"Saturation.kind must be one of {_SATURATIONS}, got {self.kind!r}")
+    def __post_init__(self) -> None:
+        if type(self) is Saturation:
+            raise TypeError(
+                "Saturation is the base class of actuator limits: make Clip(u_max) (the hard clip), "
+                "SoftplusClip(u_max, sharpness), PolynomialClip(...), ..., or parse a word with "
+                "pendjax.actuators.saturation(kind, u_max, sharpness)"
+            )
 
-    def __call__(self, u):
-        if self.kind == "hard":
-            return saturate(u, self.u_max)
-        if self.kind == "tanh":
-            return saturate_tanh(u, self.u_max, self.sharpness)
-        if self.kind == "softplus":
-            return saturate_softplus(u, self.u_max, self.sharpness)
-        if self.kind == "algebraic":
-            return saturate_algebraic(u, self.u_max, self.sharpness)
-        if self.kind == "polynomial":
-            return saturate_polynomial(u, self.u_max, self.sharpness)
-        return u
+    def __call__(self, u: ArrayLike) -> jax.Array:
+        return self.clip(u, self.u_max)
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        """This limit's form applied with another bound ``u_max`` (for a limit computed inside a law)."""
+        raise NotImplementedError(f"{type(self).__name__} does not define clip(u, u_max)")
 
     def check(self) -> Saturation:
-        """Validate ``u_max`` and ``sharpness`` (positive, finite); return ``self``."""
+        """Validate ``u_max`` (and ``sharpness``): positive, finite; return ``self``."""
         check_fields(self)
         return self
 
-    def hard(self) -> Saturation:
+    def hard(self) -> Clip:
         """The same limit as the real, hard clip."""
-        return Saturation(self.u_max, "hard", self.sharpness)
+        return Clip(self.u_max)
 
-    def smooth(self, kind: str = "softplus", sharpness: float | None = None) -> Saturation:
-        """The same limit as a smooth surrogate."""
-        return Saturation(self.u_max, kind, self.sharpness if sharpness is None else sharpness)
+
+@pytree_dataclass
+class Clip(Saturation):
+    """The real actuator: hard saturation ``clip(u, -u_max, u_max)`` (:func:`saturate`)."""
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return saturate(u, u_max)
+
+    def hard(self) -> Clip:
+        return self
+
+
+@pytree_dataclass
+class _SmoothClip(Saturation):
+    is_smooth: ClassVar[bool] = True
+    sharpness: float | jax.Array = param(default=20.0, constraint="positive", doc="sharpness of the smooth form")
+
+
+@pytree_dataclass
+class TanhClip(_SmoothClip):
+    """:func:`saturate_tanh`: a linear core bent onto the limit by a tanh (sharpness 1: ``u_max tanh(u/u_max)``)."""
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return saturate_tanh(u, u_max, self.sharpness)
+
+
+@pytree_dataclass
+class SoftplusClip(_SmoothClip):
+    """:func:`saturate_softplus`: nearly linear inside, corner gap ``log(2) u_max / sharpness``; the families' default."""
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return saturate_softplus(u, u_max, self.sharpness)
+
+
+@pytree_dataclass
+class AlgebraicClip(_SmoothClip):
+    """:func:`saturate_algebraic`: the softplus clip's shape from square roots (cheaper, algebraic tails)."""
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return saturate_algebraic(u, u_max, self.sharpness)
+
+
+@pytree_dataclass
+class PolynomialClip(_SmoothClip):
+    """:func:`saturate_polynomial`: C² piecewise polynomial, exactly linear inside and flat outside; the cheapest."""
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return saturate_polynomial(u, u_max, self.sharpness)
+
+
+#: The names :func:`saturation` parses (a CLI's or a TOML file's words), and the classes they stand for.
+SATURATIONS: dict[str, type[Saturation]] = {
+    "hard": Clip,
+    "tanh": TanhClip,
+    "softplus": SoftplusClip,
+    "algebraic": AlgebraicClip,
+    "polynomial": PolynomialClip,
+}
+
+
+def saturation(kind: str, u_max: float, sharpness: float = 20.0) -> Saturation:
+    """Parse a limit's name (``"hard"``, ``"softplus"``, ...; :data:`SATURATIONS`) into its object.
+
+    For words a user types (a CLI flag, a TOML key); in Python, make the
+    object (``SoftplusClip(0.45)``).
+
+    Raises
+    ------
+    ValueError
+        Naming ``kind`` and the names known, if ``kind`` is not one of them.
+    """
+    cls = SATURATIONS.get(kind) if isinstance(kind, str) else None
+    if cls is None:
+        raise ValueError(f"saturation kind must be one of {tuple(SATURATIONS)}, got {kind!r}")
+    return cls(u_max) if cls is Clip else cls(u_max, sharpness)  # type: ignore[call-arg]
+
+
+@pytree_dataclass
+class Hard(Surrogate):
+    """The hard elements of a control law: sign, step and clip as they are.
+
+    The default ``smoothing`` of pendjax's laws; :class:`Smooth` is its
+    surrogate. Methods take the ``gain`` a law scales its argument by for the
+    smooth form (ignored here).
+    """
+
+    def sign(self, z: ArrayLike, gain: ArrayLike = 1.0, at_zero: float = 0.0) -> jax.Array:
+        """``sign(z)``, with ``at_zero`` where ``z == 0`` (1 for a swing-up law, which must push from rest)."""
+        z = jnp.asarray(z)
+        return jnp.where(z == 0, at_zero, jnp.sign(z))
+
+    def step(self, z: jax.Array, gain: ArrayLike = 1.0) -> jax.Array:
+        """:func:`step`: 1 where ``z > 0``, else 0."""
+        return step(z)
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        """:func:`saturate`."""
+        return saturate(u, u_max)
+
+
+@pytree_dataclass
+class Smooth(Surrogate):
+    """The smooth surrogates of a law's elements, all at one ``sharpness`` (a leaf).
+
+    ``sign(z) → tanh(sharpness · gain · z)`` (:func:`smooth_sign`),
+    ``step(z) → σ(sharpness · gain · z)`` (:func:`smooth_step`) and
+    ``clip(u, u_max) →`` the ``limit`` form's clip at the same sharpness
+    (:class:`SoftplusClip` by default). :meth:`hard` is :class:`Hard`.
+
+    Parameters
+    ----------
+    sharpness : float
+        In the units of 1/z of each element the law applies it to.
+    limit : type of Saturation
+        Static: the smooth clip's form.
+    """
+
+    is_smooth: ClassVar[bool] = True
+    sharpness: float | jax.Array = param(default=20.0, constraint="positive")
+    limit: type[Saturation] = static_field(default=SoftplusClip)
+
+    def sign(self, z: ArrayLike, gain: ArrayLike = 1.0, at_zero: float = 0.0) -> jax.Array:
+        return smooth_sign(z, self.sharpness * gain)
+
+    def step(self, z: jax.Array, gain: ArrayLike = 1.0) -> jax.Array:
+        return smooth_step(z, self.sharpness * gain)
+
+    def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
+        return self.limit(u_max, self.sharpness).clip(u, u_max)  # type: ignore[call-arg]
+
+    def hard(self) -> Hard:
+        return Hard()
+
+
+#: What a law's ``smoothing`` field takes.
+Smoothing = Hard | Smooth

@@ -299,7 +299,7 @@ def _tune(rest) -> int:
     jax.config.update("jax_enable_x64", True)
     from .storage import run_lock
     from .tune import DEFAULT_TUNE, CheckpointError, ConfigError, TuneConfig, load_config, tune
-    from .tune.engine import read_checkpoint_meta
+    from .tune.checkpoint import read_checkpoint_meta
     from .tune.report import write_report
 
     p = argparse.ArgumentParser(

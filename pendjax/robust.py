@@ -32,7 +32,7 @@ from . import distributed, metrics
 from .plants.base import describe
 from .signals import Impulse, Pulse, Step, Zero
 from .sim import simulate_batch
-from .sim.checks import as_state, check_dtype, member_violations, positive_int, positive_seconds, steps_for
+from .validation import as_state, check_dtype, member_violations, positive_int, positive_seconds, steps_for
 
 __all__ = [
     "Outcome",

@@ -62,7 +62,7 @@ def run(steps: int) -> dict:
         test_seed=12,
         initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
         plant=problem.plant.replace(m=problem.plant.m * 1.1),
-        family=dataclasses.replace(problem.family, u_max=0.6),
+        family=dataclasses.replace(problem.family, limit=dataclasses.replace(problem.family.limit, u_max=0.6)),
         start=jax.tree.map(lambda a: a + 0.1, problem.start),
     )
     rows[f"second tune, other values ({steps + 3} steps)"] = _measure(

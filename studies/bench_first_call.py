@@ -86,7 +86,8 @@ elif case == "linearize":
     fn = lambda: pj.linearize(plant)
 elif case == "simulate":
     plant = cartpole_000()
-    controller = pj.StateFeedback(K=np.array(spec["gain"]), saturation=pj.Saturation(spec["u_max"]))
+    clip = getattr(pj.actuators, "Clip", pj.Saturation)  # a checkout from before Clip (--root): Saturation(u_max)
+    controller = pj.StateFeedback(K=np.array(spec["gain"]), saturation=clip(spec["u_max"]))
     x0 = np.array([0.0, 0.1, 0.0, 0.0])
     fn = lambda: pj.simulate(plant, controller, x0, duration=2.0, dt=1e-3, method="rk4")
 else:

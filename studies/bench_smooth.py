@@ -17,7 +17,7 @@ Measured in one process, side by side (``pendjax bench smooth``):
    beside the hard-clip forward pass of the same batch (final state only),
    the smooth forward pass alone (twice it is the floor of a checkpointed
    gradient) and the smooth loss; and the gradient with the polynomial
-   limit (``family_args = {"saturation_kind": "polynomial"}``).
+   limit (the config's ``saturation = "polynomial"``).
 3. **Call overhead.** Eager ``simulate`` at batch 1, by default and with
    ``fold_parameters=True``, against plain ``jit`` loops with the values as
    constants and as arguments, ``jit(simulate)`` with the plant and
@@ -39,7 +39,7 @@ import tempfile
 import time
 from collections.abc import Sequence
 from pathlib import Path
-from typing import Any, cast
+from typing import Any
 
 import jax
 import jax.numpy as jnp
@@ -86,6 +86,7 @@ def saturation_kinds(batch: int, n_steps: int, repeats: int, c_reference: bool =
     """State-steps/s of each saturation kind, fast kernels on and off, float64 and float32, and C."""
     import pendjax as pj
     from pendjax import fastmath
+    from pendjax.actuators import saturation
 
     from . import _c_reference
 
@@ -95,7 +96,7 @@ def saturation_kinds(batch: int, n_steps: int, repeats: int, c_reference: bool =
         plant, K, x0 = _loop(dtype, batch)
         for kind, sharpness in KINDS:
             # Every kind but "hard" comes with its sharpness.
-            sat = pj.Saturation(U_MAX) if kind == "hard" else pj.Saturation(U_MAX, kind, cast(float, sharpness))
+            sat = saturation(kind, U_MAX) if sharpness is None else saturation(kind, U_MAX, sharpness)
             ctrl = pj.StateFeedback(K=K, saturation=sat)
             for fast in (True, False) if kind in ("tanh", "softplus") else (True,):
 
@@ -173,9 +174,9 @@ def gradient_step(batch: int, horizon: float, repeats: int) -> dict[str, Any]:
     timed("smooth_loss", lambda: loss(params, x0))
     value_and_grad = jax.jit(jax.value_and_grad(problem.loss))
     timed("value_and_grad_reverse", lambda: value_and_grad(params, x0))
-    # The same with the cheapest smooth limit (the family's saturation_kind), same parameters and states.
+    # The same with the cheapest smooth limit (the config's saturation), same parameters and states.
     problem_poly = TuneConfig.from_dict(
-        dict(DEFAULT_TUNE, batch=batch, horizon=horizon, family_args={"saturation_kind": "polynomial"})
+        dict(DEFAULT_TUNE, batch=batch, horizon=horizon, saturation="polynomial")
     ).problem()
     value_and_grad_poly = jax.jit(jax.value_and_grad(problem_poly.loss))
     timed("value_and_grad_reverse_polynomial", lambda: value_and_grad_poly(params, x0))
@@ -247,7 +248,7 @@ def call_overhead(n_steps: int, repeats: int) -> dict[str, dict[str, float]]:
     out = {}
     for dtype in (jnp.float64, jnp.float32):
         plant, K, x0 = _loop(dtype, 1)
-        ctrl = pj.StateFeedback(K=K, saturation=pj.Saturation(U_MAX))
+        ctrl = pj.StateFeedback(K=K, saturation=pj.Clip(U_MAX))
         plain = _plain_rollout(plant, K.astype(dtype), n_steps)
         plain_args = _plain_rollout_with_arguments(n_steps)
         values = [jnp.asarray(getattr(plant, name), dtype) for name in ("M", "m", "l", "J", "g")]

@@ -10,18 +10,50 @@ from typing import TYPE_CHECKING, Any
 
 import numpy as np
 
+from pendjax.actuators import SATURATIONS
+
 # The verdicts are the tuning report's own, so a study and `pendjax tune` word them alike.
 from pendjax.tune.report import beats, verdicts  # noqa: F401 (re-exported for the studies)
 
 if TYPE_CHECKING:
+    from pendjax.actuators import Saturation
     from pendjax.tune import Problem, TuneConfig, TuneResult
 
+#: The smooth actuator limits a study can tune with (``--saturation KIND``): the names of
+#: :data:`pendjax.actuators.SATURATIONS` but the hard clip's. Validation always uses the hard clip.
+SMOOTH_LIMITS = tuple(kind for kind, cls in SATURATIONS.items() if cls.is_smooth)
 
-def parser(name: str, description: str) -> argparse.ArgumentParser:
+
+def smooth_limit(kind: str = "softplus") -> type[Saturation]:
+    """The class of the smooth actuator limit named ``kind`` (one of :data:`SMOOTH_LIMITS`).
+
+    A study turns its ``--saturation`` word into the class once, and builds
+    every family's limit with it: ``smooth_limit(kind)(u_max)`` is that form
+    at sharpness 20 (``SoftplusClip(u_max)`` for the default); the hard
+    controller a family builds for validation is its hard clip whatever the
+    form. A :class:`~pendjax.tune.TuneConfig` takes the word itself
+    (``saturation=kind``).
+    """
+    if kind not in SMOOTH_LIMITS:
+        raise ValueError(f"smooth limit must be one of {SMOOTH_LIMITS}, got {kind!r}")
+    return SATURATIONS[kind]
+
+
+def parser(name: str, description: str, saturation: bool = True) -> argparse.ArgumentParser:
+    """The arguments every study takes; ``saturation``: also ``--saturation KIND`` (studies that tune families)."""
     p = argparse.ArgumentParser(prog=f"pendjax study run {name}", description=description)
     p.add_argument("--out", type=Path, default=Path("results") / name, help="output folder (default: results/%(prog)s)")
     p.add_argument("--quick", action="store_true", help="a small version that runs in under a minute (tests, CI)")
     p.add_argument("--no-progress", action="store_true", help="no progress bars")
+    if saturation:
+        p.add_argument(
+            "--saturation",
+            default="softplus",
+            choices=SMOOTH_LIMITS,
+            metavar="KIND",
+            help="the smooth actuator limit tuning descends on, one of %(choices)s (default: %(default)s); "
+            "every reported number is under the hard clip",
+        )
     return p
 
 

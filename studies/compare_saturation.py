@@ -1,10 +1,11 @@
 """The studies' tuned results with another smooth actuator limit than the families' default (softplus).
 
-Every pendjax family takes ``saturation_kind`` (:data:`pendjax.tune.families.SMOOTH_SATURATIONS`);
-the studies build theirs with the default. This script runs each named study once per kind, with the
-default kind of every family replaced for that run, and compares, design by design, the held-out
-results under the hard limits (every ``objective_hard`` / ``success_rate`` pair of a design whose name
-says "tuned" in the study's ``summary.json``), and the wall time of each run::
+Every study that tunes a family takes ``--saturation KIND`` (:data:`pendjax.studies.common.SMOOTH_LIMITS`,
+the smooth kinds of :data:`pendjax.actuators.SATURATIONS`), the smooth limit its families descend on; by
+default the softplus clip. This script runs each named study once per kind, with ``--saturation KIND``,
+and compares, design by design, the held-out results under the hard limits (every ``objective_hard`` /
+``success_rate`` pair of a design whose name says "tuned" in the study's ``summary.json``), and the wall
+time of each run::
 
     python -m pendjax.studies.compare_saturation --kinds softplus,polynomial --studies doc_000,lqr_plants
     python -m pendjax.studies.compare_saturation --quick        # the six default studies, small versions
@@ -17,35 +18,17 @@ no run reuses programs another compiled and the wall times compare.
 from __future__ import annotations
 
 import argparse
-import contextlib
 import importlib
 import json
 import math
 import subprocess
 import sys
 import time
-from collections.abc import Iterator, Sequence
+from collections.abc import Sequence
 from pathlib import Path
 from typing import Any
 
 DEFAULT_STUDIES = ("doc_000", "doc_002", "doc_003", "doc_004", "lqr_plants", "double_pendulum")
-
-
-@contextlib.contextmanager
-def default_kind(kind: str) -> Iterator[None]:
-    """Every family built inside uses ``kind`` where it would use its default, the softplus clip."""
-    from pendjax.tune import families
-
-    original = families._saturation
-
-    def replaced(u_max, smooth, sharpness, family_kind="softplus"):
-        return original(u_max, smooth, sharpness, kind if family_kind == "softplus" else family_kind)
-
-    families._saturation = replaced  # Family.limit, which every family builds its limit with, calls it
-    try:
-        yield
-    finally:
-        families._saturation = original
 
 
 def tuned_results(summary: Any, path: tuple = ()) -> dict:
@@ -62,11 +45,15 @@ def tuned_results(summary: Any, path: tuple = ()) -> dict:
     return found
 
 
+def study_args(kind: str, folder: Path, quick: bool) -> list[str]:
+    """The command line of one study run: its output folder and ``--saturation kind``."""
+    return ["--out", str(folder), "--no-progress", "--saturation", kind] + (["--quick"] if quick else [])
+
+
 def run_one(study: str, kind: str, folder: Path, quick: bool) -> None:
-    """One study with ``kind`` as every family's default smooth limit, in this process."""
+    """One study with ``kind`` as its families' smooth limit (``--saturation kind``), in this process."""
     module = importlib.import_module(f"pendjax.studies.{study}")
-    with default_kind(kind):
-        module.main(["--out", str(folder), "--no-progress"] + (["--quick"] if quick else []))
+    module.main(study_args(kind, folder, quick))
 
 
 def run(studies: Sequence[str], kinds: Sequence[str], out: Path, quick: bool) -> dict:
@@ -122,12 +109,12 @@ def main(argv: Sequence[str] | None = None) -> dict:
     p.add_argument("--quick", action="store_true")
     p.add_argument("--out", type=Path, default=Path("results") / "compare_saturation")
     args = p.parse_args(argv)
-    from pendjax.tune.families import SMOOTH_SATURATIONS
+    from pendjax.studies.common import SMOOTH_LIMITS
 
     kinds = [k.strip() for k in args.kinds.split(",") if k.strip()]
-    bad = [k for k in kinds if k not in SMOOTH_SATURATIONS]
+    bad = [k for k in kinds if k not in SMOOTH_LIMITS]
     if bad or len(kinds) < 2:
-        p.error(f"--kinds: two or more of {SMOOTH_SATURATIONS}, got {args.kinds!r}")
+        p.error(f"--kinds: two or more of {SMOOTH_LIMITS}, got {args.kinds!r}")
     studies = [s.strip() for s in args.studies.split(",") if s.strip()]
     results = run(studies, kinds, args.out, args.quick)
     args.out.mkdir(parents=True, exist_ok=True)

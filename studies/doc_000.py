@@ -108,9 +108,10 @@ def sweep(quick: bool) -> dict:
     }
 
 
-def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False):
+def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False, saturation="softplus"):
     """The pole tuning of a range. ``ordered``: the symmetry-breaking parametrisation from poles spread by 1 s⁻¹
-    (the document's own spread, 0.002, leaves the four gradients equal, so the poles stay together)."""
+    (the document's own spread, 0.002, leaves the four gradients equal, so the poles stay together).
+    ``saturation``: the smooth limit's kind (``--saturation``)."""
     from pendjax.tune import TuneConfig
 
     lo, hi = np.deg2rad(lo_deg), np.deg2rad(hi_deg)
@@ -124,6 +125,7 @@ def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False
         x0_low=(0.0, lo, 0.0, 0.0),
         x0_high=(0.0, hi, 0.0, 0.0),
         u_max=U_MAX,
+        saturation=saturation,
         horizon=1.5 if quick else 2.0,
         batch=16 if quick else 64,
         test_batch=64 if quick else 256,
@@ -136,7 +138,7 @@ def _config(lo_deg, hi_deg, init_pole, quick, seed=0, test_seed=1, ordered=False
     )
 
 
-def tuning(quick: bool, progress: bool) -> dict:
+def tuning(quick: bool, progress: bool, saturation: str = "softplus") -> dict:
     """Poles tuned per range and for the whole range, each validated against the document's fixed designs."""
     from pendjax.controllers import presets as P
     from pendjax.studies.common import held_out
@@ -146,17 +148,19 @@ def tuning(quick: bool, progress: bool) -> dict:
     tuned, starts = {}, {}
     for name, (lo, hi) in RANGES.items():
         # Start from whichever fixed design does best on a training draw (never the held-out set).
-        probe = _config(lo, hi, -10.0, quick, test_seed=99).problem()
+        probe = _config(lo, hi, -10.0, quick, test_seed=99, saturation=saturation).problem()
         scores = held_out(probe, classical)
         start = min(DOC_BEST, key=lambda s: scores[f"poles at {s:g}"]["objective_hard"])
         starts[name] = start
-        tuned[name] = tune(_config(lo, hi, start, quick), progress=progress)
+        tuned[name] = tune(_config(lo, hi, start, quick, saturation=saturation), progress=progress)
     # The whole range again, from spread poles with the ordered parametrisation: the document's start keeps
     # the four poles equal (equal gradients), so the four-parameter family has been tuning one number.
-    ordered = tune(_config(*RANGES[WHOLE], starts[WHOLE], quick, ordered=True), progress=progress)
+    ordered = tune(
+        _config(*RANGES[WHOLE], starts[WHOLE], quick, ordered=True, saturation=saturation), progress=progress
+    )
     table = {}
     for name, (lo, hi) in RANGES.items():
-        problem = _config(lo, hi, -10.0, quick).problem()
+        problem = _config(lo, hi, -10.0, quick, saturation=saturation).problem()
         designs = {f"tuned for {name}": tuned[name].controller(smooth=False)}
         if name != WHOLE:
             designs[f"tuned for {WHOLE}"] = tuned[WHOLE].controller(smooth=False)
@@ -167,11 +171,11 @@ def tuning(quick: bool, progress: bool) -> dict:
     return {"tuned": tuned, "ordered": ordered, "starts": starts, "table": table}
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     start = time.perf_counter()
     sw = sweep(quick)
     t_sweep = time.perf_counter() - start
-    tu = tuning(quick, progress)
+    tu = tuning(quick, progress, saturation)
     return {"sweep": sw, "tuning": tu, "elapsed_sweep_s": t_sweep, "elapsed_s": time.perf_counter() - start}
 
 
@@ -374,7 +378,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, write_outputs
 
     args = begin("doc_000", __doc__, argv)
-    result = run(quick=args.quick, progress=not args.no_progress)
+    result = run(quick=args.quick, progress=not args.no_progress, saturation=args.saturation)
     sw, tu = result["sweep"], result["tuning"]
     found = findings(sw["cells"], tu)
     text = (
@@ -409,7 +413,9 @@ def main(argv: Sequence[str] | None = None) -> dict:
         "ranges_deg": RANGES,
         "duration_s": sw["duration"],
         "dt_s": sw["dt"],
-        "tune": {k: _config(*RANGES[k], tu["starts"][k], args.quick).to_dict() for k in RANGES},
+        "tune": {
+            k: _config(*RANGES[k], tu["starts"][k], args.quick, saturation=args.saturation).to_dict() for k in RANGES
+        },
     }
     summary = {
         "sweep": [

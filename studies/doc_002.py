@@ -44,9 +44,9 @@ def tracking() -> dict:
     """Part 1: ISE/IAE/ITAE of the reference step, literal and with feedforward."""
     import pendjax as pj
     from pendjax import metrics
-    from pendjax.controllers import SmoothStep
     from pendjax.controllers import presets as P
     from pendjax.plants import THETA, cartpole_002
+    from pendjax.signals import SmoothStep
 
     plant = cartpole_002()
     ref = SmoothStep(0.3, start=2.0, duration=2.0)
@@ -68,6 +68,7 @@ def tradeoff(quick: bool) -> dict:
     """Part 2: chattering and settling against ε (and the sign law), one batched rollout."""
     import pendjax as pj
     from pendjax import metrics
+    from pendjax.controllers import SignSwitching
     from pendjax.controllers import presets as P
     from pendjax.plants import THETA, cartpole_002
 
@@ -78,7 +79,9 @@ def tradeoff(quick: bool) -> dict:
     x0 = jnp.array([0.0, THETA0, 0.0, 0.0])
     duration = 4.0 if quick else 6.0
     traj = pj.simulate_batch(plant, laws, x0, controller_axis=0, x0_axis=None, duration=duration)
-    sign = pj.simulate(plant, pj.Sampled(P.smc_002(switching="sign", cart_loop=False), PERIOD), x0, duration=duration)
+    sign = pj.simulate(
+        plant, pj.Sampled(P.smc_002(switching=SignSwitching(), cart_loop=False), PERIOD), x0, duration=duration
+    )
     # Chattering: the input's variation once the reaching phase (the first second) is over.
     after = int(round(1.0 / 1e-3))
     tv = np.asarray(metrics.total_variation(traj.us[:, after:]))
@@ -98,7 +101,7 @@ def tradeoff(quick: bool) -> dict:
     }
 
 
-def _config(quick: bool):
+def _config(quick: bool, saturation: str = "softplus"):
     from pendjax.tune import TuneConfig
 
     return TuneConfig(
@@ -108,6 +111,7 @@ def _config(quick: bool):
         x0_high=(0.0, THETA0, 0.0, 0.0),
         horizon=3.0 if quick else 4.0,
         u_max=1e9,
+        saturation=saturation,
         batch=8 if quick else 32,
         test_batch=32 if quick else 128,
         steps=10 if quick else 60,
@@ -118,13 +122,13 @@ def _config(quick: bool):
     )
 
 
-def tuning(quick: bool, progress: bool) -> dict:
+def tuning(quick: bool, progress: bool, saturation: str = "softplus") -> dict:
     """Part 4: tuned SMC against the fixed one and FL, held out, hard boundary layer."""
     import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.studies.common import tune_against
 
-    config = _config(quick)
+    config = _config(quick, saturation)
     fam = config.problem().family
     classical = {
         "SMC λ = 3, ε = 0.7 (document)": fam.build(fam.init(), smooth=False),
@@ -134,9 +138,9 @@ def tuning(quick: bool, progress: bool) -> dict:
     return {"result": result, "metrics": metrics, "config": config}
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     start = time.perf_counter()
-    out = {"tracking": tracking(), "tradeoff": tradeoff(quick), "tuning": tuning(quick, progress)}
+    out = {"tracking": tracking(), "tradeoff": tradeoff(quick), "tuning": tuning(quick, progress, saturation)}
     out["elapsed_s"] = time.perf_counter() - start
     return out
 
@@ -257,7 +261,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("doc_002", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     tr, to, tu = r["tracking"], r["tradeoff"], r["tuning"]
     rows = []
     for (law, how), v in tr.items():

@@ -75,7 +75,7 @@ def gain_grid(quick: bool) -> dict:
     return {"rows": rows, "duration": duration, "dt": dt}
 
 
-def _config(quick: bool):
+def _config(quick: bool, saturation: str = "softplus"):
     from pendjax.tune import TuneConfig
 
     return TuneConfig(
@@ -87,6 +87,7 @@ def _config(quick: bool):
         horizon=6.0 if quick else 8.0,
         dt=4e-3 if quick else 2e-3,
         u_max=1.0,
+        saturation=saturation,
         batch=4 if quick else 16,
         test_batch=16 if quick else 64,
         steps=6 if quick else 40,
@@ -97,10 +98,10 @@ def _config(quick: bool):
     )
 
 
-def tuning(quick: bool, progress: bool) -> dict:
+def tuning(quick: bool, progress: bool, saturation: str = "softplus") -> dict:
     from pendjax.studies.common import tune_against
 
-    config = _config(quick)
+    config = _config(quick, saturation)
     fam = config.problem().family
     classical = {"k = 50, n = 0.5 (fixed)": fam.build(fam.init(**config.init), smooth=False)}
     result, metrics = tune_against(config, classical, progress=progress)
@@ -133,9 +134,9 @@ def sampling(quick: bool) -> dict:
     return {"cells": out, "periods": periods, "horizons": horizons}
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     start = time.perf_counter()
-    r = {"grid": gain_grid(quick), "tuning": tuning(quick, progress), "sampling": sampling(quick)}
+    r = {"grid": gain_grid(quick), "tuning": tuning(quick, progress, saturation), "sampling": sampling(quick)}
     r["elapsed_s"] = time.perf_counter() - start
     return r
 
@@ -277,7 +278,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("doc_003", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     g, tu, sa = r["grid"], r["tuning"], r["sampling"]
     t1 = markdown_table(
         ["k", "n [g]", "capture at [s]", "swings", "switches", "holds"],

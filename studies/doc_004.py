@@ -99,7 +99,7 @@ def switching() -> dict:
     return out
 
 
-def _config(quick: bool, two_pairs: bool = False):
+def _config(quick: bool, two_pairs: bool = False, saturation: str = "softplus"):
     from pendjax.tune import TuneConfig
 
     # The document's poles (its 0 as -0.05); or, with two_pairs, the two real poles as a second pair.
@@ -115,6 +115,7 @@ def _config(quick: bool, two_pairs: bool = False):
         x0_low=(-0.5, 0.0, 0.0, 0.0),
         x0_high=(0.5, 0.0, 0.0, 0.0),
         u_max=U_MAX,
+        saturation=saturation,
         horizon=2.0 if quick else 3.0,
         batch=16 if quick else 64,
         test_batch=64 if quick else 256,
@@ -126,30 +127,35 @@ def _config(quick: bool, two_pairs: bool = False):
     )
 
 
-def tuning(quick: bool, progress: bool) -> dict:
+def tuning(quick: bool, progress: bool, saturation: str = "softplus") -> dict:
     import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.studies.common import tune_against
 
-    config = _config(quick)
-    classical = {"document K": P.up_controller_004().replace(saturation=pj.Saturation(U_MAX))}
+    config = _config(quick, saturation=saturation)
+    classical = {"document K": P.up_controller_004().replace(saturation=pj.Clip(U_MAX))}
     result, metrics = tune_against(config, classical, progress=progress)
     # Another start: all four poles as two complex pairs (more freedom for the wheel's modes).
     from pendjax.tune import tune
 
-    pairs = tune(_config(quick, two_pairs=True), progress=progress)
+    pairs = tune(_config(quick, two_pairs=True, saturation=saturation), progress=progress)
     metrics[TWO_PAIRS] = result.problem.evaluate(pairs.controller(False), pairs.controller(True))
     return {"result": result, "metrics": metrics, "config": config, "two_pairs": pairs}
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.studies.robustness import table_004
 
     start = time.perf_counter()
-    r = {"gains": gains(), "observers": observers(), "switching": switching(), "tuning": tuning(quick, progress)}
-    sat = pj.Saturation(U_MAX)
+    r = {
+        "gains": gains(),
+        "observers": observers(),
+        "switching": switching(),
+        "tuning": tuning(quick, progress, saturation),
+    }
+    sat = pj.Clip(U_MAX)
     laws = {
         "document K": P.up_controller_004().replace(saturation=sat),
         "observer (full)": P.observer_feedback_004().replace(saturation=sat),
@@ -264,7 +270,7 @@ def figures(r: dict, out: Path, quick: bool) -> None:
     plots.save_figure(fig, out / "swing_up.png")
 
     tuned = r["tuning"]["result"].controller(smooth=False)
-    doc = P.up_controller_004().replace(saturation=pj.Saturation(U_MAX))
+    doc = P.up_controller_004().replace(saturation=pj.Clip(U_MAX))
     x0 = jnp.array([0.45, 0.0, 0.0, 0.0])
     trajs = [pj.simulate(wheel, c, x0, duration=3.0) for c in (doc, tuned)]
     fig = plots.plot_rollouts(
@@ -296,7 +302,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.robustness import DOC_004
 
     args = begin("doc_004", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     g = r["gains"]
     t1 = markdown_table(
         ["source", "K_up (θ_p, θ̇_p, θ_r, θ̇_r)", "K_down"],

@@ -38,17 +38,21 @@ def bryson() -> dict:
     return {"Q_diag": [1.0 / v**2 for v in X_MAX], "R_diag": [1.0 / U_MAX**2]}
 
 
-def problem(quick: bool, test_seed: int = 1) -> Problem:
-    """The tuning problem, as objects: plant, LQR family from Bryson's rule, box of link angles, baselines."""
+def problem(quick: bool, test_seed: int = 1, saturation: str = "softplus") -> Problem:
+    """The tuning problem, as objects: plant, LQR family from Bryson's rule, box of link angles, baselines.
+
+    ``saturation``: the family's smooth limit (:func:`pendjax.studies.common.smooth_limit`; the softplus clip).
+    """
     import pendjax as pj
     from pendjax.design import lqr, place
+    from pendjax.studies.common import smooth_limit
     from pendjax.tune import Box, LQRFamily, Objective, Problem
 
     plant = pj.preset("double_pendulum")
     A, B = pj.linearize(plant)
-    family = LQRFamily(plant, u_max=U_MAX)
+    family = LQRFamily(plant, limit=smooth_limit(saturation)(U_MAX))
     th = float(np.deg2rad(BOX_DEG))
-    sat = pj.Saturation(U_MAX)
+    sat = pj.Clip(U_MAX)
     baselines = {
         "Q = I, R = 1": pj.StateFeedback(K=lqr(A, B, np.eye(6), np.eye(1)).K, saturation=sat),
         "poles -3 … -8": pj.StateFeedback(K=place(A, B, np.array(POLES)), saturation=sat),
@@ -69,13 +73,13 @@ def problem(quick: bool, test_seed: int = 1) -> Problem:
     )
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     import pendjax as pj
     from pendjax.tune import default_optimizer, tune
     from pendjax.tune.report import compare
 
     start = time.perf_counter()
-    prob = problem(quick)
+    prob = problem(quick, saturation=saturation)
     steps = 40 if quick else 200
     # lr 0.02: larger steps reach gains that the 40 N limit turns unstable from the corners of the box,
     # and a batch that contains such a start sends the descent far off (lr 0.04 did, in a trial run).
@@ -175,7 +179,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, metrics_table, write_outputs
 
     args = begin("double_pendulum", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     t1 = metrics_table(r["metrics"])
     t2 = markdown_table(
         ["design", "K (x, θ1, θ2, ẋ, θ̇1, θ̇2)", "slowest closed-loop pole"],
@@ -207,6 +211,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
         "double_pendulum",
         config={
             "u_max": U_MAX,
+            "saturation": args.saturation,
             "box_deg": BOX_DEG,
             "poles": list(POLES),
             "bryson": bryson(),

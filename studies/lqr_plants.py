@@ -55,7 +55,7 @@ def _bryson(spec):
     return {"Q_diag": [1.0 / v**2 for v in spec["x_max"]], "R_diag": [1.0 / spec["u_max"] ** 2]}
 
 
-def _config(name: str, quick: bool, spreads: dict | None = None, test_seed: int = 1):
+def _config(name: str, quick: bool, spreads: dict | None = None, test_seed: int = 1, saturation: str = "softplus"):
     from pendjax.tune import TuneConfig
 
     spec = PLANTS[name]
@@ -67,6 +67,7 @@ def _config(name: str, quick: bool, spreads: dict | None = None, test_seed: int 
         x0_low=tuple(-v for v in hi),
         x0_high=hi,
         u_max=spec["u_max"],
+        saturation=saturation,
         horizon=2.0 if quick else 3.0,
         batch=16 if quick else 64,
         test_batch=64 if quick else 256,
@@ -95,11 +96,11 @@ def _designs(name: str, problem) -> dict:
     elif name == "003":
         out["Q = diag(1, 50, 1, 1) (preset)"] = P.lqr_003(spec["u_max"])
     elif name == "004":
-        out["printed K (document)"] = P.up_controller_004().replace(saturation=pj.Saturation(spec["u_max"]))
+        out["printed K (document)"] = P.up_controller_004().replace(saturation=pj.Clip(spec["u_max"]))
     return out
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     from pendjax.studies.common import held_out
     from pendjax.tune import tune
 
@@ -107,12 +108,14 @@ def run(quick: bool = False, progress: bool = True) -> dict:
     names = ("000", "004") if quick else tuple(PLANTS)
     out = {}
     for name in names:
-        config = _config(name, quick)
+        config = _config(name, quick, saturation=saturation)
         result = tune(config, progress=progress)
         problem = config.problem()
         designs = {"tuned": result.controller(smooth=False), **_designs(name, problem)}
         nominal = held_out(problem, designs, smooth={"tuned": result.controller(smooth=True)})
-        perturbed = held_out(_config(name, quick, PLANTS[name]["spreads"], test_seed=7).problem(), designs)
+        perturbed = held_out(
+            _config(name, quick, PLANTS[name]["spreads"], test_seed=7, saturation=saturation).problem(), designs
+        )
         out[name] = {"result": result, "nominal": nominal, "perturbed": perturbed, "config": config}
     return {"plants": out, "elapsed_s": time.perf_counter() - start}
 
@@ -220,7 +223,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, markdown_table, write_outputs
 
     args = begin("lqr_plants", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     rows = []
     for name, v in r["plants"].items():
         for label in v["nominal"]:

@@ -63,33 +63,40 @@ def mlp(params: dict, x: jax.Array) -> jax.Array:
     return params["skip"] @ x + params["out"]["w"] @ h + params["out"]["b"]
 
 
-def policy(params: dict, smooth: bool) -> pj.Policy:
-    """The family, as a plain function: parameters -> controller (softplus limit when smooth, clip when hard)."""
+def policy(params: dict, smooth: bool, limit: type[pj.Saturation] | None = None) -> pj.Policy:
+    """The family, as a plain function: parameters -> controller (softplus limit when smooth, clip when hard).
+
+    ``limit``: another smooth limit's class than :class:`~pendjax.actuators.SoftplusClip` (``--saturation``).
+    """
     import pendjax as pj
 
-    saturation = pj.Saturation(U_MAX, "softplus", 20.0) if smooth else pj.Saturation(U_MAX)
+    smooth_limit = pj.SoftplusClip if limit is None else limit
+    saturation = smooth_limit(U_MAX, 20.0) if smooth else pj.Clip(U_MAX)
     return pj.Policy(mlp, params, saturation=saturation)
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     import dataclasses
+    import functools
 
     import jax
     import optax
 
+    from pendjax.studies.common import smooth_limit
     from pendjax.tune import DEFAULT_TUNE, TuneConfig, tune
     from pendjax.tune.report import compare
 
     start = time.perf_counter()
     settings = dict(batch=16, test_batch=64, steps=20, eval_every=10) if quick else {}
-    config = TuneConfig.from_dict({**DEFAULT_TUNE, **settings})
+    config = TuneConfig.from_dict({**DEFAULT_TUNE, **settings, "saturation": saturation})
     lqr_problem = config.problem()
     t0 = time.perf_counter()
     lqr = tune(config, progress=progress)
     t_lqr = time.perf_counter() - t0
     K0 = lqr_problem.family.gain(lqr_problem.start)
+    family = policy if saturation == "softplus" else functools.partial(policy, limit=smooth_limit(saturation))
     nn_problem = dataclasses.replace(
-        lqr_problem, family=policy, start=mlp_init(jax.random.PRNGKey(0), K0), name="MLP policy on plant 000"
+        lqr_problem, family=family, start=mlp_init(jax.random.PRNGKey(0), K0), name="MLP policy on plant 000"
     )
     steps = config.steps
     # The MLP's weights are not log-parameters: a smaller step than the LQR's 0.2 (0.03; 0.01 converged slower).
@@ -185,7 +192,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, metrics_table, write_outputs
 
     args = begin("neural_policy", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     found = findings(r)
     text = (
         "# 000: an MLP policy against the tuned LQR (held out, hard 0.45 N)\n\n"

@@ -72,7 +72,7 @@ def run(quick: bool = False) -> dict:
         controller_axis=0,
         duration=3.0 if quick else 4.0,
     )
-    sat = pj.Saturation(U_MAX_004)
+    sat = pj.Clip(U_MAX_004)
     laws = {
         "state feedback": P.up_controller_004().replace(saturation=sat),
         "observer (full)": P.observer_feedback_004().replace(saturation=sat),
@@ -96,7 +96,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax import storage as io
     from pendjax.studies.common import markdown_table, parser
 
-    args = parser("robustness", __doc__.splitlines()[0]).parse_args(argv)
+    args = parser("robustness", __doc__.splitlines()[0], saturation=False).parse_args(argv)
     jax.config.update("jax_enable_x64", True)
     r = run(args.quick)
     push = r["push"]

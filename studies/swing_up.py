@@ -146,13 +146,15 @@ def success() -> Upright:
     return Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5, position_limit=X_LIMIT)
 
 
-def problem_000(quick: bool, plants: Any = None) -> Problem:
+def problem_000(quick: bool, plants: Any = None, saturation: str = "softplus") -> Problem:
+    """000's swing-up problem; ``saturation``: the smooth limit's kind (:func:`pendjax.studies.common.smooth_limit`)."""
     import pendjax as pj
+    from pendjax.studies.common import smooth_limit
     from pendjax.tune import FunctionObjective, Problem, SwingUpFamily
 
     z = SIZES[quick]
     plant = pj.preset("000")
-    family = SwingUpFamily(plant, 0.45, sharpness=SHARPNESS)
+    family = SwingUpFamily(plant, smooth_limit(saturation)(0.45, SHARPNESS), smoothing=pj.Smooth(SHARPNESS))
     return Problem(
         plant=plant,
         family=family,
@@ -296,13 +298,22 @@ def evaluate_sets(
 # ---------------------------------------------------------------- 000: methods on one budget
 
 
-def methods_000(quick: bool, progress: bool) -> dict:
+def methods_000(quick: bool, progress: bool, saturation: str = "softplus") -> dict:
     import jax
     import optax
 
-    from pendjax.tune import Analytic, AntitheticSmoothing, RobustAggregate, Schedule, perturb, search, tune
+    from pendjax.tune import (
+        Analytic,
+        AntitheticSmoothing,
+        ClippedMean,
+        RobustAggregate,
+        Schedule,
+        perturb,
+        search,
+        tune,
+    )
 
-    problem = problem_000(quick)
+    problem = problem_000(quick, saturation=saturation)
     z = SIZES[quick]
     budget = z["budget"]
     B = problem.batch
@@ -320,7 +331,7 @@ def methods_000(quick: bool, progress: bool) -> dict:
         "gradient + horizon curriculum": dict(
             gradient=Analytic(), schedule=Schedule(horizon=((0, 0.3 * H), (third, 0.6 * H), (2 * third, H)))
         ),
-        "gradient + robust aggregation": dict(gradient=RobustAggregate("clip", clip_factor=3.0)),
+        "gradient + robust aggregation": dict(gradient=RobustAggregate(ClippedMean(3.0))),
         "zeroth order": dict(gradient=zo),
     }
     if not z["all_methods"]:
@@ -374,7 +385,7 @@ class _Found:
         return self.family.physical(self.params)
 
 
-def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
+def tuned_000(quick: bool, progress: bool, methods: dict, saturation: str = "softplus") -> dict:
     """The nominal design (zeroth order from the start) and the robust one (search, then refinement).
 
     The quick run checks the pipeline at a fraction of the compiled programs: its nominal design is the
@@ -388,7 +399,7 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
     from pendjax.tune import AntitheticSmoothing, perturb, search, tune
 
     z = SIZES[quick]
-    nominal = problem_000(quick)
+    nominal = problem_000(quick, saturation=saturation)
     t0 = time.perf_counter()
     steps = z["zo_nominal"]
     if quick:
@@ -404,7 +415,7 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
             gradient=AntitheticSmoothing(0.05, 4, hard=True),
         )
     t_nom = time.perf_counter() - t0
-    robust = problem_000(quick, plants=SPREADS)
+    robust = problem_000(quick, plants=SPREADS, saturation=saturation)
     t0 = time.perf_counter()
     cands = perturb(robust.start, z["search_robust"], scale=_SEARCH_SCALE, key=jax.random.PRNGKey(3))
     found = search(robust, cands, n_states=z["search_states"])
@@ -433,18 +444,28 @@ def tuned_000(quick: bool, progress: bool, methods: dict) -> dict:
 # ---------------------------------------------------------------- 003 and 004
 
 
-def _other(quick: bool, progress: bool, which: str) -> dict:
+def _other(quick: bool, progress: bool, which: str, saturation: str = "softplus") -> dict:
     """003's supervisor or 004's swing-up, tuned by zeroth order from the document's design, from near hanging."""
     import optax
 
     import pendjax as pj
     from pendjax.controllers import presets as P
     from pendjax.metrics import Upright
-    from pendjax.tune import AntitheticSmoothing, FunctionObjective, Problem, SwingUpFamily, WheelSwingUpFamily, tune
+    from pendjax.studies.common import smooth_limit
+    from pendjax.tune import (
+        AntitheticSmoothing,
+        FunctionObjective,
+        LQRStabilizer,
+        Problem,
+        SwingUpFamily,
+        WheelSwingUpFamily,
+        tune,
+    )
 
+    limit = smooth_limit(saturation)
     if which == "003":
         plant = pj.preset("003")
-        family = SwingUpFamily(plant, 1.0, stabilizer="lqr", sharpness=SHARPNESS)
+        family = SwingUpFamily(plant, limit(1.0, SHARPNESS), stabilizer=LQRStabilizer(), smoothing=pj.Smooth(SHARPNESS))
         start = family.init(
             k=50.0,
             n=0.5,
@@ -462,10 +483,10 @@ def _other(quick: bool, progress: bool, which: str) -> dict:
         crit = Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5)
     else:
         plant = pj.preset("004")
-        family = WheelSwingUpFamily(plant, 50.0, sharpness=SHARPNESS)
+        family = WheelSwingUpFamily(plant, limit(50.0, SHARPNESS), smoothing=pj.Smooth(SHARPNESS))
         start = family.init()
         classical = {
-            "document swing-up (down poles 5 ± 8.65j, 5, 0)": P.swing_up_004().replace(saturation=pj.Saturation(50.0))
+            "document swing-up (down poles 5 ± 8.65j, 5, 0)": P.swing_up_004().replace(saturation=pj.Clip(50.0))
         }
         angle, rate, position = 0, 2, None
         crit = Upright(angle_tol=float(np.deg2rad(2.0)), rate_tol=0.5, window=0.5)  # the wheel may keep turning
@@ -482,7 +503,7 @@ def _other(quick: bool, progress: bool, which: str) -> dict:
         test_batch=z["test_batch"],
         success=crit,
         baselines=classical,
-        input_limit=family.u_max,
+        input_limit=family.limit.u_max,
         name=f"swing-up on plant {which}",
     )
     steps = z["zo_other"]
@@ -531,21 +552,21 @@ def document_cases(designs: dict, duration: float) -> dict:
 # ---------------------------------------------------------------- the run
 
 
-def run(quick: bool = False, progress: bool = True) -> dict:
+def run(quick: bool = False, progress: bool = True, saturation: str = "softplus") -> dict:
     from pendjax.controllers import presets as P
     from pendjax.tune import RelativeSpread, diagnose
 
     t_start = time.perf_counter()
     z = SIZES[quick]
-    problem = problem_000(quick)
+    problem = problem_000(quick, saturation=saturation)
     diag = diagnose(
         problem,
         draws=z["draws"],
         horizons=list(z["diag_horizons"]),
         sharpness=[] if quick else [SHARPNESS / 4, SHARPNESS, SHARPNESS * 4],
     )
-    methods = methods_000(quick, progress)
-    tuned = tuned_000(quick, progress, methods)
+    methods = methods_000(quick, progress, saturation)
+    tuned = tuned_000(quick, progress, methods, saturation)
     plant = problem.plant
     sets = held_out_sets(z["held_out"], 1, 3, 4, SETS_000)
     perturbed = RelativeSpread(plant, SPREADS)(__import__("jax").random.PRNGKey(77), z["held_out"])
@@ -573,7 +594,7 @@ def run(quick: bool = False, progress: bool = True) -> dict:
         "sets": sets,
         "plant": plant,
         "document_cases": doc_cases,
-        "other": {"003": _other(quick, progress, "003"), "004": _other(quick, progress, "004")},
+        "other": {"003": _other(quick, progress, "003", saturation), "004": _other(quick, progress, "004", saturation)},
         "elapsed_s": time.perf_counter() - t_start,
     }
 
@@ -713,7 +734,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     from pendjax.studies.common import begin, write_outputs
 
     args = begin("swing_up", __doc__, argv)
-    r = run(args.quick, progress=not args.no_progress)
+    r = run(args.quick, progress=not args.no_progress, saturation=args.saturation)
     found = findings(r)
     other = "".join(
         f"\n## {which}\n\n" + _sets_table({k: {"near hanging": v} for k, v in o["table"].items()})
@@ -755,6 +776,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
             "start_000": START_000,
             "spreads": SPREADS,
             "sharpness": SHARPNESS,
+            "saturation": args.saturation,
             "cone_deg": CONE_DEG,
             "x_limit_m": X_LIMIT,
         },

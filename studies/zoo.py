@@ -15,8 +15,8 @@ judged on the same held-out initial states under the hard limit
 Families and their starts, what a user without knowledge of the plant
 would start from:
 
-* ``LQRFamily(plant, u_max=u_max)`` from ``Q = I, R = 1``;
-* ``PolePlacementFamily(plant, u_max=u_max)`` (real poles, each its own
+* ``LQRFamily(plant, limit=SoftplusClip(u_max))`` from ``Q = I, R = 1``;
+* ``PolePlacementFamily(plant, limit=SoftplusClip(u_max))`` (real poles, each its own
   parameter) from poles derived from the plant (:func:`pole_start`): the
   closed-loop eigenvalues of LQR with ``Q = I, R = 1`` on the upright
   linearisation, projected to the real axis as ``-|λ|``, sorted slowest
@@ -178,7 +178,7 @@ def shipped_entries(names: Sequence[str] | None = None) -> list[ZooEntry]:
             pj.preset("004"),
             50.0,
             (0.3, 0.0, 0.0, 0.0),
-            {"printed K (document)": P.up_controller_004().replace(saturation=pj.Saturation(50.0))},
+            {"printed K (document)": P.up_controller_004().replace(saturation=pj.Clip(50.0))},
             "004's reaction wheel, |u| ≤ 50 (assumed), θ_p ±0.3 rad",
         ),
         "double pendulum": lambda: ZooEntry(
@@ -245,21 +245,24 @@ def pole_start(plant: Any) -> list[float]:
     return [-m for m in out]
 
 
-def _family(kind: str, entry: ZooEntry):
-    """The family and its start for one entry."""
+def _family(kind: str, entry: ZooEntry, saturation: str = "softplus"):
+    """The family and its start for one entry; ``saturation``: its smooth limit's kind (the softplus clip)."""
+    from pendjax.studies.common import smooth_limit
     from pendjax.tune import LQRFamily, PolePlacementFamily
 
+    limit = smooth_limit(saturation)(entry.u_max)
     if kind == "lqr":
-        fam = LQRFamily(entry.plant, u_max=entry.u_max)
+        fam = LQRFamily(entry.plant, limit=limit)
         return fam, fam.init()
-    fam = PolePlacementFamily(entry.plant, u_max=entry.u_max)
+    fam = PolePlacementFamily(entry.plant, limit=limit)
     return fam, fam.init(poles=pole_start(entry.plant))
 
 
 def _hand_picked(entry: ZooEntry) -> dict:
+    import pendjax as pj
     from pendjax.tune import LQRFamily
 
-    fam = LQRFamily(entry.plant, u_max=entry.u_max)
+    fam = LQRFamily(entry.plant, limit=pj.SoftplusClip(entry.u_max))  # built hard: the clip
     return {BRYSON: fam.build(fam.init(**bryson(entry)), False), **entry.hand_picked}
 
 
@@ -297,14 +300,16 @@ def _verdict(row: dict) -> str:
     return "; ".join(parts)
 
 
-def _one(entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: bool) -> dict:
+def _one(
+    entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: bool, saturation: str = "softplus"
+) -> dict:
     """Tune one family on one entry with the defaults and judge it held out."""
     from pendjax.tune import Box, Problem, tune
     from pendjax.tune.report import beats, compare
 
     row: dict = {"entry": entry.name, "family": kind}
     try:
-        family, start = _family(kind, entry)
+        family, start = _family(kind, entry, saturation)
     except ValueError as e:  # e.g. pole placement on a plant with several inputs
         row["not_applicable"] = str(e)
         row["verdict"] = _verdict(row)
@@ -360,7 +365,11 @@ def _one(entry: ZooEntry, kind: str, hand_picked: dict, quick: bool, progress: b
 
 
 def run(
-    quick: bool = False, progress: bool = True, extra: Sequence[Any] = (), shipped: Sequence[str] | None = None
+    quick: bool = False,
+    progress: bool = True,
+    extra: Sequence[Any] = (),
+    shipped: Sequence[str] | None = None,
+    saturation: str = "softplus",
 ) -> dict:
     """Tune every family on every entry (shipped, then ``extra``) with the defaults; rows in that order.
 
@@ -368,6 +377,7 @@ def run(
     one), the LQR family only, with :data:`QUICK_PROBLEM` and
     :data:`QUICK_TUNE` instead of the defaults. ``shipped``: names of the
     shipped entries to run instead (``()``: none, only ``extra``).
+    ``saturation``: the families' smooth limit (``--saturation``).
     """
     start = time.perf_counter()
     shipped = shipped_entries((QUICK_ENTRIES if quick else SHIPPED) if shipped is None else shipped)
@@ -381,12 +391,13 @@ def run(
     for entry in entries:
         hand = _hand_picked(entry)
         for kind in families:
-            rows.append(_one(entry, kind, hand, quick, progress))
+            rows.append(_one(entry, kind, hand, quick, progress, saturation))
     return {
         "entries": entries,
         "families": families,
         "rows": rows,
         "quick": quick,
+        "saturation": saturation,
         "elapsed_s": time.perf_counter() - start,
     }
 
@@ -686,6 +697,7 @@ def _config(r) -> dict:
     }
     return {
         "families": list(r["families"]),
+        "saturation": r.get("saturation", "softplus"),
         "problem": {**defaults, **(QUICK_PROBLEM if r["quick"] else {})},
         "tune": QUICK_TUNE if r["quick"] else "defaults (pendjax.tune.tune)",
         "entries": [
@@ -734,7 +746,7 @@ def main(argv: Sequence[str] | None = None) -> dict:
     except ValueError as e:
         print(f"pendjax study run zoo: {e}", file=sys.stderr)
         raise SystemExit(2) from None
-    r = run(args.quick, progress=not args.no_progress, extra=extra)
+    r = run(args.quick, progress=not args.no_progress, extra=extra, saturation=args.saturation)
     found = findings(r)
     cfg = _config(r)
     p = cfg["problem"]

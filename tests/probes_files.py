@@ -38,7 +38,7 @@ def json_mode(mask):
 
 
 def checkpoint_mode(mask):
-    from pendjax.tune.engine import read_checkpoint_meta, save_checkpoint
+    from pendjax.tune.checkpoint import read_checkpoint_meta, save_checkpoint
 
     path = scratch() / "checkpoint.npz"
     state = {

@@ -390,7 +390,7 @@ PROBES = [
         "controller/smc-unknown-switching",
         lambda: SlidingMode(model=cartpole_002(), switching="bang"),
         V,
-        r"SlidingMode\.switching must be one of",
+        r"SlidingMode\.switching must be a switching function",
     ),
     raises(
         "controller/hybrid-negative-capture-angle",
@@ -412,35 +412,40 @@ PROBES = [
     # ---------------------------------------------------------------- saturations
     raises(
         "saturation/negative-limit",
-        lambda: sim(controller=_sf(saturation=pj.Saturation(-0.45))),
+        lambda: sim(controller=_sf(saturation=pj.Clip(-0.45))),
         V,
-        r"Saturation\.u_max must be > 0 input units",
+        r"Clip\.u_max must be > 0 input units",
     ),
     raises(
         "saturation/zero-limit",
-        lambda: sim(controller=_sf(saturation=pj.Saturation(0.0))),
+        lambda: sim(controller=_sf(saturation=pj.Clip(0.0))),
         V,
-        r"Saturation\.u_max must be > 0",
+        r"Clip\.u_max must be > 0",
     ),
     raises(
         "saturation/string-limit",
-        lambda: sim(controller=_sf(saturation=pj.Saturation("0.45"))),
+        lambda: sim(controller=_sf(saturation=pj.Clip("0.45"))),
         V,
-        r"Saturation\.u_max must be a real number",
+        r"Clip\.u_max must be a real number",
     ),
     raises(
         "saturation/nan-sharpness",
-        lambda: sim(controller=_sf(saturation=pj.Saturation(0.45, "tanh", float("nan")))),
+        lambda: sim(controller=_sf(saturation=pj.actuators.TanhClip(0.45, float("nan")))),
         V,
-        r"Saturation\.sharpness must be finite",
+        r"TanhClip\.sharpness must be finite",
     ),
     raises(
         "saturation/negative-sharpness",
-        lambda: sim(controller=_sf(saturation=pj.Saturation(0.45, "softplus", -5.0))),
+        lambda: sim(controller=_sf(saturation=pj.SoftplusClip(0.45, -5.0))),
         V,
-        r"Saturation\.sharpness must be > 0",
+        r"SoftplusClip\.sharpness must be > 0",
     ),
-    raises("saturation/unknown-kind", lambda: pj.Saturation(0.45, "sigmoid"), V, r"Saturation\.kind must be one of"),
+    raises(
+        "saturation/unknown-kind",
+        lambda: pj.actuators.saturation("sigmoid", 0.45),
+        V,
+        r"saturation kind must be one of \('hard', 'tanh', 'softplus', 'algebraic', 'polynomial'\), got 'sigmoid'",
+    ),
     # ---------------------------------------------------------------- disturbances
     raises(
         "disturbance/a-number",
@@ -476,7 +481,7 @@ PROBES = [
     ),
     raises(
         "disturbance/sum-with-a-bad-part",
-        lambda: sim(disturbance=pj.sim.Sum((pj.Pulse(0.1, 0.0, 0.1), pj.Pulse(0.1, 0.0, -0.1)))),
+        lambda: sim(disturbance=pj.signals.Sum((pj.Pulse(0.1, 0.0, 0.1), pj.Pulse(0.1, 0.0, -0.1)))),
         V,
         r"disturbance: Pulse\.duration must be > 0",
     ),
@@ -529,10 +534,10 @@ PROBES = [
     raises(
         "batch/saturation-member-negative",
         lambda: sim_batch(
-            controller=pj.stack([_sf(saturation=pj.Saturation(u)) for u in (0.45, -0.45, 0.45)]), controller_axis=0
+            controller=pj.stack([_sf(saturation=pj.Clip(u)) for u in (0.45, -0.45, 0.45)]), controller_axis=0
         ),
         V,
-        r"controller: Saturation\.u_max must be finite and > 0 input units; member 1",
+        r"controller: Clip\.u_max must be finite and > 0 input units; member 1",
     ),
     raises(
         "batch/disturbance-member-bad",

@@ -9,7 +9,6 @@ import jax.numpy as jnp
 import numpy as np
 
 from bad_input_helpers import a_file, plant, scratch
-from pendjax.sim.checks import TrajectoryTooLarge
 from pendjax.storage import RunFolderError
 from pendjax.tune import (
     AntitheticSmoothing,
@@ -28,6 +27,7 @@ from pendjax.tune import (
     with_sharpness,
 )
 from pendjax.tune.families import as_family
+from pendjax.validation import TrajectoryTooLarge
 from probes import accepts, raises
 
 V = ValueError
@@ -35,10 +35,10 @@ SMALL = dict(batch=4, test_batch=4, horizon=0.05, steps=2, eval_every=2, checkpo
 
 
 def _gain_family(params):
-    from pendjax import Saturation
+    from pendjax import Clip
     from pendjax.controllers import StateFeedback
 
-    return StateFeedback(K=params["K"][None, :], saturation=Saturation(0.45))
+    return StateFeedback(K=params["K"][None, :], saturation=Clip(0.45))
 
 
 @functools.cache

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from pendjax import actuators as act
-from pendjax.actuators import Saturation
+from pendjax.actuators import Clip, PolynomialClip, Saturation, SoftplusClip
 
 U_MAX = 0.45
 GRID = jnp.linspace(-3 * U_MAX, 3 * U_MAX, 2001)
@@ -117,15 +117,18 @@ def test_smooth_sign_and_step_converge():
 
 
 def test_saturation_object():
-    s = Saturation(U_MAX)
+    s = Clip(U_MAX)
+    assert isinstance(s, Saturation)
     assert float(s(1.0)) == U_MAX
-    assert float(s.smooth("softplus", 1e4)(1.0)) == pytest.approx(U_MAX, rel=1e-4)
-    assert s.smooth().hard() == s
-    assert float(Saturation(U_MAX, "none")(3.0)) == 3.0
+    assert float(SoftplusClip(U_MAX, 1e4)(1.0)) == pytest.approx(U_MAX, rel=1e-4)
+    assert SoftplusClip(U_MAX).hard() == s
+    # Kind "none" is gone (no limit is None); an unknown word is refused by the parser, naming the kinds.
     with pytest.raises(ValueError, match="kind"):
-        Saturation(U_MAX, "cubic")
-    with pytest.raises(ValueError, match=r"Saturation\.u_max"):
-        Saturation(-1.0).check()
+        act.saturation("none", U_MAX)
+    with pytest.raises(ValueError, match="kind"):
+        act.saturation("cubic", U_MAX)
+    with pytest.raises(ValueError, match=r"Clip\.u_max"):
+        Clip(-1.0).check()
 
 
 def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
@@ -174,4 +177,146 @@ def test_polynomial_saturation_pieces_corner_gap_smoothness_and_check_grads():
         modes=("fwd", "rev"),
         eps=1e-6,
     )
-    assert Saturation(U_MAX, "polynomial", 20.0)(0.4) == act.saturate_polynomial(0.4, U_MAX, 20.0)
+    assert PolynomialClip(U_MAX, 20.0)(0.4) == act.saturate_polynomial(0.4, U_MAX, 20.0)
+
+
+# ------------------------------------------------------------------ options as objects
+
+
+def test_saturation_parses_every_name_into_its_object_and_refuses_others_naming_the_kinds():
+    assert act.saturation("polynomial", 0.45, 10) == PolynomialClip(0.45, 10)
+    assert act.saturation("softplus", 0.45) == SoftplusClip(0.45) == SoftplusClip(0.45, 20.0)
+    assert act.saturation("hard", 0.45, 10) == Clip(0.45)
+    assert set(act.SATURATIONS) == {"hard", "tanh", "softplus", "algebraic", "polynomial"}
+    for name, cls in act.SATURATIONS.items():
+        limit = act.saturation(name, 0.45, 7.0)
+        assert type(limit) is cls and isinstance(limit, Saturation) and limit.u_max == 0.45
+        assert limit.hard() == Clip(0.45)
+        if cls is not Clip:
+            assert limit.sharpness == 7.0 and limit.is_smooth
+    with pytest.raises(
+        ValueError, match=r"kind must be one of \('hard', 'tanh', 'softplus', 'algebraic', 'polynomial'\)"
+    ):
+        act.saturation("bogus", 1)
+    with pytest.raises(ValueError, match="bogus"):
+        act.saturation("bogus", 1)
+
+
+def test_each_limit_object_applies_its_own_function():
+    u = jnp.linspace(-2.0, 2.0, 41)
+    np.testing.assert_array_equal(Clip(U_MAX)(u), act.saturate(u, U_MAX))
+    for cls, fn in (
+        (act.TanhClip, act.saturate_tanh),
+        (SoftplusClip, act.saturate_softplus),
+        (act.AlgebraicClip, act.saturate_algebraic),
+        (PolynomialClip, act.saturate_polynomial),
+    ):
+        np.testing.assert_array_equal(cls(U_MAX, 7.0)(u), fn(u, U_MAX, 7.0))
+
+
+def _surrogates():
+    from pendjax.controllers import BoundaryLayer, SignSwitching, SmoothSignSwitching, TanhLayer
+
+    smooth = {
+        "softplus": SoftplusClip(0.45, 30.0),
+        "tanh": act.TanhClip(0.5, 3.0),
+        "algebraic": act.AlgebraicClip(0.6, 4.0),
+        "polynomial": PolynomialClip(0.7, 5.0),
+        "smooth": act.Smooth(40.0),
+        "layer": TanhLayer(),
+        "sign": SmoothSignSwitching(60.0),
+    }
+    hard = {
+        "softplus": Clip(0.45),
+        "tanh": Clip(0.5),
+        "algebraic": Clip(0.6),
+        "polynomial": Clip(0.7),
+        "smooth": act.Hard(),
+        "layer": BoundaryLayer(),
+        "sign": SignSwitching(),
+    }
+    return smooth, hard
+
+
+def test_harden_maps_each_smooth_object_to_its_hard_one_and_leaves_hard_ones_as_they_are():
+    smooth, hard = _surrogates()
+    assert act.harden(smooth) == hard
+    assert act.harden(hard) == hard
+    for name in smooth:
+        assert act.harden(smooth[name]) == hard[name], name
+        assert smooth[name].is_smooth and not hard[name].is_smooth, name
+    # Inside other containers and beside arrays (which are kept as they are).
+    K = jnp.arange(4.0)
+    out = act.harden([(K, smooth["softplus"]), {"inner": [smooth["smooth"], None]}])
+    assert out[0][0] is K and out[0][1] == Clip(0.45) and out[1] == {"inner": [act.Hard(), None]}
+
+
+def _outputs(controller, states):
+    return jax.vmap(lambda x: controller.output(0.0, x, ()))(states)
+
+
+@pytest.mark.parametrize("name", ["hybrid_000", "energy_swing_up_003", "smc_002", "swing_up_004"])
+def test_harden_of_a_smooth_preset_is_the_hard_preset_with_its_outputs(name):
+    """A nested controller (a supervisor with a stabiliser, a pump, its limit) hardened is exactly the hard law."""
+    from pendjax.controllers import TanhLayer, presets
+
+    smooth, hard = {
+        "hybrid_000": lambda: (presets.hybrid_000(smooth=True), presets.hybrid_000()),
+        "energy_swing_up_003": lambda: (presets.energy_swing_up_003(smooth=True), presets.energy_swing_up_003()),
+        "smc_002": lambda: (presets.smc_002(switching=TanhLayer()), presets.smc_002()),
+        "swing_up_004": lambda: (presets.swing_up_004().replace(smoothing=act.Smooth(20.0)), presets.swing_up_004()),
+    }[name]()
+    hardened = act.harden(smooth)
+    assert jax.tree.structure(hardened) == jax.tree.structure(hard)
+    for a, b in zip(jax.tree.leaves(hardened), jax.tree.leaves(hard), strict=True):
+        np.testing.assert_array_equal(np.asarray(a), np.asarray(b))
+    rng = np.random.default_rng(3)
+    states = jnp.asarray(rng.normal(size=(64, 4)) * [0.3, 2.0, 1.0, 3.0])
+    u_hard, u_hardened, u_smooth = (_outputs(c, states) for c in (hard, hardened, smooth))
+    np.testing.assert_array_equal(np.asarray(u_hardened), np.asarray(u_hard))
+    assert not np.array_equal(np.asarray(u_smooth), np.asarray(u_hard))  # the smooth law did differ
+
+
+def test_with_sharpness_changes_every_smooth_object_and_leaves_the_hard_ones():
+    from pendjax.controllers import BangBang, BoundaryLayer, SmoothSignSwitching, TanhLayer, presets
+
+    tree = {
+        "limit": SoftplusClip(0.45, 20.0),
+        "poly": PolynomialClip(1.0, 5.0),
+        "law": BangBang(0.45, smoothing=act.Smooth(20.0)),
+        "switch": SmoothSignSwitching(50.0),
+        "clip": Clip(0.45),
+        "hard": act.Hard(),
+        "layer": BoundaryLayer(),
+    }
+    out = act.with_sharpness(tree, 7.0)
+    assert out["limit"] == SoftplusClip(0.45, 7.0) and out["poly"] == PolynomialClip(1.0, 7.0)
+    assert out["law"].smoothing == act.Smooth(7.0) and out["law"].u_max == 0.45
+    assert out["switch"] == SmoothSignSwitching(7.0)
+    assert (out["clip"], out["hard"], out["layer"]) == (Clip(0.45), act.Hard(), BoundaryLayer())
+    assert act.sharpness_of(out) == 7.0
+    assert act.sharpness_of({"a": Clip(1.0), "b": act.Hard()}) is None
+    assert act.with_sharpness(act.harden(tree), 7.0) == act.harden(tree)
+    # tanh(s/ε) has no sharpness of its own (its width is the law's ε): left as it is.
+    assert act.with_sharpness(TanhLayer(), 7.0) == TanhLayer()
+    # A nested preset: the switch (50) and the pump's sign (20) both at the new sharpness, the limit too.
+    law = act.with_sharpness(presets.hybrid_000(smooth=True), 80.0)
+    assert law.smoothing == act.Smooth(80.0) and law.swing_up.smoothing == act.Smooth(80.0)
+    assert law.saturation == SoftplusClip(0.45, 80.0)
+    # A traced sharpness (a schedule's) is a leaf like any other.
+    assert float(jax.jit(lambda s: act.with_sharpness(tree, s)["limit"].sharpness)(3.0)) == 3.0
+
+
+def test_limits_that_differ_only_in_values_share_one_compiled_program():
+    import pendjax as pj
+
+    f = jax.jit(lambda limit, u: limit(u))
+    u = jnp.linspace(-1.0, 1.0, 11)
+    f(SoftplusClip(0.45, 20.0), u)
+    with pj.count_compiles() as log:
+        got = f(SoftplusClip(0.6, 35.0), u)
+    assert log.n == 0, log.names
+    np.testing.assert_array_equal(got, act.saturate_softplus(u, 0.6, 35.0))
+    with pj.count_compiles() as log:
+        f(PolynomialClip(0.45, 20.0), u)  # another form is another program
+    assert log.n == 1

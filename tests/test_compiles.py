@@ -32,7 +32,7 @@ def _other_values(problem):
         test_seed=12,
         initial_states=Box([0.0, -0.4, 0.0, 0.0], [0.0, 0.2, 0.0, 0.0]),
         plant=problem.plant.replace(m=problem.plant.m * 1.1),
-        family=dataclasses.replace(problem.family, u_max=0.6),
+        family=dataclasses.replace(problem.family, limit=dataclasses.replace(problem.family.limit, u_max=0.6)),
         start={k: v + 0.1 for k, v in problem.start.items()},
     )
 

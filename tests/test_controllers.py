@@ -6,16 +6,19 @@ from jax.test_util import check_grads
 
 import pendjax as pj
 from pendjax import metrics
+from pendjax.actuators import Smooth
 from pendjax.controllers import (
     BangBang,
+    BoundaryLayer,
     EnergySwingUp,
     FeedbackLinearization,
     PredictiveControl,
+    SignSwitching,
     SlidingMode,
-    SmoothStep,
+    SmoothSignSwitching,
     SpeedGradient,
     StateFeedback,
-    Step,
+    TanhLayer,
     presets,
 )
 from pendjax.plants import (
@@ -28,6 +31,7 @@ from pendjax.plants import (
     cartpole_003,
     reaction_wheel_004,
 )
+from pendjax.signals import SmoothStep, Step
 
 
 def _upright(traj, angle=THETA, rate=THETA_DOT, tol_deg=1.0, window=500):
@@ -99,7 +103,8 @@ def test_002_boundary_layer_cuts_chattering_and_lengthens_settling():
     plant = cartpole_002()
     x0 = jnp.array([0.0, 0.2 * np.pi, 0.0, 0.0])  # 36°
     runs = {
-        sw: pj.simulate(plant, _sampled(presets.smc_002(switching=sw)), x0, duration=10.0) for sw in ("sign", "sat")
+        sw: pj.simulate(plant, _sampled(presets.smc_002(switching=law)), x0, duration=10.0)
+        for sw, law in (("sign", SignSwitching()), ("sat", BoundaryLayer()))
     }
     tv = {k: float(metrics.total_variation(t.us)) for k, t in runs.items()}
     settle = {k: float(metrics.settling_time(t.ts, t.xs[:, THETA], 0.01)) for k, t in runs.items()}
@@ -152,7 +157,10 @@ def test_002_fl_with_its_cart_loop_stabilises_all_four_states():
 
 def test_002_smc_sign_law_holds_the_pendulum():
     traj = pj.simulate(
-        cartpole_002(), _sampled(presets.smc_002(switching="sign")), jnp.array([0, 0.2 * np.pi, 0, 0]), duration=6.0
+        cartpole_002(),
+        _sampled(presets.smc_002(switching=SignSwitching())),
+        jnp.array([0, 0.2 * np.pi, 0, 0]),
+        duration=6.0,
     )
     assert float(jnp.max(jnp.abs(traj.xs[-1000:, THETA]))) < 0.02
 
@@ -193,12 +201,12 @@ def test_003_speed_gradient_law_raises_the_energy():
 
 
 def test_speed_gradient_smooth_mode_tends_to_the_hard_law():
-    """smooth=True (the softplus saturation) runs, and a sharp one gives the hard law's force away from the limit
+    """smoothing=Smooth(k) (the softplus saturation) runs, and a sharp one gives the hard law's force away from the limit
     (it failed with an AttributeError: the law had no sharpness)."""
     plant = cartpole_003()
     x = plant.hanging().at[THETA_DOT].set(0.5)
     hard = SpeedGradient(model=plant, k=1.0, n=0.5)
-    soft = SpeedGradient(model=plant, k=1.0, n=0.5, smooth=True, sharpness=1e3)
+    soft = SpeedGradient(model=plant, k=1.0, n=0.5, smoothing=Smooth(1e3))
     u_hard, u_soft = float(hard.output(0.0, x, ())[0]), float(soft.output(0.0, x, ())[0])
     a = hard.acceleration(0.0, x)
     assert 0 < abs(float(a)) < 0.5 * 0.5 * plant.g  # unsaturated: the smooth clip must agree here
@@ -286,16 +294,16 @@ def _smooth_cases():
     return {
         "state_feedback": (
             p0,
-            presets.pole_placement_000(-10.0).replace(saturation=pj.Saturation(0.45, "softplus", 20.0)),
+            presets.pole_placement_000(-10.0).replace(saturation=pj.SoftplusClip(0.45, 20.0)),
             x_small,
             ("K",),
         ),
-        "smc": (p2, presets.smc_002(switching="tanh"), x_small, ("lam", "beta", "K_theta", "K_x", "eps")),
+        "smc": (p2, presets.smc_002(switching=TanhLayer()), x_small, ("lam", "beta", "K_theta", "K_x", "eps")),
         "fl": (p2, presets.fl_002(), x_small, ("K1", "K2", "K3", "K4")),
-        "bang_bang": (p0, BangBang(0.45, smooth=True), jnp.array([0.0, 3.0, 0.0, 0.5]), ("u_max",)),
+        "bang_bang": (p0, BangBang(0.45, smoothing=Smooth(20.0)), jnp.array([0.0, 3.0, 0.0, 0.5]), ("u_max",)),
         "energy": (
             p3,
-            EnergySwingUp(model=p3, smooth=True, k_x=1.0, k_v=1.0),
+            EnergySwingUp(model=p3, smoothing=Smooth(20.0), k_x=1.0, k_v=1.0),
             jnp.array([0.0, 3.0, 0.0, 0.5]),
             ("k", "n", "k_x", "k_v"),
         ),
@@ -306,7 +314,12 @@ def _smooth_cases():
             jnp.array([0.0, 2.5, 0.0, 1.0]),
             ("capture_angle",),
         ),
-        "wheel_switch": (w, presets.swing_up_004().replace(smooth=True), jnp.array([2.0, 0.0, 0.5, 0.0]), ("K_up",)),
+        "wheel_switch": (
+            w,
+            presets.swing_up_004().replace(smoothing=Smooth(20.0)),
+            jnp.array([2.0, 0.0, 0.5, 0.0]),
+            ("K_up",),
+        ),
     }
 
 
@@ -339,18 +352,19 @@ def test_controller_jits_vmaps_and_has_finite_difference_gradients(name):
 def test_smooth_modes_converge_to_hard_modes():
     p0, p3 = cartpole_000(), cartpole_003()
     pairs = [
-        (lambda k: BangBang(0.45, smooth=True, sharpness=k), BangBang(0.45), p0),
-        (lambda k: EnergySwingUp(model=p3, smooth=True, sharpness=k), EnergySwingUp(model=p3), p3),
+        (lambda k: BangBang(0.45, smoothing=Smooth(k)), BangBang(0.45), p0),
+        (lambda k: EnergySwingUp(model=p3, smoothing=Smooth(k)), EnergySwingUp(model=p3), p3),
         (
+            # The switch and the limit at k; the bang-bang pump's sign stays at its own sharpness (20).
             lambda k: presets.hybrid_000(-10.0, smooth=True).replace(
-                sharpness=k, saturation=pj.Saturation(0.45, "softplus", k)
+                smoothing=Smooth(k), saturation=pj.SoftplusClip(0.45, k)
             ),
             presets.hybrid_000(-10.0),
             p0,
         ),
         (
-            lambda k: presets.smc_002(switching="smooth_sign").replace(sharpness=k),
-            presets.smc_002(switching="sign"),
+            lambda k: presets.smc_002(switching=SmoothSignSwitching(k)),
+            presets.smc_002(switching=SignSwitching()),
             cartpole_002(),
         ),
     ]
@@ -376,7 +390,7 @@ def test_smooth_modes_converge_to_hard_modes():
         (lambda: FeedbackLinearization(model=cartpole_002(), K1=0.0), r"FeedbackLinearization\.K1"),
         (lambda: PredictiveControl(model=cartpole_003(), horizon=0), "horizon"),
         (lambda: PredictiveControl(model=cartpole_003(), lam=-0.1), r"PredictiveControl\.lam"),
-        (lambda: StateFeedback(K=jnp.zeros((1, 4)), saturation=pj.Saturation(-1.0)), r"Saturation\.u_max"),
+        (lambda: StateFeedback(K=jnp.zeros((1, 4)), saturation=pj.Clip(-1.0)), r"Clip\.u_max"),
         (lambda: SlidingMode(model=cartpole_002().replace(m=-2.0)), r"CartPole\.m"),
     ],
 )
@@ -414,7 +428,7 @@ def _double_pendulum_lqr():
 
     plant = double_pendulum_cart()
     A, B = pj.linearize(plant)
-    return plant, StateFeedback(K=lqr(A, B, np.eye(6), np.eye(1)).K, saturation=pj.Saturation(20.0))
+    return plant, StateFeedback(K=lqr(A, B, np.eye(6), np.eye(1)).K, saturation=pj.Clip(20.0))
 
 
 _SMALL, _WHEEL_SMALL = (0.0, 0.1, 0.0, 0.0), (0.1, 0.0, 0.0, 0.0)

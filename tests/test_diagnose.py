@@ -7,6 +7,7 @@ import jax
 import numpy as np
 import pytest
 
+from pendjax.actuators import SoftplusClip
 from pendjax.storage import to_jsonable
 from pendjax.tune import DEFAULT_TUNE, PolePlacementFamily, TuneConfig, diagnose
 
@@ -45,7 +46,7 @@ def test_a_healthy_gradient_passes():
 
 def test_a_cut_gradient_is_flagged_against_finite_differences():
     problem = _problem()
-    broken = dataclasses.replace(problem, family=CutPoles(problem.plant, u_max=0.45))
+    broken = dataclasses.replace(problem, family=CutPoles(problem.plant, limit=SoftplusClip(0.45)))
     d = diagnose(broken, **QUICK)
     assert d.fd_error > 0.1 and d.fd_settled
     assert any("does NOT match finite differences" in v for v in d.verdicts), d.verdicts
@@ -59,7 +60,7 @@ def test_symmetric_poles_are_flagged_and_the_ordered_parametrisation_leaves_them
     same = _problem(poles=(-10.0,) * 4)
     d = diagnose(same, **QUICK)
     assert any("theta[0], theta[1], theta[2], theta[3] get the same gradient" in v for v in d.verdicts), d.verdicts
-    fam = PolePlacementFamily(same.plant, u_max=0.45, pole_kind="ordered")
+    fam = PolePlacementFamily(same.plant, limit=SoftplusClip(0.45), pole_kind="ordered")
     spread = dataclasses.replace(same, family=fam, start=fam.init(poles=[-9.7, -9.9, -10.1, -10.3]))
     assert not diagnose(spread, **QUICK).equal_pairs
 

@@ -135,7 +135,7 @@ def test_hanging_is_stable_and_upright_is_not():
 def test_component_layout_equals_vmap_and_the_plant_validates_itself():
     plant = PLANTS["rods"]
     K = pj.design.lqr(*pj.linearize(plant), jnp.eye(6), jnp.eye(1)).K
-    ctrl = pj.StateFeedback(K=K, saturation=pj.Saturation(40.0))
+    ctrl = pj.StateFeedback(K=K, saturation=pj.Clip(40.0))
     x0 = jnp.zeros((5, 6)).at[:, 1].set(jnp.linspace(-0.1, 0.1, 5)).at[:, 2].set(0.05)
     a = pj.simulate_batch(plant, ctrl, x0, duration=1.0, layout="components")
     b = pj.simulate_batch(plant, ctrl, x0, duration=1.0, layout="vmap")

@@ -273,7 +273,10 @@ def test_rollouts_with_fast_and_reference_surrogates_agree():
     plant = cartpole_000()
     near = jnp.array([[0.0, a, 0.0, 0.0] for a in np.linspace(-0.6, 0.6, 8)])
     hanging = jnp.array([[0.0, np.pi - a, 0.0, 0.0] for a in np.linspace(0.05, 0.3, 4)])
-    cases = [(LQRFamily(plant, u_max=0.45), near, 2.0, 1e-11), (SwingUpFamily(plant, u_max=0.45), hanging, 1.0, 1e-8)]
+    cases = [
+        (LQRFamily(plant, limit=pj.SoftplusClip(0.45)), near, 2.0, 1e-11),
+        (SwingUpFamily(plant, limit=pj.SoftplusClip(0.45)), hanging, 1.0, 1e-8),
+    ]
     for family, x0, duration, tol in cases:
         runs = {}
         for enabled in (True, False):

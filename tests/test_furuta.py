@@ -193,11 +193,11 @@ def test_component_layout_equals_the_vector_one():
 
 def test_cart_pole_families_refuse_the_rotary_pendulum():
     """It has no ``pendulum_energy``, so the energy swing-up (a cart-pole law) does not take it."""
-    from pendjax.tune.hybrid import SwingUpFamily
+    from pendjax.tune.swing_up import SwingUpFamily
 
     assert not hasattr(PLANT, "pendulum_energy")
     with pytest.raises(ValueError, match="cart-pole"):
-        SwingUpFamily(PLANT, 10.0)
+        SwingUpFamily(PLANT, pj.SoftplusClip(10.0))
 
 
 def test_user_qube_equals_the_shipped_plant():

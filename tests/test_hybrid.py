@@ -7,7 +7,8 @@ import numpy as np
 import pytest
 
 import pendjax as pj
-from pendjax.tune import SwingUpFamily, WheelSwingUpFamily
+from pendjax.actuators import Smooth, SoftplusClip
+from pendjax.tune import BangBangPump, EnergyPump, LQRStabilizer, SwingUpFamily, WheelSwingUpFamily
 
 
 def _states(n=400, seed=0):
@@ -19,13 +20,13 @@ def _states(n=400, seed=0):
     )
 
 
-@pytest.mark.parametrize("pump", ["energy", "bangbang"])
+@pytest.mark.parametrize("pump", [EnergyPump(), BangBangPump()], ids=["energy", "bangbang"])
 def test_swing_up_family_smooth_converges_to_hard_with_the_sharpness(pump):
     plant = pj.preset("000")
     xs = _states()
     errors = []
     for sharpness in (20.0, 200.0, 2000.0, 20000.0):
-        fam = SwingUpFamily(plant, 0.45, pump=pump, sharpness=sharpness)
+        fam = SwingUpFamily(plant, SoftplusClip(0.45, sharpness), pump=pump, smoothing=Smooth(sharpness))
         p = fam.init()
         hard, smooth = fam.build(p, False), fam.build(p, True)
         u_h = jax.vmap(lambda x: hard.output(0.0, x, ()))(xs)
@@ -35,7 +36,7 @@ def test_swing_up_family_smooth_converges_to_hard_with_the_sharpness(pump):
     assert all(b < 0.5 * a for a, b in zip(errors, errors[1:])), errors
     assert errors[-1] < 1e-3 * 0.45
     # And whole rollouts: 1 s from hanging with a kick, smooth at 2e4 against hard.
-    fam = SwingUpFamily(plant, 0.45, pump=pump, sharpness=20000.0)
+    fam = SwingUpFamily(plant, SoftplusClip(0.45, 20000.0), pump=pump, smoothing=Smooth(20000.0))
     p = fam.init()
     x0 = jnp.array([[0.0, np.pi - 0.1, 0.0, 0.5], [0.0, np.pi + 0.05, 0.0, -0.3]])
     a = pj.simulate_batch(plant, fam.build(p, False), x0, duration=1.0)
@@ -45,7 +46,7 @@ def test_swing_up_family_smooth_converges_to_hard_with_the_sharpness(pump):
 
 def test_swing_up_family_parameters_round_trip_and_are_checked():
     plant = pj.preset("003")
-    fam = SwingUpFamily(plant, 1.0)
+    fam = SwingUpFamily(plant, SoftplusClip(1.0))
     p = fam.init(k=80.0, n=0.6, k_x=1.5, k_v=2.5, capture_angle=0.4, E_coast=-0.1, poles=(-3.0, -4.0, -5.0, -6.0))
     phys = fam.physical(p)
     for key, v in dict(k=80.0, n=0.6, k_x=1.5, k_v=2.5, E_coast_mgl=-0.1).items():
@@ -54,7 +55,7 @@ def test_swing_up_family_parameters_round_trip_and_are_checked():
     np.testing.assert_allclose(sorted(phys["poles"]), [-6.0, -5.0, -4.0, -3.0], rtol=1e-12)
     A, B = (np.asarray(m) for m in pj.linearize(plant))
     np.testing.assert_allclose(phys["K"], np.asarray(control.acker(A, B, [-3.0, -4.0, -5.0, -6.0])).ravel(), rtol=1e-8)
-    lqr_fam = SwingUpFamily(plant, 1.0, stabilizer="lqr")
+    lqr_fam = SwingUpFamily(plant, SoftplusClip(1.0), stabilizer=LQRStabilizer())
     K = np.asarray(lqr_fam.gain(lqr_fam.init(Q_diag=(1.0, 50.0, 1.0, 1.0))))
     np.testing.assert_allclose(
         K, np.asarray(control.lqr(A, B, np.diag([1.0, 50.0, 1.0, 1.0]), np.eye(1))[0]), rtol=1e-8
@@ -62,14 +63,14 @@ def test_swing_up_family_parameters_round_trip_and_are_checked():
     with pytest.raises(ValueError, match="capture_angle"):
         fam.init(capture_angle=2.0)
     with pytest.raises(ValueError, match="cart-pole"):
-        SwingUpFamily(pj.preset("004"), 50.0)
+        SwingUpFamily(pj.preset("004"), SoftplusClip(50.0))
     with pytest.raises(ValueError, match="pump"):
-        SwingUpFamily(plant, 1.0, pump="rockets")
+        SwingUpFamily(plant, SoftplusClip(1.0), pump="rockets")
 
 
 def test_wheel_swing_up_family_gains_equal_python_control_and_the_document_switch():
     wheel = pj.preset("004")
-    fam = WheelSwingUpFamily(wheel, 50.0)
+    fam = WheelSwingUpFamily(wheel, SoftplusClip(50.0))
     p = fam.init()
     K_up, K_down = (np.asarray(k) for k in fam.gains(p))
     A, B = (np.asarray(m) for m in pj.linearize(wheel))
@@ -85,7 +86,7 @@ def test_wheel_swing_up_family_gains_equal_python_control_and_the_document_switc
         K_up=jnp.asarray(np.real(control.acker(A, B, up)))[None],
         K_down=jnp.asarray(np.real(control.acker(Ad, Bd, down)))[None],
         model=wheel,
-        saturation=pj.Saturation(50.0),
+        saturation=pj.Clip(50.0),
     )
     x0 = jnp.array([[np.pi - 0.05, 0.0, 0.3, 0.0], [0.4, 0.0, 0.0, 0.0]])
     a = pj.simulate_batch(wheel, fam.build(p, False), x0, duration=3.0, save_every=10)

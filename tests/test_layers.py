@@ -14,6 +14,7 @@ RANKS = {
     "compilation_cache": 0,
     "compiles": 0,
     "distributed": 0,
+    "validation": 0,
     "actuators": 1,
     "plants": 2,
     "plots": 3,

@@ -381,7 +381,7 @@ def test_round_trip_statespace_to_lqr_to_closed_loop_equals_control_feedback():
     K = np.asarray(lqr(*pj.linearize(plant), MOTOR_Q, MOTOR_R).K)  # pendjax's synthesis on the imported matrices
     np.testing.assert_allclose(K, _motor_gain(), rtol=1e-8)
     full = control.ss(sys.A, sys.B, np.eye(3), 0)
-    tuned_design = pj.StateFeedback(K=jnp.asarray(K), saturation=pj.Saturation(12.0))  # the limit is left out
+    tuned_design = pj.StateFeedback(K=jnp.asarray(K), saturation=pj.Clip(12.0))  # the limit is left out
     for cl in (closed_loop(plant, K), closed_loop(sys, tuned_design)):
         ref = control.feedback(full, K, sign=-1)
         np.testing.assert_allclose(cl.A, ref.A, rtol=1e-10, atol=1e-12)

@@ -110,7 +110,7 @@ def test_margin_is_the_recovering_interval_from_zero_not_an_island():
     """004's full-observer loop under |u| ≤ 50 recovers from θ_p = 0.2 and from 1.5 rad (after a
     swing it is caught) but not from 0.3: the margin is the interval that starts at 0."""
     wheel = pj.plants.reaction_wheel_004()
-    law = presets.observer_feedback_004().replace(saturation=pj.Saturation(50.0))
+    law = presets.observer_feedback_004().replace(saturation=pj.Clip(50.0))
     m = robust.initial_margin(wheel, law, high=3.0, iterations=6, duration=4.0)
     assert m.bracketed[0] and m.survives[0] < m.fails[0] < 0.3
     probes = np.array([0.25, 0.5, 0.75, 1.0]) * m.survives[0]

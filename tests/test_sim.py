@@ -37,7 +37,7 @@ def _case(name):
         K = control.acker(np.asarray(A), np.asarray(B), Q)[None, :]
     else:
         K, _, _ = control.lqr(np.asarray(A), np.asarray(B), Q, R)
-    controller = pj.StateFeedback(K=jnp.asarray(K), saturation=pj.Saturation(u_max))
+    controller = pj.StateFeedback(K=jnp.asarray(K), saturation=pj.Clip(u_max))
     return plant, controller, np.asarray(K), u_max, np.asarray(x0)
 
 
@@ -51,7 +51,7 @@ def _scaled_error(xs, ref):
 def test_continuous_rk4_matches_solve_ivp_with_smooth_saturation(name):
     """The law is evaluated at every RK4 stage; scipy evaluates the same law in its vector field."""
     plant, controller, K, u_max, x0 = _case(name)
-    controller = controller.replace(saturation=pj.Saturation(u_max, "tanh", 1.0))
+    controller = controller.replace(saturation=pj.actuators.TanhClip(u_max, 1.0))
     traj = pj.simulate(plant, controller, x0, duration=2.0, dt=1e-3)
     Kx = lambda x: float((K @ x)[0])
     ref = solve_continuous(plant, lambda x: -u_max * np.tanh(Kx(x) / u_max), x0, 2.0, 1e-3)
@@ -154,7 +154,7 @@ def _cost(plant, controller, x0):
 @pytest.mark.parametrize("checkpoint", [False, True])
 def test_gradients_match_central_differences(checkpoint):
     plant, controller, _, _, x0 = _case("002")
-    controller = controller.replace(saturation=pj.Saturation(60.0, "softplus", 20.0))
+    controller = controller.replace(saturation=pj.SoftplusClip(60.0, 20.0))
     x0 = jnp.asarray(x0)
 
     def cost(K, m):
@@ -343,7 +343,7 @@ def _layout_cases():
         ),
         "wheel, smooth limit": (
             wheel,
-            presets.up_controller_004().replace(saturation=pj.Saturation(50.0, "tanh", 5.0)),
+            presets.up_controller_004().replace(saturation=pj.actuators.TanhClip(50.0, 5.0)),
             x_wheel,
             dict(save_every=10),
         ),

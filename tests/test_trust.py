@@ -45,7 +45,7 @@ def test_qube_lqr_weights_tuned_with_every_default_beat_their_start():
     """The issue's probe: LQR weights from Q = I, R = 1 on the QUBE-Servo 2 (a user's plant) over ±20° at ±5 V,
     every default. Before: the loss rose 1.16 -> 160 and 2.3 % of the held-out states held (start: 99.2 %)."""
     plant = UserQube()
-    family = LQRFamily(plant, u_max=5.0)
+    family = LQRFamily(plant, limit=pj.SoftplusClip(5.0))
     th = np.deg2rad(20.0)
     problem = Problem(plant=plant, family=family, initial_states=Box([0, -th, 0, 0], [0, th, 0, 0]), input_limit=5.0)
     result = tune(problem, progress=False)

@@ -108,7 +108,7 @@ def test_an_equinox_policy_passes_every_boundary_and_matches_scipy():
     mlp = jax.tree.map(lambda a: a.astype(jnp.float64) if isinstance(a, jax.Array) else a, _mlp(jax.random.PRNGKey(0)))
     plant = pj.preset("002")
     K = pj.design.lqr(*pj.linearize(plant), jnp.eye(4), jnp.eye(1)).K
-    policy = pj.Policy(lambda x, mlp=mlp: -(K @ x) + mlp(x), saturation=pj.Saturation(60.0, "tanh", 5.0))
+    policy = pj.Policy(lambda x, mlp=mlp: -(K @ x) + mlp(x), saturation=pj.actuators.TanhClip(60.0, 5.0))
     net = pj.Policy(mlp)  # the module itself as the pytree child
     x0 = jnp.array([0.0, 0.2, 0.0, 0.0])
     traj = pj.simulate(plant, policy, x0, duration=2.0)
@@ -146,7 +146,7 @@ def test_an_equinox_mlp_is_a_family_parameter_and_trains_through_tune():
     )
 
     def family(m, smooth):
-        sat = pj.Saturation(U_MAX, "softplus") if smooth else pj.Saturation(U_MAX)
+        sat = pj.SoftplusClip(U_MAX) if smooth else pj.Clip(U_MAX)
         return pj.Policy(_residual_pd, m, saturation=sat)
 
     problem = _user_problem(family=family, start=mlp, baselines={}, batch=16, test_batch=32)

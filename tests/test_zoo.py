@@ -67,7 +67,7 @@ def test_pole_start_is_real_stable_distinct_and_accepted():
     assert all(p < 0 for p in poles) and poles == sorted(poles, reverse=True)
     assert all(abs(b) >= 1.01 * abs(a) * (1 - 1e-12) for a, b in zip(poles, poles[1:]))  # 1 % apart
     assert math.isclose(poles[2], 1.01 * poles[1])  # the pair, nudged
-    fam = PolePlacementFamily(plant, u_max=1.0)
+    fam = PolePlacementFamily(plant, limit=pj.SoftplusClip(1.0))
     got = np.sort(np.asarray(fam.physical(fam.init(poles=poles))["poles"], dtype=float))
     assert np.allclose(got, np.sort(poles))
 

@@ -1,7 +1,7 @@
 """Control laws as pure, differentiable pytrees, and the source documents' designs as presets."""
 
-from ..signals import Constant, Signal, SmoothStep, Step
 from . import presets
+from ._model import BoundaryLayer, SignSwitching, SmoothSignSwitching, TanhLayer
 from .base import Controller, Sampled, as_controller
 from .cartpole_laws import FeedbackLinearization, SlidingMode
 from .hybrid import AngleSwitch, EnergySupervisor
@@ -20,6 +20,10 @@ __all__ = [
     "StateFeedback",
     "SlidingMode",
     "FeedbackLinearization",
+    "BoundaryLayer",
+    "SignSwitching",
+    "TanhLayer",
+    "SmoothSignSwitching",
     "BangBang",
     "EnergySwingUp",
     "SpeedGradient",
@@ -30,9 +34,5 @@ __all__ = [
     "UpDownSwitch",
     "friction_compensation",
     "PredictiveControl",
-    "Signal",
-    "Constant",
-    "Step",
-    "SmoothStep",
     "presets",
 ]

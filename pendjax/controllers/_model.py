@@ -2,14 +2,15 @@
 
 from __future__ import annotations
 
-from typing import Any
+from typing import Any, ClassVar
 
 import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
 from .. import fastmath
-from ..actuators import saturate, smooth_sign
+from .._pytree import param, pytree_dataclass
+from ..actuators import Surrogate, saturate, smooth_sign
 
 
 def affine_split(model: Any, x: jax.Array) -> tuple[jax.Array, jax.Array]:
@@ -27,22 +28,47 @@ def guarded(gain: jax.Array, floor: ArrayLike) -> jax.Array:
     return sign * jnp.maximum(jnp.abs(gain), floor)
 
 
-def switch(s: jax.Array, eps: ArrayLike, kind: str, sharpness: ArrayLike) -> jax.Array:
-    """The switching function of a sliding-mode law.
+@pytree_dataclass
+class SignSwitching(Surrogate):
+    """The ideal sliding-mode switch ``sign(s)`` (hard; chatters)."""
 
-    ``"sign"``: ``sign(s)`` (hard); ``"sat"``: ``sat(s/ε)`` (boundary layer);
-    ``"tanh"``: ``tanh(s/ε)``; ``"smooth_sign"``: ``tanh(sharpness · s)``
-    (the smooth surrogate of ``"sign"``).
-    """
-    if kind == "sign":
+    def __call__(self, s: jax.Array, eps: ArrayLike) -> jax.Array:
         return jnp.sign(s)
-    if kind == "sat":
+
+
+@pytree_dataclass
+class BoundaryLayer(Surrogate):
+    """The classical boundary layer ``sat(s/ε)`` (hard: the truth of a boundary-layer law)."""
+
+    def __call__(self, s: jax.Array, eps: ArrayLike) -> jax.Array:
         return saturate(s / eps, 1.0)
-    if kind == "tanh":
+
+
+@pytree_dataclass
+class TanhLayer(Surrogate):
+    """``tanh(s/ε)``: the smooth surrogate of :class:`BoundaryLayer` (its hard counterpart)."""
+
+    is_smooth: ClassVar[bool] = True
+
+    def __call__(self, s: jax.Array, eps: ArrayLike) -> jax.Array:
         return fastmath.tanh(s / eps)
-    if kind == "smooth_sign":
-        return smooth_sign(s, sharpness)
-    raise ValueError(f"switching must be 'sign', 'sat', 'tanh' or 'smooth_sign', got {kind!r}")
+
+    def hard(self) -> BoundaryLayer:
+        return BoundaryLayer()
+
+
+@pytree_dataclass
+class SmoothSignSwitching(Surrogate):
+    """``tanh(sharpness · s)``: the smooth surrogate of :class:`SignSwitching`."""
+
+    is_smooth: ClassVar[bool] = True
+    sharpness: float | jax.Array = param(default=50.0, constraint="positive")
+
+    def __call__(self, s: jax.Array, eps: ArrayLike) -> jax.Array:
+        return smooth_sign(s, self.sharpness)
+
+    def hard(self) -> SignSwitching:
+        return SignSwitching()
 
 
 def sign_nonzero(z: jax.Array) -> jax.Array:

@@ -8,6 +8,7 @@ inertia, friction or a motor stage, works), not of the simulated plant.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
@@ -17,12 +18,10 @@ from .._pytree import param, pytree_dataclass, static_field
 from ..actuators import Saturation
 from ..plants.cartpole import THETA, THETA_DOT, X_DOT, CartPole, X
 from ..signals import derivatives
-from ._model import affine_split, guarded, switch
+from ._model import BoundaryLayer, affine_split, guarded
 from .base import Controller
 
 __all__ = ["SlidingMode", "FeedbackLinearization"]
-
-_SWITCHINGS = ("sign", "sat", "tanh", "smooth_sign")
 
 
 def _reference(ref, t):
@@ -81,11 +80,13 @@ class SlidingMode(Controller):
         Switching gains (rad/s², m/s²).
     eps : float
         Boundary-layer width ε of ``"sat"`` and ``"tanh"``.
-    switching : {"sign", "sat", "tanh", "smooth_sign"}
-        Static. ``"smooth_sign"`` is ``tanh(sharpness·s)``, the smooth
-        surrogate of ``"sign"``.
-    sharpness : float
-        For ``"smooth_sign"``.
+    switching : callable ``(s, ε) -> σ(s)``
+        The switching function: :class:`BoundaryLayer` (``sat(s/ε)``, the
+        default), :class:`SignSwitching` (``sign(s)``), or their smooth
+        surrogates :class:`TanhLayer` (``tanh(s/ε)``) and
+        :class:`SmoothSignSwitching` (``tanh(sharpness·s)``), which
+        :func:`~pendjax.actuators.harden` turns back into the hard ones;
+        or any callable of that signature.
     reference : signal, optional
         Pendulum angle reference θ_r(t) (rad); its rate and acceleration are fed forward.
     saturation : Saturation, optional
@@ -106,8 +107,7 @@ class SlidingMode(Controller):
     K_theta: float = param(default=20.0, unit="rad/s^2", constraint="nonnegative")
     K_x: float = param(default=0.5, unit="m/s^2", constraint="nonnegative")
     eps: float = param(default=0.7, constraint="positive")
-    switching: str = static_field(default="sat")
-    sharpness: float = param(default=50.0, constraint="positive")
+    switching: Any = dataclasses.field(default_factory=BoundaryLayer)
     reference: object | None = None
     saturation: Saturation | None = None
     guard_angle: float = param(default=1.3962634015954636, unit="rad", constraint="positive")
@@ -115,8 +115,11 @@ class SlidingMode(Controller):
     feedforward: bool = static_field(default=True)
 
     def __post_init__(self):
-        if self.switching not in _SWITCHINGS:
-            raise ValueError(f"SlidingMode.switching must be one of {_SWITCHINGS}, got {self.switching!r}")
+        if isinstance(self.switching, str) or not callable(self.switching):
+            raise ValueError(
+                "SlidingMode.switching must be a switching function (s, eps) -> value: BoundaryLayer(), "
+                f"SignSwitching(), TanhLayer(), SmoothSignSwitching(sharpness) or your own; got {self.switching!r}"
+            )
 
     def _ref(self, t):
         r, r_dot, r_ddot = _reference(self.reference, t)
@@ -132,17 +135,10 @@ class SlidingMode(Controller):
         f0, gu, g = _pendulum_terms(self.model, x, self.guard_angle)
         s, s_x = self.surfaces(t, x)
         e_dot = x[THETA_DOT] - r_dot
-        u_theta = (
-            r_ddot
-            - self.lam * e_dot
-            - f0[THETA_DOT]
-            - self.K_theta * switch(s, self.eps, self.switching, self.sharpness)
-        ) / g
+        u_theta = (r_ddot - self.lam * e_dot - f0[THETA_DOT] - self.K_theta * self.switching(s, self.eps)) / g
         u = u_theta
         if self.cart_loop:
-            u_x = (
-                -self.beta * x[X_DOT] - f0[X_DOT] - self.K_x * switch(s_x, self.eps, self.switching, self.sharpness)
-            ) / gu[X_DOT]
+            u_x = (-self.beta * x[X_DOT] - f0[X_DOT] - self.K_x * self.switching(s_x, self.eps)) / gu[X_DOT]
             u = u_theta - u_x
         u = jnp.reshape(u, (1,))
         return u if self.saturation is None else self.saturation(u)

@@ -5,13 +5,14 @@ Hard switches for truth, smooth blends for gradients.
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
-from ..actuators import Saturation, blend, smooth_step, step
+from ..actuators import Hard, Saturation, Smoothing, blend
 from .base import Controller
 
 __all__ = ["AngleSwitch", "EnergySupervisor"]
@@ -21,9 +22,9 @@ __all__ = ["AngleSwitch", "EnergySupervisor"]
 class AngleSwitch(Controller):
     r"""Stabiliser inside ``|θ| < θ_s`` (wrapped), swing-up outside (000: θ_s = 30°).
 
-    The test is ``cos θ > cos θ_s``, which wraps by itself. Hard: a switch;
-    smooth: the weight ``σ(sharpness (cos θ - cos θ_s))`` blends the two
-    laws. The saturation, if any, acts on the result (the 0.45 N limit of 000
+    The test is ``cos θ > cos θ_s``, which wraps by itself. Hard (the
+    default ``smoothing``): a switch; ``smoothing=Smooth(k)``: the weight
+    ``σ(k (cos θ - cos θ_s))`` blends the two laws. The saturation, if any, acts on the result (the 0.45 N limit of 000
     applies to both laws).
 
     Parameters
@@ -40,14 +41,13 @@ class AngleSwitch(Controller):
     swing_up: Controller
     theta_s: float = param(default=0.5235987755982988, unit="rad", constraint="positive")
     angle_index: int = static_field(default=1)
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=50.0, constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
     saturation: Saturation | None = None
 
     def weight(self, x: jax.Array) -> jax.Array:
         """1 where the stabiliser acts, 0 where the swing-up does (in between when smooth)."""
         margin = jnp.cos(x[self.angle_index]) - jnp.cos(self.theta_s)
-        return smooth_step(margin, self.sharpness) if self.smooth else step(margin)
+        return self.smoothing.step(margin)
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         w = self.weight(x)
@@ -64,8 +64,8 @@ class EnergySupervisor(Controller):
        upright's): ``u = 0``, let it rise;
     3. else the pumping law (a swing-up controller).
 
-    Smooth: the two decisions become sigmoid weights with ``sharpness`` (per
-    unit of ``cos`` and per ``energy_scale`` of energy).
+    ``smoothing=Smooth(k)``: the two decisions become sigmoid weights,
+    ``σ(k (cos θ - cos Δθ))`` and ``σ((k/50) (E - E_coast)/energy_scale)``.
 
     Parameters
     ----------
@@ -87,17 +87,15 @@ class EnergySupervisor(Controller):
     E_coast: float = param(default=0.0, unit="J")
     energy_scale: float | jax.Array = param(default=0.01, unit="J", constraint="positive")
     angle_index: int = static_field(default=1)
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=50.0, constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
     saturation: Saturation | None = None
 
     def weights(self, x: jax.Array) -> tuple[jax.Array, jax.Array]:
         """``(w_stabilise, w_coast)`` in [0, 1]."""
         near = jnp.cos(x[self.angle_index]) - jnp.cos(self.capture_angle)
         enough = (self.model.pendulum_energy(x) - self.E_coast) / self.energy_scale
-        if self.smooth:
-            return smooth_step(near, self.sharpness), smooth_step(enough, self.sharpness / 50.0)
-        return step(near), step(enough)
+        # The energy decision is in units of energy_scale, 50 times coarser than the angle's in cos.
+        return self.smoothing.step(near), self.smoothing.step(enough, gain=1.0 / 50.0)
 
     def mode(self, x: jax.Array) -> jax.Array:
         """0 pump, 1 coast, 2 stabilise: the hard decision, for reporting."""

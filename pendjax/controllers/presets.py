@@ -12,10 +12,11 @@ from typing import Any
 import numpy as np
 from jax.typing import ArrayLike
 
-from ..actuators import Saturation
+from ..actuators import Clip, Hard, Smooth, SoftplusClip
 from ..linear import linearize
 from ..plants import FRAME_004, cartpole_000, cartpole_002, cartpole_003, reaction_wheel_004
 from ..plants.reaction_wheel import THETA_P, THETA_R
+from ._model import BoundaryLayer
 from .cartpole_laws import FeedbackLinearization, SlidingMode
 from .hybrid import AngleSwitch, EnergySupervisor
 from .observer_feedback import ObserverFeedback
@@ -64,22 +65,27 @@ def pole_placement_000(pole: float = -10.0, spread: bool = False, saturation: bo
     # The closed-form linearisation (equal to linearize's jacfwd to rounding): no eager trace on a first call.
     A, B = model.linear_model()
     poles = [pole - 0.002 * i for i in range(4)] if spread else [pole] * 4
-    return StateFeedback(K=place(A, B, poles), saturation=Saturation(U_MAX_000) if saturation else None)
+    return StateFeedback(K=place(A, B, poles), saturation=Clip(U_MAX_000) if saturation else None)
 
 
 def hybrid_000(pole: float = -10.0, theta_s_deg: float = 30.0, smooth: bool = False) -> AngleSwitch:
-    """000's controller: bang-bang swing-up outside ±30°, pole placement inside, all under 0.45 N."""
+    """000's controller: bang-bang swing-up outside ±30°, pole placement inside, all under 0.45 N.
+
+    ``smooth=True``: the same law with smooth surrogates for gradients (a
+    tanh sign at sharpness 20 s/rad, a sigmoid switch at 50, the softplus
+    clip at 20); :func:`~pendjax.actuators.harden` of it is the hard law.
+    """
     return AngleSwitch(
         stabilizer=pole_placement_000(pole, saturation=False),
-        swing_up=BangBang(U_MAX_000, smooth=smooth),
+        swing_up=BangBang(U_MAX_000, smoothing=Smooth(20.0) if smooth else Hard()),
         theta_s=float(np.deg2rad(theta_s_deg)),
-        smooth=smooth,
-        saturation=Saturation(U_MAX_000) if not smooth else Saturation(U_MAX_000, "softplus", 20.0),
+        smoothing=Smooth(50.0) if smooth else Hard(),
+        saturation=SoftplusClip(U_MAX_000, 20.0) if smooth else Clip(U_MAX_000),
     )
 
 
 def smc_002(
-    switching: str = "sat",
+    switching: Callable[[Any, Any], Any] | None = None,
     eps: float = 0.7,
     reference: Callable[[Any], Any] | None = None,
     cart_loop: bool = True,
@@ -89,7 +95,8 @@ def smc_002(
 
     ``cart_loop=False`` drops the cart law, as in the document's
     reference-tracking experiment, where holding a tilted pendulum needs a
-    steadily accelerating cart.
+    steadily accelerating cart. ``switching``: the boundary layer
+    ``sat(s/ε)`` by default (:class:`~pendjax.controllers.BoundaryLayer`).
     """
     return SlidingMode(
         model=cartpole_002(),
@@ -98,7 +105,7 @@ def smc_002(
         K_theta=20.0,
         K_x=0.5,
         eps=eps,
-        switching=switching,
+        switching=BoundaryLayer() if switching is None else switching,
         reference=reference,
         cart_loop=cart_loop,
         feedforward=feedforward,
@@ -130,7 +137,7 @@ def lqr_003(u_max: float = 1.0) -> StateFeedback:
     model = cartpole_003()
     A, B = linearize(model)
     K = lqr(A, B, np.diag([1.0, 50.0, 1.0, 1.0]), np.eye(1)).K
-    return StateFeedback(K=K, saturation=Saturation(u_max))
+    return StateFeedback(K=K, saturation=Clip(u_max))
 
 
 def energy_swing_up_003(
@@ -142,15 +149,17 @@ def energy_swing_up_003(
     rest). The pump carries cart-centring terms ``k_x = k_v = 2`` (003's eq.
     13): without them the cart drifts metres while pumping and the saturated
     stabiliser, pulling it back, drops the pendulum at capture.
+    ``smooth=True``: smooth surrogates for gradients (the pump at sharpness
+    20, the supervisor's sigmoids at 50, the softplus clip at 20).
     """
     model = cartpole_003()
     return EnergySupervisor(
         model=model,
         stabilizer=lqr_003(u_max),
-        pump=EnergySwingUp(model=model, k=k, n=n, k_x=2.0, k_v=2.0, smooth=smooth),
+        pump=EnergySwingUp(model=model, k=k, n=n, k_x=2.0, k_v=2.0, smoothing=Smooth(20.0) if smooth else Hard()),
         capture_angle=float(np.deg2rad(capture_deg)),
-        smooth=smooth,
-        saturation=Saturation(u_max) if not smooth else Saturation(u_max, "softplus", 20.0),
+        smoothing=Smooth(50.0) if smooth else Hard(),
+        saturation=SoftplusClip(u_max, 20.0) if smooth else Clip(u_max),
     )
 
 

@@ -2,13 +2,14 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any, Self
 
 import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
-from ..actuators import Saturation, blend, smooth_sign, smooth_step, step
+from ..actuators import Hard, Saturation, Smooth, Smoothing, blend, with_sharpness
 from ..plants.reaction_wheel import THETA_P, THETA_P_DOT, THETA_R_DOT, ReactionWheel
 from .base import Controller
 
@@ -19,17 +20,17 @@ def _wrap(a):
     return (a + jnp.pi) % (2 * jnp.pi) - jnp.pi
 
 
-def friction_compensation(
-    model: ReactionWheel, x: jax.Array, smooth: bool = False, sharpness: float = 100.0
-) -> jax.Array:
+def friction_compensation(model: ReactionWheel, x: jax.Array, smoothing: Smoothing | None = None) -> jax.Array:
     """The command that cancels the model's bearing friction: ``(b_v ω + τ_c sign ω) / k_m``, ``ω = θ̇_r - θ̇_p``.
 
     004 identifies the friction with the pendulum locked and adds it to the
     command ("u = -F(θ̇_r) + u_cl", with its sign convention); physically it
-    acts on the relative speed, as in the plant model.
+    acts on the relative speed, as in the plant model. ``smoothing``
+    (default :class:`~pendjax.actuators.Hard`): the sign of ω, or its smooth
+    surrogate ``tanh(k ω)`` (``k`` in s/rad).
     """
     omega = x[THETA_R_DOT] - x[THETA_P_DOT]
-    s = smooth_sign(omega, sharpness) if smooth else jnp.sign(omega)
+    s = (Hard() if smoothing is None else smoothing).sign(omega)
     return (model.viscous * omega + model.coulomb * s) / model.motor_gain
 
 
@@ -54,8 +55,9 @@ class UpDownSwitch(Controller):
         For friction compensation (added when ``compensate_friction``).
     compensate_friction : bool
         Static.
-    smooth : bool
-        Static: blend with ``σ(sharpness (cos θ_p - cos θ_s))`` instead of switching.
+    smoothing : Hard or Smooth
+        Hard (default): switch; ``Smooth(k)``: blend with ``σ(k (cos θ_p - cos θ_s))``
+        (and the friction compensation's sign as ``tanh(5 k ω)``).
     switch_angle : float
         θ_s: the up controller acts where ``|θ_p| < θ_s`` (wrapped; default
         π/2, the document's ``cos θ_p > 0``).
@@ -65,8 +67,7 @@ class UpDownSwitch(Controller):
     K_down: jax.Array
     model: ReactionWheel | None = None
     compensate_friction: bool = static_field(default=False)
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=20.0, constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
     saturation: Saturation | None = None
     switch_angle: float = param(default=1.5707963267948966, unit="rad", constraint="positive")
 
@@ -84,8 +85,12 @@ class UpDownSwitch(Controller):
         u_up = -jnp.atleast_2d(self.K_up) @ x_up
         u_down = -jnp.atleast_2d(self.K_down) @ x_down
         c = jnp.cos(x[THETA_P]) - jnp.cos(self.switch_angle)
-        w = smooth_step(c, self.sharpness) if self.smooth else step(c)
+        w = self.smoothing.step(c)
         u = blend(w, u_up, u_down)
         if self.compensate_friction and self.model is not None:
-            u = u + friction_compensation(self.model, x, self.smooth)
+            # ω (rad/s) is switched five times sharper than cos θ_p (as the law was tuned: 100 against 20).
+            sign = self.smoothing
+            if isinstance(sign, Smooth):
+                sign = with_sharpness(sign, 5.0 * sign.sharpness)
+            u = u + friction_compensation(self.model, x, sign)
         return u if self.saturation is None else self.saturation(u)

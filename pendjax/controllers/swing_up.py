@@ -2,16 +2,17 @@
 
 from __future__ import annotations
 
+import dataclasses
 from typing import Any
 
 import jax
 import jax.numpy as jnp
 from jax.typing import ArrayLike
 
-from .._pytree import param, pytree_dataclass, static_field
-from ..actuators import saturate, saturate_softplus, smooth_sign
+from .._pytree import param, pytree_dataclass
+from ..actuators import Hard, Smoothing
 from ..plants.cartpole import THETA, THETA_DOT, X_DOT, CartPole
-from ._model import affine_split, sign_nonzero
+from ._model import affine_split
 from .base import Controller
 
 __all__ = ["BangBang", "EnergySwingUp", "SpeedGradient", "force_for_acceleration"]
@@ -34,17 +35,15 @@ class BangBang(Controller):
     ``u = u_max sign(θ̇)``. The document writes ``u = -u_max sign(θ̇)`` in its
     own sign of θ, which is the opposite of ours (:data:`~pendjax.plants.FRAME_000`);
     either way the push follows the swing near the bottom, pumping energy.
-    ``smooth=True`` uses ``tanh(sharpness θ̇)``.
+    ``smoothing=Smooth(k)`` uses ``tanh(k θ̇)`` (``k`` in s/rad); the default
+    :class:`~pendjax.actuators.Hard` takes ``sign(0)`` as 1.
     """
 
     u_max: float | jax.Array = param(default=0.45, unit="N", constraint="positive")
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=20.0, unit="s/rad", constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
-        w = x[THETA_DOT]
-        s = smooth_sign(w, self.sharpness) if self.smooth else sign_nonzero(w)
-        return jnp.reshape(self.u_max * s, (1,))
+        return jnp.reshape(self.u_max * self.smoothing.sign(x[THETA_DOT], at_zero=1.0), (1,))
 
 
 @pytree_dataclass
@@ -57,8 +56,8 @@ class EnergySwingUp(Controller):
     the acceleration pushes the energy towards ``E0``. The acceleration is
     turned into a force, or a motor command, through the nominal model
     (:func:`force_for_acceleration`). ``sign(0)`` is taken as 1 so the law
-    starts from rest hanging; ``smooth=True`` uses ``tanh(sharpness θ̇ cos θ)``
-    and the softplus saturation with the same sharpness.
+    starts from rest hanging; ``smoothing=Smooth(k)`` uses ``tanh(k θ̇ cos θ)``
+    and its smooth clip (softplus by default) with the same sharpness.
 
     Parameters
     ----------
@@ -73,6 +72,8 @@ class EnergySwingUp(Controller):
         Cart-centring terms ``-k_x x - k_v ẋ`` added to the acceleration
         (003's eq. 13 adds them to the energy term), so the cart does not
         wander off a finite rail while pumping; 0 by default (the pure law).
+    smoothing : Hard or Smooth
+        The sign and the acceleration limit: hard (default) or smooth surrogates.
     """
 
     model: CartPole
@@ -81,8 +82,7 @@ class EnergySwingUp(Controller):
     E0: float = param(default=0.0, unit="J")
     k_x: float | jax.Array = param(default=0.0, unit="1/s^2", constraint="nonnegative")
     k_v: float | jax.Array = param(default=0.0, unit="1/s", constraint="nonnegative")
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=20.0, constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
 
     def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         """The commanded cart acceleration in m/s²."""
@@ -90,11 +90,7 @@ class EnergySwingUp(Controller):
         z = x[THETA_DOT] * jnp.cos(x[THETA])
         a_max = self.n * self.model.g
         centring = -self.k_x * x[0] - self.k_v * x[X_DOT]
-        if self.smooth:
-            return saturate_softplus(
-                self.k * (E - self.E0) * smooth_sign(z, self.sharpness) + centring, a_max, self.sharpness
-            )
-        return saturate(self.k * (E - self.E0) * sign_nonzero(z) + centring, a_max)
+        return self.smoothing.clip(self.k * (E - self.E0) * self.smoothing.sign(z, at_zero=1.0) + centring, a_max)
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         return force_for_acceleration(self.model, x, self.acceleration(t, x))
@@ -107,21 +103,20 @@ class SpeedGradient(Controller):
     ``u = -k gᵀ ∂V/∂x`` with ``V = (E - E0)²/2`` gives an acceleration
     proportional to ``(E - E0) θ̇ cos θ``; it is smooth (no sign), slow where
     ``θ̇ cos θ`` is small, and saturated at ``n g``. Mapped to the input as
-    :class:`EnergySwingUp`.
+    :class:`EnergySwingUp`; ``smoothing=Smooth(k)`` makes the limit smooth.
     """
 
     model: CartPole
     k: float | jax.Array = param(default=50.0, constraint="positive")
     n: float | jax.Array = param(default=0.5, constraint="positive")
     E0: float = param(default=0.0, unit="J")
-    smooth: bool = static_field(default=False)
-    sharpness: float = param(default=20.0, constraint="positive")
+    smoothing: Smoothing = dataclasses.field(default_factory=Hard)
 
     def acceleration(self, t: float | jax.Array, x: jax.Array) -> jax.Array:
         E = self.model.pendulum_energy(x)
         a = self.k * (E - self.E0) * x[THETA_DOT] * jnp.cos(x[THETA])
         a_max = self.n * self.model.g
-        return saturate_softplus(a, a_max, self.sharpness) if self.smooth else saturate(a, a_max)
+        return self.smoothing.clip(a, a_max)
 
     def output(self, t: float | jax.Array, x: jax.Array, z: Any) -> jax.Array:
         return force_for_acceleration(self.model, x, self.acceleration(t, x))

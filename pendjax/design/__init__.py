@@ -9,7 +9,7 @@ Riccati algorithm in numpy, and ``place``/``acker`` one jitted program, so that 
 fresh process costs milliseconds to tenths of a second rather than seconds of compilation.
 """
 
-from .lqr import Diagnostics, LQRResult, dlqr, dlqr_diagnostics, lqe, lqr, lqr_diagnostics
+from .lqr import LQRResult, RiccatiDiagnostics, dlqr, dlqr_diagnostics, lqe, lqr, lqr_diagnostics
 from .observer import block_observer_gain, observer_gain, observer_gain_dyadic, place_dyadic
 from .place import PlacementAccuracyWarning, acker, place, placement_error, poly_from_roots
 from .poles import PoleParametrization
@@ -26,7 +26,7 @@ __all__ = [
     "dlqr",
     "lqe",
     "LQRResult",
-    "Diagnostics",
+    "RiccatiDiagnostics",
     "lqr_diagnostics",
     "dlqr_diagnostics",
     "care",

@@ -38,7 +38,7 @@ from ._checks import (
 )
 from .riccati import JAX, NUMPY, _care_residual, _dare_residual, care_gain, dare_gain, gain_numpy
 
-__all__ = ["LQRResult", "Diagnostics", "lqr", "dlqr", "lqe", "lqr_diagnostics", "dlqr_diagnostics"]
+__all__ = ["LQRResult", "RiccatiDiagnostics", "lqr", "dlqr", "lqe", "lqr_diagnostics", "dlqr_diagnostics"]
 
 
 class LQRResult(NamedTuple):
@@ -49,7 +49,7 @@ class LQRResult(NamedTuple):
     E: jax.Array
 
 
-class Diagnostics(NamedTuple):
+class RiccatiDiagnostics(NamedTuple):
     """Checks of a Riccati solve that work under ``jit``/``vmap``.
 
     Attributes
@@ -68,7 +68,7 @@ class Diagnostics(NamedTuple):
 
 
 def residual_tolerance(dtype) -> float:
-    """Largest relative Riccati residual :class:`Diagnostics` accepts: ``√eps`` of ``dtype``.
+    """Largest relative Riccati residual :class:`RiccatiDiagnostics` accepts: ``√eps`` of ``dtype``.
 
     A good solve leaves a residual of a few n·eps; a failed one (no
     stabilising solution, or a solve that did not converge) leaves one of
@@ -108,7 +108,7 @@ def _dgain(A, B, R, P, N):
     return jnp.linalg.solve(0.5 * (R + R.T) + B.T @ P @ B, BPA)
 
 
-def lqr_diagnostics(A, B, Q, R, P, N=None) -> Diagnostics:
+def lqr_diagnostics(A, B, Q, R, P, N=None) -> RiccatiDiagnostics:
     """Residual and closed-loop stability of a CARE solution (jit-safe); tolerance scaled to P's dtype."""
     return _diagnose_care(A, B, Q, R, P, N, _gain(B, R, P, N))
 
@@ -124,10 +124,10 @@ def _diagnose_care(A, B, Q, R, P, N, K, eigs=None, ops=JAX):
     eigs = ops.eigvals(A - B @ K) if eigs is None else eigs
     worst = xp.max(xp.real(eigs))
     ok = xp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (worst < -_margin(eigs, xp))
-    return Diagnostics(res, worst, ok)
+    return RiccatiDiagnostics(res, worst, ok)
 
 
-def dlqr_diagnostics(A, B, Q, R, P, N=None) -> Diagnostics:
+def dlqr_diagnostics(A, B, Q, R, P, N=None) -> RiccatiDiagnostics:
     """Residual and closed-loop stability (spectral radius < 1) of a DARE solution (jit-safe)."""
     return _diagnose_dare(A, B, Q, R, P, N, _dgain(A, B, R, P, N))
 
@@ -138,7 +138,7 @@ def _diagnose_dare(A, B, Q, R, P, N, K, eigs=None, ops=JAX):
     eigs = ops.eigvals(A - B @ K) if eigs is None else eigs
     radius = xp.max(xp.abs(eigs))
     ok = xp.isfinite(res) & (res < residual_tolerance(res.dtype)) & (radius < 1 - _margin(eigs, xp))
-    return Diagnostics(res, radius, ok)
+    return RiccatiDiagnostics(res, radius, ok)
 
 
 def _closed_loop(A, B, K):

@@ -6,13 +6,13 @@ One concept per module: :mod:`~pendjax.sim.trajectory` (the result),
 integrator objects :class:`RK4`, :class:`Euler`, and the protocol a user's
 own follows), :mod:`~pendjax.sim.batch` (batch
 semantics and :func:`simulate_batch`), :mod:`~pendjax.sim.layout` (the CPU
-component layout and sharding over devices). Disturbances are signals
-(:mod:`pendjax.signals`), re-exported here.
+component layout and sharding over devices). Disturbances are signals,
+from :mod:`pendjax.signals` (their one home).
 """
 
-from ..signals import Impulse, Pulse, Signal, Step, Sum, Zero
+from ..validation import TrajectoryTooLarge
 from .batch import simulate_batch
-from .checks import StepSizeWarning, TrajectoryTooLarge
+from .checks import StepSizeWarning
 from .integrators import RK4, Euler, Integrator, as_integrator, euler_step, rk4_step
 from .rollout import simulate
 from .trajectory import Trajectory, n_steps_for
@@ -28,12 +28,6 @@ __all__ = [
     "as_integrator",
     "rk4_step",
     "euler_step",
-    "Signal",
-    "Zero",
-    "Step",
-    "Pulse",
-    "Impulse",
-    "Sum",
     "StepSizeWarning",
     "TrajectoryTooLarge",
 ]

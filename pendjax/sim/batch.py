@@ -37,7 +37,7 @@ from .checks import (
 )
 from .integrators import Integrator, as_integrator
 from .layout import choose_layout, choose_shards, components_rollout, sharded
-from .rollout import STATIC, cast_and_run, checks_name, rollout, run_guarded, unknown_limits
+from .rollout import STATIC, cast_and_run, rollout, run_guarded
 from .trajectory import Trajectory
 
 __all__ = ["simulate_batch", "batch_parts", "batch_size", "check_axes", "check_batch"]
@@ -332,17 +332,16 @@ def simulate_batch(
     if plant_axis is not None and callable(getattr(plant, "check", None)) and not tracing():
         plant.check()  # a user's own checks, on the parameters as arrays: every member of the batch
     integrator = as_integrator(method)
-    with unknown_limits(integrator):
-        info = check_single(
-            _first_member(plant, plant_axis, True),
-            _first_member(controller, controller_axis, False),
-            _first_state(x0, x0_axis),
-            dt,
-            n_steps,
-            checks_name(integrator),
-            _first_member(disturbance, disturbance_axis, True),
-            plant_check=plant_axis is None,
-        )
+    info = check_single(
+        _first_member(plant, plant_axis, True),
+        _first_member(controller, controller_axis, False),
+        _first_state(x0, x0_axis),
+        dt,
+        n_steps,
+        integrator,
+        _first_member(disturbance, disturbance_axis, True),
+        plant_check=plant_axis is None,
+    )
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
     check_memory("simulate_batch", n_steps, save_every, info.state_dim, info.input_dim, dtype, batch=B)

@@ -21,8 +21,8 @@ import numpy as np
 from jax.tree_util import PyTreeDef
 
 from .._pytree import is_dynamic
-from .integrators import INTEGRATORS
-from .rollout import poison_if_invalid
+from .integrators import as_integrator
+from .rollout import poison_if_invalid, recorded_scan
 from .trajectory import Trajectory
 
 __all__ = ["LAYOUTS", "MIN_PER_DEVICE", "choose_layout", "choose_shards", "components_rollout", "sharded"]
@@ -117,7 +117,7 @@ def components_rollout(
     contiguous (B,) arrays. Same arithmetic as the vmapped rollout;
     returns the same :class:`Trajectory` shapes, batch first.
     """
-    step = INTEGRATORS[method]
+    step = as_integrator(method).step
     n = x0.shape[-1]
     x0 = poison_if_invalid(x0, plant, controller, disturbance, batch=x0.shape[0])
     z = controller.init(x0[0])
@@ -133,16 +133,10 @@ def components_rollout(
 
         return step(f, t, x, dt)
 
-    def chunk(x, j):
-        x, u_first = advance(x, j * save_every)
-        if save_every > 1:
-            x, _ = jax.lax.scan(lambda c, k: (advance(c, k)[0], None), x, j * save_every + jnp.arange(1, save_every))
-        return x, (jnp.stack(x, axis=-1), u_first)
-
-    if checkpoint:
-        chunk = jax.checkpoint(chunk)
     n_records = n_steps // save_every
-    _, (xs, us) = jax.lax.scan(chunk, tuple(x0[:, i] for i in range(n)), jnp.arange(n_records))
+    xs, us = recorded_scan(
+        advance, tuple(x0[:, i] for i in range(n)), n_steps, save_every, checkpoint, lambda x: jnp.stack(x, axis=-1)
+    )
     xs = jnp.concatenate([x0[None], xs], axis=0).swapaxes(0, 1)  # (B, T+1, n)
     us = jnp.moveaxis(us, -1, 0)  # (T, m, B) -> (B, T, m)
     ts = t0 + jnp.arange(n_records + 1, dtype=xs.dtype) * (dt * save_every)

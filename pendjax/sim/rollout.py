@@ -3,7 +3,6 @@
 from __future__ import annotations
 
 import collections
-import contextlib
 import warnings
 import weakref
 from collections.abc import Callable, Sequence
@@ -17,7 +16,6 @@ import numpy.typing as npt
 from .. import fastmath
 from .._pytree import _node_types, filter_jit, is_dynamic, is_frozen, is_traced, tracing
 from .checks import (
-    StepSizeWarning,
     TrajectoryTooLarge,
     as_state,
     check_flag,
@@ -29,7 +27,7 @@ from .checks import (
     resolve,
     valid_flags,
 )
-from .integrators import Integrator, as_integrator, check_name
+from .integrators import Integrator, as_integrator
 from .trajectory import Trajectory
 
 __all__ = ["simulate"]
@@ -324,24 +322,6 @@ def folded(
     return program
 
 
-@contextlib.contextmanager
-def unknown_limits(integrator: Any):
-    """Around the boundary checks of a user's integrator, which they know under no name: they are run under
-    ``"rk4"`` (its name only selects the step-size warning) with that warning silenced, since the user's
-    method has its own stability region. For a shipped integrator, nothing."""
-    if check_name(integrator) is not None:
-        yield
-        return
-    with warnings.catch_warnings():
-        warnings.simplefilter("ignore", StepSizeWarning)
-        yield
-
-
-def checks_name(integrator: Any) -> str:
-    """The name :func:`~pendjax.sim.checks.check_single` is given for ``integrator`` (see :func:`unknown_limits`)."""
-    return check_name(integrator) or "rk4"
-
-
 def run_guarded(where: str, program: Callable[..., tuple[Trajectory, Any]], *args: Any, **kw: Any) -> Trajectory:
     """Run a compiled rollout and read its finiteness flag; XLA running out of memory becomes a clear
     :class:`~pendjax.sim.checks.TrajectoryTooLarge` with a hint, never a hang or a raw runtime error."""
@@ -496,8 +476,7 @@ def simulate(
     x0 = as_state(x0)
     check_t0(t0)
     integrator = as_integrator(method)
-    with unknown_limits(integrator):
-        info = check_single(plant, controller, x0, dt, n_steps, checks_name(integrator), disturbance)
+    info = check_single(plant, controller, x0, dt, n_steps, integrator, disturbance)
     save_every = check_save_every(save_every, n_steps)
     checkpoint = check_flag(checkpoint, "checkpoint")
     fold_parameters = check_flag(fold_parameters, "fold_parameters")

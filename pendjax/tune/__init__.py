@@ -7,10 +7,19 @@ evaluation, checkpoints and exact resume. :class:`TuneConfig` (TOML, the
 CLI) is a thin adapter that builds a Problem.
 """
 
-from .config import DEFAULT_TUNE, ConfigError, TuneConfig, load_config, resolve_factory
+from .config import DEFAULT_TUNE, ConfigError, RunSettings, TuneConfig, load_config, resolve_factory
 from .diagnose import Diagnosis, diagnose
 from .engine import CheckpointError, Schedule, StepInfo, TuneResult, step_gradient, tune, with_sharpness
-from .estimators import Analytic, AntitheticSmoothing, BatchLoss, RobustAggregate
+from .estimators import (
+    Aggregation,
+    Analytic,
+    AntitheticSmoothing,
+    BatchLoss,
+    ClippedMean,
+    Median,
+    RobustAggregate,
+    TrimmedMean,
+)
 from .families import (
     FAMILIES,
     EnergyFamily,
@@ -22,18 +31,18 @@ from .families import (
     as_family,
     default_stabilizer,
 )
-from .hybrid import SwingUpFamily, WheelSwingUpFamily
 from .objectives import FunctionObjective, Objective, aggregate, as_objective
 from .optimizers import default_optimizer
-from .problem import Box, Design, Problem, RelativeSpread, evaluate
+from .problem import Box, Candidate, Problem, RelativeSpread, evaluate
 from .search import SearchResult, perturb, search
 from .step_control import StepControl
+from .swing_up import BangBangPump, EnergyPump, LQRStabilizer, PoleStabilizer, SwingUpFamily, WheelSwingUpFamily
 
 __all__ = [
     "Problem",
     "Box",
     "RelativeSpread",
-    "Design",
+    "Candidate",
     "evaluate",
     "search",
     "perturb",
@@ -51,13 +60,22 @@ __all__ = [
     "Diagnosis",
     "Analytic",
     "RobustAggregate",
+    "Aggregation",
+    "TrimmedMean",
+    "Median",
+    "ClippedMean",
     "AntitheticSmoothing",
     "BatchLoss",
     "SwingUpFamily",
+    "EnergyPump",
+    "BangBangPump",
+    "PoleStabilizer",
+    "LQRStabilizer",
     "WheelSwingUpFamily",
     "TuneConfig",
     "load_config",
     "ConfigError",
+    "RunSettings",
     "resolve_factory",
     "DEFAULT_TUNE",
     "Objective",

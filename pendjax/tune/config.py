@@ -11,21 +11,37 @@ from __future__ import annotations
 
 import dataclasses
 import importlib
+import inspect
 import math
 import numbers
 import os
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any
+from typing import TYPE_CHECKING, Any, NamedTuple
 
 import numpy as np
+
+from .optimizers import default_optimizer
+from .problem import Problem
 
 if TYPE_CHECKING:
     import optax
 
-    from .problem import Problem
+__all__ = ["TuneConfig", "RunSettings", "load_config", "ConfigError", "resolve_factory", "DEFAULT_TUNE"]
 
-__all__ = ["TuneConfig", "load_config", "ConfigError", "resolve_factory", "DEFAULT_TUNE"]
+
+class RunSettings(NamedTuple):
+    """The loop's settings of a tuning run (the defaults of :func:`~pendjax.tune.tune` and of a config)."""
+
+    steps: int = 150
+    eval_every: int = 25
+    checkpoint_every: int = 25
+
+
+# A config holds no copy of another object's defaults: each is read from where it is defined.
+_PROBLEM: dict[str, Any] = {f.name: f.default for f in dataclasses.fields(Problem)}
+_OPTIMIZER = {k: v.default for k, v in inspect.signature(default_optimizer).parameters.items()}
+_RUN = RunSettings()
 
 #: The main job, ``pendjax tune`` without a config: the 000 cart-rod, θ0 uniform in ±30°, 0.45 N hard limit;
 #: LQR weights tuned from Q = I, R = 1, compared with the document's best fixed poles (-10).
@@ -80,9 +96,8 @@ class TuneConfig:
         called as ``factory(plant, **family_args)`` that returns a family.
     family_args : dict
         Keyword arguments of the family (for the presets: added to the
-        limit and sharpness, e.g. ``{"k_x": 1.0}`` for "energy", or
-        ``{"saturation_kind": "polynomial"}`` for another smooth actuator
-        limit than the softplus clip).
+        limit and smoothing that ``u_max``, ``saturation`` and ``sharpness``
+        make, e.g. ``{"k_x": 1.0}`` for "energy").
     init : dict
         Classical parameters the family starts from, ``family.init(**init)``
         (e.g. ``{"poles": [-1, -1, -1, -1]}``; complex pole pairs as
@@ -110,6 +125,11 @@ class TuneConfig:
         Keyword arguments of :class:`~pendjax.tune.Objective`.
     sharpness : float
         Sharpness of the smooth surrogates.
+    saturation : str
+        The smooth actuator limit tuning descends on: a name of
+        :data:`pendjax.actuators.SATURATIONS` (default ``"softplus"``;
+        ``"polynomial"`` is the cheapest); validation always uses the hard
+        clip. Parsed once, into the preset family's ``limit`` object.
     success_angle_deg : float
         A held-out trajectory succeeds if every pendulum angle stays within
         this of upright (and slower than 0.5 rad/s) over the last 0.5 s.
@@ -128,20 +148,21 @@ class TuneConfig:
     reference: dict | None = None
     x0_low: tuple = (0.0, -0.5235987755982988, 0.0, 0.0)
     x0_high: tuple = (0.0, 0.5235987755982988, 0.0, 0.0)
-    horizon: float = 2.0
-    dt: float = 1e-3
+    horizon: float = _PROBLEM["horizon"]
+    dt: float = _PROBLEM["dt"]
     u_max: float = 0.45
-    batch: int = 128
-    test_batch: int = 256
-    steps: int = 150
-    lr: float = 0.2
-    clip_norm: float = 1.0
-    eval_every: int = 25
-    checkpoint_every: int = 25
-    seed: int = 0
-    test_seed: int = 1
+    batch: int = _PROBLEM["batch"]
+    test_batch: int = _PROBLEM["test_batch"]
+    steps: int = _RUN.steps
+    lr: float = _OPTIMIZER["lr"]
+    clip_norm: float = _OPTIMIZER["clip_norm"]
+    eval_every: int = _RUN.eval_every
+    checkpoint_every: int = _RUN.checkpoint_every
+    seed: int = _PROBLEM["seed"]
+    test_seed: int = _PROBLEM["test_seed"]
     objective: dict = dataclasses.field(default_factory=dict)
     sharpness: float = 20.0
+    saturation: str = "softplus"
     success_angle_deg: float = 2.0
     plant_spreads: dict = dataclasses.field(default_factory=dict)
 
@@ -193,12 +214,17 @@ class TuneConfig:
         from .families import FAMILIES, as_family
 
         if name in FAMILIES:
-            kw = dict(model=plant, u_max=self.u_max, sharpness=self.sharpness)
+            from ..actuators import Smooth, saturation
+
+            cls = FAMILIES[name]
+            kw: dict[str, Any] = dict(model=plant, limit=saturation(self.saturation, self.u_max, self.sharpness))
+            if "smoothing" in {f.name for f in dataclasses.fields(cls)}:
+                kw["smoothing"] = Smooth(self.sharpness)
             if name == "poles":
                 kw["n_pairs"] = len(init.get("pairs", ()))
             kw.update(self.family_args if name == self.family else {})
             try:
-                return FAMILIES[name](**kw)
+                return cls(**kw)
             except (TypeError, ValueError) as e:
                 raise ConfigError(f"family: {name!r} on plant {self.plant!r}: {e}") from None
         factory = resolve_factory(name, "family")
@@ -211,7 +237,7 @@ class TuneConfig:
         """The :class:`~pendjax.tune.Problem` this config describes (checked; nothing compiles)."""
         from ..metrics import Upright
         from .objectives import Objective
-        from .problem import Box, Design, Problem
+        from .problem import Box, Candidate
 
         self.validate()
         plant = self.make_plant()
@@ -221,7 +247,7 @@ class TuneConfig:
         if self.reference:
             ref_init = self.reference.get("init", {})
             ref = self.make_family(plant, self.reference["family"], ref_init)
-            baselines[self.reference.get("label", "reference")] = Design.from_family(
+            baselines[self.reference.get("label", "reference")] = Candidate.from_family(
                 ref, _init(ref, ref_init, "reference.init")
             )
         try:
@@ -254,9 +280,19 @@ class TuneConfig:
 
     def optimizer(self) -> optax.GradientTransformationExtraArgs:
         """The configured optax transformation (:func:`~pendjax.tune.default_optimizer`)."""
-        from .optimizers import default_optimizer
-
         return default_optimizer(self.steps, self.lr, self.clip_norm)
+
+    def run_settings(self) -> RunSettings:
+        """The loop's settings: steps, evaluation and checkpoint periods."""
+        return RunSettings(self.steps, self.eval_every, self.checkpoint_every)
+
+    def split(self) -> tuple[Problem, optax.GradientTransformationExtraArgs, RunSettings]:
+        """``(problem, optimizer, run settings)``: what :func:`~pendjax.tune.tune` takes, built once.
+
+        ``tune(problem, optimizer, **settings._asdict())`` runs what
+        ``tune(config)`` runs (except that the result does not carry the config).
+        """
+        return self.problem(), self.optimizer(), self.run_settings()
 
     # ------------------------------------------------------------ checking
 
@@ -309,6 +345,18 @@ class TuneConfig:
             v = getattr(self, key)
             need(math.isfinite(v) and v > 0, key, f"must be a positive number, got {v}")
         need(self.dt < self.horizon, "dt", f"must be smaller than the horizon ({self.horizon} s)")
+        from ..actuators import SATURATIONS
+
+        need(
+            self.saturation in SATURATIONS,
+            "saturation",
+            f"must be one of {tuple(SATURATIONS)} (the smooth actuator limit of tuning), got {self.saturation!r}",
+        )
+        need(
+            "saturation_kind" not in self.family_args,
+            "family_args",
+            f"saturation_kind is now the config's own key: saturation = {self.family_args.get('saturation_kind')!r}",
+        )
         for key in ("batch", "test_batch", "steps", "eval_every", "checkpoint_every"):
             need(getattr(self, key) >= 1, key, f"must be a positive integer, got {getattr(self, key)}")
         for k, v in self.plant_spreads.items():

@@ -34,6 +34,7 @@ import numpy as np
 from jax.flatten_util import ravel_pytree
 
 from .._pytree import combine, is_trainable, partition
+from ..actuators import sharpness_of
 from .engine import with_sharpness
 from .estimators import BatchLoss
 from .problem import Problem
@@ -131,6 +132,12 @@ def _snr(G):
     noise = np.sqrt(np.mean(np.sum(dev**2, axis=1)))
     per = np.abs(mean) / (G.std(axis=0, ddof=1) + 1e-300) if G.shape[0] > 1 else np.full(G.shape[1], np.inf)
     return float(np.linalg.norm(mean) / (noise + 1e-300)), per
+
+
+def _family_sharpness(family: Any) -> float | None:
+    """The family's own ``sharpness``, else that of its first smooth surrogate (``None``: it has none)."""
+    value = getattr(family, "sharpness", None)
+    return float(value) if isinstance(value, (int, float)) else sharpness_of(family)
 
 
 def diagnose(
@@ -296,7 +303,7 @@ def diagnose(
 
     # Sharpness.
     sharp_rows = []
-    base = getattr(problem.family, "sharpness", None)
+    base = _family_sharpness(problem.family)
     values = sharpness if sharpness is not None else ([base * f for f in (0.25, 0.5, 1.0, 2.0, 4.0)] if base else [])
     for s in values:
         try:
@@ -498,7 +505,7 @@ def _verdicts(d: Diagnosis, problem: Problem) -> list:
     if len(d.sharpness) >= 2:
         gaps = [abs(r["gap"]) / max(abs(r["hard"]), 1e-300) for r in d.sharpness]
         here = next(
-            (r for r in d.sharpness if abs(r["sharpness"] - getattr(problem.family, "sharpness", np.nan)) < 1e-12),
+            (r for r in d.sharpness if abs(r["sharpness"] - (_family_sharpness(problem.family) or np.nan)) < 1e-12),
             d.sharpness[len(d.sharpness) // 2],
         )
         rel = abs(here["gap"]) / max(abs(here["hard"]), 1e-300)

@@ -4,28 +4,31 @@ from __future__ import annotations
 
 import dataclasses
 import functools
-import io as _io
-import json
 from collections.abc import Callable
 from pathlib import Path
-from typing import TYPE_CHECKING, Any, NamedTuple, cast
+from typing import Any, NamedTuple, cast
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import optax
 
-from .. import distributed
+from .. import actuators, distributed
 from .._pytree import combine, filter_jit, is_trainable, partition
-from ..sim.checks import positive_int
-from ..storage import _atomic_write, run_lock, run_metadata, save_json
+from ..actuators import sharpness_of
+from ..validation import positive_int
+from .checkpoint import (  # save/load/read_checkpoint_meta: importable from here as before
+    Checkpointer,
+    CheckpointError,
+    TrainState,
+)
+from .config import RunSettings, TuneConfig
 from .estimators import Analytic, BatchLoss
+from .evaluator import Evaluator
+from .evaluator import score as _score
 from .optimizers import default_optimizer
 from .problem import Problem
 from .step_control import StepControl
-
-if TYPE_CHECKING:
-    from .config import TuneConfig
 
 __all__ = [
     "TuneResult",
@@ -37,11 +40,11 @@ __all__ = [
     "step_gradient",
     "default_optimizer",
     "CheckpointError",
+    "StepBuilder",
+    "TrainState",
+    "Checkpointer",
+    "Evaluator",
 ]
-
-
-class CheckpointError(ValueError):
-    """A checkpoint is corrupt, or was written by a different problem or configuration."""
 
 
 _EXTRA_ARGS: dict = {}
@@ -61,16 +64,23 @@ def _with_extra_args(optimizer):
 
 
 def with_sharpness(family: Any, sharpness: float) -> Any:
-    """``family`` with its smooth surrogates at ``sharpness``: ``family.with_sharpness(s)`` if it defines it,
-    else a copy of a dataclass family with its ``sharpness`` field replaced."""
+    """``family`` with its smooth surrogates at ``sharpness``.
+
+    ``family.with_sharpness(s)`` if it defines it; else every smooth
+    :class:`~pendjax.actuators.Surrogate` in it (its ``limit``, its
+    ``smoothing``) at ``s`` (:func:`pendjax.actuators.with_sharpness`); else
+    a copy of a dataclass family with its ``sharpness`` field replaced.
+    """
     if callable(getattr(family, "with_sharpness", None)):
         return family.with_sharpness(sharpness)
+    if sharpness_of(family) is not None:
+        return actuators.with_sharpness(family, float(sharpness))
     if dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family)):
-        # is_dataclass admits a dataclass type too; a family is an instance (replace raises TypeError otherwise).
+        # is_dataclass is also true of a dataclass type; a family here is an instance.
         return dataclasses.replace(family, sharpness=float(sharpness))  # type: ignore[type-var]
     raise ValueError(
-        f"{type(family).__name__} has no sharpness to schedule: give it a with_sharpness(s) method "
-        "or a 'sharpness' dataclass field"
+        f"{type(family).__name__} has no sharpness to schedule: give it smooth surrogates "
+        "(pendjax.actuators: SoftplusClip, Smooth, ...), a with_sharpness(s) method or a 'sharpness' dataclass field"
     )
 
 
@@ -180,129 +190,6 @@ class TuneResult:
         return self.problem.family.build(self.params, smooth)
 
 
-# ------------------------------------------------------------------ checkpoints
-
-
-def _leaves(tree):
-    return [np.asarray(leaf) for leaf in jax.tree.leaves(tree)]
-
-
-def save_checkpoint(path: Path, state: dict, identity: dict) -> None:
-    """Atomically write the trainable parameters, optimiser state and loop state with the run's identity."""
-    groups = {
-        "p": _leaves(state["trainable"]),
-        "o": _leaves(state["opt_state"]),
-        "b": _leaves(state["best"]) if state["best"] is not None else [],
-        "bo": _leaves(state["best_opt"]) if state.get("best_opt") is not None else [],
-        "a": _leaves(state["anchor"]) if state.get("anchor") is not None else [],
-        "ao": _leaves(state["anchor_opt"]) if state.get("anchor_opt") is not None else [],
-    }
-    loop = {k: state.get(k) for k in _LOOP_SCALARS}
-    # Which optional trees exist (one with no leaves, an sgd state say, is still a tree to restore).
-    loop["present"] = [g for g, key in _OPTIONAL.items() if state.get(key) is not None]
-    meta = {
-        "identity": identity,
-        "step": state["step"],
-        "n_rejected": state["n_rejected"],
-        "lr_scale": state["lr_scale"],
-        "history": state["history"],
-        "best_step": state["best_step"],
-        "best_score": state["best_score"],
-        "loop": loop,
-        "counts": {k: len(v) for k, v in groups.items()},
-        "metadata": run_metadata(),
-    }
-    buf = _io.BytesIO()
-    arrays = {f"{g}{i}": a for g, leaves in groups.items() for i, a in enumerate(leaves)}
-    np.savez(buf, meta=np.frombuffer(json.dumps(meta, default=float).encode(), dtype=np.uint8), **arrays)
-    _atomic_write(path, buf.getvalue())
-
-
-#: The optional trees of a checkpoint: group -> state key.
-_OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
-
-#: Step-control scalars a checkpoint carries, so that a resumed run decides as the uninterrupted one.
-_LOOP_SCALARS = (
-    "anchor_loss",
-    "anchor_step",
-    "best_median",
-    "since",
-    "n_diverged",
-    "events",
-    "start_score",
-    "stage",
-    "stopped_early",
-)
-
-
-def read_checkpoint_meta(path: Path) -> dict:
-    """The metadata of a checkpoint (config, step, history); a clear :class:`CheckpointError` if it is not one."""
-    try:
-        with np.load(path) as data:
-            return json.loads(bytes(data["meta"]).decode())
-    except FileNotFoundError:
-        raise CheckpointError(f"{path}: no checkpoint to resume from") from None
-    except Exception as e:  # zipfile, json, missing keys: all mean the file is not a checkpoint we wrote
-        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e}); it was left untouched") from None
-
-
-def _identity_diff(stored: dict, current: dict) -> list:
-    diff = []
-    for key in sorted(set(stored) | set(current)):
-        a, b = stored.get(key), current.get(key)
-        if isinstance(a, dict) and isinstance(b, dict):
-            diff += _identity_diff(a, b)
-        elif a != b:
-            diff.append(key)
-    return diff
-
-
-def load_checkpoint(path: Path, identity: dict, template: dict) -> dict:
-    """Read a checkpoint; a corrupt file or one from another problem raises :class:`CheckpointError`."""
-    meta = read_checkpoint_meta(path)
-    try:
-        with np.load(path) as data:
-            groups = {g: [data[f"{g}{i}"] for i in range(n)] for g, n in meta["counts"].items()}
-    except Exception as e:
-        raise CheckpointError(f"{path}: corrupt checkpoint ({type(e).__name__}: {e}); it was left untouched") from None
-    diff = _identity_diff(json.loads(json.dumps(meta["identity"])), json.loads(json.dumps(identity, default=float)))
-    if diff:
-        raise CheckpointError(
-            f"{path}: written by a different configuration (differs in {diff}); "
-            "resume with the same problem and settings, or start a new run in another folder"
-        )
-
-    def restore(tree, leaves):
-        treedef = jax.tree.structure(tree)
-        if treedef.num_leaves != len(leaves):
-            raise CheckpointError(f"{path}: parameter or optimiser structure does not match this problem")
-        return treedef.unflatten([jnp.asarray(a) for a in leaves])
-
-    stored_loop = dict(meta.get("loop", {}))
-    present = stored_loop.pop("present", [g for g in _OPTIONAL if groups.get(g)])
-
-    def optional(tree, group):
-        return restore(tree, groups.get(group, [])) if group in present else None
-
-    loop = {k: template.get(k) for k in _LOOP_SCALARS}
-    loop.update(stored_loop)
-    return {
-        "trainable": restore(template["trainable"], groups["p"]),
-        "opt_state": restore(template["opt_state"], groups["o"]),
-        "best": optional(template["trainable"], "b"),
-        "best_opt": optional(template["opt_state"], "bo"),
-        "anchor": optional(template["trainable"], "a"),
-        "anchor_opt": optional(template["opt_state"], "ao"),
-        "step": meta["step"],
-        "n_rejected": meta["n_rejected"],
-        "lr_scale": meta["lr_scale"],
-        "history": meta["history"],
-        "best_step": meta.get("best_step"),
-        "best_score": meta.get("best_score"),
-        **loop,
-    }
-
-
 # ------------------------------------------------------------------ the loop
 
 
@@ -383,17 +270,11 @@ def step_gradient(
     return _value_and_grad(problem, static, estimator, trainable, step)
 
 
-def _score(metrics: dict) -> list:
-    """Validation score, lower is better: success first, then the hard objective (non-finite is worst)."""
-    obj = metrics["objective_hard"]
-    return [-metrics["success_rate"], obj if obj is not None and np.isfinite(obj) else float("inf")]
-
-
 def _fmt(value) -> str:
     return "—" if value is None else f"{value:.4g}"
 
 
-def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
+def _first_step(train_step, state: TrainState, control: StepControl, loss0: float, at_one):
     """Try the first update at the step scales of ``control``; return the chosen ``(scale, outcome, text)``.
 
     ``outcome`` is the train step's output at that scale. The probe of a
@@ -404,7 +285,7 @@ def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
     tried = []
     chosen = None
     for scale in control.first_scales():
-        out = at_one if scale == 1.0 else train_step(state["trainable"], state["opt_state"], scale, 0)
+        out = at_one if scale == 1.0 else train_step(state.trainable, state.opt_state, scale, 0)
         probe = float(train_step(out[0], out[1], 0.0, 0)[2])
         tried.append((scale, probe))
         if np.isfinite(probe) and probe < loss0:
@@ -412,7 +293,7 @@ def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
             break
     if chosen is None:
         scale = tried[-1][0]
-        chosen = (scale, train_step(state["trainable"], state["opt_state"], scale, 0))
+        chosen = (scale, train_step(state.trainable, state.opt_state, scale, 0))
         text = (
             f"first step: no step scale down to ×{scale:.3g} of the optimiser's lowered the first draw's loss "
             f"({loss0:.4g} → " + ", ".join(_fmt(p) for _, p in tried) + f"); the run goes on at ×{scale:.3g}"
@@ -428,15 +309,56 @@ def _first_step(train_step, state, control: StepControl, loss0: float, at_one):
     return chosen[0], chosen[1], text
 
 
+class StepBuilder:
+    """The compiled training step of each stage of a run (a :class:`Schedule`'s horizon and sharpness).
+
+    ``builder(step) -> (stage_problem, key, train_step)``: the problem the
+    step sees (the schedule's horizon and the family at its sharpness), the
+    stage's key ``(horizon, sharpness)`` (``None`` where the problem's own)
+    and ``train_step(trainable, opt_state, lr_scale, step) -> (trainable,
+    opt_state, loss, grad_norm, ok)``. Every stage shares the module-level
+    program of its structure: a sharpness is a value, so a homotopy's
+    stages compile once.
+    """
+
+    def __init__(self, problem: Problem, static: Any, estimator: Any, update: Any, schedule: Schedule | None) -> None:
+        self.problem, self.static, self.estimator, self.update, self.schedule = (
+            problem,
+            static,
+            estimator,
+            update,
+            schedule,
+        )
+        self._steps: dict = {}
+
+    def stage(self, step: int) -> tuple[Problem, tuple]:
+        """The problem the training step of ``step`` sees, and the stage's key."""
+        if self.schedule is None:
+            return self.problem, (None, None)
+        horizon, sharpness = self.schedule.at(step)
+        changes: dict[str, Any] = {}
+        if horizon is not None:
+            changes["horizon"] = horizon
+        if sharpness is not None:
+            changes["family"] = with_sharpness(self.problem.family, sharpness)
+        return (dataclasses.replace(self.problem, **changes) if changes else self.problem), (horizon, sharpness)
+
+    def __call__(self, step: int) -> tuple[Problem, tuple, Callable[..., Any]]:
+        stage, key = self.stage(step)
+        if key not in self._steps:
+            self._steps[key] = functools.partial(_train_step, stage, self.static, self.estimator, self.update)
+        return stage, key, self._steps[key]
+
+
 def tune(
     problem: Problem | TuneConfig,
     optimizer: optax.GradientTransformation | None = None,
     *,
-    steps: int = 150,
+    steps: int = RunSettings().steps,
     out: Path | None = None,
     resume: bool = False,
-    eval_every: int = 25,
-    checkpoint_every: int = 25,
+    eval_every: int = RunSettings().eval_every,
+    checkpoint_every: int = RunSettings().checkpoint_every,
     keep: str = "best",
     validation_batch: int | None = None,
     gradient: Callable[..., Any] | None = None,
@@ -537,13 +459,12 @@ def tune(
     """
     from tqdm.auto import tqdm
 
-    from .config import TuneConfig
-
     config = None
     if isinstance(problem, TuneConfig):
         config = problem.validate()  # cheap; building the problem (designs, traces) waits for the run folder
+        settings = config.run_settings()
         optimizer = config.optimizer() if optimizer is None else optimizer
-        steps, eval_every, checkpoint_every = config.steps, config.eval_every, config.checkpoint_every
+        steps, eval_every, checkpoint_every = settings.steps, settings.eval_every, settings.checkpoint_every
     elif not isinstance(problem, Problem):
         raise ValueError(f"problem must be a pendjax.tune.Problem or TuneConfig, got {type(problem).__name__}")
     steps, eval_every, checkpoint_every = (
@@ -572,179 +493,98 @@ def tune(
         validation_batch = positive_int(validation_batch, "validation_batch")
     if not isinstance(resume, (bool, np.bool_)):
         raise ValueError(f"resume must be True or False, got {resume!r}")
-    if resume and out is None:
-        raise CheckpointError("resume needs the run folder (out)")
-    # The folder is checked and locked before anything runs: a file, an unwritable path or another live run
-    # there is an error now, not after training (and two runs never write into one folder).
-    # With several processes only process 0 locks and writes; the others read the same folder on resume (it
-    # must be on a filesystem they all see).
     several = jax.process_count() > 1
-    primary = not several or distributed.is_primary()
-    lock = run_lock(out, "out") if out is not None and primary else None
-    out = lock.folder if lock is not None else (Path(out) if out is not None else None)
-    try:
-        ckpt = out / "checkpoint.npz" if out is not None else None
-        if ckpt is not None and ckpt.exists() and not resume:
-            raise CheckpointError(
-                f"{ckpt} exists: pass resume=True (pendjax tune --resume {out}) or choose another folder"
-            )
-        # resume without a run folder was refused above: with resume, ckpt is a Path.
-        if resume and not cast(Path, ckpt).exists():
-            raise CheckpointError(f"{ckpt}: no checkpoint to resume from")
+    # The identity needs the problem's fingerprint, the folder's checks must come before the problem is built
+    # (a TuneConfig's designs and traces): the Checkpointer is made with the identity filled in afterwards.
+    identity: dict = {}
+    with Checkpointer(out, bool(resume), identity, checkpoint_every) as checkpointer:
         if config is not None:
             problem = config.problem()
         problem = cast(Problem, problem)  # a TuneConfig was turned into its Problem just above
-
         opt = _with_extra_args(optimizer if optimizer is not None else default_optimizer(steps))
         trainable0, static = partition(problem.start, is_trainable)
-        identity = {
-            "problem": problem.fingerprint(),
-            "steps": steps,
-            "eval_every": eval_every,
-            "keep": keep,
-            "validation_batch": validation_batch,
-            "gradient": repr(estimator),
-            "schedule": repr(schedule),
-            "step_control": repr(step_control),
-            "config": config.to_dict() if config is not None else None,
-        }
+        identity.update(
+            {
+                "problem": problem.fingerprint(),
+                "steps": steps,
+                "eval_every": eval_every,
+                "keep": keep,
+                "validation_batch": validation_batch,
+                "gradient": repr(estimator),
+                "schedule": repr(schedule),
+                "step_control": repr(step_control),
+                "config": config.to_dict() if config is not None else None,
+            }
+        )
         opt_state0 = opt.init(trainable0)
-        state = {
-            "trainable": trainable0,
-            "opt_state": opt_state0,
-            "step": 0,
-            "n_rejected": 0,
-            "lr_scale": 1.0,
-            "history": [],
-            "best": None,
-            "best_opt": None,
-            "best_step": None,
-            "best_score": None,
-            "anchor": trainable0,
-            "anchor_opt": opt_state0,
-            "anchor_loss": None,
-            "anchor_step": 0,
-            "best_median": None,
-            "since": 0,
-            "n_diverged": 0,
-            "events": [],
-            "start_score": None,
-            "stage": None,
-            "stopped_early": False,
-        }
-        if resume:
-            state = load_checkpoint(cast(Path, ckpt), identity, state)
-        if several:
-            from jax.experimental import multihost_utils
-
-            seen = np.asarray(multihost_utils.process_allgather(np.asarray(state["step"])))
-            if np.any(seen != seen[0]):
-                raise CheckpointError(
-                    f"{ckpt}: the processes resume from different steps {seen.tolist()}; the run "
-                    "folder must be on a filesystem every process sees"
-                )
-
-        def stage_problem(step):
-            """The problem the training step of ``step`` sees: the schedule's horizon and sharpness."""
-            if schedule is None:
-                return problem, (None, None)
-            horizon, sharpness = schedule.at(step)
-            changes = {}
-            if horizon is not None:
-                changes["horizon"] = horizon
-            if sharpness is not None:
-                changes["family"] = with_sharpness(problem.family, sharpness)
-            return (dataclasses.replace(problem, **changes) if changes else problem), (horizon, sharpness)
-
-        def make_step(stage):
-            return functools.partial(_train_step, stage, static, estimator, opt.update)
-
-        steps_by_stage: dict = {}
+        state = checkpointer.restore(TrainState.start(trainable0, opt_state0))
+        stepper = StepBuilder(problem, static, estimator, opt.update, schedule)
         per_step_rollouts = (
             estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
         )
-
-        x_test, plants_test = problem.test_set()
         validate = keep == "best" or step_control is not None
-        x_val, plants_val = problem.validation_set(validation_batch) if validate else (None, None)
-        if validate and not np.all(np.isfinite(np.asarray(x_val))):
-            raise ValueError(
-                "initial_states: the validation draw (Problem.validation_set) holds non-finite states; "
-                "the sampler must return finite initial states (or run with keep='last' and "
-                "step_control=None, which validate nothing)"
-            )
-
-        def hard_eval(trainable, x0, plants, family=None):
-            return problem.evaluate_params(combine(trainable, static), x0, plants, family)
-
-        def val_score(trainable):
-            return problem.score_params(combine(trainable, static), x_val, plants_val)
+        evaluator = Evaluator(problem, static, validate, validation_batch)
 
         def final_stage(step):
             """No schedule, or its last stage: only then is the full-horizon hard validation a fair judge of a step
             (a curriculum's short or soft stages are expected to look worse there)."""
             return schedule is None or schedule.at(step) == schedule.at(steps - 1)
 
-        def diverged(reason, to_best=False):
-            """Back to the best parameters with a smaller step scale; the event in words."""
+        def diverged(state, reason, to_best=False):
+            """Back to the best parameters with a smaller step scale; the new state and the event in words."""
             back, back_opt, back_step = (
-                (state["best"], state["best_opt"], state["best_step"])
+                (state.best, state.best_opt, state.best_step)
                 if to_best
-                else (state["anchor"], state["anchor_opt"], state["anchor_step"])
+                else (state.anchor, state.anchor_opt, state.anchor_step)
             )
-            state["n_diverged"] += 1
-            state["lr_scale"] *= step_control.shrink
-            state.update(trainable=back, opt_state=back_opt, since=state["step"], best_median=None)
-            text = (
-                f"step {state['step']}: {reason}; back to the parameters of step {back_step} with the step "
-                f"scale ×{state['lr_scale']:.3g}"
+            lr_scale = state.lr_scale * step_control.shrink
+            state = state.replace(
+                n_diverged=state.n_diverged + 1,
+                lr_scale=lr_scale,
+                trainable=back,
+                opt_state=back_opt,
+                since=state.step,
+                best_median=None,
             )
-            state["events"].append(text)
-            return text
+            text = f"step {state.step}: {reason}; back to the parameters of step {back_step} with the step scale ×{lr_scale:.3g}"
+            state.events.append(text)
+            return state, text
 
-        if validate and state["start_score"] is None:
+        if validate and state.start_score is None:
             # The start is a candidate: evaluated before any step, on the same validation draw as every step.
-            start_val = val_score(trainable0)
-            state.update(
-                start_score=_score(start_val),
-                best=trainable0,
-                best_opt=opt_state0,
-                best_step=0,
-                best_score=_score(start_val),
+            start_score = _score(evaluator.validation(trainable0))
+            state = state.replace(
+                start_score=start_score, best=trainable0, best_opt=opt_state0, best_step=0, best_score=start_score
             )
 
         bar = tqdm(
             total=steps,
-            initial=state["step"],
-            disable=not progress or not primary,
+            initial=state.step,
+            disable=not progress or not checkpointer.primary,
             desc=f"tune {problem.describe()}",
             dynamic_ncols=True,
         )
         last_test, last_test_step = None, None
         try:
-            while state["step"] < steps and not state["stopped_early"]:
-                step = state["step"]
-                stage, (horizon, sharpness) = stage_problem(step)
-                key = (horizon, sharpness)
-                if key not in steps_by_stage:
-                    steps_by_stage[key] = make_step(stage)
-                if step_control is not None and list(key) != state["stage"]:
-                    if state["stage"] is not None:
+            while state.step < steps and not state.stopped_early:
+                step = state.step
+                stage, key, train_step = stepper(step)
+                if step_control is not None and list(key) != state.stage:
+                    if state.stage is not None:
                         # A new stage changes the loss's scale: the rise test starts again from here.
-                        state.update(since=step, best_median=None, anchor_loss=None)
-                    state["stage"] = list(key)
-                train_step = steps_by_stage[key]
-                before, before_opt = state["trainable"], state["opt_state"]
-                outcome = train_step(before, before_opt, state["lr_scale"], step)
+                        state = state.replace(since=step, best_median=None, anchor_loss=None)
+                    state = state.replace(stage=list(key))
+                before, before_opt = state.trainable, state.opt_state
+                outcome = train_step(before, before_opt, state.lr_scale, step)
                 loss0 = float(outcome[2])
                 if step == 0 and step_control is not None and step_control.first_step_tries > 1 and bool(outcome[4]):
                     scale, outcome, text = _first_step(train_step, state, step_control, loss0, outcome)
-                    state["lr_scale"] *= scale
-                    state["events"].append(text)
+                    state = state.replace(lr_scale=state.lr_scale * scale)
+                    state.events.append(text)
                 trainable, opt_state, loss, gnorm, ok = outcome
                 ok = bool(ok)
                 loss, gnorm = float(loss), float(gnorm)
-                record = {
+                record: dict[str, Any] = {
                     "step": step + 1,
                     "loss": loss if np.isfinite(loss) else None,
                     "grad_norm": gnorm if np.isfinite(gnorm) else None,
@@ -752,63 +592,60 @@ def tune(
                 }
                 event = None
                 if not ok:
-                    state["n_rejected"] += 1
-                    state["lr_scale"] *= 0.5
-                    state.update(step=step + 1)
-                elif step_control is not None and step_control.gradient_jumped(gnorm, state["history"], state["since"]):
+                    state = state.replace(n_rejected=state.n_rejected + 1, lr_scale=state.lr_scale * 0.5, step=step + 1)
+                elif step_control is not None and step_control.gradient_jumped(gnorm, state.history, state.since):
                     record["accepted"] = False
-                    state.update(step=step + 1)
-                    event = diverged(
+                    state, event = diverged(
+                        state.replace(step=step + 1),
                         f"the gradient norm jumped to {gnorm:.3g}, over {step_control.grad_jump:g}× its "
-                        "recent median (the step was not applied)"
+                        "recent median (the step was not applied)",
                     )
                 else:
-                    if state["anchor_loss"] is None or loss < state["anchor_loss"]:
+                    if state.anchor_loss is None or loss < state.anchor_loss:
                         # The parameters at which the lowest loss was seen, with the optimiser state they had then.
-                        state.update(anchor=before, anchor_opt=before_opt, anchor_loss=loss, anchor_step=step)
-                    state.update(trainable=trainable, opt_state=opt_state, step=step + 1)
+                        state = state.replace(anchor=before, anchor_opt=before_opt, anchor_loss=loss, anchor_step=step)
+                    state = state.replace(trainable=trainable, opt_state=opt_state, step=step + 1)
                 if per_step_rollouts is not None:
                     record["rollouts"] = per_step_rollouts * (step + 1)
                 if schedule is not None:
                     record["horizon"] = stage.horizon
                     record["sharpness"] = getattr(stage.family, "sharpness", None)
-                state["history"].append(record)
+                state.history.append(record)
                 if step_control is not None and event is None and record["accepted"]:
-                    median = step_control.window_median(state["history"], state["since"])
-                    if step_control.loss_rose(median, state["best_median"]):
-                        event = diverged(
+                    median = step_control.window_median(state.history, state.since)
+                    if step_control.loss_rose(median, state.best_median):
+                        state, event = diverged(
+                            state,
                             f"the loss rose to a median of {median:.4g} over the last "
                             f"{step_control.window} steps, over {1 + step_control.rise:g}× its best "
-                            f"{state['best_median']:.4g}"
+                            f"{state.best_median:.4g}",
                         )
-                    elif median is not None and (state["best_median"] is None or median < state["best_median"]):
-                        state["best_median"] = median
+                    elif median is not None and (state.best_median is None or median < state.best_median):
+                        state = state.replace(best_median=median)
                 if (step + 1) % eval_every == 0 or step + 1 == steps:
-                    last_test = hard_eval(state["trainable"], x_test, plants_test, stage.family)
+                    last_test = evaluator.test(state.trainable, stage.family)
                     last_test_step = step + 1
                     record["test"] = last_test
                     if validate:
-                        val = val_score(state["trainable"])
+                        val = evaluator.validation(state.trainable)
                         record["validation"] = val
                         score = _score(val)
-                        if state["best_score"] is None or score < state["best_score"]:
-                            state.update(
-                                best=state["trainable"],
-                                best_opt=state["opt_state"],
-                                best_step=step + 1,
-                                best_score=score,
+                        if state.best_score is None or score < state.best_score:
+                            state = state.replace(
+                                best=state.trainable, best_opt=state.opt_state, best_step=step + 1, best_score=score
                             )
                         elif (
                             step_control is not None
                             and event is None
                             and final_stage(step)
-                            and step_control.validation_fell(score, state["best_score"])
+                            and step_control.validation_fell(score, state.best_score)
                         ):
-                            event = diverged(
+                            state, event = diverged(
+                                state,
                                 f"the hard validation fell to success {100 * val['success_rate']:.0f} % "
                                 f"and objective {_fmt(val['objective_hard'])} (best: step "
-                                f"{state['best_step']}, {100 * -state['best_score'][0]:.0f} % and "
-                                f"{state['best_score'][1]:.4g})",
+                                f"{state.best_step}, {100 * -state.best_score[0]:.0f} % and "
+                                f"{state.best_score[1]:.4g})",
                                 to_best=True,
                             )
                 if event is not None:
@@ -820,84 +657,51 @@ def tune(
                     loss=f"{loss:.4g}",
                     gnorm=f"{gnorm:.2g}",
                     test=f"{last_test['objective_hard']:.4g}" if last_test else "-",
-                    scale=f"{state['lr_scale']:.3g}",
-                    diverged=state["n_diverged"],
-                    rejected=state["n_rejected"],
+                    scale=f"{state.lr_scale:.3g}",
+                    diverged=state.n_diverged,
+                    rejected=state.n_rejected,
                 )
-                stop = (
-                    bool(
-                        callback(
-                            StepInfo(
-                                step + 1,
-                                combine(state["trainable"], static),
-                                record["loss"],
-                                record["grad_norm"],
-                                record["accepted"],
-                                record,
-                            )
-                        )
+                stop = False
+                if callback is not None:
+                    info = StepInfo(
+                        step + 1,
+                        combine(state.trainable, static),
+                        record["loss"],
+                        record["grad_norm"],
+                        record["accepted"],
+                        record,
                     )
-                    if callback is not None
-                    else False
-                )
-                if callback is not None and several:
-                    stop = distributed.any_process(stop)  # all processes stop together, or the others would hang
-                if (
-                    step_control is not None
-                    and state["n_diverged"] > step_control.max_divergences
-                    and state["step"] < steps
-                ):
-                    state["events"].append(
-                        f"step {state['step']}: stopped after {state['n_diverged']} divergences "
-                        f"(step scale ×{state['lr_scale']:.3g}): smaller steps do not help here; "
+                    stop = bool(callback(info))
+                    if several:
+                        stop = distributed.any_process(stop)  # all processes stop together, or the others would hang
+                if step_control is not None and state.n_diverged > step_control.max_divergences and state.step < steps:
+                    state.events.append(
+                        f"step {state.step}: stopped after {state.n_diverged} divergences "
+                        f"(step scale ×{state.lr_scale:.3g}): smaller steps do not help here; "
                         "look at pendjax.tune.diagnose"
                     )
-                    stop = state["stopped_early"] = True
-                if primary and ckpt is not None and ((step + 1) % checkpoint_every == 0 or step + 1 == steps or stop):
-                    save_checkpoint(ckpt, state, identity)
-                    save_json(cast(Path, out) / "history.json", state["history"])  # ckpt is in out
+                    state = state.replace(stopped_early=True)
+                    stop = True
+                checkpointer.save(state, last=step + 1 == steps or stop)
                 if stop:
                     break
         finally:
             bar.close()
-        final, test, improved, final_step = state["trainable"], None, None, state["step"]
-        if keep == "best" and state["best"] is not None:
-            final, final_step = state["best"], state["best_step"]
-            improved = final_step != 0
-            if not improved:
-                state["events"].append("no step beat the start on the hard validation draw: the start is returned")
-            else:
-                # last_test_step is set with last_test: at final_step (an int) last_test holds that step's metrics.
-                test = cast(dict, last_test) if last_test_step == final_step else hard_eval(final, x_test, plants_test)
-                start_test = hard_eval(trainable0, x_test, plants_test)
-                if _score(test) > _score(start_test):
-                    state["events"].append(
-                        f"step {final_step}, the best on the validation draw, is worse than the start on the held-out "
-                        f"test set (success {100 * test['success_rate']:.0f} % vs {100 * start_test['success_rate']:.0f} %, "
-                        f"objective {_fmt(test['objective_hard'])} vs {_fmt(start_test['objective_hard'])}): the start "
-                        "is returned"
-                    )
-                    final, final_step, test, improved = trainable0, 0, start_test, False
+        final, final_step, test, improved = evaluator.select(state, trainable0, keep, last_test, last_test_step)
         params = combine(final, static)
-        if test is None:
-            fresh = last_test is not None and last_test_step == state["step"] and final_step == state["step"]
-            test = cast(dict, last_test) if fresh else hard_eval(final, x_test, plants_test)  # fresh: not None
         physical = problem.family.physical(params) if callable(getattr(problem.family, "physical", None)) else {}
         return TuneResult(
             params=params,
             physical=physical,
-            history=state["history"],
+            history=state.history,
             test=test,
-            n_rejected=state["n_rejected"],
+            n_rejected=state.n_rejected,
             problem=problem,
             config=config,
             best_step=final_step if keep == "best" else None,
             improved=improved,
-            n_diverged=state["n_diverged"],
-            events=list(state["events"]),
-            step_scale=state["lr_scale"],
-            stopped_early=bool(state["stopped_early"]),
+            n_diverged=state.n_diverged,
+            events=list(state.events),
+            step_scale=state.lr_scale,
+            stopped_early=bool(state.stopped_early),
         )
-    finally:
-        if lock is not None:
-            lock.release()

@@ -13,18 +13,29 @@ The family protocol (any object with these; nothing needs to subclass
 A plain function ``params -> controller`` (or ``(params, smooth) ->
 controller``) is a family too: :func:`as_family` wraps it.
 
+A plain function of ``params`` alone serves for both: its hard controller
+is :func:`~pendjax.actuators.harden` of what it returns, so smooth limits,
+signs and switches made of :mod:`pendjax.actuators` objects become the hard
+ones for validation.
+
 pendjax's families: positivity is by ``exp`` of a log-parameter (so
 multiplicative steps are natural for gains), poles by
 :class:`~pendjax.design.PoleParametrization`, angles in (0, π/2) by a
 scaled sigmoid. Each works on any plant of the kind it needs (any
 single-input plant for poles, any plant for LQR, any cart-pole model for
 the sliding mode and the energy swing-up) and builds what it needs from
-that plant's own linearisation. Each has ``sharpness`` and
-``saturation_kind`` (default ``"softplus"``): the smooth actuator limit
-its ``build(params, smooth=True)`` uses, any of :data:`SMOOTH_SATURATIONS`
-(``"polynomial"`` is the cheapest, but its slope is exactly 0 beyond
-``u_max (1 + 3.70/sharpness)``, so a start that saturates hard gets no
-gradient through the limit; the softplus clip's is tiny but positive).
+that plant's own linearisation. Each takes its actuator limit as an object,
+``limit=SoftplusClip(u_max)`` (any :class:`~pendjax.actuators.Saturation`;
+``None``: no limit), the form its smooth controller uses; the hard
+controller uses its :meth:`~pendjax.actuators.Saturation.hard` clip. The
+families with switching laws also take ``smoothing=Smooth(sharpness)`` for
+their signs and switches. A pendjax family builds its smooth controller
+(:meth:`Family.build_smooth`) and the hard one is its
+:func:`~pendjax.actuators.harden`: one code path, not two.
+:class:`~pendjax.actuators.PolynomialClip` is the cheapest smooth limit,
+but its slope is exactly 0 beyond ``u_max (1 + 3.70/sharpness)``, so a
+start that saturates hard gets no gradient through the limit; the softplus
+clip's is tiny but positive.
 """
 
 from __future__ import annotations
@@ -32,7 +43,7 @@ from __future__ import annotations
 import dataclasses
 import inspect
 from collections.abc import Callable, Sequence
-from typing import Any, Protocol, cast
+from typing import Any, cast
 
 import jax
 import jax.numpy as jnp
@@ -40,8 +51,8 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from .._pytree import register_fields
-from ..actuators import Saturation
-from ..controllers import EnergySupervisor, EnergySwingUp, Sampled, SlidingMode, StateFeedback
+from ..actuators import Clip, Saturation, Smooth, SoftplusClip, harden, sharpness_of
+from ..controllers import EnergySupervisor, EnergySwingUp, Sampled, SlidingMode, StateFeedback, TanhLayer
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
 from ..plants.base import describe
@@ -55,39 +66,35 @@ __all__ = [
     "SlidingModeFamily",
     "EnergyFamily",
     "FAMILIES",
-    "SMOOTH_SATURATIONS",
 ]
 
 
-#: The :class:`~pendjax.actuators.Saturation` kinds a family may use for its smooth limit.
-SMOOTH_SATURATIONS = ("softplus", "tanh", "algebraic", "polynomial")
-
-
-class _Limited(Protocol):
-    """What :meth:`Family.limit` reads: a family with an actuator limit and a sharpness."""
-
-    @property
-    def u_max(self) -> float | None: ...
-
-    @property
-    def sharpness(self) -> float: ...
-
-
-def _saturation(u_max, smooth, sharpness, kind="softplus"):
-    """The actuator limit of a built controller: ``Saturation(u_max, kind, sharpness)`` if smooth, else the hard clip."""
-    if u_max is None:
-        return None
-    return Saturation(u_max, kind, sharpness) if smooth else Saturation(u_max)
-
-
-def check_saturation_kind(family: Any) -> None:
-    """Raise a ``ValueError`` naming ``family``'s ``saturation_kind`` unless it is one of :data:`SMOOTH_SATURATIONS`."""
-    kind = getattr(family, "saturation_kind", "softplus")
-    if kind not in SMOOTH_SATURATIONS:
+def check_limit(family: Any) -> None:
+    """Raise a ``ValueError`` naming ``family``'s ``limit`` unless it is a :class:`~pendjax.actuators.Saturation` or ``None``."""
+    limit = getattr(family, "limit", None)
+    if limit is not None and not isinstance(limit, Saturation):
+        hint = " (a word is for a TOML file; in Python give SoftplusClip(u_max), PolynomialClip(u_max), ...)"
         raise ValueError(
-            f"{type(family).__name__}.saturation_kind must be one of {SMOOTH_SATURATIONS} (the smooth "
-            f"actuator limit used for gradients; validation always uses the hard clip), got {kind!r}"
+            f"{type(family).__name__}.limit must be an actuator limit (a pendjax.actuators.Saturation: Clip, "
+            f"SoftplusClip, PolynomialClip, ...) or None, got {limit!r}" + (hint if isinstance(limit, str) else "")
         )
+
+
+def check_smoothing(family: Any) -> None:
+    """Raise a ``ValueError`` naming ``family``'s ``smoothing`` unless it is a :class:`~pendjax.actuators.Smooth`."""
+    smoothing = getattr(family, "smoothing", None)
+    if not isinstance(smoothing, Smooth):
+        raise ValueError(
+            f"{type(family).__name__}.smoothing must be a pendjax.actuators.Smooth (the smooth signs and switches "
+            f"of its controller for gradients; the hard ones are used for validation), got {smoothing!r}"
+        )
+
+
+def limit_u_max(family: Any) -> Any:
+    """``family.limit.u_max``, raising a ``ValueError`` that names the family if it has no limit."""
+    if getattr(family, "limit", None) is None:
+        raise ValueError(f"{type(family).__name__} needs an actuator limit: give limit=SoftplusClip(u_max)")
+    return family.limit.u_max
 
 
 def _scalar(value):
@@ -115,19 +122,24 @@ class Family:
     def init(self, **classical: Any) -> Any:
         raise NotImplementedError(f"{type(self).__name__} has no classical starting point: give the start params")
 
+    def build_smooth(self, params: Any) -> Any:
+        """The controller with its smooth surrogates (for gradients)."""
+        raise NotImplementedError(
+            f"{type(self).__name__} defines neither build(params, smooth) nor build_smooth(params)"
+        )
+
     def build(self, params: Any, smooth: bool) -> Any:
-        raise NotImplementedError
+        """:meth:`build_smooth` if ``smooth``, else its :func:`~pendjax.actuators.harden` (the real controller)."""
+        controller = self.build_smooth(params)
+        return controller if smooth else harden(controller)
 
     def physical(self, params: Any) -> dict:
         return {}
 
-    def limit(self: _Limited, smooth: bool) -> Saturation | None:
-        """The actuator limit of a built controller: the ``saturation_kind`` surrogate if ``smooth``, else the hard clip.
-
-        From the family's ``u_max`` (``None``: no limit), ``sharpness`` and
-        ``saturation_kind`` (default ``"softplus"``).
-        """
-        return _saturation(self.u_max, smooth, self.sharpness, getattr(self, "saturation_kind", "softplus"))
+    @property
+    def sharpness(self) -> float | None:
+        """The sharpness of the family's first smooth surrogate (:func:`~pendjax.actuators.sharpness_of`)."""
+        return sharpness_of(self)
 
 
 @register_fields(meta=("name",))
@@ -135,9 +147,10 @@ class Family:
 class FunctionFamily(Family):
     """A family given as a function ``fn(params) -> controller`` or ``fn(params, smooth) -> controller``.
 
-    Without a ``smooth`` argument the same controller serves for gradients
-    and for the hard evaluation (then it should be smooth itself, or its
-    hard elements have no useful gradient).
+    Without a ``smooth`` argument ``fn(params)`` is the smooth controller and
+    its :func:`~pendjax.actuators.harden` the hard one: limits, signs and
+    switches made of :mod:`pendjax.actuators` objects become hard for
+    validation; anything else in it (a neural policy's tanh) is kept.
     """
 
     fn: Callable
@@ -151,11 +164,21 @@ class FunctionFamily(Family):
             return False
         return (
             "smooth" in params
-            or len([p for p in params.values() if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD)]) >= 2
+            or len(
+                [
+                    p
+                    for p in params.values()
+                    if p.kind in (p.POSITIONAL_ONLY, p.POSITIONAL_OR_KEYWORD) and p.default is p.empty
+                ]
+            )
+            >= 2
         )
 
     def build(self, params: Any, smooth: bool) -> Any:
-        return self.fn(params, smooth) if self.takes_smooth else self.fn(params)
+        if self.takes_smooth:
+            return self.fn(params, smooth)
+        controller = self.fn(params)
+        return controller if smooth else harden(controller)
 
 
 def as_family(obj: Any, name: str = "family") -> Any:
@@ -180,7 +203,7 @@ def _single_input(model, family):
     return info
 
 
-@register_fields(meta=("n_real", "n_pairs", "pole_kind", "saturation_kind"))
+@register_fields(meta=("n_real", "n_pairs", "pole_kind"))
 @dataclasses.dataclass(frozen=True)
 class PolePlacementFamily(Family):
     """State feedback ``K = acker(A, B, poles)`` on the model linearised upright; poles stable by construction.
@@ -191,20 +214,20 @@ class PolePlacementFamily(Family):
     :class:`~pendjax.design.PoleParametrization` kind: ``"independent"``
     (each pole its own parameter; poles that start equal get equal gradients
     and stay equal) or ``"ordered"`` (real poles by their gaps, so descent
-    can spread them; the start must have distinct real poles).
+    can spread them; the start must have distinct real poles). ``limit``:
+    the actuator limit (a :class:`~pendjax.actuators.Saturation`, e.g.
+    ``SoftplusClip(0.45)``; ``None``: unlimited).
     """
 
     model: Any
-    u_max: float | None = None
+    limit: Saturation | None = None
     n_real: int | None = None
     n_pairs: int = 0
-    sharpness: float = 20.0
     pole_kind: str = "independent"
-    saturation_kind: str = "softplus"
     name = "poles"
 
     def __post_init__(self) -> None:
-        check_saturation_kind(self)
+        check_limit(self)
         info = _single_input(self.model, "PolePlacementFamily")
         n_real = info.state_dim - 2 * self.n_pairs if self.n_real is None else self.n_real
         if n_real < 0 or n_real + 2 * self.n_pairs != info.state_dim:
@@ -239,8 +262,8 @@ class PolePlacementFamily(Family):
         A, B = linearize(self.model)
         return acker(A, B, self.parametrization.to_poles(params["theta"]))
 
-    def build(self, params: Any, smooth: bool) -> StateFeedback:
-        return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
+    def build_smooth(self, params: Any) -> StateFeedback:
+        return StateFeedback(K=self.gain(params), saturation=self.limit)
 
     def physical(self, params: Any) -> dict:
         poles = np.asarray(self.parametrization.to_poles(params["theta"]))
@@ -250,23 +273,22 @@ class PolePlacementFamily(Family):
         }
 
 
-@register_fields(meta=("saturation_kind",))
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class LQRFamily(Family):
     """State feedback from ``lqr(A, B, diag(e^q), diag(e^r))``: log-diagonal weights, implicit gradients.
 
     Any plant, any number of inputs: ``log_q`` has one entry per state,
-    ``log_r`` one per input.
+    ``log_r`` one per input. ``limit``: the actuator limit, as for
+    :class:`PolePlacementFamily`.
     """
 
     model: Any
-    u_max: float | None = None
-    sharpness: float = 20.0
-    saturation_kind: str = "softplus"
+    limit: Saturation | None = None
     name = "lqr"
 
     def __post_init__(self) -> None:
-        check_saturation_kind(self)
+        check_limit(self)
 
     def init(self, Q_diag: ArrayLike | None = None, R_diag: ArrayLike | None = None) -> dict:  # type: ignore[override]
         """From diagonal weights (default: identities)."""
@@ -289,8 +311,8 @@ class LQRFamily(Family):
         A, B = linearize(self.model)
         return lqr(A, B, jnp.diag(jnp.exp(params["log_q"])), jnp.diag(jnp.exp(params["log_r"]))).K
 
-    def build(self, params: Any, smooth: bool) -> StateFeedback:
-        return StateFeedback(K=self.gain(params), saturation=self.limit(smooth))
+    def build_smooth(self, params: Any) -> StateFeedback:
+        return StateFeedback(K=self.gain(params), saturation=self.limit)
 
     def physical(self, params: Any) -> dict:
         return {
@@ -319,25 +341,25 @@ def _cartpole(model, family, energy=False):
 _SMC_FIELDS = ("lam", "beta", "K_theta", "K_x", "eps")
 
 
-@register_fields(meta=("sampled_period", "saturation_kind"))
+@register_fields(meta=("sampled_period",))
 @dataclasses.dataclass(frozen=True)
 class SlidingModeFamily(Family):
     """002's sliding mode on any cart-pole model, all of λ, β, K_θ, K_x, ε > 0 as log-parameters.
 
-    Smooth: ``tanh(s/ε)`` switching and the ``saturation_kind`` limit; hard: the
-    classical boundary layer ``sat(s/ε)`` and the hard limit. The equivalent
-    control comes from the model's own dynamics.
+    Smooth: ``tanh(s/ε)`` switching (:class:`~pendjax.controllers.TanhLayer`)
+    and the ``limit``; hard: the classical boundary layer ``sat(s/ε)`` and
+    the hard clip. The equivalent control comes from the model's own
+    dynamics. ``limit`` defaults to ``None`` (unlimited, as the document's
+    law).
     """
 
     model: Any
-    u_max: float | None = 1e9
+    limit: Saturation | None = None
     sampled_period: float = 1e-3
-    sharpness: float = 20.0
-    saturation_kind: str = "softplus"
     name = "smc"
 
     def __post_init__(self) -> None:
-        check_saturation_kind(self)
+        check_limit(self)
         _cartpole(self.model, "SlidingModeFamily")
 
     def init(  # type: ignore[override]
@@ -349,12 +371,12 @@ class SlidingModeFamily(Family):
             raise ValueError(f"{bad} must be positive (they are tuned as logarithms)")
         return {f"log_{k}": jnp.log(_scalar(v)) for k, v in values.items()}
 
-    def build(self, params: Any, smooth: bool) -> Sampled:
+    def build_smooth(self, params: Any) -> Sampled:
         # The dict holds the five gains only; mypy checks a ** dict against every other field too (bools, str).
         law = SlidingMode(
             model=self.model,
-            switching="tanh" if smooth else "sat",
-            saturation=self.limit(smooth),
+            switching=TanhLayer(),
+            saturation=self.limit,
             **{k: jnp.exp(params[f"log_{k}"]) for k in _SMC_FIELDS},  # type: ignore[arg-type]
         )
         return Sampled(law, self.sampled_period)
@@ -367,33 +389,34 @@ def default_stabilizer(model: Any, u_max: float | None = None) -> StateFeedback:
     """LQR with ``Q = diag(1, 50, 1, 1)``, ``R = 1`` on ``model``'s own linearisation (003's preset, for any cart-pole)."""
     A, B = linearize(model)
     K = lqr(A, B, jnp.diag(jnp.array([1.0, 50.0, 1.0, 1.0])), jnp.eye(1)).K
-    return StateFeedback(K=K, saturation=None if u_max is None else Saturation(u_max))
+    return StateFeedback(K=K, saturation=None if u_max is None else Clip(u_max))
 
 
-@register_fields(meta=("saturation_kind",))
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class EnergyFamily(Family):
     """003's supervisor on any cart-pole model: energy gain k > 0, acceleration limit n > 0, capture angle in (0, π/2).
 
     The stabiliser is fixed: by default :func:`default_stabilizer` built for
-    *this* model. Smooth: tanh sign, ``saturation_kind`` limits and sigmoid blends with
-    ``sharpness``; hard: sign and switches.
+    *this* model. Smooth: the pump's tanh sign and smooth acceleration limit
+    at ``smoothing``'s sharpness, the supervisor's sigmoids at 2.5 times it,
+    and the ``limit``; hard: sign, switches and the hard clip.
     """
 
     model: Any
     stabilizer: Any = None
-    u_max: float = 1.0
+    limit: Saturation = SoftplusClip(1.0)
     k_x: float = 2.0
     k_v: float = 2.0
-    sharpness: float = 20.0
-    saturation_kind: str = "softplus"
+    smoothing: Smooth = Smooth(20.0)
     name = "energy"
 
     def __post_init__(self) -> None:
-        check_saturation_kind(self)
+        check_limit(self)
+        check_smoothing(self)
         _cartpole(self.model, "EnergyFamily", energy=True)
         if self.stabilizer is None:
-            object.__setattr__(self, "stabilizer", default_stabilizer(self.model, self.u_max))
+            object.__setattr__(self, "stabilizer", default_stabilizer(self.model, limit_u_max(self)))
 
     def init(self, k: float = 50.0, n: float = 0.5, capture_angle: float = 0.35) -> dict:  # type: ignore[override]
         if not (float(k) > 0 and float(n) > 0 and 0 < float(capture_angle) < np.pi / 2):
@@ -406,25 +429,22 @@ class EnergyFamily(Family):
             "capture": _logit(_scalar(capture_angle) / (jnp.pi / 2)),
         }
 
-    def build(self, params: Any, smooth: bool) -> EnergySupervisor:
+    def build_smooth(self, params: Any) -> EnergySupervisor:
         pump = EnergySwingUp(
             model=self.model,
             k=jnp.exp(params["log_k"]),
             n=jnp.exp(params["log_n"]),
             k_x=self.k_x,
             k_v=self.k_v,
-            smooth=smooth,
-            sharpness=self.sharpness,
+            smoothing=self.smoothing,
         )
-        stabilizer = self.stabilizer.replace(saturation=self.limit(smooth))
         return EnergySupervisor(
             model=self.model,
-            stabilizer=stabilizer,
+            stabilizer=self.stabilizer.replace(saturation=self.limit),
             pump=pump,
             capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2,
-            smooth=smooth,
-            sharpness=self.sharpness * 2.5,
-            saturation=self.limit(smooth),
+            smoothing=dataclasses.replace(self.smoothing, sharpness=2.5 * self.smoothing.sharpness),
+            saturation=self.limit,
         )
 
     def physical(self, params: Any) -> dict:

@@ -11,7 +11,7 @@ import jax.numpy as jnp
 import numpy as np
 import optax
 
-from ..sim.checks import positive_int
+from ..validation import positive_int
 
 __all__ = ["default_optimizer"]
 

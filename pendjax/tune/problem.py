@@ -30,14 +30,16 @@ from ..controllers.base import as_controller
 from ..plants.base import describe
 from ..signals import Zero
 from ..sim import simulate_batch
-from ..sim.checks import check_members, check_memory, check_single, positive_seconds
+from ..sim.checks import check_single
+from ..sim.integrators import as_integrator
+from ..validation import check_members, check_memory, positive_seconds
 from .families import as_family
 from .objectives import as_objective
 
 if TYPE_CHECKING:
     from ..sim.trajectory import Trajectory
 
-__all__ = ["Problem", "Box", "RelativeSpread", "Design", "evaluate"]
+__all__ = ["Problem", "Box", "RelativeSpread", "Candidate", "evaluate"]
 
 
 @register_fields
@@ -102,11 +104,13 @@ class RelativeSpread:
 
 @register_fields
 @dataclasses.dataclass(frozen=True)
-class Design:
-    """A design to evaluate: its hard controller, optionally its smooth counterpart and physical values.
+class Candidate:
+    """A controller to evaluate (a classical baseline, the start, a tuned result): hard, smooth and physical values.
 
-    ``smooth`` is only for the smooth-vs-hard gap of a report; without it the
-    hard controller stands for both.
+    Its hard controller is the one every reported figure uses; ``smooth`` is
+    only for the smooth-vs-hard gap of a report (without it the hard
+    controller stands for both). Named apart from :mod:`pendjax.design`,
+    which synthesises gains.
     """
 
     hard: Any
@@ -114,20 +118,20 @@ class Design:
     physical: Mapping = dataclasses.field(default_factory=dict)
 
     @classmethod
-    def from_family(cls, family: Any, params: Any) -> Design:
+    def from_family(cls, family: Any, params: Any) -> Candidate:
         family = as_family(family)
         physical = family.physical(params) if callable(getattr(family, "physical", None)) else {}
         return cls(family.build(params, False), family.build(params, True), physical)
 
 
-def _as_design(value, label) -> Design:
-    if isinstance(value, Design):
+def _as_candidate(value, label) -> Candidate:
+    if isinstance(value, Candidate):
         return value
     if isinstance(value, tuple) and len(value) == 2:
-        return Design(
+        return Candidate(
             as_controller(value[0], f"baselines[{label!r}][0]"), as_controller(value[1], f"baselines[{label!r}][1]")
         )
-    return Design(as_controller(value, f"baselines[{label!r}]"))
+    return Candidate(as_controller(value, f"baselines[{label!r}]"))
 
 
 def _digest(obj) -> str:
@@ -185,12 +189,14 @@ class Problem:
     success : Upright
         When a held-out rollout counts as a success (default: every angle of
         the plant within 2° of upright and slower than 0.5 rad/s over the last 0.5 s).
-    baselines : mapping of str to controller, (hard, smooth) or Design
+    baselines : mapping of str to controller, (hard, smooth) or Candidate
         Fixed designs to compare with on the same held-out states.
     input_limit : float, optional
         The actuator limit, for the "time saturated" metric.
-    method : str
-        Integrator.
+    method : integrator
+        :class:`~pendjax.sim.RK4` (default), :class:`~pendjax.sim.Euler`, or
+        any hashable object with ``step(f, t, y, dt)``; a name (``"rk4"``)
+        is parsed once into its object.
     name : str
         For reports.
     """
@@ -210,7 +216,7 @@ class Problem:
     success: metrics.Upright = metrics.Upright()
     baselines: Mapping[str, Any] = dataclasses.field(default_factory=dict)
     input_limit: float | None = None
-    method: str = "rk4"
+    method: Any = "rk4"
     name: str = ""
 
     def __post_init__(self) -> None:
@@ -242,6 +248,7 @@ class Problem:
                 f"plants must be relative spreads (a dict), a function (key, n) -> plants, or None; "
                 f"got {type(self.plants).__name__}"
             )
+        set_("method", as_integrator(self.method))
         set_("horizon", positive_seconds(self.horizon, "horizon"))
         set_("dt", positive_seconds(self.dt, "dt"))
         if not self.dt < self.horizon:
@@ -274,7 +281,7 @@ class Problem:
                 raise ValueError(f"start: the family has no default starting point ({e}); give start=") from None
         if not jax.tree.leaves(partition(self.start, is_trainable)[0]):
             raise ValueError("start: the parameters have no floating-point array to tune")
-        set_("baselines", {str(label): _as_design(v, label) for label, v in dict(self.baselines).items()})
+        set_("baselines", {str(label): _as_candidate(v, label) for label, v in dict(self.baselines).items()})
         self._check_shapes(info)
 
     def _check_shapes(self, info):
@@ -299,7 +306,15 @@ class Problem:
             check_members(self.sample_plants(key, 8), 0, "plants")
         for smooth in (True, False):
             controller = as_controller(self.family.build(self.start, smooth), f"family.build(start, smooth={smooth})")
-            check_single(self.plant, controller, jnp.zeros(info.state_dim), self.dt, self.n_steps, self.method, Zero())
+            check_single(
+                self.plant,
+                controller,
+                jnp.zeros(info.state_dim),
+                self.dt,
+                self.n_steps,
+                self.method,
+                Zero(),
+            )
         # Rollouts of the larger of the two batches (training is about 2x the forward pass per step, and
         # reverse mode more: this catches only what cannot fit at all).
         check_memory(
@@ -427,11 +442,11 @@ class Problem:
         return _score_floats(_family_score(self, trainable, static, x0, plants))
 
     def designs(self, params: Any = None) -> dict:
-        """label -> :class:`Design`: ``"tuned"`` (for ``params``), ``"classical (start)"``, then the baselines."""
-        out: dict[str, Design] = {}
+        """label -> :class:`Candidate`: ``"tuned"`` (for ``params``), ``"classical (start)"``, then the baselines."""
+        out: dict[str, Candidate] = {}
         if params is not None:
-            out["tuned"] = Design.from_family(self.family, params)
-        out["classical (start)"] = Design.from_family(self.family, self.start)
+            out["tuned"] = Candidate.from_family(self.family, params)
+        out["classical (start)"] = Candidate.from_family(self.family, self.start)
         out.update(self.baselines)
         return out
 
@@ -444,7 +459,8 @@ class Problem:
             "test_batch": self.test_batch,
             "seed": self.seed,
             "test_seed": self.test_seed,
-            "method": self.method,
+            # A checkpoint of the default names it "rk4", as before integrators were objects.
+            "method": getattr(self.method, "name", None) or _digest(self.method),
             "plant": _digest(self.plant),
             "family": _digest(self.family),
             "objective": _digest(self.objective),

@@ -22,7 +22,7 @@ import jax.numpy as jnp
 import numpy as np
 
 from .._pytree import combine, is_dynamic, is_trainable, partition
-from ..sim.checks import positive_int
+from ..validation import positive_int
 from .problem import Problem
 
 __all__ = ["SearchResult", "perturb", "search"]
