@@ -29,6 +29,7 @@ from __future__ import annotations
 
 import dataclasses
 import math
+from collections.abc import Callable
 from typing import Any, ClassVar, TypeVar
 
 import jax
@@ -64,6 +65,7 @@ __all__ = [
     "saturation",
     "Hard",
     "Smooth",
+    "Smoothing",
 ]
 
 
@@ -305,9 +307,54 @@ class Surrogate:
         """The hard element this one stands for (``self`` for a hard one)."""
         return self
 
+    def check(self) -> Any:
+        """Validate the constrained fields (a sharpness must be positive and finite); return ``self``."""
+        check_fields(self)
+        return self
+
 
 def _is_surrogate(node: Any) -> bool:
     return isinstance(node, Surrogate)
+
+
+def _opaque_dataclass(node: Any) -> bool:
+    """A dataclass instance JAX sees as one leaf (not registered as a pytree): a user's own law or family."""
+    if not dataclasses.is_dataclass(node) or isinstance(node, type) or _is_surrogate(node):
+        return False
+    return jax.tree_util.treedef_is_leaf(jax.tree.structure(node))
+
+
+def _map_surrogates(f: Callable[[Any], Any], tree: Any) -> Any:
+    """``f`` applied to every :class:`Surrogate` in ``tree``, also inside dataclasses JAX does not see into."""
+
+    def one(node):
+        if _is_surrogate(node):
+            return f(node)
+        if _opaque_dataclass(node):
+            changes = {}
+            for field in dataclasses.fields(node):
+                value = getattr(node, field.name)
+                new = _map_surrogates(f, value)
+                if new is not value:
+                    changes[field.name] = new
+            return dataclasses.replace(node, **changes) if changes else node
+        return node
+
+    def is_leaf(node):
+        return _is_surrogate(node) or _opaque_dataclass(node)
+
+    return jax.tree.map(one, tree, is_leaf=is_leaf)
+
+
+def _surrogates(tree: Any) -> list:
+    found: list = []
+
+    def collect(o):
+        found.append(o)
+        return o
+
+    _map_surrogates(collect, tree)
+    return found
 
 
 def _sharpened(node: Any) -> bool:
@@ -319,8 +366,18 @@ def harden(tree: _T) -> _T:
     """``tree`` with every :class:`Surrogate` in it replaced by its hard counterpart.
 
     Hard for truth: a controller built with smooth limits, signs and switches
-    for gradients becomes the real one (hard clip, sign, switch). Objects
-    that are not pytrees of surrogates are returned as they are.
+    for gradients becomes the real one (hard clip, sign, switch). Pytrees and
+    dataclasses (also ones not registered with JAX) are searched; anything
+    else (a plain function, a neural network's own activations) is kept.
+
+    Parameters
+    ----------
+    tree : any
+        A controller, a family, or any pytree holding them.
+
+    Returns
+    -------
+    the same structure, each smooth surrogate replaced by ``surrogate.hard()``
 
     Examples
     --------
@@ -328,27 +385,35 @@ def harden(tree: _T) -> _T:
     >>> harden({"limit": SoftplusClip(0.45)})["limit"] == Clip(0.45)
     True
     """
-    return jax.tree.map(lambda o: o.hard() if _is_surrogate(o) else o, tree, is_leaf=_is_surrogate)
+    return _map_surrogates(lambda o: o.hard(), tree)
 
 
 def with_sharpness(tree: _T, sharpness: float | jax.Array) -> _T:
     """``tree`` with the ``sharpness`` of every smooth :class:`Surrogate` in it set to ``sharpness``.
 
-    A controller's or family's elements that scale their sharpness
-    internally (a supervisor's sigmoids at 2.5 times a family's) keep their
-    ratios: only the objects are changed.
+    Every one is set to the same value: a built controller whose elements
+    had different sharpnesses loses their ratios. pendjax's families keep
+    theirs, since they derive a supervisor's sharper sigmoids (2.5 times
+    their ``smoothing``) when they build, from the objects this sets.
+
+    Parameters
+    ----------
+    tree : any
+        A controller, a family, or any pytree or dataclass holding them.
+    sharpness : float or jax.Array
+        The new sharpness (may be traced).
     """
-
-    def sharpen(o):
-        return dataclasses.replace(o, sharpness=sharpness) if _sharpened(o) else o
-
-    return jax.tree.map(sharpen, tree, is_leaf=_is_surrogate)
+    return _map_surrogates(lambda o: dataclasses.replace(o, sharpness=sharpness) if _sharpened(o) else o, tree)
 
 
-def sharpness_of(tree: Any) -> float | None:
-    """The ``sharpness`` of the first smooth :class:`Surrogate` in ``tree`` (``None`` if it has none)."""
-    found = [o.sharpness for o in jax.tree.leaves(tree, is_leaf=_is_surrogate) if _sharpened(o)]
-    return float(found[0]) if found else None
+def sharpness_of(tree: Any) -> Any:
+    """The ``sharpness`` of the first smooth :class:`Surrogate` in ``tree``, as it is held (``None`` if none).
+
+    A number or an array (traced inside ``jit``); in pytree order, so for a
+    tree of several sharpnesses it is one of them, not a summary.
+    """
+    found = [o.sharpness for o in _surrogates(tree) if _sharpened(o)]
+    return found[0] if found else None
 
 
 @pytree_dataclass
@@ -361,7 +426,7 @@ class Saturation(Surrogate):
 
     Parameters
     ----------
-    u_max : float
+    u_max : float or jax.Array
         The limit, in the units of the input (N for a cart force).
     """
 
@@ -376,6 +441,7 @@ class Saturation(Surrogate):
             )
 
     def __call__(self, u: ArrayLike) -> jax.Array:
+        """The limited input, elementwise (any shape)."""
         return self.clip(u, self.u_max)
 
     def clip(self, u: ArrayLike, u_max: float | jax.Array) -> jax.Array:
@@ -387,9 +453,9 @@ class Saturation(Surrogate):
         check_fields(self)
         return self
 
-    def hard(self) -> Clip:
-        """The same limit as the real, hard clip."""
-        return Clip(self.u_max)
+    def hard(self) -> Saturation:
+        """The real limit: the hard :class:`Clip` for a smooth form, ``self`` for a hard one (a user's own, too)."""
+        return Clip(self.u_max) if self.is_smooth else self
 
 
 @pytree_dataclass
@@ -511,6 +577,13 @@ class Smooth(Surrogate):
     is_smooth: ClassVar[bool] = True
     sharpness: float | jax.Array = param(default=20.0, constraint="positive")
     limit: type[Saturation] = static_field(default=SoftplusClip)
+
+    def __post_init__(self) -> None:
+        if not (isinstance(self.limit, type) and issubclass(self.limit, Saturation) and self.limit.is_smooth):
+            raise ValueError(
+                "Smooth.limit must be a smooth Saturation class (SoftplusClip, PolynomialClip, AlgebraicClip, "
+                f"TanhClip or your own), got {self.limit!r}"
+            )
 
     def sign(self, z: ArrayLike, gain: ArrayLike = 1.0, at_zero: float = 0.0) -> jax.Array:
         return smooth_sign(z, self.sharpness * gain)

@@ -67,7 +67,7 @@ def _setup(dtype, batch, seed=0):
     plant = cartpole_000()
     A, B = pj.linearize(plant)
     K = place(A, B, [-10.0] * 4)
-    controller = pj.StateFeedback(K=K, saturation=pj.Saturation(U_MAX))
+    controller = pj.StateFeedback(K=K, saturation=pj.Clip(U_MAX))
     theta = jax.random.uniform(jax.random.PRNGKey(seed), (batch,), minval=-0.3, maxval=0.3)
     x0 = jnp.zeros((batch, 4)).at[:, 1].set(theta).astype(dtype)
     return plant, controller, x0

@@ -74,7 +74,9 @@ def test_a_limit_that_is_not_a_saturation_object_is_refused_by_name(make):
 def test_a_hybrid_family_needs_a_limit_and_smooth_smoothing():
     with pytest.raises(ValueError, match=r"SwingUpFamily needs an actuator limit"):
         SwingUpFamily(cartpole_000(), None)
-    with pytest.raises(ValueError, match=r"EnergyFamily\.smoothing must be a pendjax\.actuators\.Smooth"):
+    with pytest.raises(
+        ValueError, match=r"EnergyFamily\.smoothing must be a smooth surrogate .*pendjax\.actuators\.Smooth"
+    ):
         EnergyFamily(cartpole_000(), smoothing=Hard())
     with pytest.raises(ValueError, match=r"WheelSwingUpFamily\.smoothing must be"):
         WheelSwingUpFamily(reaction_wheel_004(), SoftplusClip(0.5), smoothing=20.0)

@@ -9,7 +9,7 @@ inertia, friction or a motor stage, works), not of the simulated plant.
 from __future__ import annotations
 
 import dataclasses
-from typing import Any
+from typing import Any, Self
 
 import jax
 import jax.numpy as jnp
@@ -22,6 +22,12 @@ from ._model import BoundaryLayer, affine_split, guarded
 from .base import Controller
 
 __all__ = ["SlidingMode", "FeedbackLinearization"]
+
+
+_SWITCHING_ERROR = (
+    "SlidingMode.switching must be a switching function (s, eps) -> value: BoundaryLayer(), "
+    "SignSwitching(), TanhLayer(), SmoothSignSwitching(sharpness) or your own; got {!r}"
+)
 
 
 def _reference(ref, t):
@@ -115,11 +121,16 @@ class SlidingMode(Controller):
     feedforward: bool = static_field(default=True)
 
     def __post_init__(self):
-        if isinstance(self.switching, str) or not callable(self.switching):
-            raise ValueError(
-                "SlidingMode.switching must be a switching function (s, eps) -> value: BoundaryLayer(), "
-                f"SignSwitching(), TanhLayer(), SmoothSignSwitching(sharpness) or your own; got {self.switching!r}"
-            )
+        # Only the word is refused here: JAX rebuilds this pytree through __init__ with placeholders (a plain
+        # function given as switching is a leaf), so that callable() waits for check().
+        if isinstance(self.switching, str):
+            raise ValueError(_SWITCHING_ERROR.format(self.switching))
+
+    def check(self) -> Self:
+        """Validate the parameters and the switching function; return ``self``."""
+        if not callable(self.switching):
+            raise ValueError(_SWITCHING_ERROR.format(self.switching))
+        return super().check()
 
     def _ref(self, t):
         r, r_dot, r_ddot = _reference(self.reference, t)

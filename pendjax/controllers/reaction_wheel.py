@@ -9,7 +9,7 @@ import jax
 import jax.numpy as jnp
 
 from .._pytree import param, pytree_dataclass, static_field
-from ..actuators import Hard, Saturation, Smooth, Smoothing, blend, with_sharpness
+from ..actuators import Hard, Saturation, Smoothing, blend, sharpness_of, with_sharpness
 from ..plants.reaction_wheel import THETA_P, THETA_P_DOT, THETA_R_DOT, ReactionWheel
 from .base import Controller
 
@@ -90,7 +90,7 @@ class UpDownSwitch(Controller):
         if self.compensate_friction and self.model is not None:
             # ω (rad/s) is switched five times sharper than cos θ_p (as the law was tuned: 100 against 20).
             sign = self.smoothing
-            if isinstance(sign, Smooth):
-                sign = with_sharpness(sign, 5.0 * sign.sharpness)
+            if sharpness_of(sign) is not None:
+                sign = with_sharpness(sign, 5.0 * sharpness_of(sign))
             u = u + friction_compensation(self.model, x, sign)
         return u if self.saturation is None else self.saturation(u)

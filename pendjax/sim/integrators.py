@@ -188,7 +188,7 @@ def as_integrator(method: Any) -> Integrator:
 
 
 def check_name(integrator: Any) -> str | None:
-    """The name under which the boundary checks know ``integrator`` (``"rk4"``, ``"euler"``), or None for one
-    they do not know (a user's own: no step-size warning, whose limits are per method)."""
+    """The name of a shipped integrator (``"rk4"``, ``"euler"``) if ``integrator`` is one (equal to it, not merely
+    named alike), else None: a user's own, fingerprinted by its repr instead."""
     name = getattr(integrator, "name", None)
     return name if isinstance(name, str) and BUILTIN.get(name) == integrator else None

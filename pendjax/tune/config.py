@@ -290,7 +290,9 @@ class TuneConfig:
         """``(problem, optimizer, run settings)``: what :func:`~pendjax.tune.tune` takes, built once.
 
         ``tune(problem, optimizer, **settings._asdict())`` runs what
-        ``tune(config)`` runs (except that the result does not carry the config).
+        ``tune(config)`` runs, except that the result does not carry the
+        config, and a checkpoint of one cannot be resumed by the other (the
+        config is part of a run's identity).
         """
         return self.problem(), self.optimizer(), self.run_settings()
 

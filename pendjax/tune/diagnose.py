@@ -137,7 +137,8 @@ def _snr(G):
 def _family_sharpness(family: Any) -> float | None:
     """The family's own ``sharpness``, else that of its first smooth surrogate (``None``: it has none)."""
     value = getattr(family, "sharpness", None)
-    return float(value) if isinstance(value, (int, float)) else sharpness_of(family)
+    value = sharpness_of(family) if value is None else value
+    return None if value is None else float(value)
 
 
 def diagnose(

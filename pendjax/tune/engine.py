@@ -27,7 +27,7 @@ from .estimators import Analytic, BatchLoss
 from .evaluator import Evaluator
 from .evaluator import score as _score
 from .optimizers import default_optimizer
-from .problem import Problem
+from .problem import Problem, _digest
 from .step_control import StepControl
 
 __all__ = [
@@ -73,11 +73,14 @@ def with_sharpness(family: Any, sharpness: float) -> Any:
     """
     if callable(getattr(family, "with_sharpness", None)):
         return family.with_sharpness(sharpness)
-    if sharpness_of(family) is not None:
-        return actuators.with_sharpness(family, float(sharpness))
-    if dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family)):
+    has_field = dataclasses.is_dataclass(family) and any(f.name == "sharpness" for f in dataclasses.fields(family))
+    if has_field:
         # is_dataclass is also true of a dataclass type; a family here is an instance.
-        return dataclasses.replace(family, sharpness=float(sharpness))  # type: ignore[type-var]
+        family = dataclasses.replace(family, sharpness=sharpness)  # type: ignore[type-var]
+    if sharpness_of(family) is not None:
+        return actuators.with_sharpness(family, sharpness)
+    if has_field:
+        return family
     raise ValueError(
         f"{type(family).__name__} has no sharpness to schedule: give it smooth surrogates "
         "(pendjax.actuators: SoftplusClip, Smooth, ...), a with_sharpness(s) method or a 'sharpness' dataclass field"
@@ -274,6 +277,22 @@ def _fmt(value) -> str:
     return "—" if value is None else f"{value:.4g}"
 
 
+def _on_one_device(tree: Any) -> Any:
+    """``tree`` as uncommitted arrays on the default device, in a one-process run (else as it is).
+
+    A step whose rollouts are laid over several local devices returns the
+    parameters replicated over them; fed back as they come, the next step's
+    inputs would differ in sharding from the first step's, and XLA would
+    compile the same training program again (and each evaluation program).
+    Uncommitted (not pinned to one device, which a step sharded over several
+    would refuse), they are what the first step was given. The parameters and
+    the optimiser state are small: the copy costs microseconds.
+    """
+    if jax.process_count() > 1:
+        return tree
+    return jax.tree.map(jnp.asarray, jax.device_get(tree))
+
+
 def _first_step(train_step, state: TrainState, control: StepControl, loss0: float, at_one):
     """Try the first update at the step scales of ``control``; return the chosen ``(scale, outcome, text)``.
 
@@ -285,7 +304,7 @@ def _first_step(train_step, state: TrainState, control: StepControl, loss0: floa
     tried = []
     chosen = None
     for scale in control.first_scales():
-        out = at_one if scale == 1.0 else train_step(state.trainable, state.opt_state, scale, 0)
+        out = at_one if scale == 1.0 else _on_one_device(train_step(state.trainable, state.opt_state, scale, 0))
         probe = float(train_step(out[0], out[1], 0.0, 0)[2])
         tried.append((scale, probe))
         if np.isfinite(probe) and probe < loss0:
@@ -293,7 +312,7 @@ def _first_step(train_step, state: TrainState, control: StepControl, loss0: floa
             break
     if chosen is None:
         scale = tried[-1][0]
-        chosen = (scale, train_step(state.trainable, state.opt_state, scale, 0))
+        chosen = (scale, _on_one_device(train_step(state.trainable, state.opt_state, scale, 0)))
         text = (
             f"first step: no step scale down to ×{scale:.3g} of the optimiser's lowered the first draw's loss "
             f"({loss0:.4g} → " + ", ".join(_fmt(p) for _, p in tried) + f"); the run goes on at ×{scale:.3g}"
@@ -510,14 +529,17 @@ def tune(
                 "eval_every": eval_every,
                 "keep": keep,
                 "validation_batch": validation_batch,
-                "gradient": repr(estimator),
+                # Digests, not reprs: a user's function in an estimator has a new address in every process.
+                "gradient": _digest(estimator),
                 "schedule": repr(schedule),
                 "step_control": repr(step_control),
                 "config": config.to_dict() if config is not None else None,
             }
         )
-        opt_state0 = opt.init(trainable0)
+        trainable0 = _on_one_device(trainable0)
+        opt_state0 = _on_one_device(opt.init(trainable0))
         state = checkpointer.restore(TrainState.start(trainable0, opt_state0))
+        state = state.replace(trainable=_on_one_device(state.trainable), opt_state=_on_one_device(state.opt_state))
         stepper = StepBuilder(problem, static, estimator, opt.update, schedule)
         per_step_rollouts = (
             estimator.rollouts(problem.batch) if callable(getattr(estimator, "rollouts", None)) else None
@@ -575,13 +597,13 @@ def tune(
                         state = state.replace(since=step, best_median=None, anchor_loss=None)
                     state = state.replace(stage=list(key))
                 before, before_opt = state.trainable, state.opt_state
-                outcome = train_step(before, before_opt, state.lr_scale, step)
+                outcome = _on_one_device(train_step(before, before_opt, state.lr_scale, step))
                 loss0 = float(outcome[2])
                 if step == 0 and step_control is not None and step_control.first_step_tries > 1 and bool(outcome[4]):
                     scale, outcome, text = _first_step(train_step, state, step_control, loss0, outcome)
                     state = state.replace(lr_scale=state.lr_scale * scale)
                     state.events.append(text)
-                trainable, opt_state, loss, gnorm, ok = outcome
+                trainable, opt_state, loss, gnorm, ok = _on_one_device(outcome)
                 ok = bool(ok)
                 loss, gnorm = float(loss), float(gnorm)
                 record: dict[str, Any] = {
@@ -609,7 +631,8 @@ def tune(
                     record["rollouts"] = per_step_rollouts * (step + 1)
                 if schedule is not None:
                     record["horizon"] = stage.horizon
-                    record["sharpness"] = getattr(stage.family, "sharpness", None)
+                    sharpness_now = getattr(stage.family, "sharpness", None)
+                    record["sharpness"] = None if sharpness_now is None else float(sharpness_now)
                 state.history.append(record)
                 if step_control is not None and event is None and record["accepted"]:
                     median = step_control.window_median(state.history, state.since)

@@ -51,7 +51,7 @@ import numpy as np
 from jax.typing import ArrayLike
 
 from .._pytree import register_fields
-from ..actuators import Clip, Saturation, Smooth, SoftplusClip, harden, sharpness_of
+from ..actuators import Clip, Saturation, Smooth, SoftplusClip, Surrogate, harden, sharpness_of, with_sharpness
 from ..controllers import EnergySupervisor, EnergySwingUp, Sampled, SlidingMode, StateFeedback, TanhLayer
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
@@ -83,11 +83,20 @@ def check_limit(family: Any) -> None:
 def check_smoothing(family: Any) -> None:
     """Raise a ``ValueError`` naming ``family``'s ``smoothing`` unless it is a :class:`~pendjax.actuators.Smooth`."""
     smoothing = getattr(family, "smoothing", None)
-    if not isinstance(smoothing, Smooth):
+    if not (
+        isinstance(smoothing, Surrogate)
+        and smoothing.is_smooth
+        and all(callable(getattr(smoothing, m, None)) for m in ("sign", "step", "clip"))
+    ):
         raise ValueError(
-            f"{type(family).__name__}.smoothing must be a pendjax.actuators.Smooth (the smooth signs and switches "
-            f"of its controller for gradients; the hard ones are used for validation), got {smoothing!r}"
+            f"{type(family).__name__}.smoothing must be a smooth surrogate with sign, step and clip "
+            f"(pendjax.actuators.Smooth(sharpness), or your own; the hard ones are used for validation), got {smoothing!r}"
         )
+
+
+def sharper(smoothing: Any, factor: float) -> Any:
+    """``smoothing`` with its sharpness times ``factor`` (a supervisor's switches, sharper than its pump's signs)."""
+    return with_sharpness(smoothing, factor * sharpness_of(smoothing))
 
 
 def limit_u_max(family: Any) -> Any:
@@ -443,7 +452,7 @@ class EnergyFamily(Family):
             stabilizer=self.stabilizer.replace(saturation=self.limit),
             pump=pump,
             capture_angle=jax.nn.sigmoid(params["capture"]) * jnp.pi / 2,
-            smoothing=dataclasses.replace(self.smoothing, sharpness=2.5 * self.smoothing.sharpness),
+            smoothing=sharper(self.smoothing, 2.5),
             saturation=self.limit,
         )
 

@@ -31,7 +31,7 @@ from ..plants.base import describe
 from ..signals import Zero
 from ..sim import simulate_batch
 from ..sim.checks import check_single
-from ..sim.integrators import as_integrator
+from ..sim.integrators import as_integrator, check_name
 from ..validation import check_members, check_memory, positive_seconds
 from .families import as_family
 from .objectives import as_objective
@@ -460,7 +460,7 @@ class Problem:
             "seed": self.seed,
             "test_seed": self.test_seed,
             # A checkpoint of the default names it "rk4", as before integrators were objects.
-            "method": getattr(self.method, "name", None) or _digest(self.method),
+            "method": check_name(self.method) or _digest(self.method),
             "plant": _digest(self.plant),
             "family": _digest(self.family),
             "objective": _digest(self.objective),

@@ -24,7 +24,7 @@ from ..actuators import Saturation, Smooth
 from ..controllers import BangBang, EnergySupervisor, EnergySwingUp, StateFeedback, UpDownSwitch
 from ..design import PoleParametrization, acker, lqr
 from ..linear import linearize
-from .families import Family, _cartpole, _logit, _scalar, check_limit, check_smoothing, limit_u_max
+from .families import Family, _cartpole, _logit, _scalar, check_limit, check_smoothing, limit_u_max, sharper
 
 __all__ = ["SwingUpFamily", "EnergyPump", "BangBangPump", "PoleStabilizer", "LQRStabilizer", "WheelSwingUpFamily"]
 
@@ -41,6 +41,7 @@ def _positive(values: dict) -> dict:
     return values
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class EnergyPump:
     r"""Åström–Furuta energy pumping with cart centring, a part of :class:`SwingUpFamily`.
@@ -82,6 +83,7 @@ class EnergyPump:
         }
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class BangBangPump:
     """000's ``u = a sign(θ̇)``, ``a`` a fraction of the family's ``u_max`` in (0, 1) (a sigmoid of ``amplitude``)."""
@@ -98,6 +100,7 @@ class BangBangPump:
         return {"amplitude": float(jax.nn.sigmoid(params["amplitude"]))}
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class PoleStabilizer:
     """The stabiliser's closed-loop poles on the model linearised upright, real and ordered by their gaps.
@@ -123,6 +126,7 @@ class PoleStabilizer:
         return {"poles": [float(p.real) for p in np.asarray(self.parametrization.to_poles(params["poles"]))]}
 
 
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class LQRStabilizer:
     """The stabiliser from log-diagonal LQR weights ``log_q``, ``log_r`` on the model linearised upright."""
@@ -147,7 +151,7 @@ def _keywords(obj: Any) -> set:
     return set(inspect.signature(obj.init).parameters)
 
 
-@register_fields(meta=("pump", "stabilizer"))
+@register_fields
 @dataclasses.dataclass(frozen=True)
 class SwingUpFamily(Family):
     r"""Pump + coast + capture + stabiliser for any cart-pole model, every parameter tunable.
@@ -169,8 +173,8 @@ class SwingUpFamily(Family):
         The actuator limit: its smooth form for gradients (e.g.
         ``SoftplusClip(0.45)``), its hard clip for validation.
     pump, stabilizer : objects
-        Static parts (hashable: they hold no numbers; the numbers are the
-        parameters they make).
+        Parts of the family's pytree: a user's part that holds numbers (as a
+        registered pytree) has them traced, like the family's own.
     smoothing : Smooth
         The pump's signs at its sharpness, the supervisor's sigmoids at 2.5
         times it.
@@ -231,7 +235,7 @@ class SwingUpFamily(Family):
             capture_angle=_angle(params["capture"], jnp.pi / 2),
             E_coast=params["coast"] * self.mgl,
             energy_scale=0.05 * self.mgl,
-            smoothing=dataclasses.replace(self.smoothing, sharpness=2.5 * self.smoothing.sharpness),
+            smoothing=sharper(self.smoothing, 2.5),
             saturation=self.limit,
         )
 
