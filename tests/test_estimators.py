@@ -72,6 +72,7 @@ def test_clipping_bounds_the_pull_of_an_outlier_trajectory():
 
 
 @functools.cache
+@functools.lru_cache(maxsize=1)
 def _separate_gradients():
     """The oracle's input: each trajectory's gradient from its own batch of one, ``(B, n_params)``.
 
