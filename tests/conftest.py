@@ -69,6 +69,10 @@ SLOW = {
         "test_every_preset_runs_in_float32_close_to_float64",
     ],
     "tests/test_estimators.py": [
+        # The aggregation objects against scipy over eight separately compiled gradients, and their compile
+        # counts (the quick tier keeps a user's aggregation through the same door).
+        "test_aggregations_match_numpy_over_separately_computed_gradients",
+        "test_another_fraction_or_factor_compiles_nothing",
         "test_schedule_stages_and_the_history_records_them",
         "test_zeroth_order_estimate_points_along_the_analytic_gradient",
         "test_per_trajectory_gradients_average_to_the_batch_gradient",
@@ -93,6 +97,8 @@ SLOW = {
         "test_component_layout_gradient_equals_vmap_layout_gradient",
     ],
     "tests/test_family_saturation.py": [
+        # Two tunings' programs counted (tests/test_compiles.py keeps the same claim for other values in the quick tier).
+        "test_two_families_differing_only_in_their_limits_values_share_one_compiled_program",
         "test_every_family_builds_its_smooth_limit_of_the_chosen_kind_and_the_hard_clip_for_truth",
         "test_tuning_with_the_polynomial_limit_improves_the_hard_held_out_objective_on_a_users_plant",
         "test_the_polynomial_limit_gives_the_smooth_loss_gradient_of_central_differences_on_a_users_plant",

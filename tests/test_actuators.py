@@ -311,7 +311,9 @@ def test_limits_that_differ_only_in_values_share_one_compiled_program():
     import pendjax as pj
 
     f = jax.jit(lambda limit, u: limit(u))
-    u = jnp.linspace(-1.0, 1.0, 11)
+    # A length no other test uses: JAX keeps compiled programs in memory by their HLO, so a program another
+    # test already compiled would not count as new here.
+    u = jnp.linspace(-1.0, 1.0, 37)
     f(SoftplusClip(0.45, 20.0), u)
     with pj.count_compiles() as log:
         got = f(SoftplusClip(0.6, 35.0), u)
