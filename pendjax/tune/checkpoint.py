@@ -125,18 +125,11 @@ def _leaves(tree):
 #: The optional trees of a checkpoint: group -> state field.
 _OPTIONAL = {"b": "best", "bo": "best_opt", "a": "anchor", "ao": "anchor_opt"}
 
-#: Step-control scalars a checkpoint carries under "loop" (the others have keys of their own).
-_LOOP_SCALARS = (
-    "anchor_loss",
-    "anchor_step",
-    "best_median",
-    "since",
-    "n_diverged",
-    "events",
-    "start_score",
-    "stage",
-    "stopped_early",
-)
+#: The fields a checkpoint keeps under keys of their own (from before the loop's scalars were grouped).
+_OWN_KEYS = ("step", "n_rejected", "lr_scale", "history", "best_step", "best_score")
+
+#: Step-control scalars a checkpoint carries under "loop": the rest of the bookkeeping.
+_LOOP_SCALARS = tuple(f for f in _LOOP_FIELDS if f not in _OWN_KEYS)
 
 
 def _as_dict(state: TrainState | dict) -> dict:

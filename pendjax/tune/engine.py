@@ -290,7 +290,9 @@ def _on_one_device(tree: Any) -> Any:
     """
     if jax.process_count() > 1:
         return tree
-    return jax.tree.map(jnp.asarray, jax.device_get(tree))
+    return jax.device_put(
+        jax.device_get(tree)
+    )  # no device named: uncommitted, and no program (jnp.asarray compiles one)
 
 
 def _first_step(train_step, state: TrainState, control: StepControl, loss0: float, at_one):
